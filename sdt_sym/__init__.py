@@ -1,0 +1,26 @@
+"""sdt-sym: closed-form symbolic dynamics and generated C for serial manipulators.
+
+Model files (TOML, Denavit-Hartenberg) -> :func:`load_model` -> :func:`derive`
+(SymPy, recursive Newton-Euler) -> CasADi functions and C (``sdt-gen``) ->
+:func:`load_dynamics` (compiled C called from Python).
+"""
+from __future__ import annotations
+
+from .model import ModelError, RobotModel, bundled_models, load_model
+
+__all__ = ["ModelError", "RobotModel", "bundled_models", "derive", "load_model", "load_dynamics"]
+__version__ = "0.1.0"
+
+
+def derive(model, symbolic_inertia: bool = False):
+    """Symbolic dynamics of a model; see :func:`sdt_sym.dynamics.derive`."""
+    from .dynamics import derive as _derive
+
+    return _derive(model, symbolic_inertia=symbolic_inertia)
+
+
+def load_dynamics(name_or_dir, **kwargs):
+    """Compiled dynamics of a generated model; see :func:`sdt_sym.runtime.loader.load_dynamics`."""
+    from .runtime.loader import load_dynamics as _load
+
+    return _load(name_or_dir, **kwargs)

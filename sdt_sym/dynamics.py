@@ -1,0 +1,327 @@
+"""Symbolic dynamics by recursive Newton-Euler: tau, D, h, g and eqs. (3), (4).
+
+Equation (1) of the paper, for joints k = 1..n:
+
+.. math::
+
+    \\sum_j d_{jk}(q)\\,\\ddot q_j + \\sum_i \\sum_j h_{ijk}(q)\\,\\dot q_i \\dot q_j
+    + g_k(q) = \\tau_k
+
+``tau`` comes from a symbolic recursive Newton-Euler pass (Craig, ch. 6; Luh,
+Walker and Paul 1980) written with each body's inertial parameters about its
+joint-frame origin, so that it is linear in them (Atkeson, An and Hollerbach 1986):
+
+.. math::
+
+    F_i = m_i \\dot v_i + \\dot\\omega_i \\times h_i + \\omega_i \\times (\\omega_i \\times h_i),
+    \\qquad
+    N_i = I_i \\dot\\omega_i + \\omega_i \\times I_i \\omega_i + h_i \\times \\dot v_i
+
+with ``h_i = m_i c_i`` the first moment of mass.  The coefficients come from the
+same pass with unit inputs (Walker and Orin 1982, method 1), which gives short
+expressions directly:
+
+* ``g_k``: the pass with ``qd = qdd = 0``;
+* column j of D: the pass with ``qdd = e_j``, ``qd = 0``, no gravity;
+* ``h_iik``: the pass with ``qd = e_i``; ``h_ijk`` (i != j): half of
+  ``pass(e_i + e_j) - pass(e_i) - pass(e_j)``, so ``h`` is symmetric in i, j and
+  equals the Christoffel symbols of the first kind of D (tests check it).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import sympy as sp
+from sympy.polys.domains import QQ
+from sympy.polys.rings import ring
+
+from .kinematics import Chain, Placement, chain, exact, point_positions
+from .model import RobotModel
+
+__all__ = ["Dynamics", "body_parameters", "derive", "rnea_pass"]
+
+
+
+@dataclass(frozen=True)
+class Body:
+    """Inertial parameters in the rotated joint frame J_i, about its origin."""
+
+    m: sp.Expr
+    h: sp.Matrix          # first moment m c, 3x1
+    I: sp.Matrix          # inertia tensor about the origin of J_i, 3x3
+
+
+def _to_joint_frame(I_L: sp.Matrix, m: sp.Expr, h_L: sp.Matrix, post: Placement) -> Body:
+    """Move parameters given about the L_i origin in L_i axes to J_i.
+
+    With ``R, p = post`` (``x_J = R x_L + p``), ``h' = R h_L`` is the first moment
+    about the L origin in J axes; about the J origin it is ``h_J = h' + m p`` and
+
+    .. math::  I_J = R I_L R^T + (2 h'\\cdot p + m |p|^2) 1 - (h' p^T + p h'^T + m p p^T)
+
+    which is linear in ``(m, h_L, I_L)`` (parallel-axis theorem between two points).
+    """
+    R, p = post.R, post.p
+    hp = R * h_L
+    I_J = R * I_L * R.T + (2 * hp.dot(p) + m * p.dot(p)) * sp.eye(3) - (hp * p.T + p * hp.T + m * p * p.T)
+    return Body(m=m, h=hp + m * p, I=I_J.applyfunc(sp.expand))
+
+
+def body_parameters(model: RobotModel, ch: Chain, symbolic_inertia: bool = False
+                    ) -> tuple[list[Body], list[sp.Symbol]]:
+    """Per-link parameters in the joint frames, and the symbols if left symbolic.
+
+    Symbolic parameters are the standard ten per link, in the link frame L_i:
+    ``m``, the first moments ``mx, my, mz`` and the inertia ``Ixx ... Iyz`` about
+    the L_i origin; the dynamics are linear in them.
+    """
+    bodies, params = [], []
+    for j, post in zip(model.joints, ch.post):
+        if symbolic_inertia:
+            s = sp.symbols(f"m_{j.name} mx_{j.name} my_{j.name} mz_{j.name} "
+                           f"Ixx_{j.name} Iyy_{j.name} Izz_{j.name} Ixy_{j.name} Ixz_{j.name} Iyz_{j.name}",
+                           real=True)
+            params.extend(s)
+            m, h_L = s[0], sp.Matrix(s[1:4])
+            I_L = sp.Matrix([[s[4], s[7], s[8]], [s[7], s[5], s[9]], [s[8], s[9], s[6]]])
+        else:
+            m = exact(j.link.mass)
+            c = sp.Matrix([exact(x) for x in j.link.com])
+            I_c = sp.Matrix(3, 3, lambda r, k: exact(j.link.inertia[r][k]))
+            h_L = m * c
+            I_L = I_c + m * (c.dot(c) * sp.eye(3) - c * c.T)      # parallel axis, COM -> L origin
+        bodies.append(_to_joint_frame(I_L, m, h_L, post))
+    return bodies, params
+
+
+# 3-vectors and 3x3 matrices as plain lists, so one pass serves SymPy expressions
+# and polynomial-ring elements alike.
+def _mv(M, v):
+    return [M[r][0] * v[0] + M[r][1] * v[1] + M[r][2] * v[2] for r in range(3)]
+
+
+def _mtv(M, v):
+    return [M[0][r] * v[0] + M[1][r] * v[1] + M[2][r] * v[2] for r in range(3)]
+
+
+def _cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _add(*vs):
+    return [sum((v[r] for v in vs[1:]), vs[0][r]) for r in range(3)]
+
+
+def _scale(k, v):
+    return [k * x for x in v]
+
+
+def rnea_pass(Rx, px, cq, sq, bodies, qd, qdd, gravity, zero):
+    """One recursive Newton-Euler pass over any scalar type (Craig eqs. 6.45-6.53).
+
+    Forward, for i = 1..n with ``R = R_X Rz(q_i)`` and ``p = p_X``:
+
+    .. math::
+
+        \\omega_i = R^T\\omega_{i-1} + \\dot q_i z,\\quad
+        \\dot\\omega_i = R^T\\dot\\omega_{i-1} + R^T\\omega_{i-1}\\times\\dot q_i z + \\ddot q_i z,\\quad
+        \\dot v_i = R^T(\\dot v_{i-1} + \\dot\\omega_{i-1}\\times p + \\omega_{i-1}\\times(\\omega_{i-1}\\times p))
+
+    from rest with ``\\dot v_0 = -g``; backward ``f_i = F_i + R_{i+1} f_{i+1}``,
+    ``n_i = N_i + R_{i+1} n_{i+1} + p_{i+1} \\times R_{i+1} f_{i+1}``, ``\\tau_i = z \\cdot n_i``.
+
+    ``Rx[i]``, ``px[i]``: the fixed placement X_i as nested lists; ``cq``, ``sq``:
+    cos and sin of the joint angles; ``bodies``: ``(m, h, I)`` per link in J_i;
+    ``qd``, ``qdd``: joint rates (symbols or numbers; zeros prune the work).
+    """
+    n = len(bodies)
+    R = []
+    for i in range(n):
+        c, s = cq[i], sq[i]
+        R.append([[row[0] * c + row[1] * s, row[1] * c - row[0] * s, row[2]] for row in Rx[i]])
+    w = [zero] * 3
+    wd = [zero] * 3
+    vd = [-x for x in gravity]
+    F, N = [], []
+    for i in range(n):
+        vd = _mtv(R[i], _add(vd, _cross(wd, px[i]), _cross(w, _cross(w, px[i]))))
+        wp = _mtv(R[i], w)
+        wd = _mtv(R[i], wd)
+        if qd[i] != 0:
+            wd = [wd[0] + wp[1] * qd[i], wd[1] - wp[0] * qd[i], wd[2]]      # wp x (qd z)
+        if qdd[i] != 0:
+            wd = [wd[0], wd[1], wd[2] + qdd[i]]
+        w = [wp[0], wp[1], wp[2] + qd[i]] if qd[i] != 0 else wp
+        m, h, I = bodies[i]
+        F.append(_add(_scale(m, vd), _cross(wd, h), _cross(w, _cross(w, h))))
+        N.append(_add(_mv(I, wd), _cross(w, _mv(I, w)), _cross(h, vd)))
+    tau = [zero] * n
+    f = nn = None
+    for i in reversed(range(n)):
+        if f is None:
+            f, nn = F[i], N[i]
+        else:
+            Rf = _mv(R[i + 1], f)
+            nn = _add(N[i], _mv(R[i + 1], nn), _cross(px[i + 1], Rf))
+            f = _add(F[i], Rf)
+        tau[i] = nn[2]
+    return tau
+
+
+def _reduce_pythagoras(p, pairs):
+    """Normal form of a ring element modulo ``s^2 + c^2 = 1`` for each (c, s) pair.
+
+    Writes ``s^(2m+r)`` as ``s^r (1 - c^2)^m``; the result has no square of a sine,
+    so equal trigonometric polynomials have equal normal forms.
+    """
+    R = p.ring
+    for ic, is_ in pairs:
+        if all(mon[is_] < 2 for mon in p.keys()):
+            continue
+        groups: dict[int, dict] = {}
+        for mon, coeff in p.items():
+            e = mon[is_]
+            mon2 = mon[:is_] + (e % 2,) + mon[is_ + 1:]
+            groups.setdefault(e // 2, {})[mon2] = coeff
+        one_minus_c2 = R.one - R.gens[ic] ** 2
+        out = R.zero
+        for m, terms in groups.items():
+            out += R.from_dict(terms) * one_minus_c2 ** m
+        p = out
+    return p
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """Symbolic dynamics of one model (all torques joint side unless stated).
+
+    Attributes follow eq. (1): ``mass_matrix[j, k] = d_jk``,
+    ``coriolis_coefficients[i, j, k] = h_ijk``, ``gravity_torques[k] = g_k``;
+    ``load_torque`` is eq. (3) and ``effective_inertia`` eq. (4), motor side.
+    """
+
+    model: RobotModel
+    q: sp.Matrix
+    qd: sp.Matrix
+    qdd: sp.Matrix
+    tau: sp.Matrix
+    mass_matrix: sp.Matrix
+    coriolis_coefficients: sp.Array
+    gravity_torques: sp.Matrix
+    load_torque: sp.Matrix
+    effective_inertia: sp.Matrix
+    points: dict[str, sp.Matrix]
+    parameters: tuple[sp.Symbol, ...] = ()
+    timings: dict[str, float] = field(default_factory=dict, compare=False)
+
+    @property
+    def n(self) -> int:
+        return self.model.n
+
+    @property
+    def velocity_terms(self) -> sp.Matrix:
+        """``sum_ij h_ijk qd_i qd_j``, the Coriolis and centrifugal torques."""
+        h, qd, n = self.coriolis_coefficients, self.qd, self.n
+        return sp.Matrix([sum(h[i, j, k] * qd[i] * qd[j] for i in range(n) for j in range(n))
+                          for k in range(n)])
+
+    def coriolis_matrix(self) -> sp.Matrix:
+        """C with ``C qd = velocity_terms`` and ``dD/dt - 2C`` skew: ``C_kj = sum_i h_ijk qd_i``."""
+        h, qd, n = self.coriolis_coefficients, self.qd, self.n
+        return sp.Matrix(n, n, lambda k, j: sum(h[i, j, k] * qd[i] for i in range(n)))
+
+
+def derive(model: RobotModel, symbolic_inertia: bool = False) -> Dynamics:
+    """Derive the closed-form dynamics of eq. (1) and eqs. (3), (4) of ``model``.
+
+    Parameters
+    ----------
+    model : RobotModel
+    symbolic_inertia : bool
+        Leave the ten inertial parameters of every link symbolic (see
+        :func:`body_parameters`); rotor inertias and gear ratios stay numeric.
+
+    Notes
+    -----
+    ``tau`` is the Newton-Euler pass on symbols, kept nested (short, O(n)).
+    D, h and g come from passes with unit inputs carried out in a sparse
+    polynomial ring over the rationals in ``cos q_i, sin q_i`` (and the
+    parameters, if symbolic), reduced modulo ``sin^2 + cos^2 = 1``: exact,
+    canonical, and much faster than expanding SymPy expressions.
+
+    Load torque and effective inertia, motor side, with ``r_k`` the gear ratio
+    and ``J_mk`` the rotor inertia (eqs. 3 and 4):
+
+    .. math::
+
+        \\hat T_{Lk} = (\\tau_k - d_{kk}\\ddot q_k) / r_k, \\qquad
+        J_{eff,k} = J_{mk} + d_{kk} / r_k^2
+    """
+    t0 = time.perf_counter()
+    n = model.n
+    q = sp.Matrix(sp.symbols(f"q1:{n + 1}", real=True))
+    qd = sp.Matrix(sp.symbols(f"qd1:{n + 1}", real=True))
+    qdd = sp.Matrix(sp.symbols(f"qdd1:{n + 1}", real=True))
+    ch = chain(model)
+    bodies, params = body_parameters(model, ch, symbolic_inertia)
+    grav = [exact(x) for x in model.gravity]
+    Rx = [X.R.tolist() for X in ch.X]
+    px = [list(X.p) for X in ch.X]
+    timings: dict[str, float] = {}
+
+    # tau: one pass on symbols, nested.
+    sb = [(b.m, list(b.h), b.I.tolist()) for b in bodies]
+    tau_raw = rnea_pass(Rx, px, [sp.cos(x) for x in q], [sp.sin(x) for x in q], sb,
+                        list(qd), list(qdd), grav, sp.Integer(0))
+    tau = sp.Matrix([ch.constants(t) for t in tau_raw])
+    timings["tau"] = time.perf_counter() - t0
+
+    # Coefficients in the ring QQ[c_1..c_n, s_1..s_n, C_k, S_k, parameters].
+    cs = sp.symbols(f"c1:{n + 1}", real=True)
+    ss = sp.symbols(f"s1:{n + 1}", real=True)
+    consts = [x for pair in ch.trig.pairs for x in pair]
+    ring_syms = list(cs) + list(ss) + consts + list(params)
+    Rg, *gens = ring(ring_syms, QQ)
+    pairs = [(i, n + i) for i in range(n)] + [(2 * n + 2 * k, 2 * n + 2 * k + 1) for k in range(len(ch.trig.pairs))]
+    to_ring = lambda e: Rg(sp.sympify(e))   # noqa: E731
+    rRx = [[[to_ring(x) for x in row] for row in M] for M in Rx]
+    rpx = [[to_ring(x) for x in v] for v in px]
+    rb = [(to_ring(b.m), [to_ring(x) for x in b.h], [[to_ring(x) for x in row] for row in b.I.tolist()])
+          for b in bodies]
+    rgrav = [to_ring(x) for x in grav]
+    rzero = [Rg.zero] * 3
+    cq, sq = gens[:n], gens[n:2 * n]
+    zeros = [0] * n
+    unit = [[1 if k == i else 0 for k in range(n)] for i in range(n)]
+    run = lambda v, a, g: [_reduce_pythagoras(t, pairs) for t in rnea_pass(rRx, rpx, cq, sq, rb, v, a, g, Rg.zero)]  # noqa: E731
+    back_syms = ([sp.cos(x) for x in q] + [sp.sin(x) for x in q]
+                 + [ch.trig.values[x] for x in consts] + list(params))
+    to_expr = lambda p: p.as_expr(*back_syms)   # noqa: E731
+
+    g_ring = run(zeros, zeros, rgrav)
+    D_ring = [run(zeros, unit[j], rzero) for j in range(n)]         # column j: d_kj = d_jk
+    timings["mass_matrix"] = time.perf_counter() - t0 - sum(timings.values())
+    diag = [run(unit[i], zeros, rzero) for i in range(n)]
+    h = sp.MutableDenseNDimArray.zeros(n, n, n)
+    for i in range(n):
+        for k in range(n):
+            h[i, i, k] = to_expr(diag[i][k])
+        for j in range(i + 1, n):
+            both = run([a + b for a, b in zip(unit[i], unit[j])], zeros, rzero)
+            for k in range(n):
+                h[i, j, k] = h[j, i, k] = to_expr((both[k] - diag[i][k] - diag[j][k]) * QQ(1, 2))
+    timings["coriolis_coefficients"] = time.perf_counter() - t0 - sum(timings.values())
+    D = sp.Matrix(n, n, lambda k, j: to_expr(D_ring[min(j, k)][max(j, k)]))
+    gvec = sp.Matrix([to_expr(x) for x in g_ring])
+
+    r = [exact(j.actuator.gear_ratio) for j in model.joints]
+    jm = [exact(j.actuator.rotor_inertia) for j in model.joints]
+    load = sp.Matrix([(tau[k] - D[k, k] * qdd[k]) / r[k] for k in range(n)])
+    jeff = sp.Matrix([jm[k] + D[k, k] / r[k] ** 2 for k in range(n)])
+    pts = point_positions(model, q)
+    timings["total"] = time.perf_counter() - t0
+    return Dynamics(model=model, q=q, qd=qd, qdd=qdd, tau=tau, mass_matrix=D,
+                    coriolis_coefficients=sp.ImmutableDenseNDimArray(h), gravity_torques=gvec,
+                    load_torque=load, effective_inertia=jeff, points=pts,
+                    parameters=tuple(params), timings=timings)

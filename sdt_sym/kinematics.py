@@ -1,0 +1,172 @@
+"""Symbolic kinematics: one chain of "fixed placement, rotation about z, link".
+
+Both Denavit-Hartenberg conventions reduce to the same chain.  For joint i
+
+* ``pre_i``: fixed transform from the parent link frame to the joint frame J_i,
+* ``Rz(q_i)``: the joint rotation about the z axis of J_i,
+* ``post_i``: fixed transform from the rotated joint frame to the link frame L_i,
+  in which the model file gives the link's ``com``, ``inertia`` and points.
+
+standard (Spong, Corke)
+    ``A_i = Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``:
+    ``pre_i = I``, ``post_i = Rz(offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``.
+modified (Craig, Khalil)
+    ``A_i = Rx(alpha_{i-1}) Tx(a_{i-1}) Rz(q_i + offset_i) Tz(d_i)``:
+    ``pre_i = Rx(alpha_{i-1}) Tx(a_{i-1}) Rz(offset_i) Tz(d_i)``, ``post_i = I``
+    (``Rz`` and ``Tz`` commute, so ``Tz(d_i)`` moves in front of the rotation).
+
+The recursion works in the rotated joint frames, whose origins lie on the joint
+axes, so every joint torque is the z component of a moment about the frame origin.
+Numbers are exact: a float from the model becomes the rational it was written as,
+an angle ``a*pi + b`` stays exact, so ``cos(pi/2)`` is 0.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+
+import sympy as sp
+
+from .model import Angle, Joint, RobotModel
+
+__all__ = ["Chain", "Placement", "Trig", "chain", "exact", "exact_angle", "forward_kinematics", "point_positions"]
+
+
+def exact(x: float | int | Fraction) -> sp.Expr:
+    """The exact rational a model number was written as (``0.4318 -> 2159/5000``)."""
+    if isinstance(x, Fraction):
+        return sp.Rational(x.numerator, x.denominator)
+    if isinstance(x, int):
+        return sp.Integer(x)
+    return sp.Rational(repr(float(x)))
+
+
+def exact_angle(a: Angle) -> sp.Expr:
+    return exact(a.pi_coeff) * sp.pi + exact(a.const)
+
+
+class Trig:
+    """cos and sin of the fixed angles of a chain, exact.
+
+    A multiple of pi/2 gives 0 or +/-1.  Any other angle (``alpha = 0.3``,
+    ``"pi/3"``) gets a symbol pair ``C_k``, ``S_k`` standing for its cosine and sine,
+    so the chain stays polynomial over the rationals; ``values`` maps the symbols
+    back to ``cos(theta)``, ``sin(theta)`` and ``pairs`` lists them for the
+    reduction ``S_k^2 = 1 - C_k^2``.
+    """
+
+    def __init__(self) -> None:
+        self.values: dict[sp.Symbol, sp.Expr] = {}
+        self.pairs: list[tuple[sp.Symbol, sp.Symbol]] = []
+        self._seen: dict[sp.Expr, tuple[sp.Expr, sp.Expr]] = {}
+
+    def __call__(self, theta: sp.Expr) -> tuple[sp.Expr, sp.Expr]:
+        k = sp.expand(theta * 2 / sp.pi)
+        if isinstance(k, sp.Integer):
+            k = int(k)
+            return [(1, 0), (0, 1), (-1, 0), (0, -1)][k % 4]
+        if theta not in self._seen:
+            i = len(self.pairs) + 1
+            c, s = sp.symbols(f"C_{i} S_{i}", real=True)
+            self.values[c], self.values[s] = sp.cos(theta), sp.sin(theta)
+            self.pairs.append((c, s))
+            self._seen[theta] = (c, s)
+        return self._seen[theta]
+
+
+def rot_x(cs: tuple[sp.Expr, sp.Expr]) -> sp.Matrix:
+    c, s = cs
+    return sp.Matrix([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def rot_z(cs: tuple[sp.Expr, sp.Expr]) -> sp.Matrix:
+    c, s = cs
+    return sp.Matrix([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+@dataclass(frozen=True)
+class Placement:
+    """A rigid transform: ``x_parent = R x_child + p``."""
+
+    R: sp.Matrix
+    p: sp.Matrix
+
+    @staticmethod
+    def identity() -> Placement:
+        return Placement(sp.eye(3), sp.zeros(3, 1))
+
+    def __mul__(self, other: Placement) -> Placement:
+        return Placement(self.R * other.R, self.R * other.p + self.p)
+
+    def apply(self, x: sp.Matrix) -> sp.Matrix:
+        return self.R * x + self.p
+
+
+def _tz(d: sp.Expr) -> Placement:
+    return Placement(sp.eye(3), sp.Matrix([0, 0, d]))
+
+
+def _tx(a: sp.Expr) -> Placement:
+    return Placement(sp.eye(3), sp.Matrix([a, 0, 0]))
+
+
+def _rx(cs: tuple[sp.Expr, sp.Expr]) -> Placement:
+    return Placement(rot_x(cs), sp.zeros(3, 1))
+
+
+def _rz(cs: tuple[sp.Expr, sp.Expr]) -> Placement:
+    return Placement(rot_z(cs), sp.zeros(3, 1))
+
+
+def joint_pre_post(j: Joint, convention: str, trig: Trig) -> tuple[Placement, Placement]:
+    """``(pre_i, post_i)`` of one joint, exact."""
+    a, d = exact(j.a), exact(j.d)
+    alpha, off = trig(exact_angle(j.alpha)), trig(exact_angle(j.offset))
+    if convention == "standard":
+        return Placement.identity(), _rz(off) * _tz(d) * _tx(a) * _rx(alpha)
+    if convention == "modified":
+        return _rx(alpha) * _tx(a) * _rz(off) * _tz(d), Placement.identity()
+    raise ValueError(f"unknown convention {convention!r}")
+
+
+@dataclass(frozen=True)
+class Chain:
+    """Fixed parts of the chain: ``X[i]`` from the rotated frame J_{i-1} (the base
+    for i = 0) to J_i before its rotation; ``post[i]`` from J_i to L_i."""
+
+    X: tuple[Placement, ...]
+    post: tuple[Placement, ...]
+    trig: Trig
+
+    def constants(self, e):
+        """Replace the fixed-angle symbols ``C_k``, ``S_k`` by their cos and sin."""
+        return e.xreplace(self.trig.values) if self.trig.values else e
+
+
+def chain(model: RobotModel) -> Chain:
+    trig = Trig()
+    pres, posts = zip(*(joint_pre_post(j, model.convention, trig) for j in model.joints))
+    X = [pres[0]] + [posts[i - 1] * pres[i] for i in range(1, model.n)]
+    return Chain(tuple(X), tuple(posts), trig)
+
+
+def forward_kinematics(model: RobotModel, q: sp.Matrix) -> list[Placement]:
+    """Placements of the link frames L_1..L_n in the base frame (exact)."""
+    ch = chain(model)
+    T = Placement.identity()
+    out = []
+    for i in range(model.n):
+        T = T * ch.X[i] * _rz((sp.cos(q[i]), sp.sin(q[i])))
+        F = T * ch.post[i]
+        out.append(Placement(ch.constants(F.R), ch.constants(F.p)))
+    return out
+
+
+def point_positions(model: RobotModel, q: sp.Matrix) -> dict[str, sp.Matrix]:
+    """Base-frame positions of the model's named points, as functions of ``q``."""
+    frames = forward_kinematics(model, q)
+    out = {}
+    for pt in model.points:
+        T = frames[model.joint_index(pt.link)]
+        out[pt.name] = T.apply(sp.Matrix([exact(x) for x in pt.position]))
+    return out

@@ -1,0 +1,595 @@
+"""Robot model files: reading, validation and the immutable :class:`RobotModel`.
+
+The file format is the interface contract in ``docs/MODEL-FORMAT.md`` (a copy of
+the project's shared format page): one TOML file describes one serial chain of
+revolute joints with Denavit-Hartenberg kinematics, rigid-body mass properties per
+link and an optional actuator per joint.
+
+This module is pure Python (``tomllib``, ``fractions``, ``math``): the runtime can
+read a model without importing SymPy.  Angles are kept exact as ``a*pi + b`` with
+rational ``a`` and ``b`` so the symbolic stage never sees ``cos(pi/2) = 6e-17``.
+"""
+from __future__ import annotations
+
+import difflib
+import hashlib
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from fractions import Fraction
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "Actuator",
+    "Angle",
+    "Joint",
+    "Link",
+    "ModelError",
+    "Point",
+    "RobotModel",
+    "bundled_models",
+    "load_model",
+    "parse_angle",
+]
+
+_IDENT = re.compile(r"[a-z][a-z0-9_]*\Z")
+#: Floats this close to a multiple of pi/2 are taken as that exact multiple.
+_PI_HALF_TOL = 1e-12
+
+
+class ModelError(ValueError):
+    """A model file was rejected.
+
+    ``problems`` holds one complete line per problem, each naming the file, the
+    joint (or key) and what is wrong; ``str(error)`` joins them with newlines.
+    """
+
+    def __init__(self, problems: list[str]):
+        self.problems = list(problems)
+        super().__init__("\n".join(self.problems))
+
+
+# --------------------------------------------------------------------------- angles
+@dataclass(frozen=True)
+class Angle:
+    """An angle ``pi_coeff * pi + const`` in radians, both parts rational."""
+
+    pi_coeff: Fraction = Fraction(0)
+    const: Fraction = Fraction(0)
+
+    @property
+    def value(self) -> float:
+        return float(self.pi_coeff) * math.pi + float(self.const)
+
+    @property
+    def is_exact_pi_multiple(self) -> bool:
+        return self.const == 0
+
+    def __str__(self) -> str:
+        if self.const == 0:
+            if self.pi_coeff == 0:
+                return "0"
+            c = self.pi_coeff
+            num = {1: "", -1: "-"}.get(c.numerator, f"{c.numerator}*")
+            return f"{num}pi" + (f"/{c.denominator}" if c.denominator != 1 else "")
+        if self.pi_coeff == 0:
+            return repr(float(self.const))
+        return f"{self.pi_coeff}*pi + {self.const}"
+
+
+class _AngleParser:
+    """Recursive-descent parser for ``pi`` expressions; nothing is evaluated as code.
+
+    Grammar::
+
+        expr   := term (('+' | '-') term)*
+        term   := factor (('*' | '/') factor)*
+        factor := ('+' | '-') factor | NUMBER | 'pi' | '(' expr ')'
+
+    Values are pairs ``(a, b)`` meaning ``a*pi + b``; products of two ``pi`` terms
+    and division by ``pi`` are rejected, as no DH angle needs them.
+    """
+
+    _TOKEN = re.compile(r"\s*(?:(\d+(?:\.\d*)?(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?)|(pi)|([-+*/()]))")
+
+    def __init__(self, text: str):
+        self.tokens: list[tuple[str, str]] = []
+        pos = 0
+        text = text.strip()
+        while pos < len(text):
+            m = self._TOKEN.match(text, pos)
+            if not m or m.end() == pos:
+                raise ValueError(f"unexpected character {text[pos:].lstrip()[:1]!r}")
+            if m.group(1):
+                self.tokens.append(("num", m.group(1)))
+            elif m.group(2):
+                self.tokens.append(("pi", "pi"))
+            else:
+                self.tokens.append(("op", m.group(3)))
+            pos = m.end()
+            while pos < len(text) and text[pos].isspace():
+                pos += 1
+        self.i = 0
+
+    def _peek(self) -> tuple[str, str] | None:
+        return self.tokens[self.i] if self.i < len(self.tokens) else None
+
+    def _take(self) -> tuple[str, str]:
+        tok = self._peek()
+        if tok is None:
+            raise ValueError("unexpected end of expression")
+        self.i += 1
+        return tok
+
+    def parse(self) -> tuple[Fraction, Fraction]:
+        if not self.tokens:
+            raise ValueError("empty expression")
+        val = self._expr()
+        if self._peek() is not None:
+            raise ValueError(f"unexpected {self._peek()[1]!r}")
+        return val
+
+    def _expr(self) -> tuple[Fraction, Fraction]:
+        a, b = self._term()
+        while (tok := self._peek()) and tok in (("op", "+"), ("op", "-")):
+            self._take()
+            c, d = self._term()
+            a, b = (a + c, b + d) if tok[1] == "+" else (a - c, b - d)
+        return a, b
+
+    def _term(self) -> tuple[Fraction, Fraction]:
+        a, b = self._factor()
+        while (tok := self._peek()) and tok in (("op", "*"), ("op", "/")):
+            self._take()
+            c, d = self._factor()
+            if tok[1] == "*":
+                if a != 0 and c != 0:
+                    raise ValueError("pi * pi is not an angle")
+                a, b = a * d + c * b, b * d
+            else:
+                if c != 0:
+                    raise ValueError("division by an expression in pi")
+                if d == 0:
+                    raise ValueError("division by zero")
+                a, b = a / d, b / d
+        return a, b
+
+    def _factor(self) -> tuple[Fraction, Fraction]:
+        kind, text = self._take()
+        if kind == "op" and text in "+-":
+            a, b = self._factor()
+            return (a, b) if text == "+" else (-a, -b)
+        if kind == "num":
+            return Fraction(0), Fraction(text)
+        if kind == "pi":
+            return Fraction(1), Fraction(0)
+        if text == "(":
+            val = self._expr()
+            if self._take() != ("op", ")"):
+                raise ValueError("missing ')'")
+            return val
+        raise ValueError(f"unexpected {text!r}")
+
+
+def parse_angle(value: float | int | str) -> Angle:
+    """Read an angle field: a number of radians or an exact string in ``pi``.
+
+    A float within 1e-12 of a multiple of pi/2 becomes that exact multiple; any
+    other float is kept as the exact decimal it was written as.
+    """
+    if isinstance(value, str):
+        a, b = _AngleParser(value).parse()
+        return Angle(a, b)
+    x = float(value)
+    if not math.isfinite(x):
+        raise ValueError("angle must be finite")
+    k = round(x / (math.pi / 2))
+    if abs(x - k * math.pi / 2) <= _PI_HALF_TOL:
+        return Angle(Fraction(k, 2), Fraction(0))
+    return Angle(Fraction(0), Fraction(repr(x)))
+
+
+# --------------------------------------------------------------------------- model
+@dataclass(frozen=True)
+class Link:
+    """Rigid body moved by a joint; ``com`` and ``inertia`` in the link's frame.
+
+    ``inertia`` is the 3x3 tensor about the centre of mass (kg m^2), row-major
+    tuples; off-diagonal entries are tensor entries (``I_xy = -int x y dm``).
+    """
+
+    mass: float
+    com: tuple[float, float, float]
+    inertia: tuple[tuple[float, float, float], ...]
+    physical: bool = True
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """Motor behind a joint, motor side; ``gear_ratio`` r: q_m = r q."""
+
+    rotor_inertia: float = 0.0
+    gear_ratio: float = 1.0
+    rated_torque: float | None = None
+    rated_speed: float | None = None
+    viscous_friction: float = 0.0
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One revolute joint and the link it moves (lengths m, angles rad)."""
+
+    name: str
+    a: float
+    alpha: Angle
+    d: float
+    offset: Angle
+    link: Link
+    actuator: Actuator
+    q_limits: tuple[float, float] = (-math.inf, math.inf)
+    qd_max: float | None = None
+    qdd_max: float | None = None
+
+
+@dataclass(frozen=True)
+class Point:
+    """A named point fixed to a link, ``position`` in that link's frame (m)."""
+
+    name: str
+    link: str
+    position: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """An immutable serial chain of revolute joints read from a model file."""
+
+    name: str
+    convention: str
+    gravity: tuple[float, float, float]
+    joints: tuple[Joint, ...]
+    points: tuple[Point, ...] = ()
+    title: str = ""
+    lowest_natural_frequency: float | None = None
+    source: str = ""
+    sha256: str = field(default="", compare=False)
+
+    @property
+    def n(self) -> int:
+        """Number of degrees of freedom."""
+        return len(self.joints)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    def joint_index(self, name: str) -> int:
+        return self.joint_names.index(name)
+
+
+# --------------------------------------------------------------------------- reading
+_TOP = {"name", "title", "convention", "gravity", "joint", "structure", "point"}
+_JOINT = {"name", "a", "alpha", "d", "offset", "q_limits", "qd_max", "qdd_max", "link", "actuator"}
+_LINK = {"mass", "com", "inertia", "physical"}
+_INERTIA = {"xx", "yy", "zz", "xy", "xz", "yz"}
+_ACTUATOR = {"rotor_inertia", "gear_ratio", "rated_torque", "rated_speed", "viscous_friction"}
+_STRUCTURE = {"lowest_natural_frequency"}
+_POINT = {"name", "link", "position"}
+
+
+class _Reader:
+    """Collects one line per problem, each prefixed with the file and the place."""
+
+    def __init__(self, source: str):
+        self.source = source
+        self.problems: list[str] = []
+
+    def err(self, where: str, msg: str) -> None:
+        self.problems.append(f"{self.source}: {where + ': ' if where else ''}{msg}")
+
+    def keys(self, table: Any, allowed: set[str], required: set[str], where: str, prefix: str = "") -> bool:
+        if not isinstance(table, dict):
+            self.err(where, f"{prefix.rstrip('.') or 'value'} must be a table")
+            return False
+        for key in table:
+            if key not in allowed:
+                near = difflib.get_close_matches(key, sorted(allowed), n=1)
+                hint = f" (did you mean '{prefix}{near[0]}'?)" if near else ""
+                self.err(where, f"unknown key '{prefix}{key}'{hint}")
+        for key in sorted(required - set(table)):
+            self.err(where, f"missing key '{prefix}{key}'")
+        return True
+
+    def number(self, table: dict, key: str, where: str, label: str, *, default: Any = None,
+               finite: bool = True) -> float | None:
+        if key not in table:
+            return default
+        v = table[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.err(where, f"{label} must be a number, not {type(v).__name__}")
+            return None
+        v = float(v)
+        if math.isnan(v) or (finite and math.isinf(v)):
+            self.err(where, f"{label} must be finite, not {v}")
+            return None
+        return v
+
+    def vector(self, table: dict, key: str, where: str, label: str, size: int,
+               finite: bool = True) -> tuple[float, ...] | None:
+        if key not in table:
+            return None
+        v = table[key]
+        if not isinstance(v, list) or len(v) != size:
+            self.err(where, f"{label} must be a list of {size} numbers")
+            return None
+        out = []
+        for i, x in enumerate(v):
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                self.err(where, f"{label}[{i}] must be a number, not {type(x).__name__}")
+                return None
+            x = float(x)
+            if math.isnan(x) or (finite and math.isinf(x)):
+                self.err(where, f"{label}[{i}] must be finite, not {x}")
+                return None
+            out.append(x)
+        return tuple(out)
+
+    def angle(self, table: dict, key: str, where: str, default: Angle | None = None) -> Angle | None:
+        if key not in table:
+            return default
+        v = table[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+            self.err(where, f"{key} must be a number or a string such as \"pi/2\", not {type(v).__name__}")
+            return None
+        try:
+            return parse_angle(v)
+        except ValueError as exc:
+            self.err(where, f"{key} = {v!r} is not an angle: {exc}")
+            return None
+
+    def name(self, table: dict, key: str, where: str, label: str) -> str | None:
+        if key not in table:
+            return None
+        v = table[key]
+        if not isinstance(v, str):
+            self.err(where, f"{label} must be a string, not {type(v).__name__}")
+            return None
+        if not _IDENT.match(v):
+            self.err(where, f"{label} {v!r} must match [a-z][a-z0-9_]*")
+            return None
+        return v
+
+
+def _eig_sym3(m: tuple[tuple[float, ...], ...]) -> list[float]:
+    """Eigenvalues of a symmetric 3x3 matrix (closed form, Smith 1961)."""
+    a = [list(r) for r in m]
+    p1 = a[0][1] ** 2 + a[0][2] ** 2 + a[1][2] ** 2
+    q = (a[0][0] + a[1][1] + a[2][2]) / 3.0
+    if p1 == 0.0:
+        return sorted([a[0][0], a[1][1], a[2][2]])
+    p2 = sum((a[i][i] - q) ** 2 for i in range(3)) + 2.0 * p1
+    p = math.sqrt(p2 / 6.0)
+    b = [[(a[i][j] - (q if i == j else 0.0)) / p for j in range(3)] for i in range(3)]
+    det_b = (b[0][0] * (b[1][1] * b[2][2] - b[1][2] * b[2][1])
+             - b[0][1] * (b[1][0] * b[2][2] - b[1][2] * b[2][0])
+             + b[0][2] * (b[1][0] * b[2][1] - b[1][1] * b[2][0]))
+    r = max(-1.0, min(1.0, det_b / 2.0))
+    phi = math.acos(r) / 3.0
+    e1 = q + 2.0 * p * math.cos(phi)
+    e3 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return sorted([e1, 3.0 * q - e1 - e3, e3])
+
+
+def _check_inertia(rd: _Reader, where: str, inertia: tuple[tuple[float, ...], ...], physical: bool) -> None:
+    scale = max(abs(x) for row in inertia for x in row) or 1.0
+    tol = 1e-12 * scale
+    eig = _eig_sym3(inertia)
+    if eig[0] < -tol:
+        rd.err(where, f"link.inertia is not positive semi-definite (smallest eigenvalue {eig[0]:.6g})")
+        return
+    if not physical:
+        return
+    xx, yy, zz = inertia[0][0], inertia[1][1], inertia[2][2]
+    for (p, q, r), (np_, nq, nr) in (((xx, yy, zz), ("xx", "yy", "zz")),
+                                     ((yy, zz, xx), ("yy", "zz", "xx")),
+                                     ((xx, zz, yy), ("xx", "zz", "yy"))):
+        if p + q < r - tol:
+            rd.err(where, f"link.inertia violates the triangle inequality ({np_} + {nq} < {nr})")
+            return
+    if eig[0] + eig[1] < eig[2] - tol:
+        rd.err(where, "link.inertia violates the triangle inequality (principal moments)")
+
+
+def _read_joint(rd: _Reader, k: int, tj: Any) -> Joint | None:
+    label = tj.get("name") if isinstance(tj, dict) and isinstance(tj.get("name"), str) else None
+    where = f"joint '{label}'" if label else f"joint {k + 1}"
+    if not rd.keys(tj, _JOINT, {"name", "a", "alpha", "d", "link"}, where):
+        return None
+    before = len(rd.problems)
+    name = rd.name(tj, "name", where, "name")
+    a = rd.number(tj, "a", where, "a")
+    d = rd.number(tj, "d", where, "d")
+    alpha = rd.angle(tj, "alpha", where)
+    offset = rd.angle(tj, "offset", where, default=Angle())
+    qd_max = rd.number(tj, "qd_max", where, "qd_max")
+    qdd_max = rd.number(tj, "qdd_max", where, "qdd_max")
+    for key, val in (("qd_max", qd_max), ("qdd_max", qdd_max)):
+        if val is not None and val <= 0:
+            rd.err(where, f"{key} must be > 0, not {val}")
+    q_limits = rd.vector(tj, "q_limits", where, "q_limits", 2, finite=False)
+    if q_limits is not None and not q_limits[0] < q_limits[1]:
+        rd.err(where, f"q_limits must be [lower, upper] with lower < upper, not {list(q_limits)}")
+
+    link = None
+    tl = tj.get("link")
+    if tl is not None and rd.keys(tl, _LINK, {"mass", "com", "inertia"}, where, "link."):
+        physical = tl.get("physical", True)
+        if not isinstance(physical, bool):
+            rd.err(where, f"link.physical must be true or false, not {physical!r}")
+            physical = True
+        mass = rd.number(tl, "mass", where, "link.mass")
+        if mass is not None:
+            if physical and mass <= 0:
+                rd.err(where, f"link.mass must be > 0, not {mass}")
+            elif not physical and mass < 0:
+                rd.err(where, f"link.mass must be >= 0, not {mass}")
+        com = rd.vector(tl, "com", where, "link.com", 3)
+        inertia = None
+        ti = tl.get("inertia")
+        if ti is not None and rd.keys(ti, _INERTIA, {"xx", "yy", "zz"}, where, "link.inertia."):
+            vals = {key: rd.number(ti, key, where, f"link.inertia.{key}", default=0.0) for key in sorted(_INERTIA)}
+            if all(v is not None for v in vals.values()):
+                inertia = ((vals["xx"], vals["xy"], vals["xz"]),
+                           (vals["xy"], vals["yy"], vals["yz"]),
+                           (vals["xz"], vals["yz"], vals["zz"]))
+                _check_inertia(rd, where, inertia, physical)
+        if mass is not None and com is not None and inertia is not None:
+            link = Link(mass=mass, com=com, inertia=inertia, physical=physical)
+
+    actuator = Actuator()
+    ta = tj.get("actuator")
+    if ta is not None and rd.keys(ta, _ACTUATOR, set(), where, "actuator."):
+        jm = rd.number(ta, "rotor_inertia", where, "actuator.rotor_inertia", default=0.0)
+        r = rd.number(ta, "gear_ratio", where, "actuator.gear_ratio", default=1.0)
+        tr = rd.number(ta, "rated_torque", where, "actuator.rated_torque")
+        wr = rd.number(ta, "rated_speed", where, "actuator.rated_speed")
+        b = rd.number(ta, "viscous_friction", where, "actuator.viscous_friction", default=0.0)
+        if jm is not None and jm < 0:
+            rd.err(where, f"actuator.rotor_inertia must be >= 0, not {jm}")
+        if r is not None and r == 0:
+            rd.err(where, "actuator.gear_ratio must not be 0")
+        for key, val in (("rated_torque", tr), ("rated_speed", wr)):
+            if val is not None and val <= 0:
+                rd.err(where, f"actuator.{key} must be > 0, not {val}")
+        if b is not None and b < 0:
+            rd.err(where, f"actuator.viscous_friction must be >= 0, not {b}")
+        if None not in (jm, r, b):
+            actuator = Actuator(rotor_inertia=jm, gear_ratio=r, rated_torque=tr, rated_speed=wr,
+                                viscous_friction=b)
+    if len(rd.problems) > before or link is None or None in (name, a, d, alpha, offset):
+        return None
+    return Joint(name=name, a=a, alpha=alpha, d=d, offset=offset, link=link, actuator=actuator,
+                 q_limits=q_limits or (-math.inf, math.inf), qd_max=qd_max, qdd_max=qdd_max)
+
+
+def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotModel:
+    """Validate a parsed TOML document and build a :class:`RobotModel`.
+
+    Raises :class:`ModelError` listing every problem found, one line each.
+    """
+    rd = _Reader(source)
+    rd.keys(data, _TOP, {"name", "convention", "gravity", "joint"}, "")
+    name = rd.name(data, "name", "name", "model name")
+    title = data.get("title", "")
+    if not isinstance(title, str):
+        rd.err("title", "title must be a string")
+        title = ""
+    convention = data.get("convention")
+    if convention is not None and convention not in ("standard", "modified"):
+        near = difflib.get_close_matches(str(convention), ["standard", "modified"], n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else ""
+        rd.err("convention", f"unknown convention {convention!r}; use \"standard\" or \"modified\"{hint}")
+    gravity = rd.vector(data, "gravity", "gravity", "gravity", 3)
+
+    joints: list[Joint] = []
+    tjs = data.get("joint", [])
+    if not isinstance(tjs, list) or not tjs:
+        if "joint" in data:
+            rd.err("joint", "at least one [[joint]] table is needed")
+    else:
+        seen: set[str] = set()
+        for k, tj in enumerate(tjs):
+            j = _read_joint(rd, k, tj)
+            jname = tj.get("name") if isinstance(tj, dict) else None
+            if isinstance(jname, str):
+                if jname in seen:
+                    rd.err(f"joint '{jname}'", f"duplicate joint name '{jname}'")
+                seen.add(jname)
+            if j is not None:
+                joints.append(j)
+
+    omega_r = None
+    ts = data.get("structure")
+    if ts is not None and rd.keys(ts, _STRUCTURE, set(), "structure", "structure."):
+        omega_r = rd.number(ts, "lowest_natural_frequency", "structure", "structure.lowest_natural_frequency")
+        if omega_r is not None and omega_r <= 0:
+            rd.err("structure", f"structure.lowest_natural_frequency must be > 0, not {omega_r}")
+
+    points: list[Point] = []
+    tps = data.get("point", [])
+    if not isinstance(tps, list):
+        rd.err("point", "point must be an array of [[point]] tables")
+        tps = []
+    joint_names = [tj.get("name") for tj in tjs if isinstance(tj, dict)] if isinstance(tjs, list) else []
+    seen_points: set[str] = set()
+    for k, tp in enumerate(tps):
+        label = tp.get("name") if isinstance(tp, dict) and isinstance(tp.get("name"), str) else None
+        where = f"point '{label}'" if label else f"point {k + 1}"
+        if not rd.keys(tp, _POINT, _POINT, where):
+            continue
+        pname = rd.name(tp, "name", where, "name")
+        plink = tp.get("link")
+        pos = rd.vector(tp, "position", where, "position", 3)
+        if pname is not None:
+            if pname in seen_points:
+                rd.err(where, f"duplicate point name '{pname}'")
+            seen_points.add(pname)
+        if not isinstance(plink, str):
+            rd.err(where, "link must be the name of a joint")
+            plink = None
+        elif plink not in joint_names:
+            near = difflib.get_close_matches(plink, [n for n in joint_names if isinstance(n, str)], n=1)
+            hint = f" (did you mean '{near[0]}'?)" if near else ""
+            rd.err(where, f"link '{plink}' is not a joint of this model{hint}")
+            plink = None
+        if pname and plink and pos:
+            points.append(Point(name=pname, link=plink, position=pos))
+
+    if rd.problems:
+        raise ModelError(rd.problems)
+    return RobotModel(name=name, convention=convention, gravity=gravity, joints=tuple(joints),
+                      points=tuple(points), title=title, lowest_natural_frequency=omega_r,
+                      source=source, sha256=sha256)
+
+
+def bundled_models() -> list[str]:
+    """Names of the model files shipped in ``sdt_sym/models``."""
+    root = resources.files("sdt_sym") / "models"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def resolve_model_path(path_or_name: str | Path) -> tuple[Path, str]:
+    """Return the file path and the display name used in messages."""
+    text = str(path_or_name)
+    p = Path(text)
+    if p.suffix == ".toml" or p.exists() or "/" in text:
+        return p, text
+    bundled = resources.files("sdt_sym") / "models" / f"{text}.toml"
+    if not bundled.is_file():
+        near = difflib.get_close_matches(text, bundled_models(), n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else ""
+        raise ModelError([f"{text}: no such bundled model; bundled are {', '.join(bundled_models())}{hint}"])
+    return Path(str(bundled)), f"{text}.toml"
+
+
+def load_model(path_or_name: str | Path) -> RobotModel:
+    """Read and validate a model file, by path or by bundled name (``"sdt"``).
+
+    Raises :class:`ModelError` with one line per problem; nothing is evaluated as
+    code and nothing is written.
+    """
+    path, display = resolve_model_path(path_or_name)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ModelError([f"{display}: cannot read the file ({exc.strerror or exc})"]) from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ModelError([f"{display}: not UTF-8 text ({exc.reason} at byte {exc.start})"]) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ModelError([f"{display}: TOML syntax error: {exc}"]) from None
+    return parse_model(data, source=display, sha256=hashlib.sha256(raw).hexdigest())
