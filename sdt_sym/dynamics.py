@@ -117,7 +117,7 @@ def _scale(k, v):
     return [k * x for x in v]
 
 
-def rnea_pass(Rx, px, cq, sq, bodies, qd, qdd, gravity, zero):
+def rnea_pass(Rx, px, cq, sq, bodies, qd, qdd, gravity, zero, tidy=None):
     """One recursive Newton-Euler pass over any scalar type (Craig eqs. 6.45-6.53).
 
     Forward, for i = 1..n with ``R = R_X Rz(q_i)`` and ``p = p_X``:
@@ -133,8 +133,10 @@ def rnea_pass(Rx, px, cq, sq, bodies, qd, qdd, gravity, zero):
 
     ``Rx[i]``, ``px[i]``: the fixed placement X_i as nested lists; ``cq``, ``sq``:
     cos and sin of the joint angles; ``bodies``: ``(m, h, I)`` per link in J_i;
-    ``qd``, ``qdd``: joint rates (symbols or numbers; zeros prune the work).
+    ``qd``, ``qdd``: joint rates (symbols or numbers; zeros prune the work);
+    ``tidy``: applied to each link's quantities to keep them small (optional).
     """
+    t = tidy or (lambda v: v)
     n = len(bodies)
     R = []
     for i in range(n):
@@ -145,17 +147,18 @@ def rnea_pass(Rx, px, cq, sq, bodies, qd, qdd, gravity, zero):
     vd = [-x for x in gravity]
     F, N = [], []
     for i in range(n):
-        vd = _mtv(R[i], _add(vd, _cross(wd, px[i]), _cross(w, _cross(w, px[i]))))
+        vd = t(_mtv(R[i], _add(vd, _cross(wd, px[i]), _cross(w, _cross(w, px[i])))))
         wp = _mtv(R[i], w)
         wd = _mtv(R[i], wd)
         if qd[i] != 0:
             wd = [wd[0] + wp[1] * qd[i], wd[1] - wp[0] * qd[i], wd[2]]      # wp x (qd z)
         if qdd[i] != 0:
             wd = [wd[0], wd[1], wd[2] + qdd[i]]
-        w = [wp[0], wp[1], wp[2] + qd[i]] if qd[i] != 0 else wp
+        w = t([wp[0], wp[1], wp[2] + qd[i]] if qd[i] != 0 else wp)
+        wd = t(wd)
         m, h, I = bodies[i]
-        F.append(_add(_scale(m, vd), _cross(wd, h), _cross(w, _cross(w, h))))
-        N.append(_add(_mv(I, wd), _cross(w, _mv(I, w)), _cross(h, vd)))
+        F.append(t(_add(_scale(m, vd), _cross(wd, h), _cross(w, _cross(w, h)))))
+        N.append(t(_add(_mv(I, wd), _cross(w, _mv(I, w)), _cross(h, vd))))
     tau = [zero] * n
     f = nn = None
     for i in reversed(range(n)):
@@ -163,8 +166,8 @@ def rnea_pass(Rx, px, cq, sq, bodies, qd, qdd, gravity, zero):
             f, nn = F[i], N[i]
         else:
             Rf = _mv(R[i + 1], f)
-            nn = _add(N[i], _mv(R[i + 1], nn), _cross(px[i + 1], Rf))
-            f = _add(F[i], Rf)
+            nn = t(_add(N[i], _mv(R[i + 1], nn), _cross(px[i + 1], Rf)))
+            f = t(_add(F[i], Rf))
         tau[i] = nn[2]
     return tau
 
@@ -294,7 +297,8 @@ def derive(model: RobotModel, symbolic_inertia: bool = False) -> Dynamics:
     cq, sq = gens[:n], gens[n:2 * n]
     zeros = [0] * n
     unit = [[1 if k == i else 0 for k in range(n)] for i in range(n)]
-    run = lambda v, a, g: [_reduce_pythagoras(t, pairs) for t in rnea_pass(rRx, rpx, cq, sq, rb, v, a, g, Rg.zero)]  # noqa: E731
+    tidy = lambda v: [_reduce_pythagoras(x, pairs) for x in v]   # noqa: E731
+    run = lambda v, a, g: rnea_pass(rRx, rpx, cq, sq, rb, v, a, g, Rg.zero, tidy)  # noqa: E731
     back_syms = ([sp.cos(x) for x in q] + [sp.sin(x) for x in q]
                  + [ch.trig.values[x] for x in consts] + list(params))
     to_expr = lambda p: p.as_expr(*back_syms)   # noqa: E731

@@ -1,0 +1,150 @@
+"""Independent numeric implementations built from the same model file.
+
+Used by the tests (``*_ref``) and the benchmarks as baselines:
+
+* :func:`pinocchio_model`: a Pinocchio ``Model`` (``pip install pin``), one
+  revolute-z joint per model joint placed at the chain's fixed transform X_i,
+  each link's inertia moved into its joint frame;
+* :func:`numpy_rnea`: a plain numpy recursive Newton-Euler, written the way a user
+  would write it from Craig's textbook, on DH frames and link-frame inertias.
+
+Neither uses SymPy's derivation: only the model's numbers and the DH definitions.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .model import RobotModel
+
+__all__ = ["dh_link_transforms", "numpy_rnea", "pinocchio_model", "rtb_robot"]
+
+
+def _rx(t: float) -> np.ndarray:
+    c, s = math.cos(t), math.sin(t)
+    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _rz(t: float) -> np.ndarray:
+    c, s = math.cos(t), math.sin(t)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+def _T(R: np.ndarray, p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def dh_link_transforms(model: RobotModel) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per joint, the fixed 4x4 ``(pre, post)`` around ``Rz(q_i)`` (numeric).
+
+    standard: ``A_i = Rz(q+offset) Tz(d) Tx(a) Rx(alpha)``, pre = I;
+    modified: ``A_i = Rx(alpha) Tx(a) Rz(q+offset) Tz(d)``, post = I.
+    """
+    out = []
+    for j in model.joints:
+        tz = _T(np.eye(3), [0, 0, j.d])
+        tx = _T(np.eye(3), [j.a, 0, 0])
+        rx = _T(_rx(j.alpha.value), [0, 0, 0])
+        rz = _T(_rz(j.offset.value), [0, 0, 0])
+        if model.convention == "standard":
+            out.append((np.eye(4), rz @ tz @ tx @ rx))
+        else:
+            out.append((rx @ tx @ rz @ tz, np.eye(4)))
+    return out
+
+
+def pinocchio_model(model: RobotModel):
+    """Build a ``pinocchio.Model`` of the same chain (revolute-z joints)."""
+    import pinocchio as pin
+
+    pm = pin.Model()
+    pm.name = model.name
+    pm.gravity = pin.Motion(np.array(model.gravity, dtype=float), np.zeros(3))
+    parent = 0
+    prev_post = np.eye(4)
+    for j, (pre, post) in zip(model.joints, dh_link_transforms(model)):
+        X = prev_post @ pre
+        jid = pm.addJoint(parent, pin.JointModelRZ(), pin.SE3(X[:3, :3], X[:3, 3]), j.name)
+        R, p = post[:3, :3], post[:3, 3]
+        com = R @ np.array(j.link.com) + p
+        I_c = R @ np.array(j.link.inertia) @ R.T
+        pm.appendBodyToJoint(jid, pin.Inertia(j.link.mass, com, I_c), pin.SE3.Identity())
+        parent, prev_post = jid, post
+    return pm
+
+
+def rtb_robot(model: RobotModel):
+    """A Corke Robotics Toolbox ``DHRobot`` of a standard-DH model, no motors."""
+    import roboticstoolbox as rtb
+
+    if model.convention != "standard":
+        raise ValueError("rtb_robot builds standard DH models only")
+    links = []
+    for j in model.joints:
+        I = np.array(j.link.inertia)
+        links.append(rtb.RevoluteDH(d=j.d, a=j.a, alpha=j.alpha.value, offset=j.offset.value,
+                                    m=j.link.mass, r=list(j.link.com),
+                                    I=[I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[1, 2], I[0, 2]],
+                                    Jm=0.0, G=1.0, B=0.0, Tc=[0.0, 0.0]))
+    return rtb.DHRobot(links, name=model.name, gravity=list(model.gravity))
+
+
+def numpy_rnea(model: RobotModel, q, qd, qdd, gravity: bool = True) -> np.ndarray:
+    """Joint torques by a textbook recursive Newton-Euler in numpy, world frame.
+
+    Each joint i turns about the unit axis ``a_i`` through the point ``o_i``;
+    every quantity is in base coordinates (Featherstone 2008, ch. 5, in vector form):
+
+    .. math::
+
+        \\omega_i = \\omega_{i-1} + \\dot q_i a_i, \\quad
+        \\dot\\omega_i = \\dot\\omega_{i-1} + \\ddot q_i a_i + \\omega_{i-1}\\times\\dot q_i a_i,
+
+        \\ddot o_i = \\ddot o_{i-1} + \\dot\\omega_{i-1}\\times(o_i - o_{i-1})
+                   + \\omega_{i-1}\\times(\\omega_{i-1}\\times(o_i - o_{i-1})),
+
+    with ``\\ddot o_0 = -g``; then Newton and Euler per link and the moments about
+    ``o_i`` summed from the tip, ``\\tau_i = a_i \\cdot n_i``.
+    """
+    q, qd, qdd = (np.asarray(x, dtype=float) for x in (q, qd, qdd))
+    n = model.n
+    T = np.eye(4)
+    axes, points, coms, inertias = [], [], [], []
+    for i, (pre, post) in enumerate(dh_link_transforms(model)):
+        T = T @ pre                                   # joint frame, before the rotation
+        axes.append(T[:3, 2].copy())
+        points.append(T[:3, 3].copy())
+        T = T @ _T(_rz(q[i]), [0, 0, 0]) @ post       # link frame i
+        link = model.joints[i].link
+        coms.append(T[:3, :3] @ np.array(link.com) + T[:3, 3])
+        inertias.append(T[:3, :3] @ np.array(link.inertia) @ T[:3, :3].T)
+    g0 = np.array(model.gravity, dtype=float) if gravity else np.zeros(3)
+    w = np.zeros(3)
+    wd = np.zeros(3)
+    acc = -g0                                         # acceleration of the previous axis point
+    prev = np.zeros(3)
+    F, N = [], []
+    for i in range(n):
+        r = points[i] - prev
+        acc = acc + np.cross(wd, r) + np.cross(w, np.cross(w, r))
+        wd = wd + qdd[i] * axes[i] + np.cross(w, qd[i] * axes[i])
+        w = w + qd[i] * axes[i]
+        rc = coms[i] - points[i]
+        ac = acc + np.cross(wd, rc) + np.cross(w, np.cross(w, rc))
+        m = model.joints[i].link.mass
+        F.append(m * ac)
+        N.append(inertias[i] @ wd + np.cross(w, inertias[i] @ w) + np.cross(rc, m * ac))
+        prev = points[i]
+    tau = np.zeros(n)
+    f = np.zeros(3)
+    nm = np.zeros(3)
+    for i in reversed(range(n)):
+        if i + 1 < n:
+            nm = nm + np.cross(points[i + 1] - points[i], f)
+        f = F[i] + f
+        nm = N[i] + nm
+        tau[i] = axes[i] @ nm
+    return tau
