@@ -39,7 +39,7 @@ from sympy.polys.rings import ring
 from .kinematics import Chain, Placement, chain, exact, point_positions
 from .model import RobotModel
 
-__all__ = ["Dynamics", "body_parameters", "derive", "rnea_pass"]
+__all__ = ["Dynamics", "body_parameters", "derive", "rnea_pass", "trig_normal_form"]
 
 
 
@@ -193,6 +193,25 @@ def _reduce_pythagoras(p, pairs):
             out += R.from_dict(terms) * one_minus_c2 ** m
         p = out
     return p
+
+
+def trig_normal_form(expr: sp.Expr, q) -> sp.Expr:
+    """Canonical form of a polynomial in ``cos q_i, sin q_i`` (and other symbols).
+
+    The expression goes into the ring QQ[cos q, sin q, others] and is reduced
+    modulo ``sin^2 q_i + cos^2 q_i = 1``; two trigonometric polynomials are equal
+    exactly when their normal forms are.  ``trig_normal_form(a - b, q) == 0`` is
+    an exact identity test.
+    """
+    n = len(q)
+    cs = sp.symbols(f"_c0:{n}", real=True)
+    ss = sp.symbols(f"_s0:{n}", real=True)
+    sub = {sp.cos(x): c for x, c in zip(q, cs)} | {sp.sin(x): s for x, s in zip(q, ss)}
+    e = sp.sympify(expr).xreplace(sub)
+    others = sorted(e.free_symbols - set(cs) - set(ss), key=str)
+    Rg, *_ = ring(list(cs) + list(ss) + others, QQ)
+    p = _reduce_pythagoras(Rg(e), [(i, n + i) for i in range(n)])
+    return p.as_expr(*([sp.cos(x) for x in q] + [sp.sin(x) for x in q] + others))
 
 
 @dataclass(frozen=True)

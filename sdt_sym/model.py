@@ -294,12 +294,14 @@ class _Reader:
         if not isinstance(table, dict):
             self.err(where, f"{prefix.rstrip('.') or 'value'} must be a table")
             return False
+        missing = sorted(required - set(table))
         for key in table:
             if key not in allowed:
-                near = difflib.get_close_matches(key, sorted(allowed), n=1)
+                # nearest valid spelling; failing that, a required key that is missing
+                near = difflib.get_close_matches(key, sorted(allowed - set(table)), n=1) or missing[:1]
                 hint = f" (did you mean '{prefix}{near[0]}'?)" if near else ""
                 self.err(where, f"unknown key '{prefix}{key}'{hint}")
-        for key in sorted(required - set(table)):
+        for key in missing:
             self.err(where, f"missing key '{prefix}{key}'")
         return True
 
@@ -482,7 +484,7 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
     """
     rd = _Reader(source)
     rd.keys(data, _TOP, {"name", "convention", "gravity", "joint"}, "")
-    name = rd.name(data, "name", "name", "model name")
+    name = rd.name(data, "name", "", "model name")
     title = data.get("title", "")
     if not isinstance(title, str):
         rd.err("title", "title must be a string")
@@ -491,8 +493,8 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
     if convention is not None and convention not in ("standard", "modified"):
         near = difflib.get_close_matches(str(convention), ["standard", "modified"], n=1)
         hint = f" (did you mean '{near[0]}'?)" if near else ""
-        rd.err("convention", f"unknown convention {convention!r}; use \"standard\" or \"modified\"{hint}")
-    gravity = rd.vector(data, "gravity", "gravity", "gravity", 3)
+        rd.err("", f"unknown convention {convention!r}; use \"standard\" or \"modified\"{hint}")
+    gravity = rd.vector(data, "gravity", "", "gravity", 3)
 
     joints: list[Joint] = []
     tjs = data.get("joint", [])
