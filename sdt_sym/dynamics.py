@@ -234,6 +234,7 @@ class Dynamics:
     load_torque: sp.Matrix
     effective_inertia: sp.Matrix
     points: dict[str, sp.Matrix]
+    velocity_terms_ne: sp.Matrix        # the same torques by one nested Newton-Euler pass
     parameters: tuple[sp.Symbol, ...] = ()
     timings: dict[str, float] = field(default_factory=dict, compare=False)
 
@@ -297,6 +298,9 @@ def derive(model: RobotModel, symbolic_inertia: bool = False) -> Dynamics:
     tau_raw = rnea_pass(Rx, px, [sp.cos(x) for x in q], [sp.sin(x) for x in q], sb,
                         list(qd), list(qdd), grav, sp.Integer(0))
     tau = sp.Matrix([ch.constants(t) for t in tau_raw])
+    vel_raw = rnea_pass(Rx, px, [sp.cos(x) for x in q], [sp.sin(x) for x in q], sb,
+                        list(qd), [0] * n, [0, 0, 0], sp.Integer(0))
+    vel = sp.Matrix([ch.constants(t) for t in vel_raw])
     timings["tau"] = time.perf_counter() - t0
 
     # Coefficients in the ring QQ[c_1..c_n, s_1..s_n, C_k, S_k, parameters].
@@ -347,4 +351,4 @@ def derive(model: RobotModel, symbolic_inertia: bool = False) -> Dynamics:
     return Dynamics(model=model, q=q, qd=qd, qdd=qdd, tau=tau, mass_matrix=D,
                     coriolis_coefficients=sp.ImmutableDenseNDimArray(h), gravity_torques=gvec,
                     load_torque=load, effective_inertia=jeff, points=pts,
-                    parameters=tuple(params), timings=timings)
+                    velocity_terms_ne=vel, parameters=tuple(params), timings=timings)

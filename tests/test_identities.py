@@ -83,6 +83,13 @@ def test_equation_1_assembles_to_newton_euler_tau(name):
         assert is_zero(lhs[k] - d.tau[k], d.q), k
 
 
+@pytest.mark.parametrize("name", EXACT)
+def test_nested_velocity_terms_equal_the_h_quadratic_form(name):
+    d = derived(name)
+    for k in range(d.n):
+        assert is_zero(d.velocity_terms_ne[k] - d.velocity_terms[k], d.q), k
+
+
 @pytest.mark.parametrize("name", ["planar_2r", "sdt", "puma560"])
 def test_symbolic_inertia_is_linear_and_matches_numeric(name):
     m = load_model(name)

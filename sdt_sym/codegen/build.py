@@ -1,0 +1,111 @@
+"""Compile generated C: the Python extension (cached by content hash) and tools.
+
+The cache lives in ``$SDT_SYM_CACHE`` or ``$XDG_CACHE_HOME/sdt-sym`` (default
+``~/.cache/sdt-sym``); its key covers the sources, the compiler's version, the
+flags and the Python ABI, so a changed model never loads stale code.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sysconfig
+import tempfile
+from functools import lru_cache
+from pathlib import Path
+
+__all__ = ["BuildError", "C_FLAGS", "build_extension", "cache_root", "compiler", "compile_c"]
+
+#: Flags for the generated C (the contract: C99, warnings as errors).
+C_FLAGS = ["-std=c99", "-O3", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+#: The binding includes Python.h, which needs C11.
+EXT_FLAGS = ["-std=c11", "-O3", "-Wall", "-Wextra"]
+
+
+class BuildError(RuntimeError):
+    """The C compiler failed; the message carries its first lines of output."""
+
+
+def compiler() -> str | None:
+    """The C compiler: ``$CC``, else ``cc`` or ``gcc`` on the PATH, else None."""
+    cc = os.environ.get("CC")
+    if cc:
+        return shutil.which(cc) or cc
+    return shutil.which("cc") or shutil.which("gcc")
+
+
+@lru_cache(maxsize=None)
+def _compiler_id(cc: str) -> str:
+    try:
+        return subprocess.run([cc, "--version"], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        raise BuildError(f"C compiler {cc!r} does not run: {exc}") from None
+
+
+def cache_root() -> Path:
+    env = os.environ.get("SDT_SYM_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "sdt-sym"
+
+
+def _run(cmd: list[str], cwd: Path) -> None:
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        out = (proc.stderr or proc.stdout).strip().splitlines()
+        raise BuildError(f"{' '.join(cmd[:2])} ... failed: " + " | ".join(out[:6]))
+
+
+def compile_c(sources: list[Path], output: Path, flags: list[str] | None = None, shared: bool = False,
+              extra: list[str] | None = None) -> Path:
+    """Compile C sources into an executable or shared library with the contract flags."""
+    cc = compiler()
+    if cc is None:
+        raise BuildError("no C compiler found (set CC or install gcc)")
+    cmd = [cc, *(flags or C_FLAGS)] + (["-fPIC", "-shared"] if shared else [])
+    cmd += [str(s) for s in sources] + ["-o", str(output)] + list(extra or []) + ["-lm"]
+    _run(cmd, output.parent)
+    return output
+
+
+def build_extension(gen_dir: Path, name: str) -> Path:
+    """Build (or find in the cache) the Python extension of a generated model."""
+    cc = compiler()
+    if cc is None:
+        raise BuildError("no C compiler found (set CC or install gcc)")
+    gen_dir = Path(gen_dir)
+    names = [f"{name}_casadi.c", f"{name}_dynamics.c", f"{name}_pyext.c", f"{name}_dynamics.h"]
+    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    include = sysconfig.get_paths()["include"]
+    h = hashlib.sha256()
+    for part in [_compiler_id(cc), " ".join(C_FLAGS + EXT_FLAGS), suffix, include]:
+        h.update(part.encode() + b"\0")
+    for fn in names:
+        h.update(fn.encode() + b"\0" + (gen_dir / fn).read_bytes() + b"\0")
+    key = h.hexdigest()[:20]
+    target_dir = cache_root() / f"{name}-{key}"
+    target = target_dir / f"_{name}_ext{suffix}"
+    if target.is_file():
+        return target
+    cache_root().mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f".{name}-build-", dir=cache_root()) as tmpdir:
+        tmp = Path(tmpdir)
+        objs = []
+        for fn, flags in ((f"{name}_casadi.c", C_FLAGS), (f"{name}_dynamics.c", C_FLAGS),
+                          (f"{name}_pyext.c", EXT_FLAGS + [f"-I{include}"])):
+            obj = tmp / (fn[:-2] + ".o")
+            _run([cc, *flags, "-fPIC", f"-I{gen_dir}", "-c", str(gen_dir / fn), "-o", str(obj)], tmp)
+            objs.append(str(obj))
+        so = tmp / target.name
+        _run([cc, "-shared", *objs, "-o", str(so), "-lm"], tmp)
+        tmp_final = tmp / "final"
+        tmp_final.mkdir()
+        so.rename(tmp_final / target.name)
+        try:
+            tmp_final.rename(target_dir)          # atomic: a concurrent build may win, which is fine
+        except OSError:
+            if not target.is_file():
+                raise
+    return target
