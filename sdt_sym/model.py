@@ -301,6 +301,8 @@ class _Reader:
                 near = difflib.get_close_matches(key, sorted(allowed - set(table)), n=1) or missing[:1]
                 hint = f" (did you mean '{prefix}{near[0]}'?)" if near else ""
                 self.err(where, f"unknown key '{prefix}{key}'{hint}")
+                if near and near[0] in missing:      # one problem, one line: the hint names it
+                    missing.remove(near[0])
         for key in missing:
             self.err(where, f"missing key '{prefix}{key}'")
         return True
