@@ -1,0 +1,444 @@
+"""Motion programs: per-joint point-to-point segments sampled at the interpolation period.
+
+A motion file (TOML) lists, per joint, segments executed one after another::
+
+    name = "typical"
+    model = "sdt"                    # the model it is written for (joint names are checked)
+    interpolation_period = 0.001     # s (default 0.001)
+    profile = "scurve"               # "trapezoidal" or "scurve" (default "trapezoidal")
+
+    [[joint]]
+    name = "yaw"
+    start = 0.0                      # rad (default 0)
+    [[joint.segment]]
+    target = 1.5                     # rad, absolute
+    qd_max = 0.3                     # rad/s
+    qdd_max = 0.1                    # rad/s^2
+    jerk_max = 0.4                   # rad/s^3, S-curve only
+    delay = 0.0                      # s before the move (default 0)
+    dwell = 2.0                      # s after it (default 0)
+    profile = "trapezoidal"          # overrides the file's profile (optional)
+
+Every segment starts and ends at rest.  The trapezoidal profile has piecewise
+constant acceleration; the S-curve (double-S, Biagiotti and Melchiorri 2008,
+section 3.4) piecewise constant jerk.  Both are built from exact pieces, so q
+and qd are continuous, and the S-curve's qdd too.
+
+Scaling (the paper's "velocities x20" and "accelerations x50") multiplies the
+limits and keeps the end points: ``velocity_scale`` multiplies every qd_max,
+``acceleration_scale`` every qdd_max and jerk_max (so an S-curve keeps the time it
+takes to build up its acceleration).  The result is the motion the planner
+produces with the faster limits, not the same curve replayed faster.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["MotionError", "MotionProgram", "Scenario", "SCENARIOS", "Segment", "Trajectory", "Violation",
+           "check_limits", "load_motion", "sample", "scurve_pieces", "trapezoid_pieces"]
+
+
+class MotionError(ValueError):
+    """A motion file was rejected; one line per problem naming file, joint, segment and field."""
+
+    def __init__(self, problems: list[str]):
+        self.problems = list(problems)
+        super().__init__("\n".join(self.problems))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named variant of a motion: limit scales and the disturbance of the paper's runs."""
+
+    name: str
+    velocity_scale: float = 1.0
+    acceleration_scale: float = 1.0
+    A: float = 0.05            # relative load-torque error amplitude, T_L = T^_L (1 + A sin(omega_D t))
+    omega_d: float = 100.0     # rad/s
+    description: str = ""
+
+
+#: The paper's three runs (Figs. 7, 8 and 9), with its A and omega_D.
+SCENARIOS = {
+    "nominal": Scenario("nominal", 1.0, 1.0, 0.05, 100.0, "the typical motion (paper Fig. 7)"),
+    "vel_x20": Scenario("vel_x20", 20.0, 1.0, 0.125, 100.0, "velocity limits x20 (paper Fig. 8)"),
+    "acc_x50": Scenario("acc_x50", 1.0, 50.0, 0.125, 100.0, "acceleration limits x50 (paper Fig. 9)"),
+}
+
+
+@dataclass(frozen=True)
+class Segment:
+    target: float
+    qd_max: float
+    qdd_max: float
+    jerk_max: float | None = None
+    delay: float = 0.0
+    dwell: float = 0.0
+    profile: str = "trapezoidal"
+
+
+@dataclass(frozen=True)
+class JointProgram:
+    name: str
+    start: float
+    segments: tuple[Segment, ...]
+
+
+@dataclass(frozen=True)
+class MotionProgram:
+    name: str
+    joints: tuple[JointProgram, ...]
+    model: str | None = None
+    title: str = ""
+    interpolation_period: float = 0.001
+    source: str = ""
+
+
+# ----------------------------------------------------------------------------- profiles
+# A piece is (duration, a0, jerk): over the piece, qdd = a0 + jerk * tau.
+
+def trapezoid_pieces(distance: float, v: float, a: float) -> list[tuple[float, float, float]]:
+    """Rest-to-rest trapezoidal velocity profile over ``distance >= 0``.
+
+    Cruise at ``v`` if the move is long enough (``distance >= v^2 / a``), else a
+    triangle with peak ``sqrt(distance a)``.
+    """
+    if distance <= 0:
+        return []
+    if distance >= v * v / a:
+        ta, tv = v / a, distance / v - v / a
+    else:
+        ta, tv = math.sqrt(distance / a), 0.0
+    return [(ta, a, 0.0), (tv, 0.0, 0.0), (ta, -a, 0.0)]
+
+
+def scurve_pieces(distance: float, v: float, a: float, j: float) -> list[tuple[float, float, float]]:
+    """Rest-to-rest double-S (jerk-limited) profile over ``distance >= 0``.
+
+    Biagiotti and Melchiorri (2008), section 3.4, with zero boundary velocities:
+    jerk phases of length Tj, acceleration phase Ta, cruise Tv; when ``v`` or
+    ``a`` cannot be reached the phases shrink (cases 3.4.2).
+    """
+    if distance <= 0:
+        return []
+    if v * j >= a * a:
+        tj, ta = a / j, a / j + v / a
+    else:
+        tj = math.sqrt(v / j)
+        ta = 2 * tj
+    tv = distance / v - ta
+    if tv < 0:                                       # v is not reached
+        tv = 0.0
+        tj = a / j
+        ta = tj / 2 + math.sqrt((tj / 2) ** 2 + distance / a)
+        if ta < 2 * tj:                              # nor is a
+            tj = (distance / (2 * j)) ** (1 / 3)
+            ta = 2 * tj
+    alim = j * tj
+    tc = ta - 2 * tj
+    return [(tj, 0.0, j), (tc, alim, 0.0), (tj, alim, -j), (tv, 0.0, 0.0),
+            (tj, 0.0, -j), (tc, -alim, 0.0), (tj, -alim, j)]
+
+
+@dataclass
+class _Piecewise:
+    """Exact piecewise-cubic joint motion: breakpoints with (q, qd, qdd) and jerk."""
+
+    t0: list[float] = field(default_factory=list)
+    q0: list[float] = field(default_factory=list)
+    v0: list[float] = field(default_factory=list)
+    a0: list[float] = field(default_factory=list)
+    jerk: list[float] = field(default_factory=list)
+
+    def add(self, t: float, q: float, v: float, a: float, j: float) -> None:
+        self.t0.append(t)
+        self.q0.append(q)
+        self.v0.append(v)
+        self.a0.append(a)
+        self.jerk.append(j)
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t0 = np.asarray(self.t0)
+        k = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, len(t0) - 1)
+        dt = t - t0[k]
+        q0, v0, a0, j = (np.asarray(x)[k] for x in (self.q0, self.v0, self.a0, self.jerk))
+        return (q0 + v0 * dt + a0 * dt**2 / 2 + j * dt**3 / 6,
+                v0 + a0 * dt + j * dt**2 / 2,
+                a0 + j * dt)
+
+
+def _joint_motion(jp: JointProgram, vs: float, as_: float
+                  ) -> tuple[_Piecewise, list[tuple[float, float]], float]:
+    """Pieces of one joint, the (start, end) time of every segment's move, and its end time."""
+    pw = _Piecewise()
+    t, q = 0.0, jp.start
+    spans = []
+    for seg in jp.segments:
+        if seg.delay > 0:
+            pw.add(t, q, 0.0, 0.0, 0.0)
+            t += seg.delay
+        dist = seg.target - q
+        sign = 1.0 if dist >= 0 else -1.0
+        v, a = seg.qd_max * vs, seg.qdd_max * as_
+        if seg.profile == "scurve":
+            pieces = scurve_pieces(abs(dist), v, a, seg.jerk_max * as_)
+        else:
+            pieces = trapezoid_pieces(abs(dist), v, a)
+        start = t
+        qq, vv = q, 0.0
+        for dur, a0, jj in pieces:
+            if dur <= 0:
+                continue
+            pw.add(t, qq, vv, sign * a0, sign * jj)
+            qq += vv * dur + sign * (a0 * dur**2 / 2 + jj * dur**3 / 6)
+            vv += sign * (a0 * dur + jj * dur**2 / 2)
+            t += dur
+        spans.append((start, t))
+        q = seg.target                                # land exactly on the end point
+        pw.add(t, q, 0.0, 0.0, 0.0)
+        t += seg.dwell
+    if not pw.t0:
+        pw.add(0.0, q, 0.0, 0.0, 0.0)
+    return pw, spans, t
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A sampled reference: ``t`` (K,), and ``q``, ``qd``, ``qdd`` (K, n), SI units."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    joint_names: tuple[str, ...]
+    period: float
+    motion: str
+    scenario: Scenario
+    segment_times: tuple[tuple[tuple[float, float], ...], ...] = ()
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+
+def sample(program: MotionProgram, joint_names: tuple[str, ...], scenario: Scenario | str = "nominal",
+           period: float | None = None) -> Trajectory:
+    """Sample a motion program at the interpolation period into q_r, qd_r, qdd_r.
+
+    Joints the program does not mention stay at 0.  The run lasts until the
+    last joint has finished (its final dwell included); the others hold.
+    """
+    sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
+    T = period or program.interpolation_period
+    by_name = {jp.name: jp for jp in program.joints}
+    motions, spans, ends = [], [], []
+    for name in joint_names:
+        jp = by_name.get(name, JointProgram(name, 0.0, ()))
+        pw, sp, end = _joint_motion(jp, sc.velocity_scale, sc.acceleration_scale)
+        motions.append(pw)
+        spans.append(tuple(sp))
+        ends.append(end)
+    end = max(ends)
+    K = int(math.ceil(end / T - 1e-9)) + 1
+    t = np.arange(K) * T
+    q, qd, qdd = (np.empty((K, len(joint_names))) for _ in range(3))
+    for i, m in enumerate(motions):
+        q[:, i], qd[:, i], qdd[:, i] = m.evaluate(t)
+    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=tuple(joint_names), period=T, motion=program.name,
+                      scenario=sc, segment_times=tuple(spans))
+
+
+# ----------------------------------------------------------------------------- reading
+_TOP = {"name", "title", "model", "interpolation_period", "profile", "joint"}
+_JOINT = {"name", "start", "segment"}
+_SEG = {"target", "qd_max", "qdd_max", "jerk_max", "delay", "dwell", "profile"}
+
+
+def _near(key: str, allowed) -> str:
+    m = difflib.get_close_matches(key, sorted(allowed), n=1)
+    return f" (did you mean '{m[0]}'?)" if m else ""
+
+
+def parse_motion(data: dict, source: str, joint_names: tuple[str, ...] | None = None,
+                 q_limits: dict[str, tuple[float, float]] | None = None) -> MotionProgram:
+    """Validate a parsed motion document; raises :class:`MotionError`."""
+    errs: list[str] = []
+
+    def err(where: str, msg: str) -> None:
+        errs.append(f"{source}: {where + ': ' if where else ''}{msg}")
+
+    def num(table: dict, key: str, where: str, default: Any = None, positive: bool = False,
+            nonneg: bool = False) -> float | None:
+        if key not in table:
+            return default
+        v = table[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            err(where, f"{key} must be a number, not {type(v).__name__}")
+            return None
+        v = float(v)
+        if not math.isfinite(v):
+            err(where, f"{key} must be finite, not {v}")
+            return None
+        if positive and v <= 0:
+            err(where, f"{key} must be > 0, not {v}")
+            return None
+        if nonneg and v < 0:
+            err(where, f"{key} must be >= 0, not {v}")
+            return None
+        return v
+
+    for key in data:
+        if key not in _TOP:
+            err("", f"unknown key '{key}'{_near(key, _TOP)}")
+    name = data.get("name")
+    if not isinstance(name, str) or not name:
+        err("", "missing key 'name'" if name is None else "name must be a string")
+        name = "motion"
+    period = num(data, "interpolation_period", "", 0.001, positive=True)
+    profile = data.get("profile", "trapezoidal")
+    if profile not in ("trapezoidal", "scurve"):
+        err("", f"profile must be \"trapezoidal\" or \"scurve\", not {profile!r}")
+        profile = "trapezoidal"
+    model = data.get("model")
+    joints = []
+    tjs = data.get("joint", [])
+    if not isinstance(tjs, list) or not tjs:
+        err("", "at least one [[joint]] table is needed")
+        tjs = []
+    seen = set()
+    for k, tj in enumerate(tjs):
+        if not isinstance(tj, dict):
+            err(f"joint {k + 1}", "must be a table")
+            continue
+        jname = tj.get("name")
+        where = f"joint '{jname}'" if isinstance(jname, str) else f"joint {k + 1}"
+        for key in tj:
+            if key not in _JOINT:
+                err(where, f"unknown key '{key}'{_near(key, _JOINT)}")
+        if not isinstance(jname, str):
+            err(where, "missing key 'name'")
+            continue
+        if joint_names is not None and jname not in joint_names:
+            err(where, f"not a joint of the model{_near(jname, joint_names)}")
+        if jname in seen:
+            err(where, "listed twice")
+        seen.add(jname)
+        start = num(tj, "start", where, 0.0)
+        lim = (q_limits or {}).get(jname, (-math.inf, math.inf))
+        segs = []
+        for s, ts in enumerate(tj.get("segment", [])):
+            sw = f"{where} segment {s + 1}"
+            if not isinstance(ts, dict):
+                err(sw, "must be a table")
+                continue
+            for key in ts:
+                if key not in _SEG:
+                    err(sw, f"unknown key '{key}'{_near(key, _SEG)}")
+            for key in ("target", "qd_max", "qdd_max"):
+                if key not in ts:
+                    err(sw, f"missing key '{key}'")
+            target = num(ts, "target", sw)
+            v = num(ts, "qd_max", sw, positive=True)
+            a = num(ts, "qdd_max", sw, positive=True)
+            jerk = num(ts, "jerk_max", sw, positive=True)
+            delay = num(ts, "delay", sw, 0.0, nonneg=True)
+            dwell = num(ts, "dwell", sw, 0.0, nonneg=True)
+            prof = ts.get("profile", profile)
+            if prof not in ("trapezoidal", "scurve"):
+                err(sw, f"profile must be \"trapezoidal\" or \"scurve\", not {prof!r}")
+                continue
+            if prof == "scurve" and "jerk_max" not in ts:
+                err(sw, "an S-curve segment needs jerk_max")
+                continue
+            if target is not None and not lim[0] <= target <= lim[1]:
+                err(sw, f"target {target} rad is outside the joint's q_limits [{lim[0]}, {lim[1]}]")
+                continue
+            if None in (target, v, a, delay, dwell):
+                continue
+            segs.append(Segment(target, v, a, jerk, delay, dwell, prof))
+        if start is not None and not lim[0] <= start <= lim[1]:
+            err(where, f"start {start} rad is outside the joint's q_limits [{lim[0]}, {lim[1]}]")
+        joints.append(JointProgram(jname, start or 0.0, tuple(segs)))
+    if errs:
+        raise MotionError(errs)
+    return MotionProgram(name=name, joints=tuple(joints), model=model if isinstance(model, str) else None,
+                         title=data.get("title", "") if isinstance(data.get("title", ""), str) else "",
+                         interpolation_period=period, source=source)
+
+
+def bundled_motions() -> list[str]:
+    root = resources.files("sdt_sym") / "motions"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def load_motion(path_or_name: str | Path, joint_names: tuple[str, ...] | None = None,
+                q_limits: dict[str, tuple[float, float]] | None = None) -> MotionProgram:
+    """Read a motion file by path or bundled name (``"typical"``)."""
+    text = str(path_or_name)
+    p = Path(text)
+    if not (p.suffix == ".toml" or p.exists() or "/" in text):
+        bundled = resources.files("sdt_sym") / "motions" / f"{text}.toml"
+        if not bundled.is_file():
+            raise MotionError([f"{text}: no such bundled motion; bundled are {', '.join(bundled_motions())}"
+                               f"{_near(text, bundled_motions())}"])
+        p, text = Path(str(bundled)), f"{text}.toml"
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise MotionError([f"{text}: cannot read the file ({exc.strerror or exc})"]) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise MotionError([f"{text}: TOML syntax error: {exc}"]) from None
+    return parse_motion(data, text, joint_names, q_limits)
+
+
+# ----------------------------------------------------------------------------- limits
+@dataclass(frozen=True)
+class Violation:
+    """One joint exceeding a limit or a rating during a motion."""
+
+    joint: str
+    kind: str            # "qd_max", "qdd_max", "rated_speed", "rated_torque"
+    time: float          # first time it happens, s
+    peak: float          # worst value over the motion
+    limit: float
+    unit: str
+
+    def __str__(self) -> str:
+        what = {"qd_max": "joint speed", "qdd_max": "joint acceleration",
+                "rated_speed": "motor speed", "rated_torque": "motor torque"}[self.kind]
+        return (f"joint '{self.joint}': {what} reaches {self.peak:.4g} {self.unit} (first above the limit at "
+                f"t = {self.time:.3f} s), above the {self.kind.replace('_', ' ')} {self.limit:.4g} {self.unit}")
+
+
+def check_limits(traj: Trajectory, model, dynamics) -> list[Violation]:
+    """Joint speed and acceleration against the model's qd_max and qdd_max, and
+    motor speed ``|r qd|`` and torque against the actuator ratings.
+
+    The motor torque needed is eq. (2) without friction,
+    ``tau_m = J_m r qdd + tau / r`` = ``J_eff qdd_m + T_L``, with tau from the
+    inverse dynamics of the generated model.
+    """
+    out = []
+    tau = dynamics.inverse_dynamics(traj.q, traj.qd, traj.qdd)
+    for k, j in enumerate(model.joints):
+        r, act = j.actuator.gear_ratio, j.actuator
+        series = [("qd_max", np.abs(traj.qd[:, k]), j.qd_max, "rad/s"),
+                  ("qdd_max", np.abs(traj.qdd[:, k]), j.qdd_max, "rad/s^2"),
+                  ("rated_speed", np.abs(r * traj.qd[:, k]), act.rated_speed, "rad/s"),
+                  ("rated_torque", np.abs(act.rotor_inertia * r * traj.qdd[:, k] + tau[:, k] / r),
+                   act.rated_torque, "N m")]
+        for kind, x, limit, unit in series:
+            if limit is None:
+                continue
+            over = np.nonzero(x > limit * (1 + 1e-9))[0]
+            if over.size:
+                out.append(Violation(j.name, kind, float(traj.t[over[0]]), float(x.max()), float(limit), unit))
+    return out

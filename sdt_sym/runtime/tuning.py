@@ -1,0 +1,146 @@
+"""PD gains from effective inertia and the structural-resonance rule (eqs. 4, 6-8).
+
+For joint k, motor side, with ``J_eff,k(q) = J_mk + d_kk(q) / r_k^2`` (eq. 4):
+
+.. math::
+
+    W(s) = \\frac{K_P + K_D s}{J_{eff} s^2 + K_D s + K_P}           \\quad (6)
+
+    K_D = 2 \\sqrt{K_P J_{eff,max}}                                  \\quad (7)
+
+    K_{P,max} = J_{eff,max}\\, \\omega_r^2 / 4                       \\quad (8)
+
+(8) puts the closed loop's natural frequency at J_eff,max exactly at omega_r / 2;
+(7) makes it critically damped there and overdamped at every smaller inertia.
+At smaller inertia the natural frequency ``sqrt(K_P / J_eff)`` rises, so with
+(8) the rule ``omega_n <= omega_r / 2`` holds at J_eff,max only.  ``rule =
+"everywhere"`` takes K_P from J_eff,min instead, which keeps omega_n <= omega_r / 2
+at every inertia along the motion (and K_D from (7) keeps zeta >= 1).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+__all__ = ["JointTuning", "PAPER_TABLE1", "closed_loop_check", "gains", "tune", "worst_case_inertia"]
+
+#: Table 1 of the paper: J_eff,max [kg m^2], variation [%], K_P, K_D, for joints 1..4.
+PAPER_TABLE1 = (
+    {"jeff_max": 3.62, "variation": 43.56, "kp": 3.95e3, "kd": 239.4},
+    {"jeff_max": 2704.8, "variation": 18.51, "kp": 2.94e6, "kd": 1.79e5},
+    {"jeff_max": 796.35, "variation": 7.3, "kp": 8.67e5, "kd": 5.3e4},
+    {"jeff_max": 251.56, "variation": 26.12, "kp": 2.74e5, "kd": 1.66e4},
+)
+
+
+def gains(jeff_max: float, omega_r: float, jeff_for_kp: float | None = None) -> tuple[float, float]:
+    """``(K_P, K_D)`` from eqs. (8) and (7); K_P from ``jeff_for_kp`` if given."""
+    kp = (jeff_max if jeff_for_kp is None else jeff_for_kp) * omega_r**2 / 4
+    kd = 2 * math.sqrt(kp * jeff_max)
+    return kp, kd
+
+
+@dataclass(frozen=True)
+class LoopCheck:
+    """Closed loop (6) at one inertia, from python-control's poles."""
+
+    jeff: float
+    poles: tuple[complex, complex]
+    omega_n: float          # sqrt(p1 p2) = sqrt(K_P / J)
+    zeta: float             # -(p1 + p2) / (2 omega_n) = K_D / (2 sqrt(K_P J))
+    oscillatory: bool       # complex poles
+
+
+def closed_loop_check(kp: float, kd: float, jeff: float) -> LoopCheck:
+    """W(s) of eq. (6) built with python-control; omega_n and zeta from its poles."""
+    import control
+
+    W = control.tf([kd, kp], [jeff, kd, kp])
+    p = np.sort_complex(control.poles(W))
+    wn = math.sqrt(abs(p[0] * p[1]))
+    zeta = float(-(p[0] + p[1]).real / (2 * wn))
+    oscillatory = bool(abs(p[0].imag) > 1e-9 * wn)
+    return LoopCheck(jeff, (complex(p[0]), complex(p[1])), wn, zeta, oscillatory)
+
+
+@dataclass(frozen=True)
+class JointTuning:
+    name: str
+    jeff_max: float
+    jeff_min: float
+    variation: float        # (max - min) / max, a fraction
+    kp: float
+    kd: float
+    omega_n_max: float      # at jeff_min, rad/s
+    omega_n_at_jmax: float  # at jeff_max, rad/s
+    zeta_min: float         # at jeff_max
+    t_jmax: float           # time of the maximum along the motion, s
+    t_jmin: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def tune(jeff: np.ndarray, t: np.ndarray, joint_names, omega_r: float, rule: str = "paper") -> list[JointTuning]:
+    """Tuning of every joint from J_eff sampled along a motion, shape (K, n).
+
+    ``rule``: ``"paper"`` (K_P from J_eff,max, eq. 8, the paper's Table 1) or
+    ``"everywhere"`` (K_P from J_eff,min, so omega_n <= omega_r / 2 at every inertia).
+    """
+    if rule not in ("paper", "everywhere"):
+        raise ValueError(f"rule must be 'paper' or 'everywhere', not {rule!r}")
+    jeff = np.asarray(jeff, dtype=float)
+    if not np.all(np.isfinite(jeff)) or np.any(jeff <= 0):
+        raise ValueError("effective inertia must be finite and positive along the motion")
+    out = []
+    for k, name in enumerate(joint_names):
+        col = jeff[:, k]
+        imax, imin = int(np.argmax(col)), int(np.argmin(col))
+        jmax, jmin = float(col[imax]), float(col[imin])
+        kp, kd = gains(jmax, omega_r, jmin if rule == "everywhere" else None)
+        at_min, at_max = closed_loop_check(kp, kd, jmin), closed_loop_check(kp, kd, jmax)
+        out.append(JointTuning(name, jmax, jmin, (jmax - jmin) / jmax, kp, kd, at_min.omega_n, at_max.omega_n,
+                               min(at_min.zeta, at_max.zeta), float(t[imax]), float(t[imin])))
+    return out
+
+
+def worst_case_inertia(dynamics, q_limits, k: int, samples: int = 200_000, seed: int = 1,
+                       polish: bool = True) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """Max and min of J_eff,k over the whole joint range, and where they occur.
+
+    Dense seeded sampling of the configuration space (angles of unlimited joints
+    in [-pi, pi]), batch-evaluated in the compiled C, then each extreme polished
+    by IPOPT (CasADi) on the serialized effective-inertia function within the
+    limits.  Returns ``(jmax, jmin, q_at_max, q_at_min)``.
+    """
+    n = dynamics.n
+    rng = np.random.default_rng(seed)
+    lo = np.array([max(a, -math.pi) for a, _ in q_limits])
+    hi = np.array([min(b, math.pi) for _, b in q_limits])
+    Q = lo + (hi - lo) * rng.random((samples, n))
+    J = dynamics.effective_inertia(Q)[:, k]
+    qmax, qmin = Q[np.argmax(J)].copy(), Q[np.argmin(J)].copy()
+    if polish:
+        import casadi as ca
+
+        from .loader import _CasadiFallback
+
+        f = _CasadiFallback(dynamics.directory, dynamics.manifest).functions["effective_inertia"]
+        x = ca.MX.sym("q", n)
+        jk = f(x)[k]
+        for sign, start in ((-1.0, "max"), (1.0, "min")):
+            x0 = qmax if start == "max" else qmin
+            solver = ca.nlpsol("s", "ipopt", {"x": x, "f": sign * jk},
+                               {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
+            lbx = [a if math.isfinite(a) else -1e19 for a, _ in q_limits]
+            ubx = [b if math.isfinite(b) else 1e19 for _, b in q_limits]
+            res = solver(x0=x0, lbx=lbx, ubx=ubx)
+            xs = np.array(res["x"]).ravel()
+            val = float(dynamics.effective_inertia(xs)[k])
+            if start == "max" and val >= dynamics.effective_inertia(qmax)[k]:
+                qmax = xs
+            if start == "min" and val <= dynamics.effective_inertia(qmin)[k]:
+                qmin = xs
+    return (float(dynamics.effective_inertia(qmax)[k]), float(dynamics.effective_inertia(qmin)[k]), qmax, qmin)
