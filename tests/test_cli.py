@@ -65,10 +65,14 @@ def test_generate_then_check_fresh_then_stale(tmp_path):
     assert "is stale" in stale.stderr
 
 
-def test_default_output_folder_is_generated_name(tmp_path):
-    proc = sdt_gen("--model", "planar_2r", "--no-compile", "-q", cwd=tmp_path)
-    assert proc.returncode == 0
+def test_default_output_folder_is_generated_name_and_compiles(tmp_path):
+    env_cache = dict(os.environ, SDT_SYM_CACHE=str(tmp_path / "cache"), PYTHONWARNINGS="ignore")
+    proc = subprocess.run([sys.executable, "-m", "sdt_sym", "--model", "planar_2r"], capture_output=True,
+                          text=True, cwd=tmp_path, env=env_cache)
+    assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "generated" / "planar_2r" / "manifest.json").is_file()
+    assert "compiled in" in proc.stderr
+    assert list((tmp_path / "cache").glob("planar_2r-*/_planar_2r_ext*"))
 
 
 def test_failed_write_leaves_previous_output(existing, monkeypatch):

@@ -75,7 +75,7 @@ def build_extension(gen_dir: Path, name: str) -> Path:
     cc = compiler()
     if cc is None:
         raise BuildError("no C compiler found (set CC or install gcc)")
-    gen_dir = Path(gen_dir)
+    gen_dir = Path(gen_dir).resolve()          # the compiler runs in a temporary folder
     names = [f"{name}_casadi.c", f"{name}_dynamics.c", f"{name}_pyext.c", f"{name}_dynamics.h"]
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
     include = sysconfig.get_paths()["include"]
