@@ -3,6 +3,9 @@
     sdt-gen [generate] [--model NAME|PATH] [--out DIR] [-q]   write generated/<name>/
     sdt-gen check [--model ...] [--out DIR]                   exit 1 and a diff when stale
     sdt-gen --check                                           the same
+    sdt-gen trajectory [--motion typical] [--scenario nominal] [--csv F] [--plot F.png]
+    sdt-gen tune [--motion typical] [--scenario nominal] [--json F] [--rule paper|everywhere]
+    sdt-gen calibrate [--write]                               fit the SDT's masses to Table 1
 
 Exit codes: 0 success, 1 stale output (check), 2 bad input (model file, options),
 3 a build failure.  Errors are one line each on stderr, without a traceback.
@@ -42,6 +45,27 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--out", type=Path, default=None, help="output folder (default: generated/<name>)")
         if name == "generate":
             p.add_argument("--no-compile", action="store_true", help="do not compile the C after writing")
+    from .runtime.trajectory import SCENARIOS
+
+    p = sub.add_parser("trajectory", help="sample a motion program (the paper's Fig. 2)")
+    _common(p)
+    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
+    p.add_argument("--scenario", default="nominal", choices=sorted(SCENARIOS))
+    p.add_argument("--csv", type=Path, help="write t, q_<joint>, qd_<joint>, qdd_<joint> (SI units)")
+    p.add_argument("--plot", type=Path, help="write the q, qd, qdd plot (PNG)")
+    p.add_argument("--strict", action="store_true", help="exit 2 when a limit or rating is exceeded")
+    p = sub.add_parser("tune", help="effective inertias and PD gains (the paper's Table 1)")
+    _common(p)
+    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
+    p.add_argument("--scenario", default="nominal", choices=sorted(SCENARIOS))
+    p.add_argument("--rule", default="paper", choices=["paper", "everywhere"],
+                   help="K_P from J_eff,max (eq. 8, paper) or from J_eff,min (omega_n <= omega_r/2 everywhere)")
+    p.add_argument("--json", type=Path, help="write the tuning as JSON")
+    p.add_argument("--no-worst-case", action="store_true", help="skip the search over the whole joint range")
+    p = sub.add_parser("calibrate", help="fit the SDT's masses and inertias to Table 1's J_eff,max")
+    _common(p)
+    p.add_argument("--motion", default="typical")
+    p.add_argument("--write", action="store_true", help="rewrite the model file's masses and inertias")
     return parser
 
 
@@ -93,24 +117,175 @@ def cmd_check(args) -> int:
     return EXIT_STALE
 
 
+def _load_motion(args, model):
+    from .runtime.trajectory import load_motion, sample
+
+    limits = {j.name: j.q_limits for j in model.joints}
+    prog = load_motion(args.motion, model.joint_names, limits)
+    if prog.model and prog.model != model.name:
+        print(f"sdt-gen: warning: motion '{prog.name}' is written for model '{prog.model}', not "
+              f"'{model.name}'", file=sys.stderr)
+    return prog, sample(prog, model.joint_names, args.scenario)
+
+
+def cmd_trajectory(args) -> int:
+    import numpy as np
+
+    from .runtime.loader import dynamics_for
+    from .runtime.report_io import atomic_write
+    from .runtime.trajectory import check_limits
+
+    log = _log(args.quiet)
+    model = load_model(args.model)
+    prog, traj = _load_motion(args, model)
+    dyn = dynamics_for(model)
+    sc = traj.scenario
+    log(f"{prog.name} / {sc.name} (velocity limits x{sc.velocity_scale:g}, acceleration limits "
+        f"x{sc.acceleration_scale:g}, end points kept): {traj.duration:.3f} s, {len(traj.t)} samples "
+        f"at {1000 * traj.period:g} ms")
+    print(f"{'joint':12s} {'q min':>9s} {'q max':>9s} {'|qd| max':>9s} {'|qdd| max':>10s}   [rad, rad/s, rad/s^2]")
+    for k, name in enumerate(model.joint_names):
+        print(f"{name:12s} {traj.q[:, k].min():9.4f} {traj.q[:, k].max():9.4f} {np.abs(traj.qd[:, k]).max():9.4f} "
+              f"{np.abs(traj.qdd[:, k]).max():10.4f}")
+    violations = check_limits(traj, model, dyn)
+    for v in violations:
+        print(f"sdt-gen: {'error' if args.strict else 'warning'}: {prog.source} ({sc.name}): {v}", file=sys.stderr)
+    if violations and args.strict:
+        return EXIT_INPUT
+    if args.csv:
+        names = model.joint_names
+        header = ",".join(["t"] + [f"q_{n}" for n in names] + [f"qd_{n}" for n in names] + [f"qdd_{n}" for n in names])
+        data = np.column_stack([traj.t, traj.q, traj.qd, traj.qdd])
+        lines = [header] + [",".join(map(repr, row)) for row in data.tolist()]   # shortest exact decimals
+        atomic_write(args.csv, "\n".join(lines) + "\n")
+        log(f"wrote {args.csv}")
+    if args.plot:
+        from .runtime.plots import plot_trajectory
+
+        atomic_write(args.plot, plot_trajectory(traj))
+        log(f"wrote {args.plot}")
+    return 0
+
+
+def tuning_result(model, traj, dyn, rule: str, worst_case: bool) -> dict:
+    """The tuning of a motion as the JSON document `sdt-gen tune --json` writes."""
+    from .runtime.tuning import PAPER_TABLE1, tune, worst_case_inertia
+
+    if model.lowest_natural_frequency is None:
+        raise ValueError(f"{model.source}: [structure] lowest_natural_frequency is needed for tuning")
+    omega_r = model.lowest_natural_frequency
+    jeff = dyn.effective_inertia(traj.q)
+    rows = tune(jeff, traj.t, model.joint_names, omega_r, rule)
+    doc = {"model": model.name, "motion": traj.motion, "scenario": traj.scenario.name, "rule": rule,
+           "omega_r": omega_r, "joints": []}
+    for k, r in enumerate(rows):
+        d = {"name": r.name, "jeff_max": r.jeff_max, "jeff_min": r.jeff_min, "variation": r.variation,
+             "kp": r.kp, "kd": r.kd, "omega_n_max": r.omega_n_max, "zeta_min": r.zeta_min,
+             "omega_n_at_jeff_max": r.omega_n_at_jmax, "t_jeff_max": r.t_jmax, "t_jeff_min": r.t_jmin}
+        if model.name == "sdt" and k < len(PAPER_TABLE1):
+            d["paper"] = dict(PAPER_TABLE1[k], variation=PAPER_TABLE1[k]["variation"] / 100)
+        if worst_case:
+            jmax, jmin, qmax, qmin = worst_case_inertia(dyn, [j.q_limits for j in model.joints], k)
+            d["whole_range"] = {"jeff_max": jmax, "jeff_min": jmin, "variation": (jmax - jmin) / jmax,
+                                "q_at_max": list(qmax), "q_at_min": list(qmin)}
+        doc["joints"].append(d)
+    return doc
+
+
+def cmd_tune(args) -> int:
+    import json
+
+    from .runtime.loader import dynamics_for
+    from .runtime.report_io import atomic_write
+
+    log = _log(args.quiet)
+    model = load_model(args.model)
+    _, traj = _load_motion(args, model)
+    dyn = dynamics_for(model)
+    try:
+        doc = tuning_result(model, traj, dyn, args.rule, not args.no_worst_case)
+    except ValueError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    wr = doc["omega_r"]
+    print(f"Table 1 for {model.name}, motion {traj.motion}, scenario {traj.scenario.name}; omega_r = {wr:g} rad/s; "
+          f"gains by eqs. (7), (8) ({args.rule} rule); paper's values in brackets")
+    print(f"{'k':2s} {'joint':10s} {'J_eff,max':>22s} {'variation [%]':>18s} {'actuator TF':>16s} "
+          f"{'K_P':>20s} {'K_D':>20s}")
+    for k, j in enumerate(doc["joints"], 1):
+        p = j.get("paper")
+        br = (lambda v, f: f" [{v:{f}}]") if p else (lambda v, f: "")
+        print(f"{k:<2d} {j['name']:10s} {j['jeff_max']:10.5g}{br(p and p['jeff_max'], '.5g'):>12s} "
+              f"{100 * j['variation']:7.2f}{br(p and 100 * p['variation'], '.2f'):>11s} "
+              f"{'1/(' + format(j['jeff_max'], '.5g') + ' s^2)':>16s} "
+              f"{j['kp']:9.3g}{br(p and p['kp'], '.3g'):>11s} {j['kd']:9.4g}{br(p and p['kd'], '.4g'):>11s}")
+    print()
+    print("Closed loop (6) with python-control: at J_eff,max and J_eff,min")
+    for j in doc["joints"]:
+        ok_z = j["zeta_min"] >= 1 - 1e-9
+        ok_w = j["omega_n_max"] <= wr / 2 * (1 + 1e-9)
+        print(f"  {j['name']:10s} zeta_min = {j['zeta_min']:.4f} ({'>= 1' if ok_z else 'UNDERDAMPED'}), omega_n = "
+              f"{j['omega_n_at_jeff_max']:.3f} at J_max, {j['omega_n_max']:.3f} at J_min rad/s "
+              f"({'<=' if ok_w else '>'} omega_r/2 = {wr / 2:.3f})")
+    if any(j["omega_n_max"] > wr / 2 * (1 + 1e-9) for j in doc["joints"]):
+        print("  note: with eq. (8) omega_n = omega_r/2 holds at J_eff,max only; `--rule everywhere` takes K_P "
+              "from J_eff,min")
+    if "whole_range" in doc["joints"][0]:
+        print()
+        print("Over the whole joint range (dense sampling + IPOPT), beside the motion's:")
+        for j in doc["joints"]:
+            w = j["whole_range"]
+            print(f"  {j['name']:10s} J_eff in [{w['jeff_min']:.5g}, {w['jeff_max']:.5g}] (variation "
+                  f"{100 * w['variation']:.2f} %); along the motion [{j['jeff_min']:.5g}, {j['jeff_max']:.5g}]")
+    if args.json:
+        atomic_write(args.json, json.dumps(doc, indent=2) + "\n")
+        log(f"wrote {args.json}")
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from .calibrate import calibrate, write_calibrated
+    from .model import resolve_model_path
+    from .runtime.report_io import atomic_write
+
+    model = load_model(args.model)
+    cal = calibrate(model, args.motion)
+    print(cal.report())
+    if args.write:
+        path, _ = resolve_model_path(args.model)
+        atomic_write(path, write_calibrated(path, cal))
+        load_model(path)                      # the result must still be a valid model file
+        _log(args.quiet)(f"wrote {path}; run `sdt-gen --model {args.model}` to regenerate")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    commands = {"generate", "check"}
+    commands = {"generate", "check", "trajectory", "tune", "calibrate"}
     if "--check" in argv:                                  # `sdt-gen --check [opts]`
         argv.remove("--check")
         argv = ["check"] + argv
     if not argv or argv[0] not in commands and argv[0] not in ("-h", "--help"):
         argv = ["generate"] + argv
     args = parser.parse_args(argv)
+    from .runtime.trajectory import MotionError
+
+    handlers = {"generate": cmd_generate, "check": cmd_check, "trajectory": cmd_trajectory, "tune": cmd_tune,
+                "calibrate": cmd_calibrate}
     try:
-        return {"generate": cmd_generate, "check": cmd_check}[args.command](args)
-    except ModelError as exc:
+        return handlers[args.command](args)
+    except (ModelError, MotionError) as exc:
         for line in exc.problems:
             print(line, file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:                # `sdt-gen tune | head`: the reader left, not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..codegen.build import BuildError, build_extension, compiler
 
-__all__ = ["GeneratedDynamics", "GeneratedCodeError", "find_generated", "load_dynamics"]
+__all__ = ["GeneratedDynamics", "GeneratedCodeError", "dynamics_for", "find_generated", "load_dynamics"]
 
 _REPO = Path(__file__).resolve().parents[2]
 
@@ -175,3 +175,22 @@ def load_dynamics(name_or_dir: str | Path, backend: str = "auto") -> GeneratedDy
                 spec.loader.exec_module(module)
                 return GeneratedDynamics(gen_dir, manifest, "c", module)
     return GeneratedDynamics(gen_dir, manifest, "casadi", _CasadiFallback(gen_dir, manifest))
+
+
+def dynamics_for(model) -> GeneratedDynamics:
+    """Compiled dynamics of a model: its ``generated/<name>`` when that was made from
+    the same model file (same sha256), else generated once into the cache."""
+    from ..codegen.build import cache_root
+
+    try:
+        gen = find_generated(model.name)
+        if json.loads((gen / "manifest.json").read_text()).get("model_sha256") == model.sha256:
+            return load_dynamics(gen)
+    except GeneratedCodeError:
+        pass
+    from ..codegen.emit import render, write_output
+
+    out = cache_root() / "generated" / f"{model.name}-{model.sha256[:16]}"
+    if not (out / "manifest.json").is_file():
+        write_output(render(model), out)
+    return load_dynamics(out)
