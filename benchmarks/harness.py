@@ -1,0 +1,250 @@
+"""Timing harnesses: Python callables, generated C called from C, Pinocchio from C++.
+
+Every figure is a median over repeats; each repeat times a loop over a fixed set
+of seeded random states, so branch predictors and caches see the same work for
+every implementation.
+"""
+from __future__ import annotations
+
+import os
+import re
+import statistics
+import subprocess
+import sysconfig
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sdt_sym.codegen.build import compiler
+from sdt_sym.references import dh_link_transforms
+
+STATES = 1000
+
+
+def states(n: int, count: int = STATES, seed: int = 7):
+    rng = np.random.default_rng(seed)
+    return (rng.uniform(-np.pi, np.pi, (count, n)), rng.uniform(-2, 2, (count, n)), rng.uniform(-5, 5, (count, n)))
+
+
+def time_python(fn, args_list, repeats: int = 7, min_time: float = 0.2) -> float:
+    """Median seconds per call of ``fn(*args)`` cycling through ``args_list``."""
+    k = len(args_list)
+    number = 1
+    while True:                                   # calibrate the loop to take ~min_time
+        t0 = time.perf_counter()
+        for i in range(number):
+            fn(*args_list[i % k])
+        dt = time.perf_counter() - t0
+        if dt > min_time / 5 or number > 10**7:
+            break
+        number *= 4
+    number = max(1, int(number * (min_time / max(dt, 1e-9))))
+    runs = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for i in range(number):
+            fn(*args_list[i % k])
+        runs.append((time.perf_counter() - t0) / number)
+    return statistics.median(runs)
+
+
+def time_batch(fn, args, count: int, repeats: int = 7) -> float:
+    """Median seconds per sample of one batch call over ``count`` samples."""
+    fn(*args)
+    runs = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn(*args)
+        runs.append((time.perf_counter() - t0) / count)
+    return statistics.median(runs)
+
+
+def _c_array(name: str, a: np.ndarray) -> str:
+    return f"static const double {name}[{a.size}] = {{" + ",".join(repr(float(x)) for x in a.ravel()) + "};\n"
+
+
+C_HARNESS = r"""
+#include <stdio.h>
+#include <time.h>
+#include "{name}_dynamics.h"
+#define N {NAME}_DOF
+#define S {S}
+{arrays}
+static double now(void) {{ struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec + 1e-9 * t.tv_nsec; }}
+int main(void) {{
+  static double out[S * N * N];
+  volatile double sink = 0;
+  int rep, i, s;
+  long calls = {calls};
+  for (rep = 0; rep < {repeats}; ++rep) {{
+    double t0 = now();
+    for (i = 0; i < calls; ++i) {{ s = i % S; {name}_inverse_dynamics(Q + s * N, QD + s * N, QDD + s * N, out); sink += out[0]; }}
+    double t1 = now();
+    for (i = 0; i < calls; ++i) {{ s = i % S; {name}_mass_matrix(Q + s * N, out); sink += out[0]; }}
+    double t2 = now();
+    for (i = 0; i < calls; ++i) {{ s = i % S; {name}_forward_dynamics(Q + s * N, QD + s * N, QDD + s * N, out); sink += out[0]; }}
+    double t3 = now();
+    for (i = 0; i < calls; ++i) {{ s = i % S; {name}_gravity_torques(Q + s * N, out); sink += out[0]; }}
+    double t4 = now();
+    printf("%.6e %.6e %.6e %.6e\n", (t1 - t0) / calls, (t2 - t1) / calls, (t3 - t2) / calls, (t4 - t3) / calls);
+  }}
+  return sink == 12345.678;
+}}
+"""
+
+CPP_HARNESS = r"""
+#include <pinocchio/multibody.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/aba.hpp>
+#include <chrono>
+#include <cstdio>
+#define N {n}
+#define S {S}
+{arrays}
+static double now() {{ return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }}
+int main() {{
+  using namespace pinocchio;
+  Model m;
+  m.gravity.linear() << {gravity};
+  JointIndex parent = 0;
+{joints}
+  Data d(m);
+  std::vector<Eigen::VectorXd> q(S), v(S), a(S);
+  for (int s = 0; s < S; ++s) {{
+    q[s] = Eigen::Map<const Eigen::VectorXd>(Q + s * N, N);
+    v[s] = Eigen::Map<const Eigen::VectorXd>(QD + s * N, N);
+    a[s] = Eigen::Map<const Eigen::VectorXd>(QDD + s * N, N);
+  }}
+  volatile double sink = 0;
+  long calls = {calls};
+  for (int rep = 0; rep < {repeats}; ++rep) {{
+    double t0 = now();
+    for (long i = 0; i < calls; ++i) {{ int s = i % S; rnea(m, d, q[s], v[s], a[s]); sink += d.tau[0]; }}
+    double t1 = now();
+    for (long i = 0; i < calls; ++i) {{ int s = i % S; crba(m, d, q[s]); sink += d.M(0, 0); }}
+    double t2 = now();
+    for (long i = 0; i < calls; ++i) {{ int s = i % S; aba(m, d, q[s], v[s], a[s]); sink += d.ddq[0]; }}
+    double t3 = now();
+    for (long i = 0; i < calls; ++i) {{ int s = i % S; computeGeneralizedGravity(m, d, q[s]); sink += d.g[0]; }}
+    double t4 = now();
+    std::printf("%.6e %.6e %.6e %.6e\n", (t1 - t0) / calls, (t2 - t1) / calls, (t3 - t2) / calls, (t4 - t3) / calls);
+  }}
+  return sink == 12345.678;
+}}
+"""
+
+
+C_KEYS = ("inverse_dynamics", "mass_matrix", "forward_dynamics", "gravity_torques")
+CPP_KEYS = ("rnea", "crba", "aba", "gravity")
+
+
+def build_generated_c(gen_dir: Path, name: str, n: int, workdir: Path, calls: int = 200_000,
+                      repeats: int = 3) -> Path:
+    """Executable timing the generated C called from C (same flags as the binding)."""
+    q, qd, qdd = states(n, 256)
+    arrays = _c_array("Q", q) + _c_array("QD", qd) + _c_array("QDD", qdd)
+    src = workdir / f"bench_{name}.c"
+    src.write_text(C_HARNESS.format(name=name, NAME=name.upper(), S=256, arrays=arrays, calls=calls, repeats=repeats))
+    exe = workdir / f"bench_{name}_c"
+    subprocess.run([compiler(), "-std=c99", "-O3", "-D_POSIX_C_SOURCE=199309L", f"-I{gen_dir}", str(src),
+                    str(gen_dir / f"{name}_dynamics.c"), str(gen_dir / f"{name}_casadi.c"), "-o", str(exe), "-lm"],
+                   check=True, capture_output=True)
+    return exe
+
+
+def run_interleaved(exes: list[Path], rounds: int = 5) -> list[list[float]]:
+    """Run the executables in turn, ``rounds`` times, so machine noise hits all alike;
+    per executable the medians, over every printed repeat, of each column."""
+    rows: list[list[list[float]]] = [[] for _ in exes]
+    for _ in range(rounds):
+        for i, exe in enumerate(exes):
+            out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+            rows[i] += [[float(x) for x in line.split()] for line in out.strip().splitlines()]
+    return [[float(np.median(np.array(r)[:, c])) for c in range(len(r[0]))] for r in rows]
+
+
+def time_generated_c(gen_dir: Path, name: str, n: int, calls: int = 200_000, repeats: int = 7) -> dict:
+    """Seconds per call of the generated C called from C: ID, M, FD, g."""
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = build_generated_c(gen_dir, name, n, Path(tmp), calls, repeats)
+        return dict(zip(C_KEYS, run_interleaved([exe], 1)[0]))
+
+
+def _find_prefix() -> Path | None:
+    """Where the ``pin`` wheel puts Pinocchio's headers and libraries (cmeel)."""
+    site = Path(sysconfig.get_paths()["purelib"])
+    p = site / "cmeel.prefix"
+    return p if (p / "lib").is_dir() else None
+
+
+def pinocchio_cpp_flags(prefix: Path) -> list[str]:
+    """Compile definitions that Pinocchio's CMake config exports for its targets."""
+    defs = set()
+    for cm in (prefix / "lib" / "cmake" / "pinocchio").glob("*.cmake"):
+        for m in re.finditer(r'INTERFACE_COMPILE_DEFINITIONS "([^"]*)"', cm.read_text()):
+            for d in m.group(1).split(";"):
+                if d and "$<" not in d and "COLLISION" not in d and "HPP_FCL" not in d and "URDFDOM" not in d:
+                    defs.add(d)
+    return sorted(f"-D{d}" for d in defs) + ["-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
+                                             "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS"]
+
+
+def eigen_include() -> Path | None:
+    for p in (Path("/usr/include/eigen3"), Path("/usr/local/include/eigen3")):
+        if (p / "Eigen" / "Core").is_file():
+            return p
+    return None
+
+
+def build_pinocchio_cpp(model, workdir: Path, calls: int = 200_000, repeats: int = 3) -> Path | None:
+    """Executable timing Pinocchio's C++ rnea, crba, aba and gravity on the same chain.
+
+    Built against the pip wheel's headers and libraries (``pin``) with the compile
+    definitions its CMake config exports; needs Eigen's headers
+    (``apt-get install libeigen3-dev``).  None when either is missing.
+    """
+    prefix, eigen = _find_prefix(), eigen_include()
+    if prefix is None or eigen is None or not (prefix / "include" / "pinocchio").is_dir():
+        return None
+    n = model.n
+    q, qd, qdd = states(n, 256)
+    arrays = _c_array("Q", q) + _c_array("QD", qd) + _c_array("QDD", qdd)
+    lines = []
+    prev_post = np.eye(4)
+    for i, (j, (pre, post)) in enumerate(zip(model.joints, dh_link_transforms(model))):
+        X = prev_post @ pre
+        R, p = X[:3, :3], X[:3, 3]
+        Rp, pp = post[:3, :3], post[:3, 3]
+        com = Rp @ np.array(j.link.com) + pp
+        Ic = Rp @ np.array(j.link.inertia) @ Rp.T
+        fmt = lambda a: ", ".join(repr(float(x)) for x in np.ravel(a))  # noqa: E731
+        lines.append(f"""  {{ Eigen::Matrix3d R; R << {fmt(R)}; Eigen::Vector3d p; p << {fmt(p)};
+    JointIndex id = m.addJoint(parent, JointModelRZ(), SE3(R, p), "j{i}");
+    Eigen::Vector3d c; c << {fmt(com)}; Eigen::Matrix3d I; I << {fmt(Ic)};
+    m.appendBodyToJoint(id, Inertia({float(j.link.mass)!r}, c, I), SE3::Identity()); parent = id; }}""")
+        prev_post = post
+    src_text = CPP_HARNESS.format(n=n, S=256, arrays=arrays, calls=calls, repeats=repeats,
+                                  gravity=", ".join(repr(float(x)) for x in model.gravity), joints="\n".join(lines))
+    cxx = os.environ.get("CXX", "g++")
+    src = workdir / f"bench_{model.name}.cpp"
+    src.write_text(src_text)
+    exe = workdir / f"bench_{model.name}_cpp"
+    cmd = [cxx, "-O3", "-DNDEBUG", "-std=c++17", *pinocchio_cpp_flags(prefix), f"-I{prefix / 'include'}",
+           f"-I{eigen}", str(src), "-o", str(exe), f"-L{prefix / 'lib'}", "-lpinocchio_default",
+           f"-Wl,-rpath,{prefix / 'lib'}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError("building the Pinocchio C++ benchmark failed: " + proc.stderr[-1500:])
+    return exe
+
+
+def time_c_and_cpp(gen_dir: Path, model, calls: int = 200_000, rounds: int = 5) -> tuple[dict, dict]:
+    """The generated C and Pinocchio C++ on the same states, run interleaved."""
+    with tempfile.TemporaryDirectory() as tmp:
+        c_exe = build_generated_c(gen_dir, model.name, model.n, Path(tmp), calls)
+        cpp_exe = build_pinocchio_cpp(model, Path(tmp), calls)
+        res = run_interleaved([c_exe] + ([cpp_exe] if cpp_exe else []), rounds)
+    return dict(zip(C_KEYS, res[0])), (dict(zip(CPP_KEYS, res[1])) if cpp_exe else {})
