@@ -30,6 +30,7 @@
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
+#define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -2073,8 +2074,655 @@ int sdt_cs_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-/* sdt_cs_load_torque:(q[4],qd[4],qdd[4])->(tl[4]) */
+/* sdt_cs_motor_forward_dynamics:(q[4],qd[4],tau_m[4])->(qdd[4]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42;
+  a00=1.6129780510000001e+04;
+  a01=2.9915699999999998e+00;
+  a02=arg[0]? arg[0][2] : 0;
+  a03=cos(a02);
+  a04=casadi_sq(a03);
+  a01=(a01*a04);
+  a00=(a00+a01);
+  a05=-6.1686000000000000e+01;
+  a06=arg[0]? arg[0][3] : 0;
+  a07=cos(a06);
+  a08=(a05*a07);
+  a09=arg[0]? arg[0][1] : 0;
+  a10=sin(a09);
+  a08=(a08*a10);
+  a00=(a00+a08);
+  a08=4.1124000000000002e+01;
+  a08=(a08*a10);
+  a06=sin(a06);
+  a08=(a08*a06);
+  a00=(a00+a08);
+  a08=3.9571350000000002e+01;
+  a11=(a08*a04);
+  a12=casadi_sq(a07);
+  a11=(a11*a12);
+  a00=(a00+a11);
+  a09=cos(a09);
+  a05=(a05*a09);
+  a02=sin(a02);
+  a05=(a05*a02);
+  a05=(a05*a06);
+  a00=(a00+a05);
+  a05=-4.1124000000000002e+01;
+  a05=(a05*a09);
+  a05=(a05*a07);
+  a05=(a05*a02);
+  a00=(a00+a05);
+  a05=-4.1123999999999999e-01;
+  a05=(a05*a04);
+  a05=(a05*a07);
+  a05=(a05*a06);
+  a00=(a00+a05);
+  a04=1.3141094400000000e+02;
+  a00=(a00+a04);
+  a04=casadi_sq(a00);
+  a13=2.6604455100000000e+03;
+  a13=(a13+a01);
+  a01=-3.0843000000000000e+01;
+  a14=(a01*a07);
+  a14=(a14*a10);
+  a15=(a13+a14);
+  a16=2.0562000000000001e+01;
+  a17=(a16*a10);
+  a18=(a17*a06);
+  a15=(a15+a18);
+  a15=(a15+a11);
+  a18=(a01*a09);
+  a19=(a18*a02);
+  a19=(a19*a06);
+  a15=(a15+a19);
+  a19=-2.0562000000000001e+01;
+  a20=(a19*a09);
+  a20=(a20*a07);
+  a21=(a20*a02);
+  a15=(a15+a21);
+  a15=(a15+a05);
+  a21=casadi_sq(a15);
+  a04=(a04+a21);
+  a21=-2.0562000000000000e-01;
+  a22=(a21*a03);
+  a23=4.1123999999999999e-01;
+  a24=(a23*a12);
+  a24=(a24*a03);
+  a22=(a22+a24);
+  a24=(a01*a03);
+  a24=(a24*a10);
+  a24=(a24*a06);
+  a24=(a22+a24);
+  a25=(a19*a03);
+  a25=(a25*a07);
+  a25=(a25*a10);
+  a24=(a24+a25);
+  a08=(a08*a03);
+  a08=(a08*a07);
+  a08=(a08*a06);
+  a24=(a24+a08);
+  a25=casadi_sq(a24);
+  a04=(a04+a25);
+  a25=2.5104551000000001e+02;
+  a26=(a25*a02);
+  a18=(a18*a06);
+  a18=(a26+a18);
+  a18=(a18+a20);
+  a14=(a14*a02);
+  a18=(a18+a14);
+  a17=(a17*a02);
+  a17=(a17*a06);
+  a18=(a18+a17);
+  a17=casadi_sq(a18);
+  a04=(a04+a17);
+  a04=sqrt(a04);
+  a00=(a00/a04);
+  a17=6.7200000000000003e+01;
+  a14=arg[2]? arg[2][0] : 0;
+  a17=(a17*a14);
+  a14=arg[1]? arg[1][3] : 0;
+  a20=(a25*a14);
+  a27=arg[1]? arg[1][0] : 0;
+  a28=arg[1]? arg[1][1] : 0;
+  a28=(a27+a28);
+  a29=(a25*a28);
+  a29=(a29*a02);
+  a20=(a20+a29);
+  a29=arg[1]? arg[1][2] : 0;
+  a30=(a29*a07);
+  a31=(a28*a03);
+  a32=(a31*a06);
+  a30=(a30-a32);
+  a32=(a20*a30);
+  a33=(a28*a02);
+  a33=(a14+a33);
+  a34=2.0562000000000000e-01;
+  a35=(a34*a29);
+  a36=(a35*a06);
+  a37=2.0133707999999999e+02;
+  a37=(a37*a29);
+  a38=(a37*a07);
+  a36=(a36+a38);
+  a38=-2.0133707999999999e+02;
+  a39=(a38*a28);
+  a39=(a39*a03);
+  a39=(a39*a06);
+  a36=(a36+a39);
+  a39=(a34*a28);
+  a39=(a39*a03);
+  a39=(a39*a07);
+  a36=(a36+a39);
+  a39=(a33*a36);
+  a32=(a32-a39);
+  a39=(a21*a14);
+  a40=(a29*a06);
+  a31=(a31*a07);
+  a40=(a40+a31);
+  a39=(a39*a40);
+  a32=(a32+a39);
+  a39=2.4090843000000001e+02;
+  a31=(a39*a14);
+  a31=(a31*a30);
+  a32=(a32+a31);
+  a31=3.0843000000000000e+01;
+  a27=casadi_sq(a27);
+  a31=(a31*a27);
+  a31=(a31*a09);
+  a41=(a31*a03);
+  a32=(a32+a41);
+  a41=-2.4090843000000001e+02;
+  a41=(a41*a29);
+  a41=(a41*a28);
+  a41=(a41*a07);
+  a41=(a41*a02);
+  a32=(a32+a41);
+  a41=(a35*a28);
+  a41=(a41*a02);
+  a41=(a41*a06);
+  a32=(a32+a41);
+  a41=(a32*a07);
+  a35=(a35*a07);
+  a42=(a39*a29);
+  a42=(a42*a06);
+  a35=(a35+a42);
+  a42=(a21*a28);
+  a42=(a42*a03);
+  a42=(a42*a06);
+  a35=(a35+a42);
+  a39=(a39*a28);
+  a39=(a39*a03);
+  a39=(a39*a07);
+  a35=(a35+a39);
+  a39=(a33*a35);
+  a20=(a20*a40);
+  a39=(a39-a20);
+  a38=(a38*a14);
+  a38=(a38*a40);
+  a39=(a39+a38);
+  a34=(a34*a14);
+  a34=(a34*a30);
+  a39=(a39+a34);
+  a16=(a16*a27);
+  a16=(a16*a09);
+  a16=(a16*a03);
+  a39=(a39+a16);
+  a21=(a21*a29);
+  a21=(a21*a28);
+  a21=(a21*a07);
+  a21=(a21*a02);
+  a39=(a39+a21);
+  a37=(a37*a28);
+  a37=(a37*a02);
+  a37=(a37*a06);
+  a39=(a39+a37);
+  a37=(a39*a06);
+  a41=(a41-a37);
+  a37=-6.1039999999999998e+02;
+  a37=(a37*a29);
+  a37=(a37*a28);
+  a37=(a37*a02);
+  a41=(a41+a37);
+  a41=(a41*a03);
+  a36=(a40*a36);
+  a35=(a30*a35);
+  a36=(a36-a35);
+  a01=(a01*a27);
+  a01=(a01*a10);
+  a01=(a01*a06);
+  a36=(a36+a01);
+  a19=(a19*a27);
+  a01=(a19*a07);
+  a01=(a01*a10);
+  a36=(a36+a01);
+  a01=7.5604551000000004e+02;
+  a01=(a01*a29);
+  a01=(a01*a28);
+  a01=(a01*a03);
+  a01=(a36+a01);
+  a19=(a19*a09);
+  a19=(a19*a02);
+  a19=(a19*a06);
+  a01=(a01+a19);
+  a31=(a31*a07);
+  a31=(a31*a02);
+  a01=(a01+a31);
+  a01=(a01*a02);
+  a41=(a41+a01);
+  a01=3.;
+  a35=6.8540000000000001e+00;
+  a37=(a35*a14);
+  a21=(a35*a28);
+  a16=(a21*a02);
+  a16=(a37+a16);
+  a34=(a16*a40);
+  a38=1.0281000000000001e+01;
+  a20=(a38*a14);
+  a42=(a38*a28);
+  a42=(a42*a02);
+  a20=(a20+a42);
+  a42=(a20*a30);
+  a34=(a34-a42);
+  a42=-1.0281000000000001e+01;
+  a14=(a42*a14);
+  a14=(a14*a30);
+  a34=(a34+a14);
+  a37=(a37*a40);
+  a34=(a34+a37);
+  a37=-1.9850999999999999e+03;
+  a37=(a37*a27);
+  a37=(a37*a09);
+  a37=(a37*a03);
+  a34=(a34+a37);
+  a37=-6.8540000000000001e+00;
+  a37=(a37*a29);
+  a14=(a37*a28);
+  a14=(a14*a02);
+  a14=(a14*a06);
+  a34=(a34+a14);
+  a38=(a38*a29);
+  a38=(a38*a28);
+  a14=(a38*a07);
+  a14=(a14*a02);
+  a34=(a34+a14);
+  a34=(a34*a03);
+  a14=(a42*a29);
+  a14=(a14*a06);
+  a37=(a37*a07);
+  a14=(a14+a37);
+  a42=(a42*a28);
+  a42=(a42*a03);
+  a42=(a42*a07);
+  a14=(a14+a42);
+  a21=(a21*a03);
+  a21=(a21*a06);
+  a14=(a14+a21);
+  a30=(a30*a14);
+  a16=(a33*a16);
+  a30=(a30-a16);
+  a16=-1.0280999999999999e+03;
+  a16=(a16*a27);
+  a21=(a16*a10);
+  a21=(a21*a06);
+  a30=(a30+a21);
+  a38=(a38*a03);
+  a30=(a30+a38);
+  a38=1.0280999999999999e+03;
+  a38=(a38*a27);
+  a38=(a38*a09);
+  a38=(a38*a07);
+  a38=(a38*a02);
+  a30=(a30+a38);
+  a38=(a30*a07);
+  a33=(a33*a20);
+  a40=(a40*a14);
+  a33=(a33-a40);
+  a40=(a16*a07);
+  a40=(a40*a10);
+  a33=(a33+a40);
+  a35=(a35*a29);
+  a35=(a35*a28);
+  a35=(a35*a03);
+  a33=(a33+a35);
+  a16=(a16*a09);
+  a16=(a16*a02);
+  a16=(a16*a06);
+  a33=(a33+a16);
+  a16=(a33*a06);
+  a38=(a38-a16);
+  a16=957.;
+  a16=(a16*a27);
+  a16=(a16*a09);
+  a16=(a16*a02);
+  a38=(a38+a16);
+  a38=(a38*a02);
+  a34=(a34-a38);
+  a38=-1.1493000000000000e+03;
+  a38=(a38*a27);
+  a38=(a38*a09);
+  a34=(a34+a38);
+  a34=(a01*a34);
+  a34=(a34*a10);
+  a34=(a41+a34);
+  a38=2.1063000000000002e+03;
+  a38=(a38*a27);
+  a38=(a38*a10);
+  a33=(a33*a07);
+  a30=(a30*a06);
+  a33=(a33+a30);
+  a38=(a38-a33);
+  a01=(a01*a38);
+  a01=(a01*a09);
+  a34=(a34+a01);
+  a17=(a17-a34);
+  a34=(a00*a17);
+  a01=(a15/a04);
+  a09=arg[2]? arg[2][1] : 0;
+  a09=(a09-a41);
+  a41=(a01*a09);
+  a34=(a34+a41);
+  a41=(a24/a04);
+  a38=arg[2]? arg[2][2] : 0;
+  a39=(a39*a07);
+  a32=(a32*a06);
+  a39=(a39+a32);
+  a32=5.2700000000000003e+01;
+  a33=casadi_sq(a28);
+  a32=(a32*a33);
+  a32=(a32*a03);
+  a32=(a32*a02);
+  a39=(a39+a32);
+  a38=(a38-a39);
+  a39=-1.0085661000000000e+02;
+  a39=(a39*a02);
+  a39=(a39*a06);
+  a32=-6.7237740000000002e+01;
+  a33=(a32*a07);
+  a33=(a33*a02);
+  a39=(a39+a33);
+  a38=(a38-a39);
+  a39=(a41*a38);
+  a34=(a34+a39);
+  a39=(a18/a04);
+  a33=arg[2]? arg[2][3] : 0;
+  a25=(a25*a29);
+  a25=(a25*a28);
+  a25=(a25*a03);
+  a36=(a36+a25);
+  a36=(a36+a19);
+  a36=(a36+a31);
+  a33=(a33-a36);
+  a32=(a32*a03);
+  a32=(a32*a06);
+  a36=1.0085661000000000e+02;
+  a36=(a36*a03);
+  a36=(a36*a07);
+  a32=(a32+a36);
+  a33=(a33-a32);
+  a32=(a39*a33);
+  a34=(a34+a32);
+  a32=(a18*a00);
+  a36=(a26*a01);
+  a32=(a32+a36);
+  a36=2.5157651000000001e+02;
+  a03=(a36*a39);
+  a32=(a32+a03);
+  a03=(a32*a00);
+  a18=(a18-a03);
+  a03=(a15*a00);
+  a13=(a13+a11);
+  a13=(a13+a05);
+  a05=1.7300000000000000e+00;
+  a13=(a13+a05);
+  a05=(a13*a01);
+  a03=(a03+a05);
+  a22=(a22+a08);
+  a08=(a22*a41);
+  a03=(a03+a08);
+  a08=(a26*a39);
+  a03=(a03+a08);
+  a08=(a03*a00);
+  a15=(a15-a08);
+  a08=casadi_sq(a15);
+  a05=(a03*a01);
+  a13=(a13-a05);
+  a05=casadi_sq(a13);
+  a08=(a08+a05);
+  a05=(a03*a41);
+  a05=(a22-a05);
+  a11=casadi_sq(a05);
+  a08=(a08+a11);
+  a11=(a03*a39);
+  a11=(a26-a11);
+  a31=casadi_sq(a11);
+  a08=(a08+a31);
+  a08=sqrt(a08);
+  a15=(a15/a08);
+  a31=(a18*a15);
+  a19=(a32*a01);
+  a26=(a26-a19);
+  a13=(a13/a08);
+  a19=(a26*a13);
+  a31=(a31+a19);
+  a19=(a32*a41);
+  a05=(a05/a08);
+  a25=(a19*a05);
+  a31=(a31-a25);
+  a25=(a32*a39);
+  a36=(a36-a25);
+  a11=(a11/a08);
+  a25=(a36*a11);
+  a31=(a31+a25);
+  a25=(a31*a15);
+  a18=(a18-a25);
+  a25=(a24*a00);
+  a28=(a22*a01);
+  a25=(a25+a28);
+  a28=7.9860843000000000e+02;
+  a29=-3.9571350000000002e+01;
+  a29=(a29*a12);
+  a28=(a28+a29);
+  a23=(a23*a07);
+  a23=(a23*a06);
+  a28=(a28+a23);
+  a23=5.3100000000000003e-01;
+  a28=(a28+a23);
+  a23=(a28*a41);
+  a25=(a25+a23);
+  a00=(a25*a00);
+  a24=(a24-a00);
+  a00=(a24*a15);
+  a01=(a25*a01);
+  a22=(a22-a01);
+  a01=(a22*a13);
+  a00=(a00+a01);
+  a41=(a25*a41);
+  a28=(a28-a41);
+  a41=(a28*a05);
+  a00=(a00+a41);
+  a39=(a25*a39);
+  a41=(a39*a11);
+  a00=(a00-a41);
+  a41=(a00*a15);
+  a24=(a24-a41);
+  a41=casadi_sq(a24);
+  a01=(a00*a13);
+  a22=(a22-a01);
+  a01=casadi_sq(a22);
+  a41=(a41+a01);
+  a01=(a00*a05);
+  a28=(a28-a01);
+  a01=casadi_sq(a28);
+  a41=(a41+a01);
+  a01=(a00*a11);
+  a39=(a39+a01);
+  a01=casadi_sq(a39);
+  a41=(a41+a01);
+  a41=sqrt(a41);
+  a24=(a24/a41);
+  a01=(a18*a24);
+  a23=(a31*a13);
+  a26=(a26-a23);
+  a22=(a22/a41);
+  a23=(a26*a22);
+  a01=(a01+a23);
+  a23=(a31*a05);
+  a19=(a19+a23);
+  a28=(a28/a41);
+  a23=(a19*a28);
+  a01=(a01-a23);
+  a23=(a31*a11);
+  a36=(a36-a23);
+  a39=(a39/a41);
+  a23=(a36*a39);
+  a01=(a01-a23);
+  a23=(a01*a24);
+  a18=(a18-a23);
+  a23=casadi_sq(a18);
+  a06=(a01*a22);
+  a26=(a26-a06);
+  a06=casadi_sq(a26);
+  a23=(a23+a06);
+  a06=(a01*a28);
+  a19=(a19+a06);
+  a06=casadi_sq(a19);
+  a23=(a23+a06);
+  a06=(a01*a39);
+  a36=(a36+a06);
+  a06=casadi_sq(a36);
+  a23=(a23+a06);
+  a23=sqrt(a23);
+  a18=(a18/a23);
+  a18=(a18*a17);
+  a26=(a26/a23);
+  a26=(a26*a09);
+  a18=(a18+a26);
+  a19=(a19/a23);
+  a19=(a19*a38);
+  a18=(a18-a19);
+  a36=(a36/a23);
+  a36=(a36*a33);
+  a18=(a18+a36);
+  a18=(a18/a23);
+  a32=(a32*a18);
+  a34=(a34-a32);
+  a24=(a24*a17);
+  a22=(a22*a09);
+  a24=(a24+a22);
+  a28=(a28*a38);
+  a24=(a24+a28);
+  a39=(a39*a33);
+  a24=(a24-a39);
+  a01=(a01*a18);
+  a24=(a24-a01);
+  a24=(a24/a41);
+  a25=(a25*a24);
+  a34=(a34-a25);
+  a15=(a15*a17);
+  a13=(a13*a09);
+  a15=(a15+a13);
+  a05=(a05*a38);
+  a15=(a15+a05);
+  a11=(a11*a33);
+  a15=(a15+a11);
+  a31=(a31*a18);
+  a15=(a15-a31);
+  a00=(a00*a24);
+  a15=(a15-a00);
+  a15=(a15/a08);
+  a03=(a03*a15);
+  a34=(a34-a03);
+  a34=(a34/a04);
+  if (res[0]!=0) res[0][0]=a34;
+  if (res[0]!=0) res[0][1]=a15;
+  if (res[0]!=0) res[0][2]=a24;
+  if (res[0]!=0) res[0][3]=a18;
+  return 0;
+}
+
+int sdt_cs_motor_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f6(arg, res, iw, w, mem);
+}
+
+int sdt_cs_motor_forward_dynamics_checkout(void) {
+  return 0;
+}
+
+void sdt_cs_motor_forward_dynamics_release(int mem) {
+  (void)mem;
+}
+
+void sdt_cs_motor_forward_dynamics_incref(void) {
+}
+
+void sdt_cs_motor_forward_dynamics_decref(void) {
+}
+
+casadi_int sdt_cs_motor_forward_dynamics_n_in(void) { return 3;}
+
+casadi_int sdt_cs_motor_forward_dynamics_n_out(void) { return 1;}
+
+casadi_real sdt_cs_motor_forward_dynamics_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* sdt_cs_motor_forward_dynamics_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "tau_m";
+    default: return 0;
+  }
+}
+
+const char* sdt_cs_motor_forward_dynamics_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "qdd";
+    default: return 0;
+  }
+}
+
+const casadi_int* sdt_cs_motor_forward_dynamics_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+const casadi_int* sdt_cs_motor_forward_dynamics_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+int sdt_cs_motor_forward_dynamics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int sdt_cs_motor_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* sdt_cs_load_torque:(q[4],qd[4],qdd[4])->(tl[4]) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -2473,7 +3121,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_load_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 int sdt_cs_load_torque_checkout(void) {
@@ -2549,7 +3197,7 @@ int sdt_cs_load_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 }
 
 /* sdt_cs_effective_inertia:(q[4])->(jeff[4]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
   a00=2.9100000000000001e-02;
@@ -2623,7 +3271,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_effective_inertia(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f8(arg, res, iw, w, mem);
 }
 
 int sdt_cs_effective_inertia_checkout(void) {
@@ -2695,7 +3343,7 @@ int sdt_cs_effective_inertia_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 }
 
 /* sdt_cs_point_pilot_head:(q[4],qd[4],qdd[4])->(pos[3],vel[3],acc[3]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=3.;
@@ -2739,7 +3387,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_point_pilot_head(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 int sdt_cs_point_pilot_head_checkout(void) {

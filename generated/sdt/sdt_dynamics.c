@@ -8,6 +8,7 @@ int sdt_cs_coriolis_coefficients(const double **arg, double **res, int *iw, doub
 int sdt_cs_velocity_terms(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_gravity_torques(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_forward_dynamics(const double **arg, double **res, int *iw, double *w, int mem);
+int sdt_cs_motor_forward_dynamics(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_load_torque(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_effective_inertia(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_point_pilot_head(const double **arg, double **res, int *iw, double *w, int mem);
@@ -126,6 +127,27 @@ int sdt_forward_dynamics_batch(int count, const double *q, const double *qd, con
   int s, rc;
   for (s = 0; s < count; ++s) {
     rc = sdt_forward_dynamics(q + (long)s * 4, qd + (long)s * 4, tau + (long)s * 4, qdd + (long)s * 4);
+    if (rc != 0) return rc;
+  }
+  return 0;
+}
+
+int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *tau_m, double *qdd) {
+  const double *arg[3];
+  double *res[1];
+  int iw[1];
+  double w[43];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = tau_m;
+  res[0] = qdd;
+  return sdt_cs_motor_forward_dynamics(arg, res, iw, w, 0);
+}
+
+int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau_m, double *qdd) {
+  int s, rc;
+  for (s = 0; s < count; ++s) {
+    rc = sdt_motor_forward_dynamics(q + (long)s * 4, qd + (long)s * 4, tau_m + (long)s * 4, qdd + (long)s * 4);
     if (rc != 0) return rc;
   }
   return 0;

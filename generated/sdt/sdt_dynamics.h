@@ -46,6 +46,11 @@ int sdt_forward_dynamics(const double *q, const double *qd, const double *tau, d
 /* The same over `count` samples stored one after another (sample-major). */
 int sdt_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau, double *qdd);
 
+/* Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2]. */
+int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *tau_m, double *qdd);
+/* The same over `count` samples stored one after another (sample-major). */
+int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau_m, double *qdd);
+
 /* Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]. */
 int sdt_load_torque(const double *q, const double *qd, const double *qdd, double *tl);
 /* The same over `count` samples stored one after another (sample-major). */

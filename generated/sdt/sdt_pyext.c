@@ -42,6 +42,9 @@ static int k_gravity_torques(int count, const double **in, double **out) {
 static int k_forward_dynamics(int count, const double **in, double **out) {
   return sdt_forward_dynamics_batch(count, in[0], in[1], in[2], out[0]);
 }
+static int k_motor_forward_dynamics(int count, const double **in, double **out) {
+  return sdt_motor_forward_dynamics_batch(count, in[0], in[1], in[2], out[0]);
+}
 static int k_load_torque(int count, const double **in, double **out) {
   return sdt_load_torque_batch(count, in[0], in[1], in[2], out[0]);
 }
@@ -77,6 +80,10 @@ static const Desc DESC[] = {
    1, { 1 },
    { { 4 } },
    { 4 }, k_forward_dynamics},
+  {"motor_forward_dynamics", 3, { "q", "qd", "tau_m" }, 4,
+   1, { 1 },
+   { { 4 } },
+   { 4 }, k_motor_forward_dynamics},
   {"load_torque", 3, { "q", "qd", "qdd" }, 4,
    1, { 1 },
    { { 4 } },
@@ -254,17 +261,21 @@ static PyObject *py_forward_dynamics(PyObject *self, PyObject *const *args, Py_s
   (void)self;
   return call(&DESC[5], args, nargs);
 }
-static PyObject *py_load_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *py_motor_forward_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
   return call(&DESC[6], args, nargs);
 }
-static PyObject *py_effective_inertia(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *py_load_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
   return call(&DESC[7], args, nargs);
 }
-static PyObject *py_point_pilot_head(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *py_effective_inertia(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
   return call(&DESC[8], args, nargs);
+}
+static PyObject *py_point_pilot_head(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+  (void)self;
+  return call(&DESC[9], args, nargs);
 }
 
 static PyMethodDef methods[] = {
@@ -274,6 +285,7 @@ static PyMethodDef methods[] = {
   {"velocity_terms", (PyCFunction)(void (*)(void))py_velocity_terms, METH_FASTCALL, "Velocity torques sum_ij h_ijk qd_i qd_j [N m]."},
   {"gravity_torques", (PyCFunction)(void (*)(void))py_gravity_torques, METH_FASTCALL, "Gravity torques g_k(q) [N m]."},
   {"forward_dynamics", (PyCFunction)(void (*)(void))py_forward_dynamics, METH_FASTCALL, "Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) [rad/s^2]."},
+  {"motor_forward_dynamics", (PyCFunction)(void (*)(void))py_motor_forward_dynamics, METH_FASTCALL, "Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2]."},
   {"load_torque", (PyCFunction)(void (*)(void))py_load_torque, METH_FASTCALL, "Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]."},
   {"effective_inertia", (PyCFunction)(void (*)(void))py_effective_inertia, METH_FASTCALL, "Effective inertia of eq. (4), motor side: J_m,k + d_kk / r_k^2 [kg m^2]."},
   {"point_pilot_head", (PyCFunction)(void (*)(void))py_point_pilot_head, METH_FASTCALL, "Position [m], velocity [m/s] and acceleration [m/s^2] of point 'pilot_head' in the base frame."},

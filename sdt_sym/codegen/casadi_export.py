@@ -145,6 +145,13 @@ def build_functions(dyn: Dynamics) -> list[FunctionSpec]:
     jeff = ca.vertcat(*[jm[k] + Mdiag[k] / r[k] ** 2 for k in range(n)])
     Mmat = ca.reshape(M, n, n).T          # column-major reshape of a row-major vector
     qdd_fd = ca.solve(Mmat, tau - vel - g)
+    # The drive train's plant: eq. (1) with the rotors reflected, driven by motor torques.
+    # (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m
+    bm = [j.actuator.viscous_friction for j in dyn.model.joints]
+    taum = ca.SX.sym("tau_m", n)
+    Mp = Mmat + ca.diag(ca.DM([jm[k] * r[k] ** 2 for k in range(n)]))
+    rhs = ca.vertcat(*[r[k] * taum[k] - bm[k] * r[k] ** 2 * qd[k] for k in range(n)]) - vel - g
+    qdd_motor = ca.solve(Mp, rhs)
 
     specs = [
         _fn(name, "inverse_dynamics", [("q", q), ("qd", qd), ("qdd", qdd)], [("tau", tau_ne, (n,))],
@@ -158,6 +165,9 @@ def build_functions(dyn: Dynamics) -> list[FunctionSpec]:
         _fn(name, "gravity_torques", [("q", q)], [("g", g, (n,))], "Gravity torques g_k(q) [N m]."),
         _fn(name, "forward_dynamics", [("q", q), ("qd", qd), ("tau", tau)], [("qdd", qdd_fd, (n,))],
             "Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) [rad/s^2]."),
+        _fn(name, "motor_forward_dynamics", [("q", q), ("qd", qd), ("tau_m", taum)], [("qdd", qdd_motor, (n,))],
+            "Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: "
+            "(D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2]."),
         _fn(name, "load_torque", [("q", q), ("qd", qd), ("qdd", qdd)], [("tl", tl, (n,))],
             "Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]."),
         _fn(name, "effective_inertia", [("q", q)], [("jeff", jeff, (n,))],

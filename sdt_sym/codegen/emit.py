@@ -202,6 +202,11 @@ def render(model_or_name: RobotModel | str | Path, log=None) -> dict[str, bytes]
         f"{name}_dynamics.c": tpl("dynamics.c.j2"),
         f"{name}_casadi.c": tpl("casadi.c.j2", body=casadi_c_body(model, specs).rstrip("\n")),
         f"{name}_pyext.c": tpl("pyext.c.j2"),
+        f"{name}_controller.h": tpl("controller.h.j2"),
+        f"{name}_controller.c": tpl("controller.c.j2", joints=[
+            {"rated_torque": repr(float(j.actuator.rated_torque or 0.0)),
+             "gear_ratio": repr(float(j.actuator.gear_ratio))} for j in model.joints]),
+        f"{name}_sil.c": tpl("sil.c.j2"),
         "equations.md": tpl("equations.md.j2", **equations_context(dyn), model=model,
                             model_file=model_file_name(model)),
     }

@@ -1,0 +1,92 @@
+"""Closed-loop reference simulation in plain Python (slow, for checking).
+
+The controller law of the generated real-time core, written again in numpy, run
+against the generated drive-train plant (``motor_forward_dynamics``: eq. 1 with
+the rotors reflected) integrated by classical RK4, the controller sampled once
+per interpolation period with a zero-order hold.  A Python loop per step: use it
+to check compiled engines over short or medium horizons, not for production runs.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ControllerConfig", "SimulationResult", "controller_step", "simulate_nonlinear_reference"]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Motor-side PD gains, saturation and the feedforward switch (per joint arrays)."""
+
+    kp: np.ndarray
+    kd: np.ndarray
+    rated_torque: np.ndarray        # <= 0: no saturation
+    gear_ratio: np.ndarray
+    feedforward: bool = False
+
+    @staticmethod
+    def for_model(model, kp, kd, feedforward: bool = False) -> ControllerConfig:
+        return ControllerConfig(np.asarray(kp, float), np.asarray(kd, float),
+                                np.array([j.actuator.rated_torque or 0.0 for j in model.joints]),
+                                np.array([j.actuator.gear_ratio for j in model.joints]), feedforward)
+
+
+def controller_step(cfg: ControllerConfig, q_ref, qd_ref, qdd_ref, q, qd, load_torque=None
+                    ) -> tuple[np.ndarray, int]:
+    """The law of ``<name>_controller_step``: motor torques and the saturation mask.
+
+    .. math::  \\tau_{m,k} = K_{P,k} r_k (q_{r,k} - q_k) + K_{D,k} r_k (\\dot q_{r,k} - \\dot q_k)
+               + [\\text{ff}]\\, \\hat T_{Lk}(q_r, \\dot q_r, \\ddot q_r)
+
+    clipped to the rated torque.  ``load_torque`` is the generated eq. (3).
+    """
+    r = cfg.gear_ratio
+    u = cfg.kp * r * (np.asarray(q_ref) - q) + cfg.kd * r * (np.asarray(qd_ref) - qd)
+    if cfg.feedforward:
+        u = u + load_torque(q_ref, qd_ref, qdd_ref)
+    lim = cfg.rated_torque
+    hi, lo = (lim > 0) & (u > lim), (lim > 0) & (u < -lim)
+    u = np.where(hi, lim, np.where(lo, -lim, u))
+    mask = int(sum(1 << k for k in np.nonzero(hi | lo)[0]))
+    return u, mask
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    t: np.ndarray           # (K-1,) end of each period, s
+    error: np.ndarray       # (K-1, n) q_ref - q at the end of each period, rad
+    tau_motor: np.ndarray   # (K-1, n) torque held over each period, N m (motor side)
+    saturation: np.ndarray  # (K-1,) bit masks
+
+    @property
+    def max_abs_error(self) -> np.ndarray:
+        return np.max(np.abs(self.error), axis=0)
+
+    @property
+    def rms_error(self) -> np.ndarray:
+        return np.sqrt(np.mean(self.error**2, axis=0))
+
+
+def simulate_nonlinear_reference(dyn, traj, cfg: ControllerConfig, substeps: int = 1) -> SimulationResult:
+    """Closed loop on the nonlinear plant, one Python iteration per period (RK4)."""
+    n = traj.q.shape[1]
+    q, qd = traj.q[0].copy(), traj.qd[0].copy()
+    K = len(traj.t)
+    err = np.empty((K - 1, n))
+    taus = np.empty((K - 1, n))
+    sat = np.empty(K - 1, dtype=int)
+    f = dyn.motor_forward_dynamics
+    for i in range(K - 1):
+        u, sat[i] = controller_step(cfg, traj.q[i], traj.qd[i], traj.qdd[i], q, qd, dyn.load_torque)
+        h = (traj.t[i + 1] - traj.t[i]) / substeps
+        for _ in range(substeps):
+            k1q, k1v = qd, f(q, qd, u)
+            k2q, k2v = qd + 0.5 * h * k1v, f(q + 0.5 * h * k1q, qd + 0.5 * h * k1v, u)
+            k3q, k3v = qd + 0.5 * h * k2v, f(q + 0.5 * h * k2q, qd + 0.5 * h * k2v, u)
+            k4q, k4v = qd + h * k3v, f(q + h * k3q, qd + h * k3v, u)
+            q = q + h / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
+            qd = qd + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        err[i] = traj.q[i + 1] - q
+        taus[i] = u
+    return SimulationResult(traj.t[1:], err, taus, sat)
