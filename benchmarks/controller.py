@@ -99,9 +99,10 @@ def main() -> int:
         f"| 99.9th percentile | {med[1]:.0f} ns | |",
         f"| worst of {5 * STEPS:,} | {r[:, 2].max() / 1000:.1f} us | |",
         f"| the clock pair alone, median / worst | {med[3]:.0f} ns / {r[:, 4].max() / 1000:.1f} us | |", "",
-        "The step allocates nothing and its only data-dependent branches are the saturation tests; the clock "
-        "pair timed alone shows worst cases of the same order, so the worst steps measure the VM's scheduling "
-        "and interrupts rather than the code.", ""])
+        "The step allocates nothing and its only data-dependent branches are the saturation tests. The worst "
+        "cases on this shared 2-core VM come from preemption (the clock pair alone, with nothing between, "
+        f"reaches {r[:, 4].max() / 1000:.0f} us); bounding them needs the target machine with an isolated core "
+        "and a real-time kernel, which this benchmark does not claim.", ""])
     print(text)
     atomic_write(HERE / "controller_results.md", text)
     print(f"wrote {HERE / 'controller_results.md'}", file=sys.stderr)
