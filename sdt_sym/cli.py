@@ -6,6 +6,7 @@
     sdt-gen trajectory [--motion typical] [--scenario nominal] [--csv F] [--plot F.png]
     sdt-gen tune [--motion typical] [--scenario nominal] [--json F] [--rule paper|everywhere]
     sdt-gen calibrate [--write]                               fit the SDT's masses to Table 1
+    sdt-gen sil [--motion typical] [--feedforward] [--csv F]  controller + plant in C (software in the loop)
 
 Exit codes: 0 success, 1 stale output (check), 2 bad input (model file, options),
 3 a build failure.  Errors are one line each on stderr, without a traceback.
@@ -62,6 +63,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="K_P from J_eff,max (eq. 8, paper) or from J_eff,min (omega_n <= omega_r/2 everywhere)")
     p.add_argument("--json", type=Path, help="write the tuning as JSON")
     p.add_argument("--no-worst-case", action="store_true", help="skip the search over the whole joint range")
+    p = sub.add_parser("sil", help="run the generated controller against the generated plant in C")
+    _common(p)
+    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
+    p.add_argument("--scenario", default="nominal", choices=sorted(SCENARIOS))
+    p.add_argument("--feedforward", action="store_true", help="computed torque: add T^_L of eq. (3)")
+    p.add_argument("--substeps", type=int, default=1, help="RK4 steps per interpolation period (default 1)")
+    p.add_argument("--csv", type=Path, help="write t, e_<joint>, tau_<joint>, saturation per period")
     p = sub.add_parser("calibrate", help="fit the SDT's masses and inertias to Table 1's J_eff,max")
     _common(p)
     p.add_argument("--motion", default="typical")
@@ -243,6 +251,66 @@ def cmd_tune(args) -> int:
     return 0
 
 
+def cmd_sil(args) -> int:
+    """Build <name>_sil (cached by content) and run it over a motion with the tuned gains."""
+    import hashlib
+    import subprocess
+
+    import numpy as np
+
+    from .codegen.build import C_FLAGS, BuildError, cache_root, compile_c
+    from .runtime.loader import dynamics_for
+    from .runtime.report_io import atomic_write
+    from .runtime.tuning import tune
+
+    log = _log(args.quiet)
+    if args.substeps < 1:
+        print("sdt-gen: --substeps must be >= 1", file=sys.stderr)
+        return EXIT_INPUT
+    model = load_model(args.model)
+    _, traj = _load_motion(args, model)
+    dyn = dynamics_for(model)
+    if model.lowest_natural_frequency is None:
+        print(f"sdt-gen: {model.source}: [structure] lowest_natural_frequency is needed for the gains",
+              file=sys.stderr)
+        return EXIT_INPUT
+    rows = tune(dyn.effective_inertia(traj.q), traj.t, model.joint_names, model.lowest_natural_frequency)
+    gen, name = dyn.directory.resolve(), model.name
+    srcs = [gen / f"{name}_sil.c", gen / f"{name}_controller.c", gen / f"{name}_dynamics.c", gen / f"{name}_casadi.c"]
+    key = hashlib.sha256(b"".join(p.read_bytes() for p in srcs + [gen / f"{name}_controller.h"])).hexdigest()[:16]
+    exe = cache_root() / f"{name}-sil-{key}" / f"{name}_sil"
+    if not exe.is_file():
+        exe.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            compile_c(srcs, exe.with_suffix(".tmp"), flags=C_FLAGS + [f"-I{gen}"])
+        except BuildError as exc:
+            print(f"sdt-gen: {exc}", file=sys.stderr)
+            return EXIT_BUILD
+        exe.with_suffix(".tmp").rename(exe)
+    head = (f"kp {' '.join(repr(r.kp) for r in rows)}\nkd {' '.join(repr(r.kd) for r in rows)}\n"
+            f"ff {int(args.feedforward)} substeps {args.substeps} print {int(bool(args.csv))}\n")
+    data = np.column_stack([traj.t, traj.q, traj.qd, traj.qdd]).tolist()
+    stdin = head + "\n".join(" ".join(map(repr, r)) for r in data) + "\n"
+    proc = subprocess.run([str(exe)], input=stdin, capture_output=True, text=True)
+    if proc.returncode != 0:
+        print(f"sdt-gen: {proc.stderr.strip() or f'{exe.name} failed ({proc.returncode})'}", file=sys.stderr)
+        return EXIT_BUILD
+    lines = proc.stdout.strip().splitlines()
+    maxe, rms = (np.array(line.split()[1:], dtype=float) for line in lines[-2:])
+    law = "PD + feedforward of T^_L (computed torque)" if args.feedforward else "decentralised PD"
+    print(f"{name}: {law}, motion {traj.motion} / {traj.scenario.name}, nonlinear plant in C (RK4, "
+          f"{args.substeps} step(s) per {1000 * traj.period:g} ms period), gains by eqs. (7), (8)")
+    print(f"{'joint':12s} {'max |e| [rad]':>14s} {'rms e [rad]':>14s}")
+    for k, jn in enumerate(model.joint_names):
+        print(f"{jn:12s} {maxe[k]:14.4e} {rms[k]:14.4e}")
+    if args.csv:
+        names = model.joint_names
+        header = ",".join(["t"] + [f"e_{n}" for n in names] + [f"tau_{n}" for n in names] + ["saturation"])
+        atomic_write(args.csv, header + "\n" + "\n".join(line.replace(" ", ",") for line in lines[:-2]) + "\n")
+        log(f"wrote {args.csv}")
+    return 0
+
+
 def cmd_calibrate(args) -> int:
     from .calibrate import calibrate, write_calibrated
     from .model import resolve_model_path
@@ -262,7 +330,7 @@ def cmd_calibrate(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    commands = {"generate", "check", "trajectory", "tune", "calibrate"}
+    commands = {"generate", "check", "trajectory", "tune", "calibrate", "sil"}
     if "--check" in argv:                                  # `sdt-gen --check [opts]`
         argv.remove("--check")
         argv = ["check"] + argv
@@ -272,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
     from .runtime.trajectory import MotionError
 
     handlers = {"generate": cmd_generate, "check": cmd_check, "trajectory": cmd_trajectory, "tune": cmd_tune,
-                "calibrate": cmd_calibrate}
+                "calibrate": cmd_calibrate, "sil": cmd_sil}
     try:
         return handlers[args.command](args)
     except (ModelError, MotionError) as exc:

@@ -157,3 +157,24 @@ def test_sil_under_sanitizers_and_its_errors(setup, tmp_path):
     assert proc.returncode == 0 and "runtime error" not in proc.stderr, proc.stderr[-1500:]
     bad = subprocess.run([str(exe)], input="kp 1 2 3\n", capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.strip() == "sdt_sil: bad header (kp, kd, ff, substeps, print)"
+
+
+def test_cli_sil_reports_the_same_errors_as_the_reference(setup, tmp_path):
+    import os
+    import sys
+
+    m, dyn, traj, kp, kd = setup
+    env = dict(os.environ, SDT_SYM_CACHE=str(tmp_path / "cache"), PYTHONWARNINGS="ignore")
+    proc = subprocess.run([sys.executable, "-m", "sdt_sym", "sil", "--feedforward", "--csv", str(tmp_path / "e.csv"),
+                           "-q"], capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    table = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in proc.stdout.splitlines()[2:]}
+    ref = simulate_nonlinear_reference(dyn, traj, ControllerConfig.for_model(m, kp, kd, True))
+    for k, name in enumerate(m.joint_names):
+        assert table[name][0] == pytest.approx(ref.max_abs_error[k], rel=1e-4)      # printed to 5 digits
+        assert table[name][1] == pytest.approx(ref.rms_error[k], rel=1e-4)
+    data = np.loadtxt(tmp_path / "e.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(data[:, 1:1 + N], ref.error, rtol=0, atol=1e-9)
+    bad = subprocess.run([sys.executable, "-m", "sdt_sym", "sil", "--substeps", "0"], capture_output=True, text=True,
+                         env=env)
+    assert bad.returncode == 2 and bad.stderr.strip() == "sdt-gen: --substeps must be >= 1"
