@@ -94,7 +94,6 @@ def test_nested_velocity_terms_equal_the_h_quadratic_form(name):
 def test_symbolic_inertia_is_linear_and_matches_numeric(name):
     m = load_model(name)
     ds = derive(m, symbolic_inertia=True)
-    d = derived(name)
     assert len(ds.parameters) == 10 * m.n
     values = {}
     for j in m.joints:
