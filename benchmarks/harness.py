@@ -166,13 +166,6 @@ def run_interleaved(exes: list[Path], rounds: int = 5) -> list[list[float]]:
     return [[float(np.median(np.array(r)[:, c])) for c in range(len(r[0]))] for r in rows]
 
 
-def time_generated_c(gen_dir: Path, name: str, n: int, calls: int = 200_000, repeats: int = 7) -> dict:
-    """Seconds per call of the generated C called from C: ID, M, FD, g."""
-    with tempfile.TemporaryDirectory() as tmp:
-        exe = build_generated_c(gen_dir, name, n, Path(tmp), calls, repeats)
-        return dict(zip(C_KEYS, run_interleaved([exe], 1)[0]))
-
-
 def _find_prefix() -> Path | None:
     """Where the ``pin`` wheel puts Pinocchio's headers and libraries (cmeel)."""
     site = Path(sysconfig.get_paths()["purelib"])

@@ -35,6 +35,13 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
 
 
+def _motion_options(p: argparse.ArgumentParser) -> None:
+    from .runtime.trajectory import SCENARIOS
+
+    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
+    p.add_argument("--scenario", default="nominal", choices=sorted(SCENARIOS))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sdt-gen", description="Symbolic dynamics code generator for serial manipulators.")
     parser.add_argument("--check", action="store_true", help="same as `sdt-gen check`")
@@ -46,27 +53,22 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--out", type=Path, default=None, help="output folder (default: generated/<name>)")
         if name == "generate":
             p.add_argument("--no-compile", action="store_true", help="do not compile the C after writing")
-    from .runtime.trajectory import SCENARIOS
-
     p = sub.add_parser("trajectory", help="sample a motion program (the paper's Fig. 2)")
     _common(p)
-    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
-    p.add_argument("--scenario", default="nominal", choices=sorted(SCENARIOS))
+    _motion_options(p)
     p.add_argument("--csv", type=Path, help="write t, q_<joint>, qd_<joint>, qdd_<joint> (SI units)")
     p.add_argument("--plot", type=Path, help="write the q, qd, qdd plot (PNG)")
     p.add_argument("--strict", action="store_true", help="exit 2 when a limit or rating is exceeded")
     p = sub.add_parser("tune", help="effective inertias and PD gains (the paper's Table 1)")
     _common(p)
-    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
-    p.add_argument("--scenario", default="nominal", choices=sorted(SCENARIOS))
+    _motion_options(p)
     p.add_argument("--rule", default="paper", choices=["paper", "everywhere"],
                    help="K_P from J_eff,max (eq. 8, paper) or from J_eff,min (omega_n <= omega_r/2 everywhere)")
     p.add_argument("--json", type=Path, help="write the tuning as JSON")
     p.add_argument("--no-worst-case", action="store_true", help="skip the search over the whole joint range")
     p = sub.add_parser("sil", help="run the generated controller against the generated plant in C")
     _common(p)
-    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
-    p.add_argument("--scenario", default="nominal", choices=sorted(SCENARIOS))
+    _motion_options(p)
     p.add_argument("--feedforward", action="store_true", help="computed torque: add T^_L of eq. (3)")
     p.add_argument("--substeps", type=int, default=1, help="RK4 steps per interpolation period (default 1)")
     p.add_argument("--csv", type=Path, help="write t, e_<joint>, tau_<joint>, saturation per period")
@@ -186,14 +188,15 @@ def tuning_result(model, traj, dyn, rule: str, worst_case: bool) -> dict:
     rows = tune(jeff, traj.t, model.joint_names, omega_r, rule)
     doc = {"model": model.name, "motion": traj.motion, "scenario": traj.scenario.name, "rule": rule,
            "omega_r": omega_r, "joints": []}
+    whole = worst_case_inertia(dyn, [j.q_limits for j in model.joints]) if worst_case else None
     for k, r in enumerate(rows):
         d = {"name": r.name, "jeff_max": r.jeff_max, "jeff_min": r.jeff_min, "variation": r.variation,
              "kp": r.kp, "kd": r.kd, "omega_n_max": r.omega_n_max, "zeta_min": r.zeta_min,
              "omega_n_at_jeff_max": r.omega_n_at_jmax, "t_jeff_max": r.t_jmax, "t_jeff_min": r.t_jmin}
         if model.name == "sdt" and k < len(PAPER_TABLE1):
             d["paper"] = dict(PAPER_TABLE1[k], variation=PAPER_TABLE1[k]["variation"] / 100)
-        if worst_case:
-            jmax, jmin, qmax, qmin = worst_case_inertia(dyn, [j.q_limits for j in model.joints], k)
+        if whole:
+            jmax, jmin, qmax, qmin = whole[k]
             d["whole_range"] = {"jeff_max": jmax, "jeff_min": jmin, "variation": (jmax - jmin) / jmax,
                                 "q_at_max": list(qmax), "q_at_min": list(qmin)}
         doc["joints"].append(d)
@@ -261,6 +264,7 @@ def cmd_sil(args) -> int:
     from .codegen.build import C_FLAGS, BuildError, cache_root, compile_c
     from .runtime.loader import dynamics_for
     from .runtime.report_io import atomic_write
+    from .runtime.simulate import sil_stdin
     from .runtime.tuning import tune
 
     log = _log(args.quiet)
@@ -287,10 +291,8 @@ def cmd_sil(args) -> int:
             print(f"sdt-gen: {exc}", file=sys.stderr)
             return EXIT_BUILD
         exe.with_suffix(".tmp").rename(exe)
-    head = (f"kp {' '.join(repr(r.kp) for r in rows)}\nkd {' '.join(repr(r.kd) for r in rows)}\n"
-            f"ff {int(args.feedforward)} substeps {args.substeps} print {int(bool(args.csv))}\n")
-    data = np.column_stack([traj.t, traj.q, traj.qd, traj.qdd]).tolist()
-    stdin = head + "\n".join(" ".join(map(repr, r)) for r in data) + "\n"
+    stdin = sil_stdin(traj, [r.kp for r in rows], [r.kd for r in rows], args.feedforward, args.substeps,
+                      print_rows=bool(args.csv))
     proc = subprocess.run([str(exe)], input=stdin, capture_output=True, text=True)
     if proc.returncode != 0:
         print(f"sdt-gen: {proc.stderr.strip() or f'{exe.name} failed ({proc.returncode})'}", file=sys.stderr)

@@ -17,7 +17,7 @@ import pytest
 
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.codegen.build import C_FLAGS, compile_c, compiler
-from sdt_sym.runtime.simulate import ControllerConfig, controller_step, simulate_nonlinear_reference
+from sdt_sym.runtime.simulate import ControllerConfig, controller_step, sil_stdin, simulate_nonlinear_reference
 from sdt_sym.runtime.trajectory import load_motion, sample
 from sdt_sym.runtime.tuning import tune
 
@@ -113,14 +113,6 @@ def test_bad_input_returns_an_error_and_zero_torque(lib, setup):
     assert lib.sdt_controller_step(None, ptr, ptr, ptr, ptr, ptr, ptr) == -1
 
 
-def sil_input(traj, kp, kd, ff, substeps=1, rows=None):
-    rows = len(traj.t) if rows is None else rows
-    head = (f"kp {' '.join(map(repr, kp))}\nkd {' '.join(map(repr, kd))}\n"
-            f"ff {int(ff)} substeps {substeps} print 1\n")
-    data = np.column_stack([traj.t, traj.q, traj.qd, traj.qdd])[:rows]
-    return head + "\n".join(" ".join(map(repr, r)) for r in data.tolist()) + "\n"
-
-
 @pytest.fixture(scope="module")
 def sil(tmp_path_factory):
     exe = tmp_path_factory.mktemp("sil") / "sdt_sil"
@@ -131,7 +123,7 @@ def sil(tmp_path_factory):
 @pytest.mark.parametrize("ff", [False, True])
 def test_sil_agrees_with_the_python_nonlinear_run_ref(sil, setup, ff):
     m, dyn, traj, kp, kd = setup
-    proc = subprocess.run([str(sil)], input=sil_input(traj, kp, kd, ff), capture_output=True, text=True)
+    proc = subprocess.run([str(sil)], input=sil_stdin(traj, kp, kd, ff), capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.strip().splitlines()
     rows = np.array([[float(x) for x in line.split()] for line in lines[:-2]])
@@ -152,7 +144,7 @@ def test_sil_under_sanitizers_and_its_errors(setup, tmp_path):
     exe = compile_c([GEN / "sdt_sil.c", GEN / "sdt_controller.c", GEN / "sdt_dynamics.c", GEN / "sdt_casadi.c"],
                     tmp_path / "sil_asan", flags=C_FLAGS + ["-g", "-O1", "-fsanitize=address,undefined",
                                                             "-fno-sanitize-recover=all", f"-I{GEN}"])
-    proc = subprocess.run([str(exe)], input=sil_input(traj, kp, kd, True, substeps=2, rows=3000),
+    proc = subprocess.run([str(exe)], input=sil_stdin(traj, kp, kd, True, substeps=2, rows=3000),
                           capture_output=True, text=True)
     assert proc.returncode == 0 and "runtime error" not in proc.stderr, proc.stderr[-1500:]
     bad = subprocess.run([str(exe)], input="kp 1 2 3\n", capture_output=True, text=True)

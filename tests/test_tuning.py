@@ -115,10 +115,12 @@ def test_calibration_is_reproducible_and_plausible():
 def test_worst_case_over_the_joint_range_bounds_the_motion(sdt_typical):
     m, dyn, traj = sdt_typical
     J = dyn.effective_inertia(traj.q)
-    for k in range(m.n):
-        jmax, jmin, qmax, qmin = worst_case_inertia(dyn, [j.q_limits for j in m.joints], k, samples=20000)
+    whole = worst_case_inertia(dyn, [j.q_limits for j in m.joints], samples=20000)
+    assert len(whole) == m.n
+    for k, (jmax, jmin, qmax, qmin) in enumerate(whole):
         assert jmax >= J[:, k].max() * (1 - 1e-12) and jmin <= J[:, k].min() * (1 + 1e-12)
         assert dyn.effective_inertia(qmax)[k] == pytest.approx(jmax)
+        assert dyn.effective_inertia(qmin)[k] == pytest.approx(jmin)
 
 
 def test_cli_tune_json_and_trajectory_csv(tmp_path):

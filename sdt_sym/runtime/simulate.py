@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ControllerConfig", "SimulationResult", "controller_step", "simulate_nonlinear_reference"]
+__all__ = ["ControllerConfig", "SimulationResult", "controller_step", "sil_stdin", "simulate_nonlinear_reference"]
 
 
 @dataclass(frozen=True)
@@ -90,3 +90,13 @@ def simulate_nonlinear_reference(dyn, traj, cfg: ControllerConfig, substeps: int
         err[i] = traj.q[i + 1] - q
         taus[i] = u
     return SimulationResult(traj.t[1:], err, taus, sat)
+
+
+def sil_stdin(traj, kp, kd, feedforward: bool, substeps: int = 1, print_rows: bool = True,
+              rows: int | None = None) -> str:
+    """The standard input of the generated ``<name>_sil`` program (see its header):
+    gains, switches, then one reference row ``t q qd qdd`` per period, exact decimals."""
+    head = (f"kp {' '.join(map(repr, map(float, kp)))}\nkd {' '.join(map(repr, map(float, kd)))}\n"
+            f"ff {int(feedforward)} substeps {substeps} print {int(print_rows)}\n")
+    data = np.column_stack([traj.t, traj.q, traj.qd, traj.qdd])[:rows]
+    return head + "\n".join(" ".join(map(repr, r)) for r in data.tolist()) + "\n"

@@ -106,22 +106,22 @@ def tune(jeff: np.ndarray, t: np.ndarray, joint_names, omega_r: float, rule: str
     return out
 
 
-def worst_case_inertia(dynamics, q_limits, k: int, samples: int = 200_000, seed: int = 1,
-                       polish: bool = True) -> tuple[float, float, np.ndarray, np.ndarray]:
-    """Max and min of J_eff,k over the whole joint range, and where they occur.
+def worst_case_inertia(dynamics, q_limits, samples: int = 200_000, seed: int = 1, polish: bool = True
+                       ) -> list[tuple[float, float, np.ndarray, np.ndarray]]:
+    """Max and min of every J_eff,k over the whole joint range, and where they occur.
 
     Dense seeded sampling of the configuration space (angles of unlimited joints
-    in [-pi, pi]), batch-evaluated in the compiled C, then each extreme polished
-    by IPOPT (CasADi) on the serialized effective-inertia function within the
-    limits.  Returns ``(jmax, jmin, q_at_max, q_at_min)``.
+    in [-pi, pi]), batch-evaluated once in the compiled C for all joints, then
+    each extreme polished by IPOPT (CasADi) on the serialized effective-inertia
+    function within the limits.  Returns ``(jmax, jmin, q_at_max, q_at_min)``
+    per joint, in model order.
     """
     n = dynamics.n
     rng = np.random.default_rng(seed)
     lo = np.array([max(a, -math.pi) for a, _ in q_limits])
     hi = np.array([min(b, math.pi) for _, b in q_limits])
     Q = lo + (hi - lo) * rng.random((samples, n))
-    J = dynamics.effective_inertia(Q)[:, k]
-    qmax, qmin = Q[np.argmax(J)].copy(), Q[np.argmin(J)].copy()
+    J = dynamics.effective_inertia(Q)
     if polish:
         import casadi as ca
 
@@ -129,18 +129,23 @@ def worst_case_inertia(dynamics, q_limits, k: int, samples: int = 200_000, seed:
 
         f = _CasadiFallback(dynamics.directory, dynamics.manifest).functions["effective_inertia"]
         x = ca.MX.sym("q", n)
-        jk = f(x)[k]
-        for sign, start in ((-1.0, "max"), (1.0, "min")):
-            x0 = qmax if start == "max" else qmin
-            solver = ca.nlpsol("s", "ipopt", {"x": x, "f": sign * jk},
-                               {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
-            lbx = [a if math.isfinite(a) else -1e19 for a, _ in q_limits]
-            ubx = [b if math.isfinite(b) else 1e19 for _, b in q_limits]
-            res = solver(x0=x0, lbx=lbx, ubx=ubx)
-            xs = np.array(res["x"]).ravel()
-            val = float(dynamics.effective_inertia(xs)[k])
-            if start == "max" and val >= dynamics.effective_inertia(qmax)[k]:
-                qmax = xs
-            if start == "min" and val <= dynamics.effective_inertia(qmin)[k]:
-                qmin = xs
-    return (float(dynamics.effective_inertia(qmax)[k]), float(dynamics.effective_inertia(qmin)[k]), qmax, qmin)
+        jx = f(x)
+        lbx = [a if math.isfinite(a) else -1e19 for a, _ in q_limits]
+        ubx = [b if math.isfinite(b) else 1e19 for _, b in q_limits]
+    out = []
+    for k in range(n):
+        qmax, qmin = Q[np.argmax(J[:, k])].copy(), Q[np.argmin(J[:, k])].copy()
+        if polish:
+            for sign, start in ((-1.0, "max"), (1.0, "min")):
+                x0 = qmax if start == "max" else qmin
+                solver = ca.nlpsol("s", "ipopt", {"x": x, "f": sign * jx[k]},
+                                   {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
+                xs = np.array(solver(x0=x0, lbx=lbx, ubx=ubx)["x"]).ravel()
+                val = float(dynamics.effective_inertia(xs)[k])
+                if start == "max" and val >= dynamics.effective_inertia(qmax)[k]:
+                    qmax = xs
+                if start == "min" and val <= dynamics.effective_inertia(qmin)[k]:
+                    qmin = xs
+        out.append((float(dynamics.effective_inertia(qmax)[k]), float(dynamics.effective_inertia(qmin)[k]),
+                    qmax, qmin))
+    return out
