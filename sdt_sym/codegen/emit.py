@@ -207,6 +207,10 @@ def render(model_or_name: RobotModel | str | Path, log=None) -> dict[str, bytes]
             {"rated_torque": repr(float(j.actuator.rated_torque or 0.0)),
              "gear_ratio": repr(float(j.actuator.gear_ratio))} for j in model.joints]),
         f"{name}_sil.c": tpl("sil.c.j2"),
+        f"{name}_sim.h": tpl("sim.h.j2"),
+        f"{name}_sim.c": tpl("sim.c.j2", joints=[
+            {"gear_ratio": repr(float(j.actuator.gear_ratio)), "rotor_inertia": repr(float(j.actuator.rotor_inertia)),
+             "viscous_friction": repr(float(j.actuator.viscous_friction))} for j in model.joints]),
         "equations.md": tpl("equations.md.j2", **equations_context(dyn), model=model,
                             model_file=model_file_name(model)),
     }

@@ -1,0 +1,219 @@
+"""The compiled closed-loop engine: ``generated/<name>/<name>_sim.c`` through ctypes.
+
+The whole loop (controller, plant, RK4) runs in C, one call per chunk of the
+motion; Python only prepares the arrays.  ``<name>_sim.h`` documents the plants,
+the controller modes and the state layout; :class:`SimOptions` mirrors its
+options struct.  The shared library is built on first use from the generated
+sources (controller, dynamics, engine) and cached by their content hash.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..codegen.build import C_FLAGS, BuildError, _compiler_id, cache_root, compile_c, compiler
+from .simulate import SimulationResult
+
+__all__ = ["Engine", "SimOptions", "SimulationError", "engine_for"]
+
+PLANTS = {"lti": 0, "nonlinear": 1}
+
+
+class SimulationError(RuntimeError):
+    """The engine refused its input or the closed loop diverged; one line, with the time."""
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """One simulation run (see ``<name>_sim.h``).
+
+    ``plant``: ``"lti"`` (eq. 5 per joint at ``jeff``) or ``"nonlinear"`` (the coupled
+    chain, rotors reflected, link masses times ``mass_scale``).  ``continuous``: the
+    PD law at every RK4 stage on the linearly interpolated reference (the paper's
+    Simulink models); else the generated controller once per period, its torque held.
+    ``amplitude``, ``omega_d``: the plant's load error ``T^_L (1 + A sin(omega_d t))``.
+    ``saturation``: clip at the model's rated torques.  ``counts_per_rev``: motor
+    encoder resolution (discrete controller only; 0 = exact).  ``omega_s``,
+    ``zeta_s``, ``phi``: a structural mode per joint on the LTI plant (0 = rigid).
+    """
+
+    plant: str = "lti"
+    continuous: bool = True
+    substeps: int = 1
+    load: bool = True
+    jeff: tuple[float, ...] | None = None
+    amplitude: float = 0.0
+    omega_d: float = 0.0
+    mass_scale: float = 1.0
+    saturation: bool = False
+    counts_per_rev: float = 0.0
+    omega_s: float = 0.0
+    zeta_s: float = 0.02
+    phi: float = 0.5
+
+    def check(self, n: int) -> None:
+        problems = []
+        if self.plant not in PLANTS:
+            problems.append(f"plant must be 'lti' or 'nonlinear', not {self.plant!r}")
+        if self.plant == "lti" and (self.jeff is None or len(self.jeff) != n
+                                    or not all(math.isfinite(j) and j > 0 for j in self.jeff)):
+            problems.append(f"the LTI plant needs {n} positive effective inertias (jeff)")
+        if not (isinstance(self.substeps, int) and self.substeps >= 1):
+            problems.append(f"substeps must be an integer >= 1, not {self.substeps!r}")
+        if not (math.isfinite(self.mass_scale) and self.mass_scale > 0):
+            problems.append(f"mass_scale must be positive, not {self.mass_scale!r}")
+        if self.plant == "lti" and self.mass_scale != 1.0:
+            problems.append("mass_scale applies to the nonlinear plant only")
+        if not (math.isfinite(self.counts_per_rev) and self.counts_per_rev >= 0):
+            problems.append(f"counts_per_rev must be >= 0, not {self.counts_per_rev!r}")
+        if self.counts_per_rev and self.continuous:
+            problems.append("encoder quantisation needs the discrete controller (continuous=False)")
+        if self.omega_s:
+            if self.plant != "lti":
+                problems.append("the structural mode is modelled on the LTI plant only")
+            if not (self.omega_s > 0 and 0 < self.phi < 1 and self.zeta_s >= 0):
+                problems.append("structural mode: omega_s > 0, 0 < phi < 1 and zeta_s >= 0 are needed")
+        if not (math.isfinite(self.amplitude) and math.isfinite(self.omega_d)):
+            problems.append("amplitude and omega_d must be finite")
+        if problems:
+            raise SimulationError("; ".join(problems))
+
+
+@dataclass(frozen=True)
+class EngineRun(SimulationResult):
+    """A :class:`SimulationResult` with the reference, the final state and the wall time."""
+
+    q_ref: np.ndarray = field(default=None, repr=False)     # (K-1, n) at the ends of the periods
+    state: np.ndarray = field(default=None, repr=False)     # (5, n) final state
+    seconds: float = 0.0
+
+    @property
+    def q(self) -> np.ndarray:
+        """Actual (load-side) joint angles at the ends of the periods."""
+        return self.q_ref - self.error
+
+
+def _structs(n: int):
+    vec = ctypes.c_double * n
+
+    class Config(ctypes.Structure):
+        _fields_ = [("kp", vec), ("kd", vec), ("rated_torque", vec), ("gear_ratio", vec), ("feedforward", ctypes.c_int)]
+
+    class Options(ctypes.Structure):
+        _fields_ = [("plant", ctypes.c_int), ("continuous", ctypes.c_int), ("substeps", ctypes.c_int),
+                    ("load", ctypes.c_int), ("jeff", vec), ("amplitude", ctypes.c_double),
+                    ("omega_d", ctypes.c_double), ("mass_scale", ctypes.c_double),
+                    ("counts_per_rev", ctypes.c_double), ("omega_s", ctypes.c_double),
+                    ("zeta_s", ctypes.c_double), ("phi", ctypes.c_double)]
+
+    return Config, Options
+
+
+def build_engine(gen_dir: Path, name: str) -> Path:
+    """Build (or find in the cache) ``lib<name>_sim.so`` from the generated sources."""
+    cc = compiler()
+    if cc is None:
+        raise BuildError("no C compiler found (set CC or install gcc): the simulation engine is compiled C")
+    gen_dir = Path(gen_dir).resolve()
+    srcs = [gen_dir / f"{name}_{part}.c" for part in ("sim", "controller", "dynamics", "casadi")]
+    heads = [gen_dir / f"{name}_{part}.h" for part in ("sim", "controller", "dynamics")]
+    h = hashlib.sha256((_compiler_id(cc) + " ".join(C_FLAGS) + " -fno-semantic-interposition").encode())
+    for p in srcs + heads:
+        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    so = cache_root() / f"{name}-sim-{h.hexdigest()[:20]}" / f"lib{name}_sim.so"
+    if not so.is_file():
+        so.parent.mkdir(parents=True, exist_ok=True)
+        tmp = so.with_name(f".{so.name}.{time.time_ns()}")
+        try:     # calls inside the library need not go through the PLT: about 15 % faster
+            compile_c(srcs, tmp, flags=C_FLAGS + ["-fno-semantic-interposition", f"-I{gen_dir}"], shared=True)
+        except BuildError:
+            compile_c(srcs, tmp, flags=C_FLAGS + [f"-I{gen_dir}"], shared=True)
+        tmp.replace(so)                        # atomic; a concurrent build may win, which is fine
+    return so
+
+
+class Engine:
+    """The compiled closed loop of one generated model."""
+
+    def __init__(self, gen_dir: Path, name: str, n: int):
+        self.name, self.n = name, n
+        self.library = build_engine(gen_dir, name)
+        self._lib = ctypes.CDLL(str(self.library))
+        self._Config, self._Options = _structs(n)
+        self._default = self._Config.in_dll(self._lib, f"{name}_default_config")
+        self._fn = getattr(self._lib, f"{name}_simulate")
+        self._fn.restype = ctypes.c_int
+        self.rated_torque = np.array(self._default.rated_torque[:])
+        self.gear_ratio = np.array(self._default.gear_ratio[:])
+
+    def run(self, traj, kp, kd, feedforward: bool, options: SimOptions, state=None, chunk: int | None = None,
+            progress=None) -> EngineRun:
+        """Simulate the closed loop over a sampled reference (``t, q, qd, qdd``).
+
+        ``state``: the initial state (5, n); default: at rest on the reference's first
+        sample.  ``chunk``: periods per C call (for ``progress(fraction)``).
+        """
+        n = self.n
+        options.check(n)
+        t = np.ascontiguousarray(traj.t, dtype=float)
+        Q, QD, QDD = (np.ascontiguousarray(a, dtype=float) for a in (traj.q, traj.qd, traj.qdd))
+        K = len(t)
+        if K < 2 or any(a.shape != (K, n) for a in (Q, QD, QDD)):
+            raise SimulationError(f"{self.name}: the reference needs >= 2 samples of {n} joints")
+        kp, kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
+        if kp.shape != (n,) or kd.shape != (n,) or not (np.all(np.isfinite(kp)) and np.all(np.isfinite(kd))):
+            raise SimulationError(f"{self.name}: gains must be {n} finite numbers each")
+        cfg = self._Config()
+        ctypes.memmove(ctypes.byref(cfg), ctypes.byref(self._default), ctypes.sizeof(cfg))
+        cfg.kp[:], cfg.kd[:], cfg.feedforward = list(kp), list(kd), int(bool(feedforward))
+        if not options.saturation:
+            cfg.rated_torque[:] = [0.0] * n
+        opt = self._Options(PLANTS[options.plant], int(options.continuous), options.substeps, int(options.load),
+                            (ctypes.c_double * n)(*(options.jeff or [1.0] * n)), options.amplitude, options.omega_d,
+                            options.mass_scale, options.counts_per_rev, options.omega_s, options.zeta_s, options.phi)
+        if state is None:
+            state = np.vstack([Q[0], QD[0], Q[0], QD[0], np.full(n, np.nan)])
+        state = np.array(state, dtype=float).reshape(5, n).copy()
+        err, tau = np.empty((K - 1, n)), np.empty((K - 1, n))
+        sat = np.zeros(K - 1, dtype=np.intc)
+        where = ctypes.c_long(0)
+        dp = ctypes.POINTER(ctypes.c_double)
+        step = max(1, int(chunk or K))
+        t0 = time.perf_counter()
+        for a in range(0, K - 1, step):
+            b = min(K - 1, a + step)                   # periods a .. b-1 use samples a .. b
+            rc = self._fn(ctypes.byref(cfg), ctypes.byref(opt), ctypes.c_long(b - a + 1),
+                          t[a:].ctypes.data_as(dp), Q[a:].ctypes.data_as(dp), QD[a:].ctypes.data_as(dp),
+                          QDD[a:].ctypes.data_as(dp), state.ctypes.data_as(dp), err[a:].ctypes.data_as(dp),
+                          tau[a:].ctypes.data_as(dp), sat[a:].ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+                          ctypes.byref(where))
+            if rc != 0:
+                i = a + where.value
+                what = {-1: "bad input (a non-finite or non-increasing reference sample, or a bad option)",
+                        -2: "a generated dynamics function failed", -3: "the closed loop diverged"}.get(rc, f"code {rc}")
+                raise SimulationError(f"{self.name}: {what} at t = {t[min(i, K - 1)]:.4f} s (sample {i})")
+            if progress:
+                progress(b / (K - 1))
+        seconds = time.perf_counter() - t0
+        return EngineRun(t[1:], err, tau, sat.astype(int), q_ref=Q[1:], state=state, seconds=seconds)
+
+
+_ENGINES: dict[tuple, Engine] = {}
+
+
+def engine_for(dyn) -> Engine:
+    """The engine of a loaded :class:`~sdt_sym.runtime.loader.GeneratedDynamics` (cached)."""
+    key = (str(Path(dyn.directory).resolve()), dyn.manifest["files"].get(f"{dyn.name}_sim.c"))
+    if key not in _ENGINES:
+        if f"{dyn.name}_sim.c" not in dyn.manifest["files"]:
+            raise SimulationError(f"{dyn.directory}: no {dyn.name}_sim.c; rerun `sdt-gen --model {dyn.name}`")
+        _ENGINES[key] = Engine(dyn.directory, dyn.name, dyn.n)
+    return _ENGINES[key]
+
+
