@@ -152,9 +152,12 @@ class Engine:
         self.rated_torque = np.array(self._default.rated_torque[:])
         self.gear_ratio = np.array(self._default.gear_ratio[:])
 
-    def run(self, traj, kp, kd, feedforward: bool, options: SimOptions, state=None, chunk: int | None = None,
+    def run(self, traj, kp, kd, feedforward: int, options: SimOptions, state=None, chunk: int | None = None,
             progress=None) -> EngineRun:
         """Simulate the closed loop over a sampled reference (``t, q, qd, qdd``).
+
+        ``feedforward``: 0 PD alone, 1 PD + T^_L (the paper's computed torque), 2 PD +
+        the whole inverse dynamics (T^_L + J_eff r qdd_ref).
 
         ``state``: the initial state (5, n); default: at rest on the reference's first
         sample.  ``chunk``: periods per C call (for ``progress(fraction)``).
@@ -171,7 +174,9 @@ class Engine:
             raise SimulationError(f"{self.name}: gains must be {n} finite numbers each")
         cfg = self._Config()
         ctypes.memmove(ctypes.byref(cfg), ctypes.byref(self._default), ctypes.sizeof(cfg))
-        cfg.kp[:], cfg.kd[:], cfg.feedforward = list(kp), list(kd), int(bool(feedforward))
+        if int(feedforward) not in (0, 1, 2):
+            raise SimulationError(f"{self.name}: feedforward must be 0, 1 (T^_L) or 2 (inverse dynamics)")
+        cfg.kp[:], cfg.kd[:], cfg.feedforward = list(kp), list(kd), int(feedforward)
         if not options.saturation:
             cfg.rated_torque[:] = [0.0] * n
         opt = self._Options(PLANTS[options.plant], int(options.continuous), options.substeps, int(options.load),

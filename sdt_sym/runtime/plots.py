@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import io
 
-__all__ = ["plot_trajectory"]
+__all__ = ["plot_errors", "plot_structural", "plot_tracking", "plot_trajectory"]
 
 
 def _figure(rows: int, cols: int = 1, height: float = 2.4):
@@ -36,4 +36,52 @@ def plot_trajectory(traj) -> bytes:
     axes[0, 0].legend(ncol=len(traj.joint_names), fontsize=8, loc="upper right")
     axes[0, 0].set_title(f"Joint trajectories: motion '{traj.motion}', scenario '{traj.scenario.name}'")
     axes[-1, 0].set_xlabel("t [s]")
+    return _png(plt, fig)
+
+
+def plot_tracking(res, key: str = "pd", title: str | None = None) -> bytes:
+    """The paper's Fig. 5: reference and actual position of every joint."""
+    run = res.runs[key]
+    names = res.traj.joint_names
+    plt, fig, axes = _figure(len(names), height=2.0)
+    for k, (ax, name) in enumerate(zip(axes[:, 0], names)):
+        ax.plot(run.t, run.q_ref[:, k], color="tab:blue", lw=2.2, label="reference q_r")
+        ax.plot(run.t, run.q[:, k], color="tab:red", lw=0.9, ls="--", label="actual q")
+        ax.set_ylabel(f"{name} [rad]")
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(fontsize=8, loc="upper right")
+    axes[0, 0].set_title(title or f"Position tracking, {key.upper()}, {res.plant} plant, scenario '{res.name}'")
+    axes[-1, 0].set_xlabel("t [s]")
+    return _png(plt, fig)
+
+
+def plot_errors(res, series, title: str) -> bytes:
+    """Errors e = q_r - q per joint for several runs: ``series`` = [(key, label, colour)]
+    (the paper's Figs. 6-9)."""
+    names = res.traj.joint_names
+    plt, fig, axes = _figure(len(names), height=2.0)
+    for k, (ax, name) in enumerate(zip(axes[:, 0], names)):
+        for key, label, colour in series:
+            run = res.runs[key]
+            ax.plot(run.t, 1e3 * run.error[:, k], color=colour, lw=0.9, label=label)
+        ax.set_ylabel(f"e {name} [mrad]")
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(fontsize=8, loc="upper right", ncol=len(series))
+    axes[0, 0].set_title(title)
+    axes[-1, 0].set_xlabel("t [s]")
+    return _png(plt, fig)
+
+
+def plot_structural(study: list[dict], joint: int, joint_name: str) -> bytes:
+    """Step responses of the load side with a structural mode, per omega_n / omega_r."""
+    plt, fig, axes = _figure(1, height=3.4)
+    ax = axes[0, 0]
+    for row in study:
+        t, y = row["step_t"], row["step_load"][:, joint]
+        ax.plot(t, y / row["step_size"], lw=1.1, label=f"omega_n = {row['ratio']:g} omega_r")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(f"{joint_name} load angle / step")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Step response with a structural mode at omega_r (PD on the drive side, LTI plant)")
     return _png(plt, fig)

@@ -17,34 +17,42 @@ __all__ = ["ControllerConfig", "SimulationResult", "controller_step", "sil_stdin
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Motor-side PD gains, saturation and the feedforward switch (per joint arrays)."""
+    """Motor-side PD gains, saturation and the feedforward mode (per joint arrays).
+
+    ``feedforward``: 0 (or False) none; 1 (or True) T^_L of eq. (3) at the reference,
+    the paper's computed torque; 2 T^_L + J_eff(q_ref) r qdd_ref, the whole inverse
+    dynamics with the rotors.
+    """
 
     kp: np.ndarray
     kd: np.ndarray
     rated_torque: np.ndarray        # <= 0: no saturation
     gear_ratio: np.ndarray
-    feedforward: bool = False
+    feedforward: int = 0
 
     @staticmethod
-    def for_model(model, kp, kd, feedforward: bool = False) -> ControllerConfig:
+    def for_model(model, kp, kd, feedforward: int = 0) -> ControllerConfig:
         return ControllerConfig(np.asarray(kp, float), np.asarray(kd, float),
                                 np.array([j.actuator.rated_torque or 0.0 for j in model.joints]),
-                                np.array([j.actuator.gear_ratio for j in model.joints]), feedforward)
+                                np.array([j.actuator.gear_ratio for j in model.joints]), int(feedforward))
 
 
-def controller_step(cfg: ControllerConfig, q_ref, qd_ref, qdd_ref, q, qd, load_torque=None
-                    ) -> tuple[np.ndarray, int]:
+def controller_step(cfg: ControllerConfig, q_ref, qd_ref, qdd_ref, q, qd, load_torque=None,
+                    effective_inertia=None) -> tuple[np.ndarray, int]:
     """The law of ``<name>_controller_step``: motor torques and the saturation mask.
 
     .. math::  \\tau_{m,k} = K_{P,k} r_k (q_{r,k} - q_k) + K_{D,k} r_k (\\dot q_{r,k} - \\dot q_k)
-               + [\\text{ff}]\\, \\hat T_{Lk}(q_r, \\dot q_r, \\ddot q_r)
+               + \\text{ff}_k
 
-    clipped to the rated torque.  ``load_torque`` is the generated eq. (3).
+    clipped to the rated torque; ff as :class:`ControllerConfig` says.  ``load_torque``
+    and ``effective_inertia`` are the generated eqs. (3) and (4).
     """
     r = cfg.gear_ratio
     u = cfg.kp * r * (np.asarray(q_ref) - q) + cfg.kd * r * (np.asarray(qd_ref) - qd)
     if cfg.feedforward:
         u = u + load_torque(q_ref, qd_ref, qdd_ref)
+    if cfg.feedforward == 2:
+        u = u + effective_inertia(q_ref) * r * np.asarray(qdd_ref)
     lim = cfg.rated_torque
     hi, lo = (lim > 0) & (u > lim), (lim > 0) & (u < -lim)
     u = np.where(hi, lim, np.where(lo, -lim, u))
@@ -78,7 +86,8 @@ def simulate_nonlinear_reference(dyn, traj, cfg: ControllerConfig, substeps: int
     sat = np.empty(K - 1, dtype=int)
     f = dyn.motor_forward_dynamics
     for i in range(K - 1):
-        u, sat[i] = controller_step(cfg, traj.q[i], traj.qd[i], traj.qdd[i], q, qd, dyn.load_torque)
+        u, sat[i] = controller_step(cfg, traj.q[i], traj.qd[i], traj.qdd[i], q, qd, dyn.load_torque,
+                                    dyn.effective_inertia)
         h = (traj.t[i + 1] - traj.t[i]) / substeps
         for _ in range(substeps):
             k1q, k1v = qd, f(q, qd, u)

@@ -1,0 +1,194 @@
+"""The paper's closed-loop experiments (Figs. 5-9) and the realistic ones past it.
+
+Per scenario (nominal, vel_x20, acc_x50) the motion is sampled, J_eff,max and the
+gains are recomputed from it (eqs. 4, 7, 8; the paper does this for Figs. 8, 9),
+and the compiled engine (:mod:`sdt_sym.runtime.engine`) runs:
+
+``plant="lti"`` (the paper's models, continuous PD on the reference as sampled by
+the planner and interpolated linearly, as Simulink's From Workspace block does):
+
+* ``pd``       PD, LTI plant (5) at J_eff,max, load T^_L of (3) held per period (Figs. 5, 6);
+* ``pd_jmin``  the same plant at J_eff,min (Fig. 6);
+* ``ctc``      PD + feedforward of T^_L, plant load T^_L (1 + A sin(omega_D t)) (Figs. 7-9);
+* ``ctc_full`` past the paper: PD + the whole inverse dynamics, T^_L + J_eff(q_r) r qdd_r.
+
+``plant="nonlinear"`` (past the paper): the coupled chain with rotors reflected,
+link masses times ``mass_scale`` (the controller keeps the nominal model),
+the generated controller discrete at the interpolation period (torque held),
+saturation at the rated torques, optional encoder quantisation, and the same
+``A sin(omega_D t) T^_L`` load error on both controllers:
+
+* ``pd``, ``ctc`` and ``ctc_full`` on that one plant.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .engine import EngineRun, SimOptions, SimulationError, engine_for
+from .trajectory import SCENARIOS, MotionError, sample
+from .tuning import tune
+
+__all__ = ["ScenarioResult", "run_scenario", "run_scenarios", "summary", "structural_study"]
+
+
+@dataclass
+class ScenarioResult:
+    name: str
+    A: float
+    omega_d: float
+    plant: str
+    traj: object
+    tuning: list
+    runs: dict[str, EngineRun] = field(default_factory=dict)
+    options: dict[str, SimOptions] = field(default_factory=dict)
+
+    @property
+    def kp(self) -> list[float]:
+        return [r.kp for r in self.tuning]
+
+    @property
+    def kd(self) -> list[float]:
+        return [r.kd for r in self.tuning]
+
+
+def check_scenarios(names) -> list[str]:
+    names = list(names)
+    bad = [s for s in names if s not in SCENARIOS]
+    if bad:
+        raise MotionError([f"scenario {s!r} is not one of {', '.join(SCENARIOS)}" for s in bad])
+    if not names:
+        raise MotionError(["no scenario given"])
+    return names
+
+
+def run_scenario(model, dyn, program, scenario: str, plant: str = "lti", mass_scale: float = 1.0,
+                 counts_per_rev: float = 0.0, substeps: int = 1, progress=None) -> ScenarioResult:
+    """One scenario: retune on its motion, then run PD and CTC (and PD at J_eff,min on LTI)."""
+    check_scenarios([scenario])
+    if model.lowest_natural_frequency is None:
+        raise SimulationError(f"{model.source}: [structure] lowest_natural_frequency is needed for the gains")
+    if plant not in ("lti", "nonlinear"):
+        raise SimulationError(f"plant must be 'lti' or 'nonlinear', not {plant!r}")
+    traj = sample(program, model.joint_names, scenario)
+    sc = traj.scenario
+    rows = tune(dyn.effective_inertia(traj.q), traj.t, model.joint_names, model.lowest_natural_frequency)
+    res = ScenarioResult(sc.name, sc.A, sc.omega_d, plant, traj, rows)
+    jmax = tuple(r.jeff_max for r in rows)
+    jmin = tuple(r.jeff_min for r in rows)
+    if plant == "lti":
+        if mass_scale != 1.0 or counts_per_rev:
+            raise SimulationError("mass mismatch and encoder quantisation apply to the nonlinear plant "
+                                  "(--plant nonlinear)")
+        res.options = {
+            "pd": (SimOptions("lti", True, substeps, True, jmax), 0),
+            "pd_jmin": (SimOptions("lti", True, substeps, True, jmin), 0),
+            "ctc": (SimOptions("lti", True, substeps, True, jmax, sc.A, sc.omega_d), 1),
+            "ctc_full": (SimOptions("lti", True, substeps, True, jmax, sc.A, sc.omega_d), 2),
+        }
+    else:
+        base = SimOptions("nonlinear", False, substeps, True, None, sc.A, sc.omega_d, mass_scale, True,
+                          counts_per_rev)
+        res.options = {"pd": (base, 0), "ctc": (base, 1), "ctc_full": (base, 2)}
+    eng = engine_for(dyn)
+    keys = list(res.options)
+    for i, key in enumerate(keys):
+        opt, ff = res.options[key]
+        cb = (lambda f, i=i: progress(sc.name, key, (i + f) / len(keys))) if progress else None
+        res.runs[key] = eng.run(traj, res.kp, res.kd, ff, opt, chunk=20_000, progress=cb)
+    return res
+
+
+def run_scenarios(model, dyn, program, scenarios=tuple(SCENARIOS), **kw) -> list[ScenarioResult]:
+    return [run_scenario(model, dyn, program, s, **kw) for s in check_scenarios(scenarios)]
+
+
+def summary(results: list[ScenarioResult], model) -> dict:
+    """The JSON document of `sdt-gen simulate --json`: errors in rad per joint, model order."""
+    doc = {"model": model.name, "joints": list(model.joint_names), "scenarios": {}}
+    for r in results:
+        entry = {"A": r.A, "omega_d": r.omega_d, "plant": r.plant, "motion": r.traj.motion,
+                 "duration": r.traj.duration, "period": r.traj.period,
+                 "jeff_max": [t.jeff_max for t in r.tuning], "jeff_min": [t.jeff_min for t in r.tuning],
+                 "gains": {"kp": r.kp, "kd": r.kd}}
+        for key, run in r.runs.items():
+            entry[key] = {"max_abs_error": run.max_abs_error.tolist(), "rms_error": run.rms_error.tolist(),
+                          "saturated_periods": int(np.count_nonzero(run.saturation)),
+                          "max_abs_torque": np.max(np.abs(run.tau_motor), axis=0).tolist(),
+                          "seconds": run.seconds}
+        doc["scenarios"][r.name] = entry
+    return doc
+
+
+@dataclass(frozen=True)
+class _Reference:
+    """A reference in the engine's terms (t, q, qd, qdd), for test inputs."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+    @staticmethod
+    def step(n: int, size: float, duration: float, period: float) -> _Reference:
+        t = np.arange(int(round(duration / period)) + 1) * period
+        z = np.zeros((len(t), n))
+        return _Reference(t, z + size, z.copy(), z.copy())
+
+
+def structural_study(model, dyn, program, ratios=(0.25, 0.5, 0.75, 1.0, 1.5, 2.0), zeta_s: float = 0.02,
+                     phi: float = 0.5, scenario: str = "nominal", step_size: float = 1e-3) -> list[dict]:
+    """PD on the LTI plant with a two-mass structural mode at omega_r per joint.
+
+    For each ratio omega_n / omega_r (at J_eff,max; the rule asks <= 1/2) the gains are
+    K_P = J_eff,max (ratio omega_r)^2, K_D from (7).  Returns per ratio the simulated
+    load-side errors along the motion (and the rigid plant's, for comparison), the
+    least damping ratio of the closed loop's poles per joint (python-control, the
+    same two-mass model), and the load side's overshoot and 2 % settling time after
+    a step of the reference.
+    """
+    import control
+
+    traj = sample(program, model.joint_names, scenario)
+    wr = model.lowest_natural_frequency
+    rows = tune(dyn.effective_inertia(traj.q), traj.t, model.joint_names, wr)
+    jmax = np.array([r.jeff_max for r in rows])
+    r = np.array([j.actuator.gear_ratio for j in model.joints])
+    eng = engine_for(dyn)
+    out = []
+    for ratio in ratios:
+        wn = ratio * wr
+        kp = jmax * wn**2
+        kd = 2 * np.sqrt(kp * jmax)
+        opt = SimOptions("lti", True, 1, True, tuple(jmax), omega_s=wr, zeta_s=zeta_s, phi=phi)
+        rigid = SimOptions("lti", True, 1, True, tuple(jmax))
+        try:
+            run = eng.run(traj, kp, kd, False, opt)
+            err = run.max_abs_error.tolist()
+        except SimulationError:
+            err = [float("inf")] * model.n
+        base = eng.run(traj, kp, kd, False, rigid).max_abs_error.tolist()
+        zetas = []
+        for k in range(model.n):
+            j1, j2 = phi * jmax[k], (1 - phi) * jmax[k]
+            K = j2 * wr**2
+            c = 2 * zeta_s * np.sqrt(K * j2)
+            # motor side: j1 th'' = u - K(th - y) - c(th' - y'); j2 y'' = K(th - y) + c(th' - y')
+            A = np.array([[0, 1, 0, 0], [-K / j1, -c / j1, K / j1, c / j1], [0, 0, 0, 1],
+                          [K / j2, c / j2, -K / j2, -c / j2]])
+            B = np.array([[0], [1 / j1], [0], [0]])
+            F = np.array([[kp[k], kd[k], 0, 0]])                # PD on the drive side (sensed)
+            p = control.poles(control.ss(A - B @ F, B, np.eye(4), 0))
+            zetas.append(float(np.min(-p.real / np.abs(p))))
+        # a step of the reference from rest, no load: the load side's overshoot and 2 % settling time
+        step = _Reference.step(model.n, step_size, 1.5, traj.period)
+        y = step_size - eng.run(step, kp, kd, 0, replace(opt, load=False), state=np.zeros((5, model.n))).error
+        over = (y.max(axis=0) / step_size - 1).tolist()
+        outside = np.abs(y / step_size - 1) > 0.02
+        settle = [float(step.t[1:][np.nonzero(outside[:, k])[0][-1]]) if outside[:, k].any() else 0.0
+                  for k in range(model.n)]
+        out.append({"ratio": ratio, "omega_n": wn, "kp": kp.tolist(), "kd": kd.tolist(), "max_abs_error": err,
+                    "rigid_max_abs_error": base, "min_damping": zetas, "step_overshoot": over,
+                    "settling_time": settle, "step_t": step.t[1:], "step_load": y, "step_size": step_size})
+    return out
