@@ -5,6 +5,8 @@
     sdt-gen --check                                           the same
     sdt-gen trajectory [--motion typical] [--scenario nominal] [--csv F] [--plot F.png]
     sdt-gen tune [--motion typical] [--scenario nominal] [--json F] [--rule paper|everywhere]
+    sdt-gen simulate [--scenario ...] [--plant lti|nonlinear] [--out DIR] [--json F]   Figs. 5-9
+    sdt-gen report [--out DIR]                                Markdown + HTML report of the paper's results
     sdt-gen calibrate [--write]                               fit the SDT's masses to Table 1
     sdt-gen sil [--motion typical] [--feedforward] [--csv F]  controller + plant in C (software in the loop)
 
@@ -72,6 +74,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--feedforward", action="store_true", help="computed torque: add T^_L of eq. (3)")
     p.add_argument("--substeps", type=int, default=1, help="RK4 steps per interpolation period (default 1)")
     p.add_argument("--csv", type=Path, help="write t, e_<joint>, tau_<joint>, saturation per period")
+    p = sub.add_parser("simulate", help="closed loop, PD against computed torque (the paper's Figs. 5-9)")
+    _common(p)
+    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
+    p.add_argument("--scenario", nargs="+", default=None, metavar="NAME",
+                   help="nominal, vel_x20, acc_x50 (default: all three)")
+    p.add_argument("--plant", default="lti", choices=["lti", "nonlinear"],
+                   help="lti: eq. (5) per joint, the paper's; nonlinear: the coupled chain, discrete controller, "
+                        "saturation (default: lti)")
+    p.add_argument("--mass-scale", type=float, default=1.0,
+                   help="nonlinear plant: link masses and inertias times this; the controller keeps the model's")
+    p.add_argument("--encoder-counts", type=float, default=0.0,
+                   help="nonlinear plant: motor encoder counts per revolution (default: exact readings)")
+    p.add_argument("--substeps", type=int, default=1, help="RK4 steps per interpolation period (default 1)")
+    p.add_argument("--out", type=Path, help="write <scenario>.csv and the plots (PNG) here")
+    p.add_argument("--json", type=Path, help="write the summary as JSON")
+    p = sub.add_parser("report", help="Markdown and HTML report: Table 1, Figs. 2 and 5-9, and past the paper")
+    _common(p)
+    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
+    p.add_argument("--out", type=Path, default=Path("report"), help="output folder (default: report/)")
     p = sub.add_parser("calibrate", help="fit the SDT's masses and inertias to Table 1's J_eff,max")
     _common(p)
     p.add_argument("--motion", default="typical")
@@ -313,6 +334,125 @@ def cmd_sil(args) -> int:
     return 0
 
 
+RUN_LABELS = {"pd": "PD", "pd_jmin": "PD at J_eff,min", "ctc": "CTC (T^_L)", "ctc_full": "CTC (inverse dynamics)"}
+
+
+def _progress(quiet: bool):
+    """Per-run progress on stderr when it is a terminal (runs take a fraction of a second)."""
+    if quiet or not sys.stderr.isatty():
+        return None
+
+    def show(scenario, key, fraction):
+        sys.stderr.write(f"\rsdt-gen: {scenario}: {100 * fraction:5.1f} % ")
+        sys.stderr.flush()
+    return show
+
+
+def scenario_files(res) -> dict[str, bytes | str]:
+    """The CSV (10 significant digits) and the plots of one scenario, by file name."""
+    import io
+
+    import numpy as np
+
+    from .runtime.plots import plot_errors, plot_tracking
+
+    names = res.traj.joint_names
+    keys = list(res.runs)
+    first = res.runs[keys[0]]
+    cols, header = [first.t, first.q_ref], ["t"] + [f"q_ref_{n}" for n in names]
+    for key in keys:
+        run = res.runs[key]
+        cols += [run.error, run.tau_motor, run.saturation[:, None]]
+        header += [f"e_{key}_{n}" for n in names] + [f"tau_{key}_{n}" for n in names] + [f"sat_{key}"]
+    buf = io.StringIO()
+    np.savetxt(buf, np.column_stack(cols), fmt="%.10g", delimiter=",", header=",".join(header), comments="")
+    files = {f"{res.name}.csv": buf.getvalue()}
+    files[f"{res.name}_tracking.png"] = plot_tracking(res, "pd")
+    title = (f"Errors, PD (blue) and CTC (red), A = {res.A:g}, omega_D = {res.omega_d:g} rad/s, "
+             f"{res.plant} plant, scenario '{res.name}'")
+    files[f"{res.name}_errors_pd_ctc.png"] = plot_errors(res, [("pd", "PD", "tab:blue"), ("ctc", "CTC", "tab:red")],
+                                                         title)
+    if "pd_jmin" in res.runs:
+        files[f"{res.name}_errors_jmax_jmin.png"] = plot_errors(
+            res, [("pd", "J_eff,max", "tab:blue"), ("pd_jmin", "J_eff,min", "tab:red")],
+            f"Errors with PD, LTI plant at J_eff,max (blue) and J_eff,min (red), scenario '{res.name}'")
+    return files
+
+
+def cmd_simulate(args) -> int:
+    import json
+
+    from .runtime.closedloop import check_scenarios, run_scenario, summary
+    from .runtime.engine import SimulationError
+    from .runtime.loader import dynamics_for
+    from .runtime.report_io import atomic_write
+    from .runtime.trajectory import load_motion
+
+    log = _log(args.quiet)
+    if args.substeps < 1:
+        print("sdt-gen: --substeps must be >= 1", file=sys.stderr)
+        return EXIT_INPUT
+    model = load_model(args.model)
+    scenarios = check_scenarios(args.scenario if args.scenario is not None else ["nominal", "vel_x20", "acc_x50"])
+    limits = {j.name: j.q_limits for j in model.joints}
+    prog = load_motion(args.motion, model.joint_names, limits)
+    dyn = dynamics_for(model)
+    show = _progress(args.quiet)
+    results = []
+    try:
+        for sc in scenarios:
+            res = run_scenario(model, dyn, prog, sc, plant=args.plant, mass_scale=args.mass_scale,
+                               counts_per_rev=args.encoder_counts, substeps=args.substeps, progress=show)
+            if show:
+                sys.stderr.write("\r")
+            took = sum(r.seconds for r in res.runs.values())
+            log(f"{sc}: {len(res.runs)} runs of {res.traj.duration:.1f} s ({len(res.traj.t) - 1} periods) in "
+                f"{took:.2f} s of compiled engine, {len(res.runs) * res.traj.duration / took:.0f}x real time")
+            results.append(res)
+    except SimulationError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    doc = summary(results, model)
+    plant = "LTI actuators (5), continuous PD" if args.plant == "lti" else (
+        f"nonlinear chain, discrete controller, saturation, mass scale {args.mass_scale:g}"
+        + (f", encoder {args.encoder_counts:g} counts/rev" if args.encoder_counts else ""))
+    print(f"{model.name}: motion {prog.name}, {plant}; max |e| [mrad] per joint "
+          f"({', '.join(model.joint_names)})")
+    for res in results:
+        print(f"  {res.name} (A = {res.A:g}, omega_D = {res.omega_d:g} rad/s)")
+        for key, run in res.runs.items():
+            cells = " ".join(f"{1e3 * v:9.4f}" for v in run.max_abs_error)
+            sat = int((run.saturation != 0).sum())
+            print(f"    {RUN_LABELS[key]:24s} {cells}" + (f"   ({sat} periods saturated)" if sat else ""))
+    files = {}
+    for res in results:
+        files.update(scenario_files(res))
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        for fn, data in files.items():
+            atomic_write(args.out / fn, data)
+        log(f"wrote {len(files)} files to {args.out}")
+    if args.json:
+        atomic_write(args.json, json.dumps(doc, indent=2) + "\n")
+        log(f"wrote {args.json}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .runtime.engine import SimulationError
+    from .runtime.report import write_report
+
+    model = load_model(args.model)
+    try:
+        paths = write_report(model, args.motion, args.out, log=_log(args.quiet))
+    except (SimulationError, ValueError) as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    for p in paths:
+        print(p)
+    return 0
+
+
 def cmd_calibrate(args) -> int:
     from .calibrate import calibrate, write_calibrated
     from .model import resolve_model_path
@@ -332,7 +472,7 @@ def cmd_calibrate(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    commands = {"generate", "check", "trajectory", "tune", "calibrate", "sil"}
+    commands = {"generate", "check", "trajectory", "tune", "calibrate", "sil", "simulate", "report"}
     if "--check" in argv:                                  # `sdt-gen --check [opts]`
         argv.remove("--check")
         argv = ["check"] + argv
@@ -342,7 +482,7 @@ def main(argv: list[str] | None = None) -> int:
     from .runtime.trajectory import MotionError
 
     handlers = {"generate": cmd_generate, "check": cmd_check, "trajectory": cmd_trajectory, "tune": cmd_tune,
-                "calibrate": cmd_calibrate, "sil": cmd_sil}
+                "calibrate": cmd_calibrate, "sil": cmd_sil, "simulate": cmd_simulate, "report": cmd_report}
     try:
         return handlers[args.command](args)
     except (ModelError, MotionError) as exc:

@@ -32,15 +32,15 @@ static int all_finite(const double *x, int m) {
 
 /* (s D + diag(J_m r^2)) qdd = r tau - s (h + g) - diag(B r^2) qd, by Cholesky. */
 static int scaled_forward_dynamics(double s, const double *q, const double *qd, const double *tau_m, double *qdd) {
-  double M[N * N], h[N], g[N], L[N * N], b[N];
+  static const double zero[N];
+  double M[N * N], hg[N], L[N * N], b[N];
   int i, j, k;
-  if (sdt_mass_matrix(q, M) != 0 || sdt_velocity_terms(q, qd, h) != 0 ||
-      sdt_gravity_torques(q, g) != 0)
+  if (sdt_mass_matrix(q, M) != 0 || sdt_inverse_dynamics(q, qd, zero, hg) != 0)   /* h + g */
     return SDT_SIM_DYNAMICS;
   for (i = 0; i < N; ++i) {
     for (j = 0; j < N; ++j) M[i * N + j] *= s;
     M[i * N + i] += ROTOR[i] * RATIO[i] * RATIO[i];
-    b[i] = RATIO[i] * tau_m[i] - s * (h[i] + g[i]) - VISCOUS[i] * RATIO[i] * RATIO[i] * qd[i];
+    b[i] = RATIO[i] * tau_m[i] - s * hg[i] - VISCOUS[i] * RATIO[i] * RATIO[i] * qd[i];
   }
   for (j = 0; j < N; ++j) {
     double d = M[j * N + j];

@@ -1,0 +1,348 @@
+"""`sdt-gen report`: the paper's results reproduced, in Markdown and in HTML.
+
+Every number in the report is computed in the run that writes it: Table 1 from the
+generated effective inertias, Figs. 5-9 from the compiled closed-loop engine, the
+findings from those simulated errors.  The paper's own values (Table 1, A, omega_D)
+come from :data:`~sdt_sym.runtime.tuning.PAPER_TABLE1` and the scenarios; its
+figures carry no numbers, so their findings are compared in words, with ours in
+numbers.  The document is a list of blocks rendered twice: Markdown (plots as PNG
+files beside it) and HTML (plots embedded).
+"""
+from __future__ import annotations
+
+import base64
+import html
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from .closedloop import run_scenario, structural_study
+from .plots import plot_errors, plot_structural, plot_tracking, plot_trajectory
+from .report_io import atomic_write
+from .trajectory import SCENARIOS, load_motion, sample
+
+__all__ = ["build_report", "findings", "write_report"]
+
+PAPER_FIGS = {"nominal": "Fig. 7", "vel_x20": "Fig. 8", "acc_x50": "Fig. 9"}
+PAPER_SAYS = {
+    "nominal": "errors of computed torque insignificantly differ from PD; in some segments they are slightly larger",
+    "vel_x20": "errors of computed torque are significantly smaller",
+    "acc_x50": "computed torque is compared with PD (the conclusion: significant improvement at higher speeds)",
+}
+
+
+def findings(lti: dict) -> dict:
+    """The paper's comparisons as numbers, from LTI results keyed by scenario.
+
+    Per scenario: ``ratio_max`` and ``ratio_rms`` = PD / CTC per joint (> 1: CTC
+    better), ``ctc_worse_share`` = share of periods with |e_CTC| > |e_PD| per joint,
+    ``full_ratio_max`` = CTC (T^_L) / CTC (inverse dynamics).
+    """
+    out = {}
+    for name, res in lti.items():
+        pd, ctc, full = res.runs["pd"], res.runs["ctc"], res.runs["ctc_full"]
+        out[name] = {
+            "ratio_max": (pd.max_abs_error / ctc.max_abs_error).tolist(),
+            "ratio_rms": (pd.rms_error / ctc.rms_error).tolist(),
+            "ctc_worse_share": np.mean(np.abs(ctc.error) > np.abs(pd.error), axis=0).tolist(),
+            "full_ratio_max": (ctc.max_abs_error / full.max_abs_error).tolist(),
+        }
+    return out
+
+
+def _fmt(x: float, digits: int = 4) -> str:
+    return f"{x:.{digits}g}"
+
+
+def _mrad(v) -> list[str]:
+    return [f"{1e3 * x:.4f}" for x in v]
+
+
+def build_report(model, motion: str = "typical", log=None):
+    """Run everything and return ``(blocks, figures, data)``."""
+    from ..cli import tuning_result
+    from .loader import dynamics_for
+
+    say = log or (lambda msg: None)
+    names = list(model.joint_names)
+    dyn = dynamics_for(model)
+    limits = {j.name: j.q_limits for j in model.joints}
+    prog = load_motion(motion, model.joint_names, limits)
+    if model.lowest_natural_frequency is None:
+        raise ValueError(f"{model.source}: [structure] lowest_natural_frequency is needed for the report")
+    wr = model.lowest_natural_frequency
+    figs: dict[str, bytes] = {}
+    B: list[tuple] = []
+    P = lambda text: B.append(("p", text))          # noqa: E731
+    H = lambda level, text: B.append(("h", level, text))   # noqa: E731
+    T = lambda head, rows: B.append(("table", head, rows))  # noqa: E731
+
+    def F(key: str, png: bytes, caption: str):
+        figs[key] = png
+        B.append(("img", key, caption))
+
+    t_start = time.perf_counter()
+    H(1, f"{model.title or model.name}: the paper's results, reproduced")
+    P(f"Model `{model.name}` ({model.n} DoF: {', '.join(names)}), motion `{prog.name}`, generated with sdt-sym "
+      f"{__version__}. Every number below is computed by this run (`sdt-gen report`); the paper's values stand "
+      f"beside ours in brackets wherever it prints numbers. Its Figs. 5-9 are plots without numbers, so their "
+      f"findings are compared in words, ours in numbers. Errors are e = q_r - q in mrad.")
+
+    # --------------------------------------------------------------- Table 1 and Fig. 2
+    say("Table 1")
+    traj = sample(prog, model.joint_names, "nominal")
+    tun = tuning_result(model, traj, dyn, "paper", worst_case=True)
+    H(2, "Table 1: effective inertias and PD gains")
+    P(f"J_eff,k = J_mk + d_kk / r_k^2 (eq. 4) along the motion, K_P = J_eff,max omega_r^2 / 4 (eq. 8), "
+      f"K_D = 2 sqrt(K_P J_eff,max) (eq. 7), omega_r = {wr:g} rad/s. Paper's values in brackets.")
+    rows = []
+    for k, j in enumerate(tun["joints"], 1):
+        p = j.get("paper")
+        br = (lambda v, f: f" [{format(v, f)}]") if p else (lambda v, f: "")
+        rows.append([str(k), j["name"], f"{j['jeff_max']:.5g}{br(p and p['jeff_max'], '.5g')}",
+                     f"{100 * j['variation']:.2f}{br(p and 100 * p['variation'], '.2f')}",
+                     f"1/({j['jeff_max']:.5g} s^2)", f"{j['kp']:.3g}{br(p and p['kp'], '.3g')}",
+                     f"{j['kd']:.4g}{br(p and p['kd'], '.4g')}"])
+    T(["k", "joint", "J_eff,max [kg m^2]", "variation [%]", "actuator TF", "K_P", "K_D"], rows)
+    if "whole_range" in tun["joints"][0]:
+        P("Over the whole joint range (dense sampling and IPOPT), J_eff lies in: " + "; ".join(
+            f"{j['name']} [{j['whole_range']['jeff_min']:.5g}, {j['whole_range']['jeff_max']:.5g}]"
+            for j in tun["joints"]) + ".")
+    if any(j.get("paper") for j in tun["joints"]):
+        dev = max(abs(j["jeff_max"] / j["paper"]["jeff_max"] - 1) for j in tun["joints"] if j.get("paper"))
+        P(f"J_eff,max matches the paper within {100 * dev:.3f} % on every joint (the mass properties are fitted "
+          f"to it: `sdt-gen calibrate`). The variations do not match and are not forced: the paper's link "
+          f"geometry is unpublished, and on a rigid chain the last joint's d_44 is constant (0 %).")
+    H(2, "Fig. 2: the commanded motion")
+    for sc in SCENARIOS:
+        tr = sample(prog, model.joint_names, sc)
+        F(f"fig2_{sc}", plot_trajectory(tr), f"Joint trajectories, scenario `{sc}` ({SCENARIOS[sc].description}); "
+          f"{tr.duration:.1f} s at {1000 * tr.period:g} ms.")
+    P("Reading of the paper's 'velocities x20' and 'accelerations x50': the motion program's velocity (or "
+      "acceleration and jerk) limits are scaled and its end points kept; the moves then become limited by the "
+      "other bound, so peak speeds rise less than 20 times.")
+
+    # --------------------------------------------------------------- Figs. 5-9 (LTI)
+    H(2, "Figs. 5-9: PD against computed torque on the paper's LTI models")
+    P("Plant: eq. (5) per joint, J_eff qdd_m = tau_m - T_L, at J_eff,max (and at J_eff,min for Fig. 6); load "
+      "T^_L of eq. (3) from the generated functions at the reference, computed every interpolation period and "
+      "held. PD continuous on the planner's samples interpolated linearly. Computed torque (CTC): the same PD "
+      "plus the feedforward of T^_L, while the plant sees T^_L (1 + A sin(omega_D t)). For each scenario "
+      "J_eff,max and the gains are recomputed from its motion, as the paper does for Figs. 8 and 9. Past the "
+      "paper, 'CTC (inverse dynamics)' feeds forward T^_L + J_eff(q_r) r qdd_r, the whole of eq. (2).")
+    lti = {}
+    for sc in SCENARIOS:
+        say(f"LTI {sc}")
+        lti[sc] = run_scenario(model, dyn, prog, sc, plant="lti")
+    fnd = findings(lti)
+    for sc, res in lti.items():
+        s = SCENARIOS[sc]
+        H(3, f"Scenario `{sc}` ({PAPER_FIGS[sc]}: A = {s.A:g} [{s.A:g}], omega_D = {s.omega_d:g} "
+             f"[{s.omega_d:g}] rad/s)")
+        T(["run"] + [f"max abs e {n}" for n in names] + [f"rms e {n}" for n in names],
+          [[lab] + _mrad(res.runs[key].max_abs_error) + _mrad(res.runs[key].rms_error)
+           for key, lab in (("pd", "PD, J_eff,max"), ("pd_jmin", "PD, J_eff,min"), ("ctc", "CTC (T^_L)"),
+                            ("ctc_full", "CTC (inverse dynamics)"))])
+        T(["gains"] + names, [["K_P"] + [_fmt(v, 4) for v in res.kp], ["K_D"] + [_fmt(v, 4) for v in res.kd],
+                              ["J_eff,max"] + [_fmt(t.jeff_max, 6) for t in res.tuning]])
+        if sc == "nominal":
+            F("fig5", plot_tracking(res, "pd", "Fig. 5: position tracking with PD, LTI plant at J_eff,max"),
+              "Fig. 5: reference (blue) and actual (red) positions under PD, LTI plant at J_eff,max.")
+            F("fig6", plot_errors(res, [("pd", "J_eff,max", "tab:blue"), ("pd_jmin", "J_eff,min", "tab:red")],
+                                  "Fig. 6: errors with PD, LTI plant at J_eff,max (blue) and J_eff,min (red)"),
+              "Fig. 6: errors with PD at the largest and smallest effective inertia.")
+        F(f"fig_{sc}", plot_errors(res, [("pd", "PD", "tab:blue"), ("ctc", "CTC", "tab:red")],
+                                   f"{PAPER_FIGS[sc]}: errors, CTC (red) and PD (blue), A = {s.A:g}, "
+                                   f"omega_D = {s.omega_d:g}, scenario {sc}"),
+          f"{PAPER_FIGS[sc]}: errors under CTC (red) and PD (blue), scenario `{sc}`.")
+        f = fnd[sc]
+        P(f"The paper: {PAPER_SAYS[sc]}. Ours: PD / CTC max-error ratio "
+          + ", ".join(f"{n} {r:.3f}" for n, r in zip(names, f["ratio_max"]))
+          + "; rms ratio " + ", ".join(f"{n} {r:.3f}" for n, r in zip(names, f["ratio_rms"]))
+          + "; CTC's error is the larger in " + ", ".join(f"{100 * w:.0f} %" for w in f["ctc_worse_share"])
+          + " of the periods; the inverse-dynamics feedforward cuts CTC's max error by "
+          + ", ".join(f"{r:.0f}x" for r in f["full_ratio_max"]) + ".")
+    H(3, "Findings")
+    nom, vel, acc = fnd["nominal"], fnd["vel_x20"], fnd["acc_x50"]
+    dev = max(abs(r - 1) for r in nom["ratio_max"])
+    P(f"**Slow motion (nominal): reproduced.** CTC's max error is within {100 * dev:.1f} % of PD's on every joint, "
+      f"and CTC is the worse of the two in {100 * min(nom['ctc_worse_share']):.0f} to "
+      f"{100 * max(nom['ctc_worse_share']):.0f} % of the periods (the paper: no better, in some segments slightly "
+      f"worse, from the 5 % load error).")
+    P(f"**Velocities x20: reproduced in direction, smaller in size.** CTC's max error is "
+      f"{min(vel['ratio_max']):.2f} to {max(vel['ratio_max']):.2f} times smaller than PD's (against "
+      f"{min(nom['ratio_max']):.2f} to {max(nom['ratio_max']):.2f} on the slow motion). The scaled motion is "
+      f"acceleration-bound, so speeds, and the velocity torques in T^_L, rise less than in the paper.")
+    P(f"**Accelerations x50: not reproduced.** PD / CTC = {min(acc['ratio_max']):.3f} to "
+      f"{max(acc['ratio_max']):.3f}: no gain. The error is driven by J_eff qdd_r / K_P, the joint's own "
+      f"inertia, which the paper's feedforward T^_L leaves out by construction (eq. 3 subtracts d_kk qdd_k); "
+      f"feeding it forward too cuts the error {min(acc['full_ratio_max']):.0f} to "
+      f"{max(acc['full_ratio_max']):.0f} times. The paper's gain on this motion needs coupling torques "
+      f"(d_jk qdd_j, j != k) comparable to J_eff qdd, which this representative chain, with balanced gimbals, "
+      f"does not have.")
+
+    # --------------------------------------------------------------- past the paper
+    H(2, "Past the paper: the nonlinear plant")
+    P("Plant: the coupled 4-DoF chain from the generated forward dynamics with the rotors reflected, "
+      "(s D + diag(J_m r^2)) qdd + s (h + g) + diag(B r^2) qd = r (tau_m - A sin(omega_D t) T^_L), with the "
+      "link masses and inertias times s (model mismatch; the controller keeps s = 1). The generated C "
+      "controller runs once per interpolation period and its torque is held; it saturates at the rated "
+      "torques. Both controllers face the same plant.")
+    nl = {}
+    for sc in SCENARIOS:
+        say(f"nonlinear {sc}")
+        nl[sc] = run_scenario(model, dyn, prog, sc, plant="nonlinear")
+    rows = []
+    for sc, res in nl.items():
+        for key in ("pd", "ctc", "ctc_full"):
+            run = res.runs[key]
+            rows.append([sc, {"pd": "PD", "ctc": "CTC (T^_L)", "ctc_full": "CTC (inverse dynamics)"}[key]]
+                        + _mrad(run.max_abs_error) + [str(int(np.count_nonzero(run.saturation)))])
+    T(["scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"], rows)
+    diff = max(float(np.max(np.abs(nl[sc].runs["pd"].max_abs_error / lti[sc].runs["pd"].max_abs_error - 1)))
+               for sc in ("nominal",))
+    P(f"On the nominal motion the nonlinear plant's PD errors are within {100 * diff:.1f} % of the LTI model's "
+      f"at J_eff,max: the per-joint model is good for the slow motion. The fast motions ask more torque than the "
+      f"motors are rated for (see the saturated periods), which the LTI model cannot show.")
+    for sc in ("nominal", "vel_x20"):
+        res = nl[sc]
+        F(f"nl_{sc}", plot_errors(res, [("pd", "PD", "tab:blue"), ("ctc", "CTC", "tab:red"),
+                                        ("ctc_full", "CTC (inverse dynamics)", "tab:green")],
+                                  f"Nonlinear plant, discrete controller, saturation: scenario {sc}"),
+          f"Errors on the nonlinear plant, scenario `{sc}`.")
+
+    H(3, "Model mismatch: link masses and inertias +/-10 %")
+    rows = []
+    for s_ in (0.9, 1.1):
+        for sc in ("nominal", "vel_x20"):
+            res = run_scenario(model, dyn, prog, sc, plant="nonlinear", mass_scale=s_)
+            for key in ("pd", "ctc", "ctc_full"):
+                run = res.runs[key]
+                rows.append([f"{s_:g}", sc, key] + _mrad(run.max_abs_error)
+                            + [str(int(np.count_nonzero(run.saturation)))])
+    T(["mass scale", "scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"], rows)
+    P("With the plant 10 % heavier than the model, the feedforward under-compensates by about 10 %, and on the "
+      "fast motion the planetary drive runs out of torque: its error is bounded by the motor rating, not by "
+      "the control law.")
+
+    H(3, "Encoder quantisation")
+    rows = []
+    for bits in (16, 20, 23):
+        res = run_scenario(model, dyn, prog, "nominal", plant="nonlinear", counts_per_rev=2.0**bits)
+        for key in ("pd", "ctc"):
+            run = res.runs[key]
+            rows.append([f"2^{bits}", key] + _mrad(run.max_abs_error)
+                        + [_fmt(float(np.max(np.abs(run.tau_motor[:, 1]))), 4),
+                           str(int(np.count_nonzero(run.saturation)))])
+    T(["counts/rev", "run"] + [f"max abs e {n}" for n in names] + ["max abs tau yaw [N m]", "saturated periods"],
+      rows)
+    P("The discrete controller differentiates the encoder reading over one period. On the direct-drive joints "
+      "(r = 1) one count of a 16-bit encoder is 96 urad, a velocity step of 0.096 rad/s, which K_D turns into "
+      "kN m of torque noise and saturation; at 20 bits and more the quantisation is negligible against the "
+      "tracking error.")
+
+    # --------------------------------------------------------------- structural mode
+    H(2, "Past the paper: a structural mode at omega_r and the rule omega_n <= omega_r / 2")
+    say("structural mode")
+    study = structural_study(model, dyn, prog)
+    P(f"Each joint of the LTI plant as a two-mass drive: half of J_eff,max on the sensed drive side, half "
+      f"behind a spring-damper whose frequency with the drive locked is omega_r = {wr:g} rad/s (as a CAD modal "
+      f"analysis gives it), damping ratio 0.02. PD on the drive side with K_P = J_eff,max omega_n^2, K_D from "
+      f"eq. (7). Least damping of the closed-loop poles from python-control on the same model; the step is a "
+      f"1 mrad reference step from rest; errors are the load side's along the nominal motion.")
+    T(["omega_n / omega_r", "least damping", "step overshoot [%]", "2 % settling [s]",
+       f"max abs e {names[-1]} [mrad]", "same, rigid plant [mrad]"],
+      [[f"{r['ratio']:g}" + (" (rule)" if r["ratio"] == 0.5 else ""), f"{min(r['min_damping']):.3f}",
+        f"{100 * max(0.0, max(r['step_overshoot'])):.1f}", f"{max(r['settling_time']):.3f}",
+        f"{1e3 * r['max_abs_error'][-1]:.4f}", f"{1e3 * r['rigid_max_abs_error'][-1]:.4f}"] for r in study])
+    rule = next(r for r in study if r["ratio"] == 0.5)
+    worst = study[-1]
+    P(f"At the rule's limit (omega_n = omega_r / 2) the structural pole is the best damped "
+      f"({min(rule['min_damping']):.3f}) and the step settles fastest ({max(rule['settling_time']):.3f} s) "
+      f"without overshoot. Breaking the rule, the damping falls to {min(worst['min_damping']):.3f} at omega_n = "
+      f"{worst['ratio']:g} omega_r, the load overshoots by {100 * max(worst['step_overshoot']):.0f} % and rings "
+      f"for {max(worst['settling_time']):.2f} s: the higher gain buys a smaller tracking error on the rigid model "
+      f"that the flexible structure does not deliver.")
+    F("structural", plot_structural(study, model.n - 1, names[-1]),
+      "Load-side step responses with a structural mode at omega_r, per omega_n / omega_r.")
+
+    # --------------------------------------------------------------- engine speed
+    H(2, "Simulation engine")
+    secs = [r.seconds for res in nl.values() for r in res.runs.values()]
+    simulated = [res.traj.duration for res in nl.values() for _ in res.runs]
+    factors = np.array(simulated) / np.array(secs)
+    P(f"The closed loop runs in generated C (`{model.name}_sim.c`: the generated controller, the generated plant, "
+      f"RK4), one call per motion. Nonlinear runs in this report: median {np.median(factors):.0f}x real time "
+      f"(range {factors.min():.0f} to {factors.max():.0f}x) at {1000 * traj.period:g} ms, one RK4 step per "
+      f"period. `python -m benchmarks.simulate` measures it against the plain Python reference loop.")
+    P(f"Report computed in {time.perf_counter() - t_start:.1f} s.")
+    data = {"tuning": tun, "findings": fnd, "structural": [
+        {k: v for k, v in r.items() if k not in ("step_t", "step_load")} for r in study]}
+    return B, figs, data
+
+
+def _md(blocks, figdir: str) -> str:
+    out = []
+    for b in blocks:
+        if b[0] == "h":
+            out.append("#" * b[1] + " " + b[2])
+        elif b[0] == "p":
+            out.append(b[1])
+        elif b[0] == "table":
+            head, rows = b[1], b[2]
+            out.append("| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n"
+                       + "\n".join("| " + " | ".join(r) + " |" for r in rows))
+        elif b[0] == "img":
+            out.append(f"![{b[2]}]({figdir}/{b[1]}.png)\n\n*{b[2]}*")
+    return "\n\n".join(out) + "\n"
+
+
+def _inline(text: str) -> str:
+    """The Markdown this report uses inline (**bold**, `code`), as HTML."""
+    import re
+
+    t = html.escape(text, quote=False)
+    t = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", t)
+    return re.sub(r"`(.+?)`", r"<code>\1</code>", t)
+
+
+def _html(blocks, figs: dict[str, bytes], title: str) -> str:
+    out = [f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{html.escape(title)}</title>",
+           "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.45}"
+           "table{border-collapse:collapse;margin:1em 0;font-size:90%}td,th{border:1px solid #bbb;"
+           "padding:3px 7px;text-align:right}th{background:#eee}img{max-width:100%}"
+           "figcaption{font-style:italic;margin-bottom:1.5em}</style></head><body>"]
+    for b in blocks:
+        if b[0] == "h":
+            out.append(f"<h{b[1]}>{_inline(b[2])}</h{b[1]}>")
+        elif b[0] == "p":
+            out.append(f"<p>{_inline(b[1])}</p>")
+        elif b[0] == "table":
+            out.append("<table><tr>" + "".join(f"<th>{_inline(h)}</th>" for h in b[1]) + "</tr>"
+                       + "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in b[2])
+                       + "</table>")
+        elif b[0] == "img":
+            data = base64.b64encode(figs[b[1]]).decode("ascii")
+            out.append(f"<figure><img alt=\"{html.escape(b[2])}\" src=\"data:image/png;base64,{data}\">"
+                       f"<figcaption>{_inline(b[2])}</figcaption></figure>")
+    out.append("</body></html>")
+    return "\n".join(out) + "\n"
+
+
+def write_report(model, motion: str, out: Path, log=None) -> list[Path]:
+    """Compute the report, then write ``report.md``, ``report.html``, ``report.json`` and
+    ``figures/*.png`` into ``out`` (each file whole; nothing is written before all is computed)."""
+    import json
+
+    blocks, figs, data = build_report(model, motion, log=log)
+    out = Path(out)
+    title = blocks[0][2]
+    paths = []
+    for key, png in figs.items():
+        atomic_write(out / "figures" / f"{key}.png", png)
+    paths.append(atomic_write(out / "report.md", _md(blocks, "figures")))
+    paths.append(atomic_write(out / "report.html", _html(blocks, figs, title)))
+    paths.append(atomic_write(out / "report.json", json.dumps(data, indent=2, default=float) + "\n"))
+    return paths
