@@ -68,7 +68,7 @@ def test_default_config_carries_the_models_ratings(lib):
     assert list(cfg.kp) == [0.0] * N and cfg.feedforward == 0
 
 
-@pytest.mark.parametrize("ff", [False, True])
+@pytest.mark.parametrize("ff", [0, 1, 2])
 def test_step_against_the_python_law_ref(lib, setup, ff):
     m, dyn, traj, kp, kd = setup
     cfg = ControllerConfig.for_model(m, kp, kd, ff)
@@ -77,7 +77,8 @@ def test_step_against_the_python_law_ref(lib, setup, ff):
         q = traj.q[i] + rng.normal(0, 1e-4, N)
         qd = traj.qd[i] + rng.normal(0, 1e-3, N)
         got, rc = c_step(lib, cfg, traj.q[i], traj.qd[i], traj.qdd[i], q, qd)
-        want, mask = controller_step(cfg, traj.q[i], traj.qd[i], traj.qdd[i], q, qd, dyn.load_torque)
+        want, mask = controller_step(cfg, traj.q[i], traj.qd[i], traj.qdd[i], q, qd, dyn.load_torque,
+                                     dyn.effective_inertia)
         np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-12)
         assert rc == mask
     # the feedforward is eq. (3) at the reference, from the generated dynamics
@@ -85,6 +86,17 @@ def test_step_against_the_python_law_ref(lib, setup, ff):
     got, _ = c_step(lib, ControllerConfig.for_model(m, z, z, True), traj.q[5000], traj.qd[5000], traj.qdd[5000],
                     traj.q[5000], traj.qd[5000])
     np.testing.assert_allclose(got, dyn.load_torque(traj.q[5000], traj.qd[5000], traj.qdd[5000]), rtol=1e-14)
+    # mode 2 is the whole inverse dynamics with the rotors, motor side: (tau + J_m r^2 qdd) / r
+    i = 5000
+    got, _ = c_step(lib, ControllerConfig.for_model(m, z, z, 2), traj.q[i], traj.qd[i], traj.qdd[i], traj.q[i],
+                    traj.qd[i])
+    r = np.array([j.actuator.gear_ratio for j in m.joints])
+    jm = np.array([j.actuator.rotor_inertia for j in m.joints])
+    tau = dyn.inverse_dynamics(traj.q[i], traj.qd[i], traj.qdd[i])
+    np.testing.assert_allclose(got, (tau + jm * r**2 * traj.qdd[i]) / r, rtol=1e-12, atol=1e-10)
+    bad = ControllerConfig.for_model(m, kp, kd, 3)
+    got, rc = c_step(lib, bad, traj.q[i], traj.qd[i], traj.qdd[i], traj.q[i], traj.qd[i])
+    assert rc == -1 and np.all(got == 0)
 
 
 def test_saturation_clips_and_reports_each_joint(lib, setup):

@@ -168,9 +168,13 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
     const int need_tl = opt->plant == SDT_SIM_LTI ? opt->load : opt->amplitude != 0.0;
     double h;
     *where = i;
-    if (!isfinite(t[i]) || !isfinite(t[i + 1]) || !(t[i + 1] > t[i]) || !all_finite(r0, N) || !all_finite(rd0, N) ||
-        !all_finite(rdd0, N) || !all_finite(q_ref + (i + 1) * N, N) || !all_finite(qd_ref + (i + 1) * N, N))
+    if (!isfinite(t[i]) || !all_finite(r0, N) || !all_finite(rd0, N) || !all_finite(rdd0, N))
       return SDT_SIM_BAD_INPUT;
+    *where = i + 1;                            /* the period's end sample */
+    if (!isfinite(t[i + 1]) || !(t[i + 1] > t[i]) || !all_finite(q_ref + (i + 1) * N, N) ||
+        !all_finite(qd_ref + (i + 1) * N, N))
+      return SDT_SIM_BAD_INPUT;
+    *where = i;
     c.t0 = t[i];
     c.period = t[i + 1] - t[i];
     c.r0 = r0, c.rd0 = rd0, c.r1 = q_ref + (i + 1) * N, c.rd1 = qd_ref + (i + 1) * N;
