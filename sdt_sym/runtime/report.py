@@ -67,11 +67,11 @@ def build_report(model, motion: str = "typical", log=None):
 
     say = log or (lambda msg: None)
     names = list(model.joint_names)
-    dyn = dynamics_for(model)
-    limits = {j.name: j.q_limits for j in model.joints}
-    prog = load_motion(motion, model.joint_names, limits)
     if model.lowest_natural_frequency is None:
         raise ValueError(f"{model.source}: [structure] lowest_natural_frequency is needed for the report")
+    limits = {j.name: j.q_limits for j in model.joints}
+    prog = load_motion(motion, model.joint_names, limits)
+    dyn = dynamics_for(model)
     wr = model.lowest_natural_frequency
     figs: dict[str, bytes] = {}
     B: list[tuple] = []
@@ -167,21 +167,29 @@ def build_report(model, motion: str = "typical", log=None):
     H(3, "Findings")
     nom, vel, acc = fnd["nominal"], fnd["vel_x20"], fnd["acc_x50"]
     dev = max(abs(r - 1) for r in nom["ratio_max"])
-    P(f"**Slow motion (nominal): reproduced.** CTC's max error is within {100 * dev:.1f} % of PD's on every joint, "
-      f"and CTC is the worse of the two in {100 * min(nom['ctc_worse_share']):.0f} to "
-      f"{100 * max(nom['ctc_worse_share']):.0f} % of the periods (the paper: no better, in some segments slightly "
-      f"worse, from the 5 % load error).")
-    P(f"**Velocities x20: reproduced in direction, smaller in size.** CTC's max error is "
-      f"{min(vel['ratio_max']):.2f} to {max(vel['ratio_max']):.2f} times smaller than PD's (against "
-      f"{min(nom['ratio_max']):.2f} to {max(nom['ratio_max']):.2f} on the slow motion). The scaled motion is "
-      f"acceleration-bound, so speeds, and the velocity torques in T^_L, rise less than in the paper.")
-    P(f"**Accelerations x50: not reproduced.** PD / CTC = {min(acc['ratio_max']):.3f} to "
-      f"{max(acc['ratio_max']):.3f}: no gain. The error is driven by J_eff qdd_r / K_P, the joint's own "
-      f"inertia, which the paper's feedforward T^_L leaves out by construction (eq. 3 subtracts d_kk qdd_k); "
-      f"feeding it forward too cuts the error {min(acc['full_ratio_max']):.0f} to "
-      f"{max(acc['full_ratio_max']):.0f} times. The paper's gain on this motion needs coupling torques "
-      f"(d_jk qdd_j, j != k) comparable to J_eff qdd, which this representative chain, with balanced gimbals, "
-      f"does not have.")
+    ok = dev < 0.10 and min(nom["ctc_worse_share"]) > 0
+    P(f"**Slow motion (nominal): {'reproduced' if ok else 'not reproduced'}.** CTC's max error is within "
+      f"{100 * dev:.1f} % of PD's on every joint, and CTC is the worse of the two in "
+      f"{100 * min(nom['ctc_worse_share']):.0f} to {100 * max(nom['ctc_worse_share']):.0f} % of the periods (the "
+      f"paper: no better, in some segments slightly worse, from the 5 % load error).")
+    speed = (np.abs(lti["vel_x20"].traj.qd).max(axis=0) / np.abs(lti["nominal"].traj.qd).max(axis=0))
+    grows = all(v > n for v, n in zip(vel["ratio_max"], nom["ratio_max"]))
+    strong = min(vel["ratio_max"]) > 2
+    verdict = "reproduced" if grows and strong else ("reproduced in direction, smaller in size" if grows
+                                                     else "not reproduced")
+    P(f"**Velocities x20: {verdict}.** CTC's max error is {min(vel['ratio_max']):.2f} to "
+      f"{max(vel['ratio_max']):.2f} times smaller than PD's (against {min(nom['ratio_max']):.2f} to "
+      f"{max(nom['ratio_max']):.2f} on the slow motion). With the limits scaled, peak joint speeds rise "
+      f"{speed.min():.1f} to {speed.max():.1f} times, not 20 (the moves become acceleration-bound), and the "
+      f"velocity torques in T^_L with them.")
+    gain = min(acc["ratio_max"]) > 1.3
+    P(f"**Accelerations x50: {'reproduced' if gain else 'not reproduced'}.** PD / CTC = "
+      f"{min(acc['ratio_max']):.3f} to {max(acc['ratio_max']):.3f}. The error left to both controllers is "
+      f"J_eff qdd_r / K_P, the joint's own inertia, which the paper's feedforward T^_L leaves out by "
+      f"construction (eq. 3 subtracts d_kk qdd_k); feeding it forward too cuts the error "
+      f"{min(acc['full_ratio_max']):.0f} to {max(acc['full_ratio_max']):.0f} times."
+      + ("" if gain else " The paper's gain on this motion needs coupling torques (d_jk qdd_j, j != k) "
+         "comparable to J_eff qdd, which this model's chain, with balanced gimbals, does not have."))
 
     # --------------------------------------------------------------- past the paper
     H(2, "Past the paper: the nonlinear plant")
@@ -223,25 +231,34 @@ def build_report(model, motion: str = "typical", log=None):
                 rows.append([f"{s_:g}", sc, key] + _mrad(run.max_abs_error)
                             + [str(int(np.count_nonzero(run.saturation)))])
     T(["mass scale", "scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"], rows)
-    P("With the plant 10 % heavier than the model, the feedforward under-compensates by about 10 %, and on the "
-      "fast motion the planetary drive runs out of torque: its error is bounded by the motor rating, not by "
-      "the control law.")
+    heavy = [row for row in rows if row[0] == "1.1" and int(row[-1]) > 0]
+    P("With the plant's masses off by 10 %, the feedforward is off by about as much and CTC's advantage shrinks"
+      + (f"; at mass scale 1.1 the `{heavy[0][1]}` motion saturates the drives in {heavy[0][-1]} of "
+         f"{len(sample(prog, model.joint_names, heavy[0][1]).t) - 1} periods, and "
+         f"the error is then bounded by the motor ratings, not by the control law." if heavy else "."))
 
     H(3, "Encoder quantisation")
-    rows = []
-    for bits in (16, 20, 23):
-        res = run_scenario(model, dyn, prog, "nominal", plant="nonlinear", counts_per_rev=2.0**bits)
+    rows, quant = [], {}
+    for bits in (0, 16, 20, 23):
+        res = run_scenario(model, dyn, prog, "nominal", plant="nonlinear", counts_per_rev=2.0**bits if bits else 0)
+        quant[bits] = res
         for key in ("pd", "ctc"):
             run = res.runs[key]
-            rows.append([f"2^{bits}", key] + _mrad(run.max_abs_error)
-                        + [_fmt(float(np.max(np.abs(run.tau_motor[:, 1]))), 4),
-                           str(int(np.count_nonzero(run.saturation)))])
-    T(["counts/rev", "run"] + [f"max abs e {n}" for n in names] + ["max abs tau yaw [N m]", "saturated periods"],
-      rows)
-    P("The discrete controller differentiates the encoder reading over one period. On the direct-drive joints "
-      "(r = 1) one count of a 16-bit encoder is 96 urad, a velocity step of 0.096 rad/s, which K_D turns into "
-      "kN m of torque noise and saturation; at 20 bits and more the quantisation is negligible against the "
-      "tracking error.")
+            rows.append([f"2^{bits}" if bits else "exact", key] + _mrad(run.max_abs_error)
+                        + [_fmt(float(np.max(np.abs(run.tau_motor[:, k]))), 4) for k in range(model.n)]
+                        + [str(int(np.count_nonzero(run.saturation)))])
+    T(["counts/rev", "run"] + [f"max abs e {n}" for n in names] + [f"max abs tau {n} [N m]" for n in names]
+      + ["saturated periods"], rows)
+    r_min = min(j.actuator.gear_ratio for j in model.joints)
+    lsb = 2 * np.pi / 2**16 / r_min
+    kd_max = max(quant[0].kd[k] for k in range(model.n) if model.joints[k].actuator.gear_ratio == r_min)
+    fine = [b for b in (16, 20, 23) if np.all(quant[b].runs["pd"].max_abs_error
+                                              <= 1.1 * quant[0].runs["pd"].max_abs_error)]
+    P(f"The discrete controller differentiates the encoder reading over one period. At gear ratio {r_min:g} one "
+      f"count of a 16-bit encoder is {1e6 * lsb:.0f} urad, a velocity step of {lsb / traj.period:.3f} rad/s, "
+      f"which K_D = {kd_max:.4g} turns into {kd_max * lsb / traj.period:.4g} N m of torque noise"
+      + (f". From 2^{fine[0]} counts per revolution on, the errors stay within 10 % of exact readings."
+         if fine else "; none of the resolutions tried keeps the errors within 10 % of exact readings."))
 
     # --------------------------------------------------------------- structural mode
     H(2, "Past the paper: a structural mode at omega_r and the rule omega_n <= omega_r / 2")
@@ -259,9 +276,11 @@ def build_report(model, motion: str = "typical", log=None):
         f"{1e3 * r['max_abs_error'][-1]:.4f}", f"{1e3 * r['rigid_max_abs_error'][-1]:.4f}"] for r in study])
     rule = next(r for r in study if r["ratio"] == 0.5)
     worst = study[-1]
-    P(f"At the rule's limit (omega_n = omega_r / 2) the structural pole is the best damped "
-      f"({min(rule['min_damping']):.3f}) and the step settles fastest ({max(rule['settling_time']):.3f} s) "
-      f"without overshoot. Breaking the rule, the damping falls to {min(worst['min_damping']):.3f} at omega_n = "
+    best = min(rule["min_damping"]) >= max(min(r["min_damping"]) for r in study)
+    P(f"At the rule's limit (omega_n = omega_r / 2) the least damping is {min(rule['min_damping']):.3f}"
+      f"{' (the best of the ratios studied)' if best else ''}, the step settles in "
+      f"{max(rule['settling_time']):.3f} s with {100 * max(0.0, max(rule['step_overshoot'])):.1f} % overshoot. "
+      f"Breaking the rule, the damping falls to {min(worst['min_damping']):.3f} at omega_n = "
       f"{worst['ratio']:g} omega_r, the load overshoots by {100 * max(worst['step_overshoot']):.0f} % and rings "
       f"for {max(worst['settling_time']):.2f} s: the higher gain buys a smaller tracking error on the rigid model "
       f"that the flexible structure does not deliver.")

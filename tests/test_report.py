@@ -1,0 +1,76 @@
+"""`sdt-gen report`: one Markdown and one HTML document with the paper's values beside ours."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+
+from sdt_sym.codegen.build import compiler
+from sdt_sym.runtime.tuning import PAPER_TABLE1
+
+pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
+
+
+def _cli(args, tmp_path):
+    env = dict(os.environ, SDT_SYM_CACHE=str(tmp_path / "cache"), PYTHONWARNINGS="ignore")
+    return subprocess.run([sys.executable, "-m", "sdt_sym", *args], capture_output=True, text=True, env=env,
+                          cwd=tmp_path)
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("report")
+    proc = _cli(["report", "--out", "rep", "-q"], tmp)
+    assert proc.returncode == 0, proc.stderr
+    out = tmp / "rep"
+    return out, (out / "report.md").read_text(), (out / "report.html").read_text(), \
+        json.loads((out / "report.json").read_text())
+
+
+def test_report_has_table1_beside_the_paper(report):
+    out, md, html, data = report
+    for k, (row, paper) in enumerate(zip(data["tuning"]["joints"], PAPER_TABLE1), 1):
+        line = next(ln for ln in md.splitlines() if ln.startswith(f"| {k} | {row['name']} |"))
+        assert f"{row['jeff_max']:.5g} [{paper['jeff_max']:.5g}]" in line
+        assert f"[{paper['kp']:.3g}]" in line and f"[{paper['kd']:.4g}]" in line
+        assert abs(row["jeff_max"] / paper["jeff_max"] - 1) < 0.01          # the issue's 1 %
+
+
+def test_report_figures_are_embedded_and_linked(report):
+    out, md, html, data = report
+    pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    for fig in ("fig2_nominal", "fig5", "fig6", "fig_nominal", "fig_vel_x20", "fig_acc_x50", "structural"):
+        assert f"{fig}.png" in pngs
+    assert html.count("data:image/png;base64,") == len(pngs)
+    assert sorted(re.findall(r"\(figures/([\w.]+\.png)\)", md)) == pngs
+    assert "<table>" in html and "<strong>Slow motion (nominal): reproduced.</strong>" in html
+
+
+def test_report_states_findings_with_its_numbers(report):
+    out, md, html, data = report
+    nom = data["findings"]["nominal"]
+    dev = max(abs(r - 1) for r in nom["ratio_max"])
+    assert f"CTC's max error is within {100 * dev:.1f} % of PD's on every joint" in md
+    vel = data["findings"]["vel_x20"]
+    assert f"{min(vel['ratio_max']):.2f} to {max(vel['ratio_max']):.2f} times smaller than PD's" in md
+    joints = [j["name"] for j in data["tuning"]["joints"]]
+    for name, f in data["findings"].items():
+        assert ", ".join(f"{j} {r:.3f}" for j, r in zip(joints, f["ratio_max"])) in md, name
+
+
+def test_report_bad_model_writes_nothing(tmp_path):
+    (tmp_path / "m.toml").write_text("name = 'x'\n")
+    proc = _cli(["report", "--model", "m.toml", "--out", "rep"], tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert not (tmp_path / "rep").exists()
+
+
+def test_report_needs_omega_r(tmp_path):
+    proc = _cli(["report", "--model", "puma560", "--out", "rep"], tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().endswith("[structure] lowest_natural_frequency is needed for the report")
+    assert not (tmp_path / "rep").exists()
