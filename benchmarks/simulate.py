@@ -16,7 +16,6 @@ import statistics
 import time
 from pathlib import Path
 
-import numpy as np
 
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.runtime.engine import SimOptions, engine_for

@@ -154,7 +154,6 @@ def structural_study(model, dyn, program, ratios=(0.25, 0.5, 0.75, 1.0, 1.5, 2.0
     wr = model.lowest_natural_frequency
     rows = tune(dyn.effective_inertia(traj.q), traj.t, model.joint_names, wr)
     jmax = np.array([r.jeff_max for r in rows])
-    r = np.array([j.actuator.gear_ratio for j in model.joints])
     eng = engine_for(dyn)
     out = []
     for ratio in ratios:
