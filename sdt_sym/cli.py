@@ -84,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "saturation (default: lti)")
     p.add_argument("--mass-scale", type=float, default=1.0,
                    help="nonlinear plant: link masses and inertias times this; the controller keeps the model's")
+    p.add_argument("--plant-model", default=None, metavar="NAME|PATH",
+                   help="nonlinear plant: another model file with the same joints as the plant (a payload, other "
+                        "mass properties); the controller keeps --model's")
     p.add_argument("--encoder-counts", type=float, default=0.0,
                    help="nonlinear plant: motor encoder counts per revolution (default: exact readings)")
     p.add_argument("--substeps", type=int, default=1, help="RK4 steps per interpolation period (default 1)")
@@ -397,12 +400,22 @@ def cmd_simulate(args) -> int:
     limits = {j.name: j.q_limits for j in model.joints}
     prog = load_motion(args.motion, model.joint_names, limits)
     dyn = dynamics_for(model)
+    plant_dyn = None
+    if args.plant_model is not None:
+        plant_model = load_model(args.plant_model)
+        if plant_model.joint_names != model.joint_names:
+            print(f"sdt-gen: {plant_model.source}: joints {', '.join(plant_model.joint_names)} differ from "
+                  f"{model.source}'s {', '.join(model.joint_names)}", file=sys.stderr)
+            return EXIT_INPUT
+        log(f"plant: {plant_model.source} ({plant_model.name}); controller: {model.source}")
+        plant_dyn = dynamics_for(plant_model)
     show = _progress(args.quiet)
     results = []
     try:
         for sc in scenarios:
             res = run_scenario(model, dyn, prog, sc, plant=args.plant, mass_scale=args.mass_scale,
-                               counts_per_rev=args.encoder_counts, substeps=args.substeps, progress=show)
+                               counts_per_rev=args.encoder_counts, substeps=args.substeps, plant_dynamics=plant_dyn,
+                               progress=show)
             if show:
                 sys.stderr.write("\r")
             took = sum(r.seconds for r in res.runs.values())
@@ -414,7 +427,8 @@ def cmd_simulate(args) -> int:
         return EXIT_INPUT
     doc = summary(results, model)
     plant = "LTI actuators (5), continuous PD" if args.plant == "lti" else (
-        f"nonlinear chain, discrete controller, saturation, mass scale {args.mass_scale:g}"
+        f"nonlinear chain, discrete controller, saturation, "
+        + (f"plant model {args.plant_model}" if args.plant_model else f"mass scale {args.mass_scale:g}")
         + (f", encoder {args.encoder_counts:g} counts/rev" if args.encoder_counts else ""))
     print(f"{model.name}: motion {prog.name}, {plant}; max |e| [mrad] per joint "
           f"({', '.join(model.joint_names)})")

@@ -33,6 +33,7 @@ __all__ = [
     "bundled_models",
     "load_model",
     "parse_angle",
+    "with_payload",
 ]
 
 _IDENT = re.compile(r"[a-z][a-z0-9_]*\Z")
@@ -597,3 +598,39 @@ def load_model(path_or_name: str | Path) -> RobotModel:
     except tomllib.TOMLDecodeError as exc:
         raise ModelError([f"{display}: TOML syntax error: {exc}"]) from None
     return parse_model(data, source=display, sha256=hashlib.sha256(raw).hexdigest())
+
+
+def with_payload(model: RobotModel, joint: str, mass: float, position, name: str | None = None) -> RobotModel:
+    """The model with a point mass added to one link (a heavier pilot, an instrument).
+
+    ``position`` is in the link's frame (m).  The link's mass, centre of mass and
+    inertia tensor about the new centre of mass combine by the parallel-axis theorem:
+    I = sum_b I_b + m_b (|d_b|^2 E - d_b d_b^T), d_b from the new centre of mass.  The
+    result is a new model (name ``<name>_payload`` unless given) whose sha256 covers
+    the original's and the payload, so its generated code is cached apart.
+    """
+    import dataclasses
+
+    names = [j.name for j in model.joints]
+    if joint not in names:
+        raise ModelError([f"{model.source}: no joint {joint!r} for the payload; joints are {', '.join(names)}"])
+    p = tuple(float(x) for x in position)
+    if len(p) != 3 or not all(math.isfinite(x) for x in p) or not (math.isfinite(mass) and mass > 0):
+        raise ModelError([f"{model.source}: payload needs a positive mass and a finite 3-vector position"])
+    k = names.index(joint)
+    link = model.joints[k].link
+    m = link.mass + mass
+    c = tuple((link.mass * a + mass * b) / m for a, b in zip(link.com, p))
+
+    def shift(mb, d):
+        dd = sum(x * x for x in d)
+        return [[mb * ((dd if i == j else 0.0) - d[i] * d[j]) for j in range(3)] for i in range(3)]
+
+    s1 = shift(link.mass, [a - b for a, b in zip(link.com, c)])
+    s2 = shift(mass, [a - b for a, b in zip(p, c)])
+    inertia = tuple(tuple(link.inertia[i][j] + s1[i][j] + s2[i][j] for j in range(3)) for i in range(3))
+    joints = list(model.joints)
+    joints[k] = dataclasses.replace(model.joints[k], link=dataclasses.replace(link, mass=m, com=c, inertia=inertia))
+    digest = hashlib.sha256(f"{model.sha256} payload {joint} {mass!r} {p!r}".encode()).hexdigest()
+    return dataclasses.replace(model, name=name or f"{model.name}_payload", joints=tuple(joints), sha256=digest,
+                               title=f"{model.title or model.name}, {mass:g} kg at {p} on {joint}")

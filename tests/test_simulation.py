@@ -381,3 +381,73 @@ def test_cli_simulate_broken_motion_file(tmp_path):
     assert proc.returncode == 2
     assert "m.toml" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_payload_model_matches_pinocchio_and_the_parallel_axis_theorem_ref(setup):
+    """with_payload against first principles (inertia about the link origin is additive)
+    and its generated dynamics against Pinocchio built from the same numbers."""
+    pin = pytest.importorskip("pinocchio")
+    from sdt_sym.model import with_payload
+    from sdt_sym.references import pinocchio_model
+    from sdt_sym.runtime.loader import dynamics_for
+
+    m = setup[0]
+    p = np.array([0.05, 0.1, -0.02])
+    pm = with_payload(m, "pitch", 25.0, p)
+    a, b = m.joints[3].link, pm.joints[3].link
+
+    def about_origin(mass, c, ic):
+        c = np.asarray(c)
+        return np.asarray(ic) + mass * (c @ c * np.eye(3) - np.outer(c, c))
+
+    assert b.mass == a.mass + 25.0
+    np.testing.assert_allclose(b.mass * np.asarray(b.com), a.mass * np.asarray(a.com) + 25.0 * p, rtol=1e-14)
+    np.testing.assert_allclose(about_origin(b.mass, b.com, b.inertia),
+                               about_origin(a.mass, a.com, a.inertia) + about_origin(25.0, p, np.zeros((3, 3))),
+                               rtol=1e-13, atol=1e-10)
+    assert pm.name == "sdt_payload" and pm.sha256 != m.sha256 and pm.joints[:3] == m.joints[:3]
+    dyn = dynamics_for(pm)
+    model_p = pinocchio_model(pm)
+    data = model_p.createData()
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q, qd, qdd = rng.uniform(-2, 2, (3, N))
+        np.testing.assert_allclose(dyn.inverse_dynamics(q, qd, qdd), pin.rnea(model_p, data, q, qd, qdd),
+                                   rtol=1e-9, atol=1e-9)
+
+
+def test_engine_with_another_models_plant_against_slow_reference_ref(engine, setup):
+    from sdt_sym.model import with_payload
+    from sdt_sym.runtime.loader import dynamics_for
+
+    m, dyn, prog, traj, rows = setup
+    pdyn = dynamics_for(with_payload(m, "pitch", 25.0, (0.0, 0.1, 0.0)))
+    kp, kd = [r.kp for r in rows], [r.kd for r in rows]
+    K = 400
+    i0 = int(np.argmax(np.abs(traj.qdd[:, 3]) > 0.5 * np.abs(traj.qdd[:, 3]).max()))
+    ref = dataclasses.replace(traj, t=traj.t[i0:i0 + K], q=traj.q[i0:i0 + K], qd=traj.qd[i0:i0 + K],
+                              qdd=traj.qdd[i0:i0 + K])
+    run = engine.run(ref, kp, kd, 1, SimOptions("nonlinear", False, amplitude=0.125, omega_d=100.0,
+                                                plant_engine=engine_for(pdyn)))
+    cfg = ControllerConfig.for_model(m, kp, kd, 1)
+    cfg = dataclasses.replace(cfg, rated_torque=np.zeros(N))
+    x = np.concatenate([ref.q[0], ref.qd[0]])
+    err = []
+    for i in range(K - 1):
+        u, _ = controller_step(cfg, ref.q[i], ref.qd[i], ref.qdd[i], x[:N], x[N:], dyn.load_torque)
+        tl = dyn.load_torque(ref.q[i], ref.qd[i], ref.qdd[i])                # the controller's model
+        f = lambda t, x: np.concatenate([x[N:], pdyn.motor_forward_dynamics(  # noqa: E731
+            x[:N], x[N:], u - 0.125 * math.sin(100.0 * t) * tl)])
+        x = _rk4(f, ref.t[i], x, ref.t[i + 1] - ref.t[i])
+        err.append(ref.q[i + 1] - x[:N])
+    np.testing.assert_allclose(run.error, np.array(err), rtol=0, atol=1e-11)
+    nominal = engine.run(ref, kp, kd, 1, SimOptions("nonlinear", False, amplitude=0.125, omega_d=100.0))
+    assert np.max(np.abs(nominal.error[:, 3] - run.error[:, 3])) > 1e-6      # the payload shows
+    with pytest.raises(SimulationError, match="either a plant model or a mass scale"):
+        engine.run(ref, kp, kd, 1, SimOptions("nonlinear", False, mass_scale=1.1, plant_engine=engine_for(pdyn)))
+
+
+def test_cli_plant_model_must_share_the_joints(tmp_path):
+    proc = _cli(["simulate", "--plant", "nonlinear", "--plant-model", "puma560", "--out", "out"], tmp_path)
+    assert proc.returncode == 2 and "differ from" in proc.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "out").exists()

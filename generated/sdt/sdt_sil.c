@@ -4,7 +4,7 @@
  * The controller runs once per interpolation period and its torque is held (zero-order
  * hold) while the plant integrates `substeps` RK4 steps over the period.
  *
- * stdin:  kp k_1 .. k_n | kd k_1 .. k_n | ff 0|1 | substeps S | print 0|1
+ * stdin:  kp k_1 .. k_n | kd k_1 .. k_n | ff 0|1|2 (see sdt_controller.h) | substeps S | print 0|1
  *         then one reference row per period: t q_1..q_n qd_1..qd_n qdd_1..qdd_n
  * stdout: with print 1, per period "t e_1..e_n tau_1..tau_n sat" (e = q_ref - q after the
  *         period's integration, tau the motor torques applied over it); last, a summary

@@ -107,8 +107,9 @@ static int derivative(sim_ctx *c, double t, const double *x, double *dx) {
   if (o->plant == SDT_SIM_NONLINEAR) {
     int rc;
     for (k = 0; k < N; ++k) ue[k] = u[k] - dist * c->tl[k];
-    rc = o->mass_scale == 1.0 ? sdt_motor_forward_dynamics(q, qd, ue, dx + N)
-                              : scaled_forward_dynamics(o->mass_scale, q, qd, ue, dx + N);
+    rc = o->plant_dynamics ? o->plant_dynamics(q, qd, ue, dx + N)
+         : o->mass_scale == 1.0 ? sdt_motor_forward_dynamics(q, qd, ue, dx + N)
+                                : scaled_forward_dynamics(o->mass_scale, q, qd, ue, dx + N);
     return rc != 0 ? SDT_SIM_DYNAMICS : 0;
   }
   for (k = 0; k < N; ++k) {
@@ -154,7 +155,7 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
   if (where) *where = 0;
   if (!cfg || !opt || !t || !q_ref || !qd_ref || !qdd_ref || !state || !err || !tau || !sat || !where ||
       count < 1 || opt->substeps < 1 || cfg->feedforward < 0 || cfg->feedforward > 2 || (opt->plant != SDT_SIM_LTI && opt->plant != SDT_SIM_NONLINEAR) ||
-      !(opt->mass_scale > 0.0) || !(opt->counts_per_rev >= 0.0) || !isfinite(opt->amplitude) ||
+      !(opt->mass_scale > 0.0) || (opt->plant_dynamics && opt->mass_scale != 1.0) || !(opt->counts_per_rev >= 0.0) || !isfinite(opt->amplitude) ||
       !isfinite(opt->omega_d) || (flexible && !(opt->phi > 0.0 && opt->phi < 1.0 && opt->zeta_s >= 0.0)))
     return SDT_SIM_BAD_INPUT;
   for (k = 0; k < N; ++k)

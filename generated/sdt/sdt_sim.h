@@ -19,6 +19,9 @@
  *                             inertias times mass_scale (eq. 1 is linear in them):
  *                             (s D + diag(J_m r^2)) qdd + s (h + g) + diag(B r^2) qd
  *                               = r (tau_m - A sin(omega_d t) T^_L)
+ *                             or, with plant_dynamics, another generated model of the same
+ *                             joints (a payload, other mass properties) against this
+ *                             model's controller.
  *
  * Controller: `continuous` evaluates the PD law at every RK4 stage on the reference
  * interpolated linearly between samples, plus the feedforward of cfg->feedforward at
@@ -39,6 +42,9 @@
 #define SDT_SIM_LTI 0
 #define SDT_SIM_NONLINEAR 1
 
+/* A plant's forward dynamics in the form of sdt_motor_forward_dynamics. */
+typedef int (*sdt_plant_fn)(const double *q, const double *qd, const double *tau_m, double *qdd);
+
 typedef struct {
   int plant;                       /* SDT_SIM_LTI or SDT_SIM_NONLINEAR */
   int continuous;                  /* nonzero: PD at every stage (analog); 0: discrete, held */
@@ -52,6 +58,8 @@ typedef struct {
   double omega_s;                  /* LTI structural mode, rad/s; 0: rigid */
   double zeta_s;                   /* its damping ratio */
   double phi;                      /* drive-side share of J_eff, 0 < phi < 1 */
+  sdt_plant_fn plant_dynamics;  /* nonlinear: another model's motor forward dynamics as the
+                                      plant (same joints; mass_scale 1); NULL: this model's */
 } sdt_sim_options;
 
 #define SDT_SIM_BAD_INPUT (-1)   /* null pointer, bad option or non-finite reference */

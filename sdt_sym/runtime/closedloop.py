@@ -43,6 +43,7 @@ class ScenarioResult:
     tuning: list
     runs: dict[str, EngineRun] = field(default_factory=dict)
     options: dict[str, SimOptions] = field(default_factory=dict)
+    plant_setup: dict = field(default_factory=dict)
 
     @property
     def kp(self) -> list[float]:
@@ -64,8 +65,12 @@ def check_scenarios(names) -> list[str]:
 
 
 def run_scenario(model, dyn, program, scenario: str, plant: str = "lti", mass_scale: float = 1.0,
-                 counts_per_rev: float = 0.0, substeps: int = 1, progress=None) -> ScenarioResult:
-    """One scenario: retune on its motion, then run PD and CTC (and PD at J_eff,min on LTI)."""
+                 counts_per_rev: float = 0.0, substeps: int = 1, plant_dynamics=None,
+                 progress=None) -> ScenarioResult:
+    """One scenario: retune on its motion, then run PD and CTC (and PD at J_eff,min on LTI).
+
+    ``plant_dynamics``: the loaded dynamics of another model with the same joints to
+    use as the nonlinear plant (the controller and its tuning keep ``model``'s)."""
     check_scenarios([scenario])
     if model.lowest_natural_frequency is None:
         raise SimulationError(f"{model.source}: [structure] lowest_natural_frequency is needed for the gains")
@@ -75,11 +80,18 @@ def run_scenario(model, dyn, program, scenario: str, plant: str = "lti", mass_sc
     sc = traj.scenario
     rows = tune(dyn.effective_inertia(traj.q), traj.t, model.joint_names, model.lowest_natural_frequency)
     res = ScenarioResult(sc.name, sc.A, sc.omega_d, plant, traj, rows)
+    if plant == "nonlinear":
+        res.plant_setup = {"mass_scale": mass_scale, "encoder_counts_per_rev": counts_per_rev,
+                           "plant_model": plant_dynamics.name if plant_dynamics is not None else model.name,
+                           "controller": "discrete, held torque, saturation at the rated torques"}
+    else:
+        res.plant_setup = {"controller": "continuous PD on the linearly interpolated reference",
+                           "load": "T^_L of eq. (3) at the reference, held per period"}
     jmax = tuple(r.jeff_max for r in rows)
     jmin = tuple(r.jeff_min for r in rows)
     if plant == "lti":
-        if mass_scale != 1.0 or counts_per_rev:
-            raise SimulationError("mass mismatch and encoder quantisation apply to the nonlinear plant "
+        if mass_scale != 1.0 or counts_per_rev or plant_dynamics is not None:
+            raise SimulationError("model mismatch and encoder quantisation apply to the nonlinear plant "
                                   "(--plant nonlinear)")
         res.options = {
             "pd": (SimOptions("lti", True, substeps, True, jmax), 0),
@@ -89,7 +101,7 @@ def run_scenario(model, dyn, program, scenario: str, plant: str = "lti", mass_sc
         }
     else:
         base = SimOptions("nonlinear", False, substeps, True, None, sc.A, sc.omega_d, mass_scale, True,
-                          counts_per_rev)
+                          counts_per_rev, plant_engine=engine_for(plant_dynamics) if plant_dynamics else None)
         res.options = {"pd": (base, 0), "ctc": (base, 1), "ctc_full": (base, 2)}
     eng = engine_for(dyn)
     keys = list(res.options)
@@ -111,7 +123,7 @@ def summary(results: list[ScenarioResult], model) -> dict:
         entry = {"A": r.A, "omega_d": r.omega_d, "plant": r.plant, "motion": r.traj.motion,
                  "duration": r.traj.duration, "period": r.traj.period,
                  "jeff_max": [t.jeff_max for t in r.tuning], "jeff_min": [t.jeff_min for t in r.tuning],
-                 "gains": {"kp": r.kp, "kd": r.kd}}
+                 "gains": {"kp": r.kp, "kd": r.kd}, "plant_setup": r.plant_setup}
         for key, run in r.runs.items():
             entry[key] = {"max_abs_error": run.max_abs_error.tolist(), "rms_error": run.rms_error.tolist(),
                           "saturated_periods": int(np.count_nonzero(run.saturation)),

@@ -41,6 +41,9 @@ class SimOptions:
     ``saturation``: clip at the model's rated torques.  ``counts_per_rev``: motor
     encoder resolution (discrete controller only; 0 = exact).  ``omega_s``,
     ``zeta_s``, ``phi``: a structural mode per joint on the LTI plant (0 = rigid).
+    ``plant_engine``: the :func:`engine_for` of another generated model with the same
+    joints, whose chain is the plant (a payload, other mass properties) while this
+    model's controller and T^_L drive it.
     """
 
     plant: str = "lti"
@@ -56,6 +59,7 @@ class SimOptions:
     omega_s: float = 0.0
     zeta_s: float = 0.02
     phi: float = 0.5
+    plant_engine: Engine | None = None      # nonlinear: another model's plant (same joints)
 
     def check(self, n: int) -> None:
         problems = []
@@ -79,6 +83,11 @@ class SimOptions:
                 problems.append("the structural mode is modelled on the LTI plant only")
             if not (self.omega_s > 0 and 0 < self.phi < 1 and self.zeta_s >= 0):
                 problems.append("structural mode: omega_s > 0, 0 < phi < 1 and zeta_s >= 0 are needed")
+        if self.plant_engine is not None:
+            if self.plant != "nonlinear":
+                problems.append("a plant model applies to the nonlinear plant only")
+            if self.mass_scale != 1.0:
+                problems.append("give either a plant model or a mass scale, not both")
         if not (math.isfinite(self.amplitude) and math.isfinite(self.omega_d)):
             problems.append("amplitude and omega_d must be finite")
         if problems:
@@ -99,6 +108,10 @@ class EngineRun(SimulationResult):
         return self.q_ref - self.error
 
 
+_dp = ctypes.POINTER(ctypes.c_double)
+PLANT_FN = ctypes.CFUNCTYPE(ctypes.c_int, _dp, _dp, _dp, _dp)
+
+
 def _structs(n: int):
     vec = ctypes.c_double * n
 
@@ -110,7 +123,7 @@ def _structs(n: int):
                     ("load", ctypes.c_int), ("jeff", vec), ("amplitude", ctypes.c_double),
                     ("omega_d", ctypes.c_double), ("mass_scale", ctypes.c_double),
                     ("counts_per_rev", ctypes.c_double), ("omega_s", ctypes.c_double),
-                    ("zeta_s", ctypes.c_double), ("phi", ctypes.c_double)]
+                    ("zeta_s", ctypes.c_double), ("phi", ctypes.c_double), ("plant_dynamics", PLANT_FN)]
 
     return Config, Options
 
@@ -151,6 +164,9 @@ class Engine:
         self._fn.restype = ctypes.c_int
         self.rated_torque = np.array(self._default.rated_torque[:])
         self.gear_ratio = np.array(self._default.gear_ratio[:])
+        self.joint_names: tuple[str, ...] = ()
+        #: this model's plant, for another model's engine (``SimOptions.plant_engine``)
+        self.plant_function = ctypes.cast(getattr(self._lib, f"{name}_motor_forward_dynamics"), PLANT_FN)
 
     def run(self, traj, kp, kd, feedforward: int, options: SimOptions, state=None, chunk: int | None = None,
             progress=None) -> EngineRun:
@@ -179,9 +195,14 @@ class Engine:
         cfg.kp[:], cfg.kd[:], cfg.feedforward = list(kp), list(kd), int(feedforward)
         if not options.saturation:
             cfg.rated_torque[:] = [0.0] * n
+        plant = options.plant_engine
+        if plant is not None and (plant.n != n or plant.joint_names != self.joint_names):
+            raise SimulationError(f"plant model {plant.name} has joints {', '.join(plant.joint_names)}; the "
+                                  f"controller's model {self.name} has {', '.join(self.joint_names)}")
         opt = self._Options(PLANTS[options.plant], int(options.continuous), options.substeps, int(options.load),
                             (ctypes.c_double * n)(*(options.jeff or [1.0] * n)), options.amplitude, options.omega_d,
-                            options.mass_scale, options.counts_per_rev, options.omega_s, options.zeta_s, options.phi)
+                            options.mass_scale, options.counts_per_rev, options.omega_s, options.zeta_s, options.phi,
+                            plant.plant_function if plant is not None else PLANT_FN())
         if state is None:
             state = np.vstack([Q[0], QD[0], Q[0], QD[0], np.full(n, np.nan)])
         state = np.array(state, dtype=float).reshape(5, n).copy()
@@ -219,6 +240,7 @@ def engine_for(dyn) -> Engine:
         if f"{dyn.name}_sim.c" not in dyn.manifest["files"]:
             raise SimulationError(f"{dyn.directory}: no {dyn.name}_sim.c; rerun `sdt-gen --model {dyn.name}`")
         _ENGINES[key] = Engine(dyn.directory, dyn.name, dyn.n)
+        _ENGINES[key].joint_names = tuple(dyn.joint_names)
     return _ENGINES[key]
 
 

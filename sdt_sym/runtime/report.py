@@ -237,6 +237,30 @@ def build_report(model, motion: str = "typical", log=None):
          f"{len(sample(prog, model.joint_names, heavy[0][1]).t) - 1} periods, and "
          f"the error is then bounded by the motor ratings, not by the control law." if heavy else "."))
 
+    H(3, "Model mismatch: a heavier pilot, seated off the axis")
+    from ..model import with_payload
+    from .loader import dynamics_for as _dyn_for
+
+    last = model.joints[-1].name
+    payload, offset = 25.0, (0.0, 0.10, 0.0)
+    heavy_model = with_payload(model, last, payload, offset)
+    say(f"payload model {heavy_model.name}")
+    heavy_dyn = _dyn_for(heavy_model)
+    rows = []
+    for sc in ("nominal", "vel_x20"):
+        res = run_scenario(model, dyn, prog, sc, plant="nonlinear", plant_dynamics=heavy_dyn)
+        for key in ("pd", "ctc", "ctc_full"):
+            run = res.runs[key]
+            rows.append([sc, key] + _mrad(run.max_abs_error) + [str(int(np.count_nonzero(run.saturation)))])
+    T(["scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"], rows)
+    grav = payload * float(np.linalg.norm(model.gravity)) * float(np.hypot(offset[0], offset[1]))
+    P(f"The plant carries {payload:g} kg more on `{last}`, {100 * np.hypot(offset[0], offset[1]):g} cm from its "
+      f"axis (`sdt_sym.model.with_payload`, a second generated model; `sdt-gen simulate --plant-model FILE` takes "
+      f"any model file with the same joints); the controller and its T^_L keep the nominal model. The payload's "
+      f"gravity, up to {grav:.0f} N m on `{last}`, is a static load that no feedforward from the nominal model "
+      f"removes: PD answers it with an error of about {1e3 * grav / (lti['nominal'].kp[-1] * model.joints[-1].actuator.gear_ratio):.3f} mrad "
+      f"(T / (K_P r)).")
+
     H(3, "Encoder quantisation")
     rows, quant = [], {}
     for bits in (0, 16, 20, 23):
