@@ -427,7 +427,7 @@ def cmd_simulate(args) -> int:
         return EXIT_INPUT
     doc = summary(results, model)
     plant = "LTI actuators (5), continuous PD" if args.plant == "lti" else (
-        f"nonlinear chain, discrete controller, saturation, "
+        "nonlinear chain, discrete controller, saturation, "
         + (f"plant model {args.plant_model}" if args.plant_model else f"mass scale {args.mass_scale:g}")
         + (f", encoder {args.encoder_counts:g} counts/rev" if args.encoder_counts else ""))
     print(f"{model.name}: motion {prog.name}, {plant}; max |e| [mrad] per joint "
