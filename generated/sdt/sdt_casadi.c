@@ -23,6 +23,7 @@
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f10 CASADI_PREFIX(f10)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -1873,8 +1874,286 @@ int sdt_cs_motor_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-/* sdt_cs_load_torque:(q[4],qd[4],qdd[4])->(tl[4]) */
+/* sdt_cs_drive_terms:(q[4],qd[4])->(M[16],bias[4]) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
+  a00=1.6016039000000001e+04;
+  a01=1.0759999999999999e+02;
+  a02=arg[0]? arg[0][2] : 0;
+  a03=cos(a02);
+  a04=casadi_sq(a03);
+  a01=(a01*a04);
+  a00=(a00+a01);
+  a05=9.2599999999999994e+01;
+  a04=(a05*a04);
+  a06=arg[0]? arg[0][3] : 0;
+  a07=cos(a06);
+  a08=casadi_sq(a07);
+  a04=(a04*a08);
+  a00=(a00+a04);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=2.5029000000000001e+03;
+  a00=(a00+a01);
+  a00=(a00+a04);
+  if (res[0]!=0) res[0][1]=a00;
+  a05=(a05*a03);
+  a05=(a05*a07);
+  a07=sin(a06);
+  a05=(a05*a07);
+  if (res[0]!=0) res[0][2]=a05;
+  a07=251.;
+  a03=sin(a02);
+  a03=(a07*a03);
+  if (res[0]!=0) res[0][3]=a03;
+  if (res[0]!=0) res[0][4]=a00;
+  if (res[0]!=0) res[0][5]=a00;
+  if (res[0]!=0) res[0][6]=a05;
+  if (res[0]!=0) res[0][7]=a03;
+  if (res[0]!=0) res[0][8]=a05;
+  if (res[0]!=0) res[0][9]=a05;
+  a05=8.0239999999999998e+02;
+  a00=-9.2599999999999994e+01;
+  a00=(a00*a08);
+  a05=(a05+a00);
+  if (res[0]!=0) res[0][10]=a05;
+  a05=0.;
+  if (res[0]!=0) res[0][11]=a05;
+  if (res[0]!=0) res[0][12]=a03;
+  if (res[0]!=0) res[0][13]=a03;
+  if (res[0]!=0) res[0][14]=a05;
+  if (res[0]!=0) res[0][15]=a07;
+  a05=arg[1]? arg[1][2] : 0;
+  a03=sin(a06);
+  a00=(a05*a03);
+  a08=arg[1]? arg[1][0] : 0;
+  a04=arg[1]? arg[1][1] : 0;
+  a04=(a08+a04);
+  a01=cos(a02);
+  a09=(a04*a01);
+  a06=cos(a06);
+  a10=(a09*a06);
+  a00=(a00+a10);
+  a10=1.8590000000000001e+02;
+  a10=(a10*a05);
+  a11=(a10*a06);
+  a12=-1.8590000000000001e+02;
+  a13=(a12*a04);
+  a13=(a13*a01);
+  a13=(a13*a03);
+  a11=(a11+a13);
+  a13=(a00*a11);
+  a14=(a05*a06);
+  a09=(a09*a03);
+  a14=(a14-a09);
+  a09=2.7850000000000000e+02;
+  a15=(a09*a05);
+  a15=(a15*a03);
+  a16=(a09*a04);
+  a16=(a16*a01);
+  a16=(a16*a06);
+  a15=(a15+a16);
+  a16=(a14*a15);
+  a13=(a13-a16);
+  a16=6.0220000000000005e+02;
+  a16=(a16*a05);
+  a16=(a16*a04);
+  a16=(a16*a01);
+  a16=(a13+a16);
+  a02=sin(a02);
+  a16=(a16*a02);
+  a17=arg[1]? arg[1][3] : 0;
+  a18=(a07*a17);
+  a19=(a07*a04);
+  a19=(a19*a02);
+  a18=(a18+a19);
+  a19=(a18*a14);
+  a20=(a04*a02);
+  a20=(a17+a20);
+  a11=(a20*a11);
+  a19=(a19-a11);
+  a09=(a09*a17);
+  a09=(a09*a14);
+  a19=(a19+a09);
+  a09=-2.7850000000000000e+02;
+  a09=(a09*a05);
+  a09=(a09*a04);
+  a09=(a09*a06);
+  a09=(a09*a02);
+  a19=(a19+a09);
+  a09=(a19*a06);
+  a20=(a20*a15);
+  a18=(a18*a00);
+  a20=(a20-a18);
+  a12=(a12*a17);
+  a12=(a12*a00);
+  a20=(a20+a12);
+  a10=(a10*a04);
+  a10=(a10*a02);
+  a10=(a10*a03);
+  a20=(a20+a10);
+  a10=(a20*a03);
+  a09=(a09-a10);
+  a10=-6.9660000000000002e+02;
+  a10=(a10*a05);
+  a10=(a10*a04);
+  a10=(a10*a02);
+  a09=(a09+a10);
+  a09=(a09*a01);
+  a16=(a16+a09);
+  a09=3.;
+  a10=2.1888000000000002e+03;
+  a08=casadi_sq(a08);
+  a10=(a10*a08);
+  a12=arg[0]? arg[0][1] : 0;
+  a00=sin(a12);
+  a10=(a10*a00);
+  a17=-9.3870000000000005e+02;
+  a17=(a17*a08);
+  a18=(a17*a06);
+  a18=(a18*a00);
+  a12=cos(a12);
+  a15=(a17*a12);
+  a15=(a15*a02);
+  a15=(a15*a03);
+  a18=(a18+a15);
+  a15=(a18*a06);
+  a17=(a17*a00);
+  a17=(a17*a03);
+  a14=9.3870000000000005e+02;
+  a14=(a14*a08);
+  a14=(a14*a12);
+  a14=(a14*a06);
+  a14=(a14*a02);
+  a17=(a17+a14);
+  a14=(a17*a03);
+  a15=(a15+a14);
+  a10=(a10-a15);
+  a10=(a09*a10);
+  a10=(a10*a12);
+  a10=(a16+a10);
+  a15=-1.2075000000000000e+03;
+  a15=(a15*a08);
+  a15=(a15*a12);
+  a17=(a17*a06);
+  a18=(a18*a03);
+  a17=(a17-a18);
+  a18=9.8129999999999995e+02;
+  a18=(a18*a08);
+  a18=(a18*a12);
+  a18=(a18*a02);
+  a17=(a17+a18);
+  a17=(a17*a02);
+  a15=(a15-a17);
+  a17=-1920.;
+  a17=(a17*a08);
+  a08=casadi_sq(a01);
+  a17=(a17*a08);
+  a17=(a17*a12);
+  a15=(a15+a17);
+  a09=(a09*a15);
+  a09=(a09*a00);
+  a10=(a10+a09);
+  if (res[1]!=0) res[1][0]=a10;
+  if (res[1]!=0) res[1][1]=a16;
+  a20=(a20*a06);
+  a19=(a19*a03);
+  a20=(a20+a19);
+  a19=1.7269999999999999e+02;
+  a03=casadi_sq(a04);
+  a19=(a19*a03);
+  a19=(a19*a01);
+  a19=(a19*a02);
+  a20=(a20+a19);
+  if (res[1]!=0) res[1][2]=a20;
+  a07=(a07*a05);
+  a07=(a07*a04);
+  a07=(a07*a01);
+  a13=(a13+a07);
+  if (res[1]!=0) res[1][3]=a13;
+  return 0;
+}
+
+int sdt_cs_drive_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+int sdt_cs_drive_terms_checkout(void) {
+  return 0;
+}
+
+void sdt_cs_drive_terms_release(int mem) {
+  (void)mem;
+}
+
+void sdt_cs_drive_terms_incref(void) {
+}
+
+void sdt_cs_drive_terms_decref(void) {
+}
+
+casadi_int sdt_cs_drive_terms_n_in(void) { return 2;}
+
+casadi_int sdt_cs_drive_terms_n_out(void) { return 2;}
+
+casadi_real sdt_cs_drive_terms_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* sdt_cs_drive_terms_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    default: return 0;
+  }
+}
+
+const char* sdt_cs_drive_terms_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "M";
+    case 1: return "bias";
+    default: return 0;
+  }
+}
+
+const casadi_int* sdt_cs_drive_terms_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+const casadi_int* sdt_cs_drive_terms_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+int sdt_cs_drive_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int sdt_cs_drive_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* sdt_cs_load_torque:(q[4],qd[4],qdd[4])->(tl[4]) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -2118,7 +2397,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_load_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f8(arg, res, iw, w, mem);
 }
 
 int sdt_cs_load_torque_checkout(void) {
@@ -2194,7 +2473,7 @@ int sdt_cs_load_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 }
 
 /* sdt_cs_effective_inertia:(q[4])->(jeff[4]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5;
   a0=2.9100000000000001e-02;
@@ -2236,7 +2515,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_effective_inertia(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 int sdt_cs_effective_inertia_checkout(void) {
@@ -2308,7 +2587,7 @@ int sdt_cs_effective_inertia_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 }
 
 /* sdt_cs_point_pilot_head:(q[4],qd[4],qdd[4])->(pos[3],vel[3],acc[3]) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=3.;
@@ -2352,7 +2631,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_point_pilot_head(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f10(arg, res, iw, w, mem);
 }
 
 int sdt_cs_point_pilot_head_checkout(void) {

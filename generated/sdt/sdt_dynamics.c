@@ -9,6 +9,7 @@ int sdt_cs_velocity_terms(const double **arg, double **res, int *iw, double *w, 
 int sdt_cs_gravity_torques(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_forward_dynamics(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_motor_forward_dynamics(const double **arg, double **res, int *iw, double *w, int mem);
+int sdt_cs_drive_terms(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_load_torque(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_effective_inertia(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_point_pilot_head(const double **arg, double **res, int *iw, double *w, int mem);
@@ -148,6 +149,27 @@ int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *q
   int s, rc;
   for (s = 0; s < count; ++s) {
     rc = sdt_motor_forward_dynamics(q + (long)s * 4, qd + (long)s * 4, tau_m + (long)s * 4, qdd + (long)s * 4);
+    if (rc != 0) return rc;
+  }
+  return 0;
+}
+
+int sdt_drive_terms(const double *q, const double *qd, double *M, double *bias) {
+  const double *arg[2];
+  double *res[2];
+  int iw[1];
+  double w[21];
+  arg[0] = q;
+  arg[1] = qd;
+  res[0] = M;
+  res[1] = bias;
+  return sdt_cs_drive_terms(arg, res, iw, w, 0);
+}
+
+int sdt_drive_terms_batch(int count, const double *q, const double *qd, double *M, double *bias) {
+  int s, rc;
+  for (s = 0; s < count; ++s) {
+    rc = sdt_drive_terms(q + (long)s * 4, qd + (long)s * 4, M + (long)s * 16, bias + (long)s * 4);
     if (rc != 0) return rc;
   }
   return 0;

@@ -51,6 +51,11 @@ int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *
 /* The same over `count` samples stored one after another (sample-major). */
 int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau_m, double *qdd);
 
+/* Inertia matrix D(q), row-major [kg m^2], and bias torques h + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs. */
+int sdt_drive_terms(const double *q, const double *qd, double *M, double *bias);
+/* The same over `count` samples stored one after another (sample-major). */
+int sdt_drive_terms_batch(int count, const double *q, const double *qd, double *M, double *bias);
+
 /* Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]. */
 int sdt_load_torque(const double *q, const double *qd, const double *qdd, double *tl);
 /* The same over `count` samples stored one after another (sample-major). */

@@ -45,6 +45,9 @@ static int k_forward_dynamics(int count, const double **in, double **out) {
 static int k_motor_forward_dynamics(int count, const double **in, double **out) {
   return sdt_motor_forward_dynamics_batch(count, in[0], in[1], in[2], out[0]);
 }
+static int k_drive_terms(int count, const double **in, double **out) {
+  return sdt_drive_terms_batch(count, in[0], in[1], out[0], out[1]);
+}
 static int k_load_torque(int count, const double **in, double **out) {
   return sdt_load_torque_batch(count, in[0], in[1], in[2], out[0]);
 }
@@ -84,6 +87,10 @@ static const Desc DESC[] = {
    1, { 1 },
    { { 4 } },
    { 4 }, k_motor_forward_dynamics},
+  {"drive_terms", 2, { "q", "qd" }, 4,
+   2, { 2, 1 },
+   { { 4, 4 }, { 4 } },
+   { 16, 4 }, k_drive_terms},
   {"load_torque", 3, { "q", "qd", "qdd" }, 4,
    1, { 1 },
    { { 4 } },
@@ -265,17 +272,21 @@ static PyObject *py_motor_forward_dynamics(PyObject *self, PyObject *const *args
   (void)self;
   return call(&DESC[6], args, nargs);
 }
-static PyObject *py_load_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *py_drive_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
   return call(&DESC[7], args, nargs);
 }
-static PyObject *py_effective_inertia(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *py_load_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
   return call(&DESC[8], args, nargs);
 }
-static PyObject *py_point_pilot_head(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *py_effective_inertia(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
   return call(&DESC[9], args, nargs);
+}
+static PyObject *py_point_pilot_head(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+  (void)self;
+  return call(&DESC[10], args, nargs);
 }
 
 static PyMethodDef methods[] = {
@@ -286,6 +297,7 @@ static PyMethodDef methods[] = {
   {"gravity_torques", (PyCFunction)(void (*)(void))py_gravity_torques, METH_FASTCALL, "Gravity torques g_k(q) [N m]."},
   {"forward_dynamics", (PyCFunction)(void (*)(void))py_forward_dynamics, METH_FASTCALL, "Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) [rad/s^2]."},
   {"motor_forward_dynamics", (PyCFunction)(void (*)(void))py_motor_forward_dynamics, METH_FASTCALL, "Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2]."},
+  {"drive_terms", (PyCFunction)(void (*)(void))py_drive_terms, METH_FASTCALL, "Inertia matrix D(q), row-major [kg m^2], and bias torques h + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs."},
   {"load_torque", (PyCFunction)(void (*)(void))py_load_torque, METH_FASTCALL, "Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]."},
   {"effective_inertia", (PyCFunction)(void (*)(void))py_effective_inertia, METH_FASTCALL, "Effective inertia of eq. (4), motor side: J_m,k + d_kk / r_k^2 [kg m^2]."},
   {"point_pilot_head", (PyCFunction)(void (*)(void))py_point_pilot_head, METH_FASTCALL, "Position [m], velocity [m/s] and acceleration [m/s^2] of point 'pilot_head' in the base frame."},

@@ -30,13 +30,12 @@ static int all_finite(const double *x, int m) {
   return 1;
 }
 
-/* (s D + diag(J_m r^2)) qdd = r tau - s (h + g) - diag(B r^2) qd, by Cholesky. */
+/* (s D + diag(J_m r^2)) qdd = r tau - s (h + g) - diag(B r^2) qd, by Cholesky; D and h + g
+ * from one call (sdt_drive_terms), so the trigonometry is evaluated once. */
 static int scaled_forward_dynamics(double s, const double *q, const double *qd, const double *tau_m, double *qdd) {
-  static const double zero[N];
   double M[N * N], hg[N], L[N * N], b[N];
   int i, j, k;
-  if (sdt_mass_matrix(q, M) != 0 || sdt_inverse_dynamics(q, qd, zero, hg) != 0)   /* h + g */
-    return SDT_SIM_DYNAMICS;
+  if (sdt_drive_terms(q, qd, M, hg) != 0) return SDT_SIM_DYNAMICS;
   for (i = 0; i < N; ++i) {
     for (j = 0; j < N; ++j) M[i * N + j] *= s;
     M[i * N + i] += ROTOR[i] * RATIO[i] * RATIO[i];
@@ -108,8 +107,7 @@ static int derivative(sim_ctx *c, double t, const double *x, double *dx) {
     int rc;
     for (k = 0; k < N; ++k) ue[k] = u[k] - dist * c->tl[k];
     rc = o->plant_dynamics ? o->plant_dynamics(q, qd, ue, dx + N)
-         : o->mass_scale == 1.0 ? sdt_motor_forward_dynamics(q, qd, ue, dx + N)
-                                : scaled_forward_dynamics(o->mass_scale, q, qd, ue, dx + N);
+                           : scaled_forward_dynamics(o->mass_scale, q, qd, ue, dx + N);
     return rc != 0 ? SDT_SIM_DYNAMICS : 0;
   }
   for (k = 0; k < N; ++k) {

@@ -168,6 +168,9 @@ def build_functions(dyn: Dynamics) -> list[FunctionSpec]:
         _fn(name, "motor_forward_dynamics", [("q", q), ("qd", qd), ("tau_m", taum)], [("qdd", qdd_motor, (n,))],
             "Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: "
             "(D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2]."),
+        _fn(name, "drive_terms", [("q", q), ("qd", qd)], [("M", M, (n, n)), ("bias", vel + g, (n,))],
+            "Inertia matrix D(q), row-major [kg m^2], and bias torques h + g [N m], sharing one evaluation "
+            "of the trigonometry: the terms a simulation's own solver needs."),
         _fn(name, "load_torque", [("q", q), ("qd", qd), ("qdd", qdd)], [("tl", tl, (n,))],
             "Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]."),
         _fn(name, "effective_inertia", [("q", q)], [("jeff", jeff, (n,))],

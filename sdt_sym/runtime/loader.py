@@ -116,7 +116,8 @@ class GeneratedDynamics:
     ``inverse_dynamics(q, qd, qdd)``, ``mass_matrix(q)`` (n, n),
     ``coriolis_coefficients(q)`` (n, n, n), ``velocity_terms(q, qd)``,
     ``gravity_torques(q)``, ``forward_dynamics(q, qd, tau)``,
-    ``load_torque(q, qd, qdd)`` (eq. 3, motor side), ``effective_inertia(q)``
+    ``motor_forward_dynamics(q, qd, tau_m)`` (rotors reflected), ``drive_terms(q, qd)``
+    -> (D, h + g), ``load_torque(q, qd, qdd)`` (eq. 3, motor side), ``effective_inertia(q)``
     (eq. 4, motor side) and ``point(name, q, qd, qdd) -> (pos, vel, acc)``.
     """
 

@@ -320,6 +320,11 @@ def build_report(model, motion: str = "typical", log=None):
       f"RK4), one call per motion. Nonlinear runs in this report: median {np.median(factors):.0f}x real time "
       f"(range {factors.min():.0f} to {factors.max():.0f}x) at {1000 * traj.period:g} ms, one RK4 step per "
       f"period. `python -m benchmarks.simulate` measures it against the plain Python reference loop.")
+    fine = run_scenario(model, dyn, prog, "nominal", plant="nonlinear", substeps=8)
+    drift = max(float(np.max(np.abs(fine.runs[k].error - nl["nominal"].runs[k].error))) for k in fine.runs)
+    P(f"Integration error: with 8 RK4 steps per period instead of 1, the nominal nonlinear errors change by at "
+      f"most {drift:.1e} rad, against errors of {1e3 * float(np.min(nl['nominal'].runs['pd'].max_abs_error)):.2f} "
+      f"mrad and more.")
     P(f"Report computed in {time.perf_counter() - t_start:.1f} s.")
     data = {"tuning": tun, "findings": fnd, "structural": [
         {k: v for k, v in r.items() if k not in ("step_t", "step_load")} for r in study]}
