@@ -280,12 +280,11 @@ def cmd_tune(args) -> int:
 
 def cmd_sil(args) -> int:
     """Build <name>_sil (cached by content) and run it over a motion with the tuned gains."""
-    import hashlib
     import subprocess
 
     import numpy as np
 
-    from .codegen.build import C_FLAGS, BuildError, cache_root, compile_c
+    from .codegen.build import C_FLAGS, BuildError, compile_cached
     from .runtime.loader import dynamics_for
     from .runtime.report_io import atomic_write
     from .runtime.simulate import sil_stdin
@@ -304,17 +303,13 @@ def cmd_sil(args) -> int:
         return EXIT_INPUT
     rows = tune(dyn.effective_inertia(traj.q), traj.t, model.joint_names, model.lowest_natural_frequency)
     gen, name = dyn.directory.resolve(), model.name
-    srcs = [gen / f"{name}_sil.c", gen / f"{name}_controller.c", gen / f"{name}_dynamics.c", gen / f"{name}_casadi.c"]
-    key = hashlib.sha256(b"".join(p.read_bytes() for p in srcs + [gen / f"{name}_controller.h"])).hexdigest()[:16]
-    exe = cache_root() / f"{name}-sil-{key}" / f"{name}_sil"
-    if not exe.is_file():
-        exe.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            compile_c(srcs, exe.with_suffix(".tmp"), flags=C_FLAGS + [f"-I{gen}"])
-        except BuildError as exc:
-            print(f"sdt-gen: {exc}", file=sys.stderr)
-            return EXIT_BUILD
-        exe.with_suffix(".tmp").rename(exe)
+    srcs = [gen / f"{name}_{part}.c" for part in ("sil", "controller", "dynamics", "casadi")]
+    try:
+        exe = compile_cached(name, "sil", srcs, [gen / f"{name}_{part}.h" for part in ("controller", "dynamics")],
+                             f"{name}_sil", C_FLAGS + [f"-I{gen}"])
+    except BuildError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_BUILD
     stdin = sil_stdin(traj, [r.kp for r in rows], [r.kd for r in rows], args.feedforward, args.substeps,
                       print_rows=bool(args.csv))
     proc = subprocess.run([str(exe)], input=stdin, capture_output=True, text=True)

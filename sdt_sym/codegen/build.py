@@ -15,7 +15,7 @@ import tempfile
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["BuildError", "C_FLAGS", "build_extension", "cache_root", "compiler", "compile_c"]
+__all__ = ["BuildError", "C_FLAGS", "build_extension", "cache_root", "compile_cached", "compiler", "compile_c"]
 
 #: Flags for the generated C (the contract: C99, warnings as errors).
 C_FLAGS = ["-std=c99", "-O3", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -68,6 +68,29 @@ def compile_c(sources: list[Path], output: Path, flags: list[str] | None = None,
     cmd += [str(s) for s in sources] + ["-o", str(output)] + list(extra or []) + ["-lm"]
     _run(cmd, output.parent)
     return output
+
+
+def compile_cached(name: str, kind: str, sources: list[Path], headers: list[Path], target: str,
+                   flags: list[str], shared: bool = False) -> Path:
+    """Compile ``sources`` into ``<cache>/<name>-<kind>-<key>/<target>``, or reuse it.
+
+    The key covers the compiler's version, the flags and the name and bytes of every
+    source and header; the output is written beside its final name and renamed, so a
+    concurrent build or a failed one never leaves a partial file in place.
+    """
+    cc = compiler()
+    if cc is None:
+        raise BuildError("no C compiler found (set CC or install gcc)")
+    h = hashlib.sha256((_compiler_id(cc) + " ".join(flags) + (" -shared" if shared else "")).encode())
+    for p in list(sources) + list(headers):
+        h.update(p.name.encode() + b"\0" + Path(p).read_bytes() + b"\0")
+    out = cache_root() / f"{name}-{kind}-{h.hexdigest()[:20]}" / target
+    if not out.is_file():
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        compile_c(list(sources), tmp, flags=flags, shared=shared)
+        tmp.replace(out)
+    return out
 
 
 def build_extension(gen_dir: Path, name: str) -> Path:

@@ -9,7 +9,6 @@ sources (controller, dynamics, engine) and cached by their content hash.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -17,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..codegen.build import C_FLAGS, BuildError, _compiler_id, cache_root, compile_c, compiler
+from ..codegen.build import C_FLAGS, BuildError, compile_cached, compiler
 from .simulate import SimulationResult
 
 __all__ = ["Engine", "SimOptions", "SimulationError", "engine_for"]
@@ -130,25 +129,17 @@ def _structs(n: int):
 
 def build_engine(gen_dir: Path, name: str) -> Path:
     """Build (or find in the cache) ``lib<name>_sim.so`` from the generated sources."""
-    cc = compiler()
-    if cc is None:
+    if compiler() is None:
         raise BuildError("no C compiler found (set CC or install gcc): the simulation engine is compiled C")
     gen_dir = Path(gen_dir).resolve()
     srcs = [gen_dir / f"{name}_{part}.c" for part in ("sim", "controller", "dynamics", "casadi")]
     heads = [gen_dir / f"{name}_{part}.h" for part in ("sim", "controller", "dynamics")]
-    h = hashlib.sha256((_compiler_id(cc) + " ".join(C_FLAGS) + " -fno-semantic-interposition").encode())
-    for p in srcs + heads:
-        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
-    so = cache_root() / f"{name}-sim-{h.hexdigest()[:20]}" / f"lib{name}_sim.so"
-    if not so.is_file():
-        so.parent.mkdir(parents=True, exist_ok=True)
-        tmp = so.with_name(f".{so.name}.{time.time_ns()}")
-        try:     # calls inside the library need not go through the PLT: about 15 % faster
-            compile_c(srcs, tmp, flags=C_FLAGS + ["-fno-semantic-interposition", f"-I{gen_dir}"], shared=True)
-        except BuildError:
-            compile_c(srcs, tmp, flags=C_FLAGS + [f"-I{gen_dir}"], shared=True)
-        tmp.replace(so)                        # atomic; a concurrent build may win, which is fine
-    return so
+    flags = C_FLAGS + [f"-I{gen_dir}"]
+    try:         # calls inside the library need not go through the PLT: about 15 % faster
+        return compile_cached(name, "sim", srcs, heads, f"lib{name}_sim.so",
+                              flags + ["-fno-semantic-interposition"], shared=True)
+    except BuildError:
+        return compile_cached(name, "sim", srcs, heads, f"lib{name}_sim.so", flags, shared=True)
 
 
 class Engine:
