@@ -145,17 +145,14 @@ def build_engine(gen_dir: Path, name: str) -> Path:
 class Engine:
     """The compiled closed loop of one generated model."""
 
-    def __init__(self, gen_dir: Path, name: str, n: int):
-        self.name, self.n = name, n
+    def __init__(self, gen_dir: Path, name: str, joint_names: tuple[str, ...]):
+        self.name, self.n, self.joint_names = name, len(joint_names), tuple(joint_names)
         self.library = build_engine(gen_dir, name)
         self._lib = ctypes.CDLL(str(self.library))
-        self._Config, self._Options = _structs(n)
+        self._Config, self._Options = _structs(self.n)
         self._default = self._Config.in_dll(self._lib, f"{name}_default_config")
         self._fn = getattr(self._lib, f"{name}_simulate")
         self._fn.restype = ctypes.c_int
-        self.rated_torque = np.array(self._default.rated_torque[:])
-        self.gear_ratio = np.array(self._default.gear_ratio[:])
-        self.joint_names: tuple[str, ...] = ()
         #: this model's plant, for another model's engine (``SimOptions.plant_engine``)
         self.plant_function = ctypes.cast(getattr(self._lib, f"{name}_motor_forward_dynamics"), PLANT_FN)
 
@@ -200,15 +197,14 @@ class Engine:
         err, tau = np.empty((K - 1, n)), np.empty((K - 1, n))
         sat = np.zeros(K - 1, dtype=np.intc)
         where = ctypes.c_long(0)
-        dp = ctypes.POINTER(ctypes.c_double)
         step = max(1, int(chunk or K))
         t0 = time.perf_counter()
         for a in range(0, K - 1, step):
             b = min(K - 1, a + step)                   # periods a .. b-1 use samples a .. b
             rc = self._fn(ctypes.byref(cfg), ctypes.byref(opt), ctypes.c_long(b - a + 1),
-                          t[a:].ctypes.data_as(dp), Q[a:].ctypes.data_as(dp), QD[a:].ctypes.data_as(dp),
-                          QDD[a:].ctypes.data_as(dp), state.ctypes.data_as(dp), err[a:].ctypes.data_as(dp),
-                          tau[a:].ctypes.data_as(dp), sat[a:].ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+                          t[a:].ctypes.data_as(_dp), Q[a:].ctypes.data_as(_dp), QD[a:].ctypes.data_as(_dp),
+                          QDD[a:].ctypes.data_as(_dp), state.ctypes.data_as(_dp), err[a:].ctypes.data_as(_dp),
+                          tau[a:].ctypes.data_as(_dp), sat[a:].ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
                           ctypes.byref(where))
             if rc != 0:
                 i = a + where.value
@@ -230,8 +226,7 @@ def engine_for(dyn) -> Engine:
     if key not in _ENGINES:
         if f"{dyn.name}_sim.c" not in dyn.manifest["files"]:
             raise SimulationError(f"{dyn.directory}: no {dyn.name}_sim.c; rerun `sdt-gen --model {dyn.name}`")
-        _ENGINES[key] = Engine(dyn.directory, dyn.name, dyn.n)
-        _ENGINES[key].joint_names = tuple(dyn.joint_names)
+        _ENGINES[key] = Engine(dyn.directory, dyn.name, dyn.joint_names)
     return _ENGINES[key]
 
 
