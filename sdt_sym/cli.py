@@ -40,8 +40,12 @@ def _common(p: argparse.ArgumentParser) -> None:
 def _motion_options(p: argparse.ArgumentParser) -> None:
     from .runtime.trajectory import SCENARIOS
 
-    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
+    _motion_arg(p)
     p.add_argument("--scenario", default="nominal", choices=sorted(SCENARIOS))
+
+
+def _motion_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -76,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", type=Path, help="write t, e_<joint>, tau_<joint>, saturation per period")
     p = sub.add_parser("simulate", help="closed loop, PD against computed torque (the paper's Figs. 5-9)")
     _common(p)
-    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
+    _motion_arg(p)
     p.add_argument("--scenario", nargs="+", default=None, metavar="NAME",
                    help="nominal, vel_x20, acc_x50 (default: all three)")
     p.add_argument("--plant", default="lti", choices=["lti", "nonlinear"],
@@ -94,11 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, help="write the summary as JSON")
     p = sub.add_parser("report", help="Markdown and HTML report: Table 1, Figs. 2 and 5-9, and past the paper")
     _common(p)
-    p.add_argument("--motion", default="typical", help="bundled motion name or motion file (default: typical)")
+    _motion_arg(p)
     p.add_argument("--out", type=Path, default=Path("report"), help="output folder (default: report/)")
     p = sub.add_parser("calibrate", help="fit the SDT's masses and inertias to Table 1's J_eff,max")
     _common(p)
-    p.add_argument("--motion", default="typical")
+    _motion_arg(p)
     p.add_argument("--write", action="store_true", help="rewrite the model file's masses and inertias")
     return parser
 
@@ -151,14 +155,22 @@ def cmd_check(args) -> int:
     return EXIT_STALE
 
 
-def _load_motion(args, model):
-    from .runtime.trajectory import load_motion, sample
+def _load_program(args, model):
+    """The motion program of ``--motion`` for the model's joints, warning when written for another model."""
+    from .runtime.trajectory import load_motion
 
     limits = {j.name: j.q_limits for j in model.joints}
     prog = load_motion(args.motion, model.joint_names, limits)
     if prog.model and prog.model != model.name:
         print(f"sdt-gen: warning: motion '{prog.name}' is written for model '{prog.model}', not "
               f"'{model.name}'", file=sys.stderr)
+    return prog
+
+
+def _load_motion(args, model):
+    from .runtime.trajectory import sample
+
+    prog = _load_program(args, model)
     return prog, sample(prog, model.joint_names, args.scenario)
 
 
@@ -332,9 +344,6 @@ def cmd_sil(args) -> int:
     return 0
 
 
-RUN_LABELS = {"pd": "PD", "pd_jmin": "PD at J_eff,min", "ctc": "CTC (T^_L)", "ctc_full": "CTC (inverse dynamics)"}
-
-
 def _progress(quiet: bool):
     """Per-run progress on stderr when it is a terminal (runs take a fraction of a second)."""
     if quiet or not sys.stderr.isatty():
@@ -380,20 +389,19 @@ def scenario_files(res) -> dict[str, bytes | str]:
 def cmd_simulate(args) -> int:
     import json
 
-    from .runtime.closedloop import check_scenarios, run_scenario, summary
+    from .runtime.closedloop import RUN_LABELS, check_scenarios, run_scenario, summary
     from .runtime.engine import SimulationError
     from .runtime.loader import dynamics_for
     from .runtime.report_io import atomic_write
-    from .runtime.trajectory import load_motion
+    from .runtime.trajectory import SCENARIOS
 
     log = _log(args.quiet)
     if args.substeps < 1:
         print("sdt-gen: --substeps must be >= 1", file=sys.stderr)
         return EXIT_INPUT
     model = load_model(args.model)
-    scenarios = check_scenarios(args.scenario if args.scenario is not None else ["nominal", "vel_x20", "acc_x50"])
-    limits = {j.name: j.q_limits for j in model.joints}
-    prog = load_motion(args.motion, model.joint_names, limits)
+    scenarios = check_scenarios(args.scenario if args.scenario is not None else list(SCENARIOS))
+    prog = _load_program(args, model)
     dyn = dynamics_for(model)
     plant_dyn = None
     if args.plant_model is not None:
@@ -433,10 +441,10 @@ def cmd_simulate(args) -> int:
             cells = " ".join(f"{1e3 * v:9.4f}" for v in run.max_abs_error)
             sat = int((run.saturation != 0).sum())
             print(f"    {RUN_LABELS[key]:24s} {cells}" + (f"   ({sat} periods saturated)" if sat else ""))
-    files = {}
-    for res in results:
-        files.update(scenario_files(res))
-    if args.out:
+    if args.out:                     # the CSV and plots are rendered only when they are to be written
+        files = {}
+        for res in results:
+            files.update(scenario_files(res))
         args.out.mkdir(parents=True, exist_ok=True)
         for fn, data in files.items():
             atomic_write(args.out / fn, data)

@@ -28,9 +28,12 @@ import numpy as np
 
 from .engine import EngineRun, SimOptions, SimulationError, engine_for
 from .trajectory import SCENARIOS, MotionError, sample
-from .tuning import tune
+from .tuning import gains, tune
 
-__all__ = ["ScenarioResult", "run_scenario", "run_scenarios", "summary", "structural_study"]
+__all__ = ["RUN_LABELS", "ScenarioResult", "run_scenario", "run_scenarios", "summary", "structural_study"]
+
+#: The runs of a scenario, as tables and plots name them.
+RUN_LABELS = {"pd": "PD", "pd_jmin": "PD at J_eff,min", "ctc": "CTC (T^_L)", "ctc_full": "CTC (inverse dynamics)"}
 
 
 @dataclass
@@ -42,7 +45,7 @@ class ScenarioResult:
     traj: object
     tuning: list
     runs: dict[str, EngineRun] = field(default_factory=dict)
-    options: dict[str, SimOptions] = field(default_factory=dict)
+    options: dict[str, tuple[SimOptions, int]] = field(default_factory=dict)   # key: (options, feedforward)
     plant_setup: dict = field(default_factory=dict)
 
     @property
@@ -80,19 +83,14 @@ def run_scenario(model, dyn, program, scenario: str, plant: str = "lti", mass_sc
     sc = traj.scenario
     rows = tune(dyn.effective_inertia(traj.q), traj.t, model.joint_names, model.lowest_natural_frequency)
     res = ScenarioResult(sc.name, sc.A, sc.omega_d, plant, traj, rows)
-    if plant == "nonlinear":
-        res.plant_setup = {"mass_scale": mass_scale, "encoder_counts_per_rev": counts_per_rev,
-                           "plant_model": plant_dynamics.name if plant_dynamics is not None else model.name,
-                           "controller": "discrete, held torque, saturation at the rated torques"}
-    else:
-        res.plant_setup = {"controller": "continuous PD on the linearly interpolated reference",
-                           "load": "T^_L of eq. (3) at the reference, held per period"}
     jmax = tuple(r.jeff_max for r in rows)
     jmin = tuple(r.jeff_min for r in rows)
     if plant == "lti":
         if mass_scale != 1.0 or counts_per_rev or plant_dynamics is not None:
             raise SimulationError("model mismatch and encoder quantisation apply to the nonlinear plant "
                                   "(--plant nonlinear)")
+        res.plant_setup = {"controller": "continuous PD on the linearly interpolated reference",
+                           "load": "T^_L of eq. (3) at the reference, held per period"}
         res.options = {
             "pd": (SimOptions("lti", True, substeps, True, jmax), 0),
             "pd_jmin": (SimOptions("lti", True, substeps, True, jmin), 0),
@@ -100,6 +98,9 @@ def run_scenario(model, dyn, program, scenario: str, plant: str = "lti", mass_sc
             "ctc_full": (SimOptions("lti", True, substeps, True, jmax, sc.A, sc.omega_d), 2),
         }
     else:
+        res.plant_setup = {"mass_scale": mass_scale, "encoder_counts_per_rev": counts_per_rev,
+                           "plant_model": plant_dynamics.name if plant_dynamics is not None else model.name,
+                           "controller": "discrete, held torque, saturation at the rated torques"}
         base = SimOptions("nonlinear", False, substeps, True, None, sc.A, sc.omega_d, mass_scale, True,
                           counts_per_rev, plant_engine=engine_for(plant_dynamics) if plant_dynamics else None)
         res.options = {"pd": (base, 0), "ctc": (base, 1), "ctc_full": (base, 2)}
@@ -135,7 +136,7 @@ def summary(results: list[ScenarioResult], model) -> dict:
 
 @dataclass(frozen=True)
 class _Reference:
-    """A reference in the engine's terms (t, q, qd, qdd), for test inputs."""
+    """A reference in the engine's terms (t, q, qd, qdd) that no motion program makes: a step."""
 
     t: np.ndarray
     q: np.ndarray
@@ -154,7 +155,8 @@ def structural_study(model, dyn, program, ratios=(0.25, 0.5, 0.75, 1.0, 1.5, 2.0
     """PD on the LTI plant with a two-mass structural mode at omega_r per joint.
 
     For each ratio omega_n / omega_r (at J_eff,max; the rule asks <= 1/2) the gains are
-    K_P = J_eff,max (ratio omega_r)^2, K_D from (7).  Returns per ratio the simulated
+    those of eqs. (7), (8) for a resonance at 2 ratio omega_r: K_P = J_eff,max (ratio
+    omega_r)^2, K_D = 2 sqrt(K_P J_eff,max).  Returns per ratio the simulated
     load-side errors along the motion (and the rigid plant's, for comparison), the
     least damping ratio of the closed loop's poles per joint (python-control, the
     same two-mass model), and the load side's overshoot and 2 % settling time after
@@ -170,16 +172,15 @@ def structural_study(model, dyn, program, ratios=(0.25, 0.5, 0.75, 1.0, 1.5, 2.0
     out = []
     for ratio in ratios:
         wn = ratio * wr
-        kp = jmax * wn**2
-        kd = 2 * np.sqrt(kp * jmax)
+        kp, kd = np.array([gains(j, 2 * wn) for j in jmax]).T
         opt = SimOptions("lti", True, 1, True, tuple(jmax), omega_s=wr, zeta_s=zeta_s, phi=phi)
         rigid = SimOptions("lti", True, 1, True, tuple(jmax))
         try:
-            run = eng.run(traj, kp, kd, False, opt)
+            run = eng.run(traj, kp, kd, 0, opt)
             err = run.max_abs_error.tolist()
         except SimulationError:
             err = [float("inf")] * model.n
-        base = eng.run(traj, kp, kd, False, rigid).max_abs_error.tolist()
+        base = eng.run(traj, kp, kd, 0, rigid).max_abs_error.tolist()
         zetas = []
         for k in range(model.n):
             j1, j2 = phi * jmax[k], (1 - phi) * jmax[k]

@@ -107,6 +107,9 @@ class EngineRun(SimulationResult):
         return self.q_ref - self.error
 
 
+#: The engine's negative return codes (``<name>_sim.h``), in words.
+_FAILURES = {-1: "bad input (a non-finite or non-increasing reference sample, or a bad option)",
+             -2: "a generated dynamics function failed", -3: "the closed loop diverged"}
 _dp = ctypes.POINTER(ctypes.c_double)
 PLANT_FN = ctypes.CFUNCTYPE(ctypes.c_int, _dp, _dp, _dp, _dp)
 
@@ -208,8 +211,7 @@ class Engine:
                           ctypes.byref(where))
             if rc != 0:
                 i = a + where.value
-                what = {-1: "bad input (a non-finite or non-increasing reference sample, or a bad option)",
-                        -2: "a generated dynamics function failed", -3: "the closed loop diverged"}.get(rc, f"code {rc}")
+                what = _FAILURES.get(rc, f"code {rc}")
                 raise SimulationError(f"{self.name}: {what} at t = {t[min(i, K - 1)]:.4f} s (sample {i})")
             if progress:
                 progress(b / (K - 1))

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from .closedloop import run_scenario, structural_study
+from ..model import with_payload
+from .closedloop import RUN_LABELS, run_scenario, structural_study
 from .plots import plot_errors, plot_structural, plot_tracking, plot_trajectory
 from .report_io import atomic_write
 from .trajectory import SCENARIOS, load_motion, sample
@@ -58,6 +59,12 @@ def _fmt(x: float, digits: int = 4) -> str:
 
 def _mrad(v) -> list[str]:
     return [f"{1e3 * x:.4f}" for x in v]
+
+
+def _error_rows(lead: list[str], res, keys=("pd", "ctc", "ctc_full"), label=lambda key: key) -> list[list[str]]:
+    """Table rows ``lead + [run] + max |e| per joint + saturated periods`` for runs of one scenario."""
+    return [lead + [label(key)] + _mrad(res.runs[key].max_abs_error)
+            + [str(int(np.count_nonzero(res.runs[key].saturation)))] for key in keys]
 
 
 def build_report(model, motion: str = "typical", log=None):
@@ -202,15 +209,9 @@ def build_report(model, motion: str = "typical", log=None):
     for sc in SCENARIOS:
         say(f"nonlinear {sc}")
         nl[sc] = run_scenario(model, dyn, prog, sc, plant="nonlinear")
-    rows = []
-    for sc, res in nl.items():
-        for key in ("pd", "ctc", "ctc_full"):
-            run = res.runs[key]
-            rows.append([sc, {"pd": "PD", "ctc": "CTC (T^_L)", "ctc_full": "CTC (inverse dynamics)"}[key]]
-                        + _mrad(run.max_abs_error) + [str(int(np.count_nonzero(run.saturation)))])
+    rows = [row for sc, res in nl.items() for row in _error_rows([sc], res, label=RUN_LABELS.get)]
     T(["scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"], rows)
-    diff = max(float(np.max(np.abs(nl[sc].runs["pd"].max_abs_error / lti[sc].runs["pd"].max_abs_error - 1)))
-               for sc in ("nominal",))
+    diff = float(np.max(np.abs(nl["nominal"].runs["pd"].max_abs_error / lti["nominal"].runs["pd"].max_abs_error - 1)))
     P(f"On the nominal motion the nonlinear plant's PD errors are within {100 * diff:.1f} % of the LTI model's "
       f"at J_eff,max: the per-joint model is good for the slow motion. The fast motions ask more torque than the "
       f"motors are rated for (see the saturated periods), which the LTI model cannot show.")
@@ -222,49 +223,39 @@ def build_report(model, motion: str = "typical", log=None):
           f"Errors on the nonlinear plant, scenario `{sc}`.")
 
     H(3, "Model mismatch: link masses and inertias +/-10 %")
-    rows = []
-    for s_ in (0.9, 1.1):
-        for sc in ("nominal", "vel_x20"):
-            res = run_scenario(model, dyn, prog, sc, plant="nonlinear", mass_scale=s_)
-            for key in ("pd", "ctc", "ctc_full"):
-                run = res.runs[key]
-                rows.append([f"{s_:g}", sc, key] + _mrad(run.max_abs_error)
-                            + [str(int(np.count_nonzero(run.saturation)))])
-    T(["mass scale", "scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"], rows)
-    heavy = [row for row in rows if row[0] == "1.1" and int(row[-1]) > 0]
+    scaled = {(s_, sc): run_scenario(model, dyn, prog, sc, plant="nonlinear", mass_scale=s_)
+              for s_ in (0.9, 1.1) for sc in ("nominal", "vel_x20")}
+    T(["mass scale", "scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"],
+      [row for (s_, sc), res in scaled.items() for row in _error_rows([f"{s_:g}", sc], res)])
+    heavy = [(res, key) for (s_, sc), res in scaled.items() if s_ == 1.1
+             for key in ("pd", "ctc", "ctc_full") if np.count_nonzero(res.runs[key].saturation)]
     P("With the plant's masses off by 10 %, the feedforward is off by about as much and CTC's advantage shrinks"
-      + (f"; at mass scale 1.1 the `{heavy[0][1]}` motion saturates the drives in {heavy[0][-1]} of "
-         f"{len(sample(prog, model.joint_names, heavy[0][1]).t) - 1} periods, and "
-         f"the error is then bounded by the motor ratings, not by the control law." if heavy else "."))
+      + (f"; at mass scale 1.1 the `{heavy[0][0].name}` motion saturates the drives in "
+         f"{np.count_nonzero(heavy[0][0].runs[heavy[0][1]].saturation)} of {len(heavy[0][0].traj.t) - 1} periods, "
+         f"and the error is then bounded by the motor ratings, not by the control law." if heavy else "."))
 
     H(3, "Model mismatch: a heavier pilot, seated off the axis")
-    from ..model import with_payload
-    from .loader import dynamics_for as _dyn_for
-
     last = model.joints[-1].name
     payload, offset = 25.0, (0.0, 0.10, 0.0)
     heavy_model = with_payload(model, last, payload, offset)
     say(f"payload model {heavy_model.name}")
-    heavy_dyn = _dyn_for(heavy_model)
-    rows = []
-    for sc in ("nominal", "vel_x20"):
-        res = run_scenario(model, dyn, prog, sc, plant="nonlinear", plant_dynamics=heavy_dyn)
-        for key in ("pd", "ctc", "ctc_full"):
-            run = res.runs[key]
-            rows.append([sc, key] + _mrad(run.max_abs_error) + [str(int(np.count_nonzero(run.saturation)))])
-    T(["scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"], rows)
+    heavy_dyn = dynamics_for(heavy_model)
+    T(["scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"],
+      [row for sc in ("nominal", "vel_x20")
+       for row in _error_rows([sc], run_scenario(model, dyn, prog, sc, plant="nonlinear", plant_dynamics=heavy_dyn))])
     grav = payload * float(np.linalg.norm(model.gravity)) * float(np.hypot(offset[0], offset[1]))
+    static = grav / (lti["nominal"].kp[-1] * model.joints[-1].actuator.gear_ratio)
     P(f"The plant carries {payload:g} kg more on `{last}`, {100 * np.hypot(offset[0], offset[1]):g} cm from its "
       f"axis (`sdt_sym.model.with_payload`, a second generated model; `sdt-gen simulate --plant-model FILE` takes "
       f"any model file with the same joints); the controller and its T^_L keep the nominal model. The payload's "
       f"gravity, up to {grav:.0f} N m on `{last}`, is a static load that no feedforward from the nominal model "
-      f"removes: PD answers it with an error of about {1e3 * grav / (lti['nominal'].kp[-1] * model.joints[-1].actuator.gear_ratio):.3f} mrad "
-      f"(T / (K_P r)).")
+      f"removes: PD answers it with an error of about {1e3 * static:.3f} mrad (T / (K_P r)).")
 
     H(3, "Encoder quantisation")
     rows, quant = [], {}
-    for bits in (0, 16, 20, 23):
-        res = run_scenario(model, dyn, prog, "nominal", plant="nonlinear", counts_per_rev=2.0**bits if bits else 0)
+    for bits in (0, 16, 20, 23):          # 0: exact readings, the nominal nonlinear run above
+        res = nl["nominal"] if bits == 0 else run_scenario(model, dyn, prog, "nominal", plant="nonlinear",
+                                                           counts_per_rev=2.0**bits)
         quant[bits] = res
         for key in ("pd", "ctc"):
             run = res.runs[key]
