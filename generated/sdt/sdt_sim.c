@@ -152,9 +152,11 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
   int k, s;
   if (where) *where = 0;
   if (!cfg || !opt || !t || !q_ref || !qd_ref || !qdd_ref || !state || !err || !tau || !sat || !where ||
-      count < 1 || opt->substeps < 1 || cfg->feedforward < 0 || cfg->feedforward > 2 || (opt->plant != SDT_SIM_LTI && opt->plant != SDT_SIM_NONLINEAR) ||
-      !(opt->mass_scale > 0.0) || (opt->plant_dynamics && opt->mass_scale != 1.0) || !(opt->counts_per_rev >= 0.0) || !isfinite(opt->amplitude) ||
-      !isfinite(opt->omega_d) || (flexible && !(opt->phi > 0.0 && opt->phi < 1.0 && opt->zeta_s >= 0.0)))
+      count < 1 || opt->substeps < 1 || cfg->feedforward < 0 || cfg->feedforward > 2 ||
+      (opt->plant != SDT_SIM_LTI && opt->plant != SDT_SIM_NONLINEAR) || !(opt->mass_scale > 0.0) ||
+      (opt->plant_dynamics && opt->mass_scale != 1.0) || !(opt->counts_per_rev >= 0.0) ||
+      !isfinite(opt->amplitude) || !isfinite(opt->omega_d) ||
+      (flexible && !(opt->phi > 0.0 && opt->phi < 1.0 && opt->zeta_s >= 0.0)))
     return SDT_SIM_BAD_INPUT;
   for (k = 0; k < N; ++k)
     if (opt->plant == SDT_SIM_LTI && !(opt->jeff[k] > 0.0)) return SDT_SIM_BAD_INPUT;
@@ -190,8 +192,7 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
       for (k = 0; k < N; ++k)
         c.ff[k] = cfg->feedforward == 0 ? 0.0
                   : c.tl[k] + (cfg->feedforward == 2 ? je[k] * cfg->gear_ratio[k] * rdd0[k] : 0.0);
-    }
-    if (!opt->continuous) {
+    } else {
       for (k = 0; k < N; ++k) {
         qm[k] = x[k], qdm[k] = x[N + k];
         if (opt->counts_per_rev > 0.0) {       /* a motor encoder: whole counts of r q */
