@@ -56,3 +56,14 @@ def assert_rel(got, ref, rel=1e-9, what="", floor=1e-300):
 @pytest.fixture(params=MODELS)
 def model_name(request):
     return request.param
+
+
+def run_cli(args, tmp_path):
+    """`python -m sdt_sym ARGS` in ``tmp_path`` with a build cache of its own."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, SDT_SYM_CACHE=str(tmp_path / "cache"), PYTHONWARNINGS="ignore")
+    return subprocess.run([sys.executable, "-m", "sdt_sym", *args], capture_output=True, text=True, env=env,
+                          cwd=tmp_path)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import run_cli
 from sdt_sym.codegen import emit
 from sdt_sym.codegen.emit import OutputError, render, write_output
 
@@ -66,9 +67,7 @@ def test_generate_then_check_fresh_then_stale(tmp_path):
 
 
 def test_default_output_folder_is_generated_name_and_compiles(tmp_path):
-    env_cache = dict(os.environ, SDT_SYM_CACHE=str(tmp_path / "cache"), PYTHONWARNINGS="ignore")
-    proc = subprocess.run([sys.executable, "-m", "sdt_sym", "--model", "planar_2r"], capture_output=True,
-                          text=True, cwd=tmp_path, env=env_cache)
+    proc = run_cli(["--model", "planar_2r"], tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "generated" / "planar_2r" / "manifest.json").is_file()
     assert "compiled in" in proc.stderr

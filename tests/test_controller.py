@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import run_cli
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.codegen.build import C_FLAGS, compile_c, compiler
 from sdt_sym.runtime.simulate import ControllerConfig, controller_step, sil_stdin, simulate_nonlinear_reference
@@ -164,13 +165,8 @@ def test_sil_under_sanitizers_and_its_errors(setup, tmp_path):
 
 
 def test_cli_sil_reports_the_same_errors_as_the_reference(setup, tmp_path):
-    import os
-    import sys
-
     m, dyn, traj, kp, kd = setup
-    env = dict(os.environ, SDT_SYM_CACHE=str(tmp_path / "cache"), PYTHONWARNINGS="ignore")
-    proc = subprocess.run([sys.executable, "-m", "sdt_sym", "sil", "--feedforward", "--csv", str(tmp_path / "e.csv"),
-                           "-q"], capture_output=True, text=True, env=env)
+    proc = run_cli(["sil", "--feedforward", "--csv", str(tmp_path / "e.csv"), "-q"], tmp_path)
     assert proc.returncode == 0, proc.stderr
     table = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in proc.stdout.splitlines()[2:]}
     ref = simulate_nonlinear_reference(dyn, traj, ControllerConfig.for_model(m, kp, kd, True))
@@ -179,6 +175,5 @@ def test_cli_sil_reports_the_same_errors_as_the_reference(setup, tmp_path):
         assert table[name][1] == pytest.approx(ref.rms_error[k], rel=1e-4)
     data = np.loadtxt(tmp_path / "e.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(data[:, 1:1 + N], ref.error, rtol=0, atol=1e-9)
-    bad = subprocess.run([sys.executable, "-m", "sdt_sym", "sil", "--substeps", "0"], capture_output=True, text=True,
-                         env=env)
+    bad = run_cli(["sil", "--substeps", "0"], tmp_path)
     assert bad.returncode == 2 and bad.stderr.strip() == "sdt-gen: --substeps must be >= 1"

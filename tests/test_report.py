@@ -2,29 +2,21 @@
 from __future__ import annotations
 
 import json
-import os
 import re
-import subprocess
-import sys
 
 import pytest
 
+from conftest import run_cli
 from sdt_sym.codegen.build import compiler
 from sdt_sym.runtime.tuning import PAPER_TABLE1
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 
 
-def _cli(args, tmp_path):
-    env = dict(os.environ, SDT_SYM_CACHE=str(tmp_path / "cache"), PYTHONWARNINGS="ignore")
-    return subprocess.run([sys.executable, "-m", "sdt_sym", *args], capture_output=True, text=True, env=env,
-                          cwd=tmp_path)
-
-
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("report")
-    proc = _cli(["report", "--out", "rep", "-q"], tmp)
+    proc = run_cli(["report", "--out", "rep", "-q"], tmp)
     assert proc.returncode == 0, proc.stderr
     out = tmp / "rep"
     return out, (out / "report.md").read_text(), (out / "report.html").read_text(), \
@@ -64,13 +56,13 @@ def test_report_states_findings_with_its_numbers(report):
 
 def test_report_bad_model_writes_nothing(tmp_path):
     (tmp_path / "m.toml").write_text("name = 'x'\n")
-    proc = _cli(["report", "--model", "m.toml", "--out", "rep"], tmp_path)
+    proc = run_cli(["report", "--model", "m.toml", "--out", "rep"], tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert not (tmp_path / "rep").exists()
 
 
 def test_report_needs_omega_r(tmp_path):
-    proc = _cli(["report", "--model", "puma560", "--out", "rep"], tmp_path)
+    proc = run_cli(["report", "--model", "puma560", "--out", "rep"], tmp_path)
     assert proc.returncode == 2
     assert proc.stderr.strip().endswith("[structure] lowest_natural_frequency is needed for the report")
     assert not (tmp_path / "rep").exists()

@@ -14,13 +14,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
+from conftest import run_cli
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.codegen.build import compiler
 from sdt_sym.runtime.closedloop import _Reference, run_scenarios, structural_study, summary
@@ -329,15 +327,9 @@ def test_bad_input_is_one_line(engine, setup):
         engine.run(traj, kp, kd, 3, SimOptions("nonlinear", False))
 
 
-def _cli(args, tmp_path):
-    env = dict(os.environ, SDT_SYM_CACHE=str(tmp_path / "cache"), PYTHONWARNINGS="ignore")
-    return subprocess.run([sys.executable, "-m", "sdt_sym", *args], capture_output=True, text=True, env=env,
-                          cwd=tmp_path)
-
-
 def test_cli_simulate_writes_csv_plots_and_json(setup, tmp_path, lti_results):
     m = setup[0]
-    proc = _cli(["simulate", "--scenario", "nominal", "vel_x20", "--out", "out", "--json", "s.json", "-q"], tmp_path)
+    proc = run_cli(["simulate", "--scenario", "nominal", "vel_x20", "--out", "out", "--json", "s.json", "-q"], tmp_path)
     assert proc.returncode == 0, proc.stderr
     doc = json.loads((tmp_path / "s.json").read_text())
     assert list(doc["scenarios"]) == ["nominal", "vel_x20"]
@@ -368,7 +360,7 @@ def test_cli_simulate_writes_csv_plots_and_json(setup, tmp_path, lti_results):
     (["--substeps", "0"], "--substeps must be >= 1"),
 ])
 def test_cli_simulate_bad_input(tmp_path, args, message):
-    proc = _cli(["simulate", *args, "--out", "out", "--json", "s.json"], tmp_path)
+    proc = run_cli(["simulate", *args, "--out", "out", "--json", "s.json"], tmp_path)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0]
@@ -377,7 +369,7 @@ def test_cli_simulate_bad_input(tmp_path, args, message):
 
 def test_cli_simulate_broken_motion_file(tmp_path):
     (tmp_path / "m.toml").write_text('name = "m"\nperiod = 0.001\n[[move]]\njoint = "yaw"\ntarget = "x"\n')
-    proc = _cli(["simulate", "--motion", "m.toml", "--out", "out"], tmp_path)
+    proc = run_cli(["simulate", "--motion", "m.toml", "--out", "out"], tmp_path)
     assert proc.returncode == 2
     assert "m.toml" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "out").exists()
@@ -448,6 +440,6 @@ def test_engine_with_another_models_plant_against_slow_reference_ref(engine, set
 
 
 def test_cli_plant_model_must_share_the_joints(tmp_path):
-    proc = _cli(["simulate", "--plant", "nonlinear", "--plant-model", "puma560", "--out", "out"], tmp_path)
+    proc = run_cli(["simulate", "--plant", "nonlinear", "--plant-model", "puma560", "--out", "out"], tmp_path)
     assert proc.returncode == 2 and "differ from" in proc.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "out").exists()
