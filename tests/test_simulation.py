@@ -179,8 +179,9 @@ def slow_lti(dyn, ref, kp, kd, ff, jeff, A, wd, r):
     return np.array(err)
 
 
-def slow_nonlinear(m, dyn, ref, cfg, s, A, wd, counts):
-    """The coupled chain, masses times s, discrete controller (held torque), encoder counts."""
+def slow_nonlinear(m, dyn, ref, cfg, s, A, wd, counts, plant=None):
+    """The coupled chain, masses times s, discrete controller (held torque), encoder counts;
+    ``plant(q, qd, tau_m)``, if given, is another model's motor forward dynamics instead."""
     r = np.array([j.actuator.gear_ratio for j in m.joints])
     jm = np.array([j.actuator.rotor_inertia for j in m.joints])
     B = np.array([j.actuator.viscous_friction for j in m.joints])
@@ -199,6 +200,8 @@ def slow_nonlinear(m, dyn, ref, cfg, s, A, wd, counts):
         tl = dyn.load_torque(ref.q[i], ref.qd[i], ref.qdd[i])
 
         def f(t, x):
+            if plant is not None:
+                return np.concatenate([x[N:], plant(x[:N], x[N:], u - A * math.sin(wd * t) * tl)])
             M = s * dyn.mass_matrix(x[:N]) + np.diag(jm * r**2)
             b = r * (u - A * math.sin(wd * t) * tl) - s * dyn.inverse_dynamics(x[:N], x[N:], np.zeros(N)) \
                 - B * r**2 * x[N:]
@@ -421,18 +424,10 @@ def test_engine_with_another_models_plant_against_slow_reference_ref(engine, set
                               qdd=traj.qdd[i0:i0 + K])
     run = engine.run(ref, kp, kd, 1, SimOptions("nonlinear", False, amplitude=0.125, omega_d=100.0,
                                                 plant_engine=engine_for(pdyn)))
-    cfg = ControllerConfig.for_model(m, kp, kd, 1)
-    cfg = dataclasses.replace(cfg, rated_torque=np.zeros(N))
-    x = np.concatenate([ref.q[0], ref.qd[0]])
-    err = []
-    for i in range(K - 1):
-        u, _ = controller_step(cfg, ref.q[i], ref.qd[i], ref.qdd[i], x[:N], x[N:], dyn.load_torque)
-        tl = dyn.load_torque(ref.q[i], ref.qd[i], ref.qdd[i])                # the controller's model
-        f = lambda t, x: np.concatenate([x[N:], pdyn.motor_forward_dynamics(  # noqa: E731
-            x[:N], x[N:], u - 0.125 * math.sin(100.0 * t) * tl)])
-        x = _rk4(f, ref.t[i], x, ref.t[i + 1] - ref.t[i])
-        err.append(ref.q[i + 1] - x[:N])
-    np.testing.assert_allclose(run.error, np.array(err), rtol=0, atol=1e-11)
+    cfg = dataclasses.replace(ControllerConfig.for_model(m, kp, kd, 1), rated_torque=np.zeros(N))
+    # the controller (and T^_L of the load error) from the nominal model, the plant from the payload's
+    err, _ = slow_nonlinear(m, dyn, ref, cfg, 1.0, 0.125, 100.0, 0, plant=pdyn.motor_forward_dynamics)
+    np.testing.assert_allclose(run.error, err, rtol=0, atol=1e-11)
     nominal = engine.run(ref, kp, kd, 1, SimOptions("nonlinear", False, amplitude=0.125, omega_d=100.0))
     assert np.max(np.abs(nominal.error[:, 3] - run.error[:, 3])) > 1e-6      # the payload shows
     with pytest.raises(SimulationError, match="either a plant model or a mass scale"):
