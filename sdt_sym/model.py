@@ -36,7 +36,19 @@ __all__ = [
     "with_payload",
 ]
 
-_IDENT = re.compile(r"[a-z][a-z0-9_]*\Z")
+_IDENT = re.compile(r"[a-z](?:[a-z0-9]|_(?=[a-z0-9]))*\Z")
+#: Longest model, joint or point name: generated C identifiers join up to three of them.
+MAX_NAME = 32
+#: Longest free-text title.
+MAX_TITLE = 200
+#: Names that may not be used: C keywords (C99 and C11), and the prefix of
+#: CasADi's own generated code, whose identifiers all start with ``casadi_`` (a name
+#: may not start with it either).
+RESERVED_NAMES = frozenset("""
+    auto break case char const continue default do double else enum extern float for goto if
+    inline int long register restrict return short signed sizeof static struct switch typedef
+    union unsigned void volatile while bool true false casadi
+""".split())
 #: Floats this close to a multiple of pi/2 are taken as that exact multiple.
 _PI_HALF_TOL = 1e-12
 
@@ -362,10 +374,48 @@ class _Reader:
         if not isinstance(v, str):
             self.err(where, f"{label} must be a string, not {type(v).__name__}")
             return None
-        if not _IDENT.match(v):
-            self.err(where, f"{label} {v!r} must match [a-z][a-z0-9_]*")
-            return None
-        return v
+        return check_name(v, lambda msg: self.err(where, f"{label} {msg}"))
+
+
+def _short(v: str, limit: int = 40) -> str:
+    """A name as it appears in a message: long ones cut to ``limit`` characters."""
+    return v if len(v) <= limit else v[:limit] + "..."
+
+
+def check_name(v: str, err) -> str | None:
+    """``v`` if it is a valid name, else None after ``err(message)``.
+
+    A name is an identifier of lower-case letters, digits and single underscores
+    between them (no ``__``, no trailing ``_``, so that names joined with ``_`` in
+    generated C stay unambiguous), at most :data:`MAX_NAME` characters, and not a
+    C keyword or a reserved prefix.
+    """
+    shown = repr(_short(v))
+    if len(v) > MAX_NAME:
+        err(f"{shown} is {len(v)} characters long; at most {MAX_NAME} are allowed")
+        return None
+    if not _IDENT.match(v):
+        err(f"{shown} must be lower-case letters, digits and single underscores between them, "
+            f"starting with a letter ([a-z][a-z0-9_]*, no '__', no trailing '_')")
+        return None
+    if v in RESERVED_NAMES or v.startswith("casadi_"):
+        err(f"{shown} is reserved (a C keyword or a prefix the generated code uses)")
+        return None
+    return v
+
+
+def check_title(v: str, err) -> str:
+    """A title is one line of printable text, at most :data:`MAX_TITLE` characters."""
+    import unicodedata
+
+    if len(v) > MAX_TITLE:
+        err(f"title is {len(v)} characters long; at most {MAX_TITLE} are allowed")
+        return ""
+    bad = next((c for c in v if unicodedata.category(c) in ("Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp")), None)
+    if bad is not None:
+        err(f"title must be one line of printable text; it holds {bad!r} (U+{ord(bad):04X})")
+        return ""
+    return v
 
 
 def _eig_sym3(m: tuple[tuple[float, ...], ...]) -> list[float]:
@@ -410,7 +460,7 @@ def _check_inertia(rd: _Reader, where: str, inertia: tuple[tuple[float, ...], ..
 
 def _read_joint(rd: _Reader, k: int, tj: Any) -> Joint | None:
     label = tj.get("name") if isinstance(tj, dict) and isinstance(tj.get("name"), str) else None
-    where = f"joint '{label}'" if label else f"joint {k + 1}"
+    where = f"joint '{_short(label)}'" if label else f"joint {k + 1}"
     if not rd.keys(tj, _JOINT, {"name", "a", "alpha", "d", "link"}, where):
         return None
     before = len(rd.problems)
@@ -490,8 +540,9 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
     name = rd.name(data, "name", "", "model name")
     title = data.get("title", "")
     if not isinstance(title, str):
-        rd.err("title", "title must be a string")
+        rd.err("title", "must be a string")
         title = ""
+    title = check_title(title, lambda msg: rd.err("title", msg))
     convention = data.get("convention")
     if convention is not None and convention not in ("standard", "modified"):
         near = difflib.get_close_matches(str(convention), ["standard", "modified"], n=1)
@@ -511,7 +562,7 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
             jname = tj.get("name") if isinstance(tj, dict) else None
             if isinstance(jname, str):
                 if jname in seen:
-                    rd.err(f"joint '{jname}'", f"duplicate joint name '{jname}'")
+                    rd.err(f"joint '{_short(jname)}'", f"duplicate joint name '{_short(jname)}'")
                 seen.add(jname)
             if j is not None:
                 joints.append(j)
@@ -532,7 +583,7 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
     seen_points: set[str] = set()
     for k, tp in enumerate(tps):
         label = tp.get("name") if isinstance(tp, dict) and isinstance(tp.get("name"), str) else None
-        where = f"point '{label}'" if label else f"point {k + 1}"
+        where = f"point '{_short(label)}'" if label else f"point {k + 1}"
         if not rd.keys(tp, _POINT, _POINT, where):
             continue
         pname = rd.name(tp, "name", where, "name")
@@ -540,7 +591,7 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
         pos = rd.vector(tp, "position", where, "position", 3)
         if pname is not None:
             if pname in seen_points:
-                rd.err(where, f"duplicate point name '{pname}'")
+                rd.err(where, f"duplicate point name '{_short(pname)}'")
             seen_points.add(pname)
         if not isinstance(plink, str):
             rd.err(where, "link must be the name of a joint")
@@ -548,7 +599,7 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
         elif plink not in joint_names:
             near = difflib.get_close_matches(plink, [n for n in joint_names if isinstance(n, str)], n=1)
             hint = f" (did you mean '{near[0]}'?)" if near else ""
-            rd.err(where, f"link '{plink}' is not a joint of this model{hint}")
+            rd.err(where, f"link '{_short(plink)}' is not a joint of this model{hint}")
             plink = None
         if pname and plink and pos:
             points.append(Point(name=pname, link=plink, position=pos))

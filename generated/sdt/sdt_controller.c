@@ -12,7 +12,7 @@ const sdt_config sdt_default_config = {
   0
 };
 
-static int finite_all(const double *x) {
+static int Finite_all(const double *x) {
   int k;
   for (k = 0; k < N; ++k)
     if (!isfinite(x[k])) return 0;
@@ -26,7 +26,7 @@ int sdt_controller_step(const sdt_config *cfg, const double *q_ref, const double
   if (!tau_motor) return SDT_CONTROLLER_BAD_INPUT;
   for (k = 0; k < N; ++k) tau_motor[k] = 0.0;
   if (!cfg || !q_ref || !qd_ref || !qdd_ref || !q || !qd) return SDT_CONTROLLER_BAD_INPUT;
-  if (!finite_all(q_ref) || !finite_all(qd_ref) || !finite_all(qdd_ref) || !finite_all(q) || !finite_all(qd))
+  if (!Finite_all(q_ref) || !Finite_all(qd_ref) || !Finite_all(qdd_ref) || !Finite_all(q) || !Finite_all(qd))
     return SDT_CONTROLLER_BAD_INPUT;
   if (cfg->feedforward < 0 || cfg->feedforward > 2) return SDT_CONTROLLER_BAD_INPUT;
   if (cfg->feedforward) {

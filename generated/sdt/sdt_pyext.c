@@ -8,7 +8,7 @@
 #include <string.h>
 #include "sdt_dynamics.h"
 
-static PyObject *np_empty, *np_ascontiguousarray, *np_float64;
+static PyObject *Np_empty, *Np_ascontiguousarray, *Np_float64;
 
 #define MAX_IO 4
 
@@ -24,37 +24,37 @@ typedef struct {
   int (*call)(int count, const double **in, double **out);
 } Desc;
 
-static int k_inverse_dynamics(int count, const double **in, double **out) {
+static int Kernel_inverse_dynamics(int count, const double **in, double **out) {
   return sdt_inverse_dynamics_batch(count, in[0], in[1], in[2], out[0]);
 }
-static int k_mass_matrix(int count, const double **in, double **out) {
+static int Kernel_mass_matrix(int count, const double **in, double **out) {
   return sdt_mass_matrix_batch(count, in[0], out[0]);
 }
-static int k_coriolis_coefficients(int count, const double **in, double **out) {
+static int Kernel_coriolis_coefficients(int count, const double **in, double **out) {
   return sdt_coriolis_coefficients_batch(count, in[0], out[0]);
 }
-static int k_velocity_terms(int count, const double **in, double **out) {
+static int Kernel_velocity_terms(int count, const double **in, double **out) {
   return sdt_velocity_terms_batch(count, in[0], in[1], out[0]);
 }
-static int k_gravity_torques(int count, const double **in, double **out) {
+static int Kernel_gravity_torques(int count, const double **in, double **out) {
   return sdt_gravity_torques_batch(count, in[0], out[0]);
 }
-static int k_forward_dynamics(int count, const double **in, double **out) {
+static int Kernel_forward_dynamics(int count, const double **in, double **out) {
   return sdt_forward_dynamics_batch(count, in[0], in[1], in[2], out[0]);
 }
-static int k_motor_forward_dynamics(int count, const double **in, double **out) {
+static int Kernel_motor_forward_dynamics(int count, const double **in, double **out) {
   return sdt_motor_forward_dynamics_batch(count, in[0], in[1], in[2], out[0]);
 }
-static int k_drive_terms(int count, const double **in, double **out) {
+static int Kernel_drive_terms(int count, const double **in, double **out) {
   return sdt_drive_terms_batch(count, in[0], in[1], out[0], out[1]);
 }
-static int k_load_torque(int count, const double **in, double **out) {
+static int Kernel_load_torque(int count, const double **in, double **out) {
   return sdt_load_torque_batch(count, in[0], in[1], in[2], out[0]);
 }
-static int k_effective_inertia(int count, const double **in, double **out) {
+static int Kernel_effective_inertia(int count, const double **in, double **out) {
   return sdt_effective_inertia_batch(count, in[0], out[0]);
 }
-static int k_point_pilot_head(int count, const double **in, double **out) {
+static int Kernel_point_pilot_head(int count, const double **in, double **out) {
   return sdt_point_pilot_head_batch(count, in[0], in[1], in[2], out[0], out[1], out[2]);
 }
 
@@ -62,59 +62,59 @@ static const Desc DESC[] = {
   {"inverse_dynamics", 3, { "q", "qd", "qdd" }, 4,
    1, { 1 },
    { { 4 } },
-   { 4 }, k_inverse_dynamics},
+   { 4 }, Kernel_inverse_dynamics},
   {"mass_matrix", 1, { "q" }, 4,
    1, { 2 },
    { { 4, 4 } },
-   { 16 }, k_mass_matrix},
+   { 16 }, Kernel_mass_matrix},
   {"coriolis_coefficients", 1, { "q" }, 4,
    1, { 3 },
    { { 4, 4, 4 } },
-   { 64 }, k_coriolis_coefficients},
+   { 64 }, Kernel_coriolis_coefficients},
   {"velocity_terms", 2, { "q", "qd" }, 4,
    1, { 1 },
    { { 4 } },
-   { 4 }, k_velocity_terms},
+   { 4 }, Kernel_velocity_terms},
   {"gravity_torques", 1, { "q" }, 4,
    1, { 1 },
    { { 4 } },
-   { 4 }, k_gravity_torques},
+   { 4 }, Kernel_gravity_torques},
   {"forward_dynamics", 3, { "q", "qd", "tau" }, 4,
    1, { 1 },
    { { 4 } },
-   { 4 }, k_forward_dynamics},
+   { 4 }, Kernel_forward_dynamics},
   {"motor_forward_dynamics", 3, { "q", "qd", "tau_m" }, 4,
    1, { 1 },
    { { 4 } },
-   { 4 }, k_motor_forward_dynamics},
+   { 4 }, Kernel_motor_forward_dynamics},
   {"drive_terms", 2, { "q", "qd" }, 4,
    2, { 2, 1 },
    { { 4, 4 }, { 4 } },
-   { 16, 4 }, k_drive_terms},
+   { 16, 4 }, Kernel_drive_terms},
   {"load_torque", 3, { "q", "qd", "qdd" }, 4,
    1, { 1 },
    { { 4 } },
-   { 4 }, k_load_torque},
+   { 4 }, Kernel_load_torque},
   {"effective_inertia", 1, { "q" }, 4,
    1, { 1 },
    { { 4 } },
-   { 4 }, k_effective_inertia},
+   { 4 }, Kernel_effective_inertia},
   {"point_pilot_head", 3, { "q", "qd", "qdd" }, 4,
    3, { 1, 1, 1 },
    { { 3 }, { 3 }, { 3 } },
-   { 3, 3, 3 }, k_point_pilot_head},
+   { 3, 3, 3 }, Kernel_point_pilot_head},
 };
 
 typedef struct { Py_buffer view; PyObject *owned; int ok; } In;
 
-static void in_release(In *x) {
+static void In_release(In *x) {
   if (x->ok) PyBuffer_Release(&x->view);
   Py_XDECREF(x->owned);
   x->ok = 0;
   x->owned = NULL;
 }
 
-static int in_get(PyObject *obj, In *x) {
+static int In_get(PyObject *obj, In *x) {
   x->owned = NULL;
   x->ok = 0;
   if (PyObject_CheckBuffer(obj)) {
@@ -128,14 +128,14 @@ static int in_get(PyObject *obj, In *x) {
       PyErr_Clear();
     }
   }
-  x->owned = PyObject_CallFunctionObjArgs(np_ascontiguousarray, obj, np_float64, NULL);
+  x->owned = PyObject_CallFunctionObjArgs(Np_ascontiguousarray, obj, Np_float64, NULL);
   if (!x->owned) return -1;
   if (PyObject_GetBuffer(x->owned, &x->view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) != 0) return -1;
   x->ok = 1;
   return 0;
 }
 
-static PyObject *call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
   In in[MAX_IO];
   Py_buffer ov[MAX_IO];
   PyObject *outs[MAX_IO] = {NULL, NULL, NULL, NULL};
@@ -153,7 +153,7 @@ static PyObject *call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
   for (i = 0; i < d->n_in; ++i) {
     Py_buffer *v = &in[i].view;
     int b;
-    if (in_get(args[i], &in[i]) != 0) goto done;
+    if (In_get(args[i], &in[i]) != 0) goto done;
     if (v->ndim == 1 && v->shape[0] == d->in_size) {
       b = 0;
       c = 1;
@@ -208,7 +208,7 @@ static PyObject *call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
     if (!shape) goto done;
     if (batched) PyTuple_SET_ITEM(shape, 0, PyLong_FromSsize_t(count));
     for (a = 0; a < d->out_ndim[i]; ++a) PyTuple_SET_ITEM(shape, a + batched, PyLong_FromSsize_t(d->out_shape[i][a]));
-    outs[i] = PyObject_CallOneArg(np_empty, shape);
+    outs[i] = PyObject_CallOneArg(Np_empty, shape);
     Py_DECREF(shape);
     if (!outs[i]) goto done;
     if (PyObject_GetBuffer(outs[i], &ov[i], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) != 0) goto done;
@@ -240,83 +240,83 @@ static PyObject *call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
 done:
   for (i = 0; i < nview; ++i) PyBuffer_Release(&ov[i]);
   for (i = 0; i < d->n_out; ++i) Py_XDECREF(outs[i]);
-  for (i = 0; i < d->n_in; ++i) in_release(&in[i]);
+  for (i = 0; i < d->n_in; ++i) In_release(&in[i]);
   return result;
 }
 
-static PyObject *py_inverse_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_inverse_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  return call(&DESC[0], args, nargs);
+  return Call(&DESC[0], args, nargs);
 }
-static PyObject *py_mass_matrix(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_mass_matrix(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  return call(&DESC[1], args, nargs);
+  return Call(&DESC[1], args, nargs);
 }
-static PyObject *py_coriolis_coefficients(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_coriolis_coefficients(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  return call(&DESC[2], args, nargs);
+  return Call(&DESC[2], args, nargs);
 }
-static PyObject *py_velocity_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_velocity_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  return call(&DESC[3], args, nargs);
+  return Call(&DESC[3], args, nargs);
 }
-static PyObject *py_gravity_torques(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_gravity_torques(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  return call(&DESC[4], args, nargs);
+  return Call(&DESC[4], args, nargs);
 }
-static PyObject *py_forward_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_forward_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  return call(&DESC[5], args, nargs);
+  return Call(&DESC[5], args, nargs);
 }
-static PyObject *py_motor_forward_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_motor_forward_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  return call(&DESC[6], args, nargs);
+  return Call(&DESC[6], args, nargs);
 }
-static PyObject *py_drive_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_drive_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  return call(&DESC[7], args, nargs);
+  return Call(&DESC[7], args, nargs);
 }
-static PyObject *py_load_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_load_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  return call(&DESC[8], args, nargs);
+  return Call(&DESC[8], args, nargs);
 }
-static PyObject *py_effective_inertia(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_effective_inertia(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  return call(&DESC[9], args, nargs);
+  return Call(&DESC[9], args, nargs);
 }
-static PyObject *py_point_pilot_head(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_point_pilot_head(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  return call(&DESC[10], args, nargs);
+  return Call(&DESC[10], args, nargs);
 }
 
-static PyMethodDef methods[] = {
-  {"inverse_dynamics", (PyCFunction)(void (*)(void))py_inverse_dynamics, METH_FASTCALL, "Joint torques of eq. (1), tau = D(q) qdd + sum_ij h_ijk qd_i qd_j + g(q) [N m]."},
-  {"mass_matrix", (PyCFunction)(void (*)(void))py_mass_matrix, METH_FASTCALL, "Inertia matrix D(q), d_jk, row-major n x n [kg m^2]."},
-  {"coriolis_coefficients", (PyCFunction)(void (*)(void))py_coriolis_coefficients, METH_FASTCALL, "Coriolis/centrifugal coefficients h_ijk(q), row-major (i, j, k) [kg m^2]."},
-  {"velocity_terms", (PyCFunction)(void (*)(void))py_velocity_terms, METH_FASTCALL, "Velocity torques sum_ij h_ijk qd_i qd_j [N m]."},
-  {"gravity_torques", (PyCFunction)(void (*)(void))py_gravity_torques, METH_FASTCALL, "Gravity torques g_k(q) [N m]."},
-  {"forward_dynamics", (PyCFunction)(void (*)(void))py_forward_dynamics, METH_FASTCALL, "Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) [rad/s^2]."},
-  {"motor_forward_dynamics", (PyCFunction)(void (*)(void))py_motor_forward_dynamics, METH_FASTCALL, "Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2]."},
-  {"drive_terms", (PyCFunction)(void (*)(void))py_drive_terms, METH_FASTCALL, "Inertia matrix D(q), row-major [kg m^2], and bias torques h + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs."},
-  {"load_torque", (PyCFunction)(void (*)(void))py_load_torque, METH_FASTCALL, "Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]."},
-  {"effective_inertia", (PyCFunction)(void (*)(void))py_effective_inertia, METH_FASTCALL, "Effective inertia of eq. (4), motor side: J_m,k + d_kk / r_k^2 [kg m^2]."},
-  {"point_pilot_head", (PyCFunction)(void (*)(void))py_point_pilot_head, METH_FASTCALL, "Position [m], velocity [m/s] and acceleration [m/s^2] of point 'pilot_head' in the base frame."},
+static PyMethodDef Methods[] = {
+  {"inverse_dynamics", (PyCFunction)(void (*)(void))Method_inverse_dynamics, METH_FASTCALL, "Joint torques of eq. (1), tau = D(q) qdd + sum_ij h_ijk qd_i qd_j + g(q) [N m]."},
+  {"mass_matrix", (PyCFunction)(void (*)(void))Method_mass_matrix, METH_FASTCALL, "Inertia matrix D(q), d_jk, row-major n x n [kg m^2]."},
+  {"coriolis_coefficients", (PyCFunction)(void (*)(void))Method_coriolis_coefficients, METH_FASTCALL, "Coriolis/centrifugal coefficients h_ijk(q), row-major (i, j, k) [kg m^2]."},
+  {"velocity_terms", (PyCFunction)(void (*)(void))Method_velocity_terms, METH_FASTCALL, "Velocity torques sum_ij h_ijk qd_i qd_j [N m]."},
+  {"gravity_torques", (PyCFunction)(void (*)(void))Method_gravity_torques, METH_FASTCALL, "Gravity torques g_k(q) [N m]."},
+  {"forward_dynamics", (PyCFunction)(void (*)(void))Method_forward_dynamics, METH_FASTCALL, "Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) [rad/s^2]."},
+  {"motor_forward_dynamics", (PyCFunction)(void (*)(void))Method_motor_forward_dynamics, METH_FASTCALL, "Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2]."},
+  {"drive_terms", (PyCFunction)(void (*)(void))Method_drive_terms, METH_FASTCALL, "Inertia matrix D(q), row-major [kg m^2], and bias torques h + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs."},
+  {"load_torque", (PyCFunction)(void (*)(void))Method_load_torque, METH_FASTCALL, "Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]."},
+  {"effective_inertia", (PyCFunction)(void (*)(void))Method_effective_inertia, METH_FASTCALL, "Effective inertia of eq. (4), motor side: J_m,k + d_kk / r_k^2 [kg m^2]."},
+  {"point_pilot_head", (PyCFunction)(void (*)(void))Method_point_pilot_head, METH_FASTCALL, "Position [m], velocity [m/s] and acceleration [m/s^2] of point 'pilot_head' in the base frame."},
   {NULL, NULL, 0, NULL}
 };
 
-static struct PyModuleDef moddef = {PyModuleDef_HEAD_INIT, "_sdt_ext", "Compiled dynamics of sdt.", -1, methods,
+static struct PyModuleDef Moddef = {PyModuleDef_HEAD_INIT, "_sdt_ext", "Compiled dynamics of sdt.", -1, Methods,
                                     NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__sdt_ext(void) {
   PyObject *np = PyImport_ImportModule("numpy");
   PyObject *m;
   if (!np) return NULL;
-  np_empty = PyObject_GetAttrString(np, "empty");
-  np_ascontiguousarray = PyObject_GetAttrString(np, "ascontiguousarray");
-  np_float64 = PyObject_GetAttrString(np, "float64");
+  Np_empty = PyObject_GetAttrString(np, "empty");
+  Np_ascontiguousarray = PyObject_GetAttrString(np, "ascontiguousarray");
+  Np_float64 = PyObject_GetAttrString(np, "float64");
   Py_DECREF(np);
-  if (!np_empty || !np_ascontiguousarray || !np_float64) return NULL;
-  m = PyModule_Create(&moddef);
+  if (!Np_empty || !Np_ascontiguousarray || !Np_float64) return NULL;
+  m = PyModule_Create(&Moddef);
   if (m) PyModule_AddIntConstant(m, "DOF", 4);
   return m;
 }

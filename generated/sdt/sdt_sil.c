@@ -17,7 +17,7 @@
 
 #define N SDT_DOF
 
-static int read_vec(const char *key, double *v) {
+static int Read_vec(const char *key, double *v) {
   char word[32];
   int k;
   if (scanf("%31s", word) != 1 || strcmp(word, key) != 0) return 0;
@@ -26,22 +26,22 @@ static int read_vec(const char *key, double *v) {
   return 1;
 }
 
-static int plant(const double *q, const double *qd, const double *tau, double *dq, double *dqd) {
+static int Plant(const double *q, const double *qd, const double *tau, double *dq, double *dqd) {
   int k;
   for (k = 0; k < N; ++k) dq[k] = qd[k];
   return sdt_motor_forward_dynamics(q, qd, tau, dqd);
 }
 
-static int rk4(double *q, double *qd, const double *tau, double h) {
+static int Rk4(double *q, double *qd, const double *tau, double h) {
   double k1q[N], k1v[N], k2q[N], k2v[N], k3q[N], k3v[N], k4q[N], k4v[N], tq[N], tv[N];
   int k, rc = 0;
-  rc |= plant(q, qd, tau, k1q, k1v);
+  rc |= Plant(q, qd, tau, k1q, k1v);
   for (k = 0; k < N; ++k) tq[k] = q[k] + 0.5 * h * k1q[k], tv[k] = qd[k] + 0.5 * h * k1v[k];
-  rc |= plant(tq, tv, tau, k2q, k2v);
+  rc |= Plant(tq, tv, tau, k2q, k2v);
   for (k = 0; k < N; ++k) tq[k] = q[k] + 0.5 * h * k2q[k], tv[k] = qd[k] + 0.5 * h * k2v[k];
-  rc |= plant(tq, tv, tau, k3q, k3v);
+  rc |= Plant(tq, tv, tau, k3q, k3v);
   for (k = 0; k < N; ++k) tq[k] = q[k] + h * k3q[k], tv[k] = qd[k] + h * k3v[k];
-  rc |= plant(tq, tv, tau, k4q, k4v);
+  rc |= Plant(tq, tv, tau, k4q, k4v);
   for (k = 0; k < N; ++k) {
     q[k] += h / 6.0 * (k1q[k] + 2.0 * k2q[k] + 2.0 * k3q[k] + k4q[k]);
     qd[k] += h / 6.0 * (k1v[k] + 2.0 * k2v[k] + 2.0 * k3v[k] + k4v[k]);
@@ -49,7 +49,7 @@ static int rk4(double *q, double *qd, const double *tau, double h) {
   return rc;
 }
 
-static int read_row(double *t, double *q, double *qd, double *qdd) {
+static int Read_row(double *t, double *q, double *qd, double *qdd) {
   int k;
   if (scanf("%lf", t) != 1) return 0;
   for (k = 0; k < N; ++k)
@@ -67,18 +67,18 @@ int main(void) {
   double t0, r0[N], rd0[N], rdd0[N], t1, r1[N], rd1[N], rdd1[N];
   int k, s, ff, substeps, print, sat, rc;
   long steps = 0;
-  if (!read_vec("kp", cfg.kp) || !read_vec("kd", cfg.kd) || scanf(" ff %d substeps %d print %d", &ff, &substeps,
+  if (!Read_vec("kp", cfg.kp) || !Read_vec("kd", cfg.kd) || scanf(" ff %d substeps %d print %d", &ff, &substeps,
                                                                      &print) != 3 || substeps < 1) {
     fprintf(stderr, "sdt_sil: bad header (kp, kd, ff, substeps, print)\n");
     return 2;
   }
   cfg.feedforward = ff;
-  if (read_row(&t0, r0, rd0, rdd0) != 1) {
+  if (Read_row(&t0, r0, rd0, rdd0) != 1) {
     fprintf(stderr, "sdt_sil: no reference rows\n");
     return 2;
   }
   for (k = 0; k < N; ++k) q[k] = r0[k], qd[k] = rd0[k], maxe[k] = 0.0, sse[k] = 0.0;
-  while ((rc = read_row(&t1, r1, rd1, rdd1)) == 1) {
+  while ((rc = Read_row(&t1, r1, rd1, rdd1)) == 1) {
     double h = (t1 - t0) / substeps;
     sat = sdt_controller_step(&cfg, r0, rd0, rdd0, q, qd, tau);
     if (sat < 0) {
@@ -86,7 +86,7 @@ int main(void) {
       return 3;
     }
     for (s = 0; s < substeps; ++s)
-      if (rk4(q, qd, tau, h) != 0) {
+      if (Rk4(q, qd, tau, h) != 0) {
         fprintf(stderr, "sdt_sil: plant error at t = %.6f s\n", t0);
         return 3;
       }

@@ -21,9 +21,9 @@ typedef struct {
   double u[N];                  /* discrete controller: the held motor torque */
   double u_first[N];            /* continuous controller: the torque at the period's start */
   int first, sat;
-} sim_ctx;
+} Sim_ctx;
 
-static int all_finite(const double *x, int m) {
+static int All_finite(const double *x, int m) {
   int k;
   for (k = 0; k < m; ++k)
     if (!isfinite(x[k])) return 0;
@@ -32,7 +32,7 @@ static int all_finite(const double *x, int m) {
 
 /* (s D + diag(J_m r^2)) qdd = r tau - s (h + g) - diag(B r^2) qd, by Cholesky; D and h + g
  * from one call (sdt_drive_terms), so the trigonometry is evaluated once. */
-static int scaled_forward_dynamics(double s, const double *q, const double *qd, const double *tau_m, double *qdd) {
+static int Scaled_forward_dynamics(double s, const double *q, const double *qd, const double *tau_m, double *qdd) {
   double M[N * N], hg[N], L[N * N], b[N];
   int i, j, k;
   if (sdt_drive_terms(q, qd, M, hg) != 0) return SDT_SIM_DYNAMICS;
@@ -66,7 +66,7 @@ static int scaled_forward_dynamics(double s, const double *q, const double *qd, 
 }
 
 /* The continuous-time PD law (+ held T^_L) on the linearly interpolated reference. */
-static void continuous_law(sim_ctx *c, double t, const double *q, const double *qd, double *u) {
+static void Continuous_law(Sim_ctx *c, double t, const double *q, const double *qd, double *u) {
   const sdt_config *cfg = c->cfg;
   const double a = (t - c->t0) / c->period;
   int k;
@@ -87,14 +87,14 @@ static void continuous_law(sim_ctx *c, double t, const double *q, const double *
 }
 
 /* x = [drive q, drive qd, load q, load qd]; the load half only with a structural mode. */
-static int derivative(sim_ctx *c, double t, const double *x, double *dx) {
+static int Derivative(Sim_ctx *c, double t, const double *x, double *dx) {
   const sdt_sim_options *o = c->opt;
   const double *q = x, *qd = x + N, *y = x + 2 * N, *yd = x + 3 * N;
   const double dist = o->amplitude != 0.0 ? o->amplitude * sin(o->omega_d * t) : 0.0;
   double u[N], ue[N];
   int k;
   if (o->continuous) {
-    continuous_law(c, t, q, qd, u);
+    Continuous_law(c, t, q, qd, u);
     if (c->first) {
       for (k = 0; k < N; ++k) c->u_first[k] = u[k];
       c->first = 0;
@@ -107,7 +107,7 @@ static int derivative(sim_ctx *c, double t, const double *x, double *dx) {
     int rc;
     for (k = 0; k < N; ++k) ue[k] = u[k] - dist * c->tl[k];
     rc = o->plant_dynamics ? o->plant_dynamics(q, qd, ue, dx + N)
-                           : scaled_forward_dynamics(o->mass_scale, q, qd, ue, dx + N);
+                           : Scaled_forward_dynamics(o->mass_scale, q, qd, ue, dx + N);
     return rc != 0 ? SDT_SIM_DYNAMICS : 0;
   }
   for (k = 0; k < N; ++k) {
@@ -127,16 +127,16 @@ static int derivative(sim_ctx *c, double t, const double *x, double *dx) {
   return 0;
 }
 
-static int rk4(sim_ctx *c, double t, double h, double *x, int m) {
+static int Rk4(Sim_ctx *c, double t, double h, double *x, int m) {
   double k1[4 * N], k2[4 * N], k3[4 * N], k4[4 * N], tmp[4 * N];
   int i, rc = 0;
-  rc |= derivative(c, t, x, k1);
+  rc |= Derivative(c, t, x, k1);
   for (i = 0; i < m; ++i) tmp[i] = x[i] + 0.5 * h * k1[i];
-  rc |= derivative(c, t + 0.5 * h, tmp, k2);
+  rc |= Derivative(c, t + 0.5 * h, tmp, k2);
   for (i = 0; i < m; ++i) tmp[i] = x[i] + 0.5 * h * k2[i];
-  rc |= derivative(c, t + 0.5 * h, tmp, k3);
+  rc |= Derivative(c, t + 0.5 * h, tmp, k3);
   for (i = 0; i < m; ++i) tmp[i] = x[i] + h * k3[i];
-  rc |= derivative(c, t + h, tmp, k4);
+  rc |= Derivative(c, t + h, tmp, k4);
   for (i = 0; i < m; ++i) x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
   return rc;
 }
@@ -144,7 +144,7 @@ static int rk4(sim_ctx *c, double t, double h, double *x, int m) {
 int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
                         const double *t, const double *q_ref, const double *qd_ref, const double *qdd_ref,
                         double *state, double *err, double *tau, int *sat, long *where) {
-  sim_ctx c;
+  Sim_ctx c;
   double x[4 * N], qm[N], qdm[N];
   const int flexible = opt && opt->plant == SDT_SIM_LTI && opt->omega_s > 0.0;
   const int m = flexible ? 4 * N : 2 * N;
@@ -160,7 +160,7 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
     return SDT_SIM_BAD_INPUT;
   for (k = 0; k < N; ++k)
     if (opt->plant == SDT_SIM_LTI && !(opt->jeff[k] > 0.0)) return SDT_SIM_BAD_INPUT;
-  if (!all_finite(state, 4 * N)) return SDT_SIM_BAD_INPUT;
+  if (!All_finite(state, 4 * N)) return SDT_SIM_BAD_INPUT;
   for (k = 0; k < m; ++k) x[k] = state[k];
   c.cfg = cfg;
   c.opt = opt;
@@ -169,11 +169,11 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
     const int need_tl = opt->plant == SDT_SIM_LTI ? opt->load : opt->amplitude != 0.0;
     double h;
     *where = i;
-    if (!isfinite(t[i]) || !all_finite(r0, N) || !all_finite(rd0, N) || !all_finite(rdd0, N))
+    if (!isfinite(t[i]) || !All_finite(r0, N) || !All_finite(rd0, N) || !All_finite(rdd0, N))
       return SDT_SIM_BAD_INPUT;
     *where = i + 1;                            /* the period's end sample */
-    if (!isfinite(t[i + 1]) || !(t[i + 1] > t[i]) || !all_finite(q_ref + (i + 1) * N, N) ||
-        !all_finite(qd_ref + (i + 1) * N, N))
+    if (!isfinite(t[i + 1]) || !(t[i + 1] > t[i]) || !All_finite(q_ref + (i + 1) * N, N) ||
+        !All_finite(qd_ref + (i + 1) * N, N))
       return SDT_SIM_BAD_INPUT;
     *where = i;
     c.t0 = t[i];
@@ -208,8 +208,8 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
     }
     h = c.period / opt->substeps;
     for (s = 0; s < opt->substeps; ++s)
-      if (rk4(&c, c.t0 + s * h, h, x, m) != 0) return SDT_SIM_DYNAMICS;
-    if (!all_finite(x, m)) {
+      if (Rk4(&c, c.t0 + s * h, h, x, m) != 0) return SDT_SIM_DYNAMICS;
+    if (!All_finite(x, m)) {
       *where = i + 1;
       return SDT_SIM_DIVERGED;
     }

@@ -13,7 +13,16 @@ import sympy as sp
 
 from ..dynamics import Dynamics
 
-__all__ = ["FunctionSpec", "build_functions", "sympy_to_sx"]
+__all__ = ["API_FUNCTIONS", "FunctionSpec", "build_functions", "function_keys", "sympy_to_sx"]
+
+#: The generated functions of every model, in order; ``point_<name>`` follow per point.
+API_FUNCTIONS = ("inverse_dynamics", "mass_matrix", "coriolis_coefficients", "velocity_terms", "gravity_torques",
+                 "forward_dynamics", "motor_forward_dynamics", "drive_terms", "load_torque", "effective_inertia")
+
+
+def function_keys(model) -> list[str]:
+    """API names of a model's generated functions: :data:`API_FUNCTIONS`, then one per point."""
+    return list(API_FUNCTIONS) + [f"point_{p.name}" for p in model.points]
 
 
 def sympy_to_sx(exprs: list[sp.Expr], symbols: dict[sp.Symbol, ca.SX]) -> list[ca.SX]:

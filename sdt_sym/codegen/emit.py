@@ -25,8 +25,8 @@ from sympy.printing.latex import LatexPrinter
 
 from .. import __version__
 from ..dynamics import Dynamics, derive
-from ..model import RobotModel, load_model
-from .casadi_export import FunctionSpec, build_functions
+from ..model import ModelError, RobotModel, load_model
+from .casadi_export import FunctionSpec, build_functions, function_keys
 
 __all__ = ["CheckResult", "render", "template_dir", "write_output", "check_output", "OutputError"]
 
@@ -48,10 +48,43 @@ def template_dir() -> Path:
     raise OutputError("templates/ not found: reinstall sdt-sym")
 
 
+def c_comment(text: str) -> str:
+    """Free text made inert inside a C block comment.
+
+    Only printable ASCII is kept (anything else becomes ``\\uXXXX``), and the
+    sequences that could end a comment, open a nested one or form a trigraph
+    (``*/``, ``/*``, ``??``) are broken apart, so no text from a model file can
+    reach the compiler as code.
+    """
+    out = "".join(c if " " <= c <= "~" else f"\\u{ord(c):04x}" for c in str(text))
+    while "*/" in out or "/*" in out or "??" in out:
+        out = out.replace("*/", "* /").replace("/*", "/ *").replace("??", "? ?")
+    return out
+
+
+def markdown_text(text: str) -> str:
+    """Free text shown literally in Markdown: HTML special characters escaped and
+    Markdown's punctuation backslash-escaped, on one line."""
+    import html
+
+    s = html.escape(" ".join(str(text).split()), quote=True)
+    return "".join("\\" + c if c in "\\`*_[]#|~" else c for c in s)
+
+
+def html_comment(text: str) -> str:
+    """Free text inert inside an HTML comment (``<!-- ... -->``)."""
+    out = " ".join(str(text).split())
+    while "--" in out or "<" in out or ">" in out:
+        out = out.replace("--", "- -").replace("<", "(").replace(">", ")")
+    return out
+
+
 def _env() -> jinja2.Environment:
-    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
-                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
-                              keep_trailing_newline=True, autoescape=False)
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
+                             undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
+                             keep_trailing_newline=True, autoescape=False)
+    env.filters.update(c_comment=c_comment, md=markdown_text, html_comment=html_comment)
+    return env
 
 
 def model_file_name(model: RobotModel) -> str:
@@ -103,6 +136,35 @@ class CFunction:
     sz_iw: int
     sz_w: int
     doc: str
+
+
+#: Suffixes CasADi's code generator appends to a function's name for its helpers.
+CASADI_SUFFIXES = ("", "_incref", "_decref", "_checkout", "_release", "_default_in", "_n_in", "_n_out",
+                   "_name_in", "_name_out", "_sparsity_in", "_sparsity_out", "_work", "_work_bytes",
+                   "_alloc_mem", "_init_mem", "_free_mem")
+
+
+def check_identifiers(model: RobotModel) -> None:
+    """Every external C identifier the generated code declares must be unique.
+
+    Point names become parts of function names (``<model>_point_<p>``, its
+    ``_batch`` twin, CasADi's ``<model>_cs_point_<p>_work`` and so on), so two
+    points such as ``a`` and ``a_batch`` would declare one function twice.  The
+    file-scope helpers of the templates start with a capital letter and cannot
+    meet any of these lower-case names.  Raises :class:`ModelError` naming both.
+    """
+    seen: dict[str, str] = {}
+    problems = []
+    for key in function_keys(model):
+        names = [f"{model.name}_{key}", f"{model.name}_{key}_batch"]
+        names += [f"{model.name}_cs_{key}{suffix}" for suffix in CASADI_SUFFIXES]
+        for ident in names:
+            if ident in seen and seen[ident] != key:
+                problems.append(f"{model.source}: the generated C would declare {ident} for both "
+                                f"'{seen[ident]}' and '{key}'; rename one of them")
+            seen.setdefault(ident, key)
+    if problems:
+        raise ModelError(sorted(set(problems)))
 
 
 def c_functions(model: RobotModel, specs: list[FunctionSpec]) -> list[CFunction]:
@@ -181,6 +243,7 @@ def render(model_or_name: RobotModel | str | Path, log=None) -> dict[str, bytes]
     say = log or (lambda msg: None)
     t0 = time.perf_counter()
     model = model_or_name if isinstance(model_or_name, RobotModel) else load_model(model_or_name)
+    check_identifiers(model)
     dyn = derive(model)
     say(f"derived {model.name} ({model.n} DoF) in {dyn.timings['total']:.2f} s")
     t1 = time.perf_counter()
