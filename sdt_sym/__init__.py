@@ -12,11 +12,11 @@ __all__ = ["ModelError", "RobotModel", "bundled_models", "derive", "load_model",
 __version__ = "0.1.0"
 
 
-def derive(model, symbolic_inertia: bool = False):
+def derive(model, symbolic_inertia: bool = False, closed_form: bool | str = "auto"):
     """Symbolic dynamics of a model; see :func:`sdt_sym.dynamics.derive`."""
     from .dynamics import derive as _derive
 
-    return _derive(model, symbolic_inertia=symbolic_inertia)
+    return _derive(model, symbolic_inertia=symbolic_inertia, closed_form=closed_form)
 
 
 def load_dynamics(name_or_dir, **kwargs):

@@ -83,7 +83,7 @@ class Calibration:
 
 def _linear_jeff(model: RobotModel):
     """J_eff,k(q) = b_k + a_k(q) . p for the fitted parameters p (4 per link)."""
-    ds = derive(model, symbolic_inertia=True)
+    ds = derive(model, symbolic_inertia=True, closed_form=True)
     syms = ds.parameters
     p = sp.symbols(f"p0:{4 * model.n}", real=True)
     sub = {}

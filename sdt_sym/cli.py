@@ -57,6 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_)
         _common(p)
         p.add_argument("--out", type=Path, default=None, help="output folder (default: generated/<name>)")
+        p.add_argument("--closed-form", choices=["auto", "always", "never"], default=None if name == "check" else "auto",
+                       help="expand the exact closed forms of D, h, g: while compact (auto, the default), always "
+                            "(may take minutes on generic geometry) or never" + (
+                                "; default: as recorded in the output's manifest" if name == "check" else ""))
         if name == "generate":
             p.add_argument("--no-compile", action="store_true", help="do not compile the C after writing")
     p = sub.add_parser("trajectory", help="sample a motion program (the paper's Fig. 2)")
@@ -119,7 +123,7 @@ def cmd_generate(args) -> int:
     t0 = time.perf_counter()
     model = load_model(args.model)
     out = args.out or Path("generated") / model.name
-    files = render(model, log=log)
+    files = render(model, log=log, closed_form=args.closed_form)
     try:
         write_output(files, out)
     except OutputError as exc:
@@ -146,7 +150,7 @@ def cmd_check(args) -> int:
 
     model = load_model(args.model)
     out = args.out or Path("generated") / model.name
-    result = check_output(model, out, log=_log(args.quiet))
+    result = check_output(model, out, log=_log(args.quiet), closed_form=args.closed_form)
     if result.fresh:
         _log(args.quiet)(f"{out} is up to date")
         return 0

@@ -39,7 +39,8 @@ from sympy.polys.rings import ring
 from .kinematics import Chain, Placement, chain, exact, point_positions
 from .model import RobotModel
 
-__all__ = ["Dynamics", "body_parameters", "derive", "rnea_pass", "trig_normal_form"]
+__all__ = ["ClosedFormTooLarge", "Dynamics", "TERM_BUDGET", "body_parameters", "closed_forms", "derive",
+           "joint_symbols", "rnea_pass", "trig_normal_form"]
 
 
 
@@ -117,45 +118,61 @@ def _scale(k, v):
     return [k * x for x in v]
 
 
-def rnea_pass(Rx, px, cq, sq, bodies, qd, qdd, gravity, zero, tidy=None):
+def rnea_pass(Rx, px, motions, bodies, qd, qdd, gravity, zero, tidy=None):
     """One recursive Newton-Euler pass over any scalar type (Craig eqs. 6.45-6.53).
 
-    Forward, for i = 1..n with ``R = R_X Rz(q_i)`` and ``p = p_X``:
+    Forward, for i = 1..n; a revolute joint has ``R = R_X Rz(q_i)``, ``p = p_X``,
+    a prismatic one ``R = R_X``, ``p = p_X + R_X z q_i``:
 
     .. math::
 
-        \\omega_i = R^T\\omega_{i-1} + \\dot q_i z,\\quad
-        \\dot\\omega_i = R^T\\dot\\omega_{i-1} + R^T\\omega_{i-1}\\times\\dot q_i z + \\ddot q_i z,\\quad
-        \\dot v_i = R^T(\\dot v_{i-1} + \\dot\\omega_{i-1}\\times p + \\omega_{i-1}\\times(\\omega_{i-1}\\times p))
+        \omega_i = R^T\omega_{i-1} + \dot q_i z,\quad
+        \dot\omega_i = R^T\dot\omega_{i-1} + R^T\omega_{i-1}\times\dot q_i z + \ddot q_i z,\quad
+        \dot v_i = R^T(\dot v_{i-1} + \dot\omega_{i-1}\times p + \omega_{i-1}\times(\omega_{i-1}\times p))
 
-    from rest with ``\\dot v_0 = -g``; backward ``f_i = F_i + R_{i+1} f_{i+1}``,
-    ``n_i = N_i + R_{i+1} n_{i+1} + p_{i+1} \\times R_{i+1} f_{i+1}``, ``\\tau_i = z \\cdot n_i``.
+    (revolute) or ``\omega_i = R^T\omega_{i-1}``, ``\dot\omega_i = R^T\dot\omega_{i-1}`` and
+    ``\dot v_i`` plus ``2\omega_i\times\dot q_i z + \ddot q_i z`` (prismatic), from rest
+    with ``\dot v_0 = -g``; backward ``f_i = F_i + R_{i+1} f_{i+1}``,
+    ``n_i = N_i + R_{i+1} n_{i+1} + p_{i+1} \times R_{i+1} f_{i+1}``, and the joint's
+    generalised force is ``z \cdot n_i`` (revolute) or ``z \cdot f_i`` (prismatic).
 
-    ``Rx[i]``, ``px[i]``: the fixed placement X_i as nested lists; ``cq``, ``sq``:
-    cos and sin of the joint angles; ``bodies``: ``(m, h, I)`` per link in J_i;
-    ``qd``, ``qdd``: joint rates (symbols or numbers; zeros prune the work);
-    ``tidy``: applied to each link's quantities to keep them small (optional).
+    ``Rx[i]``, ``px[i]``: the fixed placement X_i as nested lists; ``motions[i]``:
+    ``("revolute", cos q_i, sin q_i)`` or ``("prismatic", q_i)``; ``bodies``:
+    ``(m, h, I)`` per link in J_i; ``qd``, ``qdd``: joint rates (symbols or
+    numbers; zeros prune the work); ``tidy``: applied to each link's quantities to
+    keep them small (optional).
     """
     t = tidy or (lambda v: v)
     n = len(bodies)
-    R = []
+    R, P = [], []
     for i in range(n):
-        c, s = cq[i], sq[i]
-        R.append([[row[0] * c + row[1] * s, row[1] * c - row[0] * s, row[2]] for row in Rx[i]])
+        if motions[i][0] == "revolute":
+            c, s = motions[i][1], motions[i][2]
+            R.append([[row[0] * c + row[1] * s, row[1] * c - row[0] * s, row[2]] for row in Rx[i]])
+            P.append(px[i])
+        else:
+            R.append(Rx[i])
+            P.append(t([px[i][r] + Rx[i][r][2] * motions[i][1] for r in range(3)]))
     w = [zero] * 3
     wd = [zero] * 3
     vd = [-x for x in gravity]
     F, N = [], []
     for i in range(n):
-        vd = t(_mtv(R[i], _add(vd, _cross(wd, px[i]), _cross(w, _cross(w, px[i])))))
-        wp = _mtv(R[i], w)
+        vd = _mtv(R[i], _add(vd, _cross(wd, P[i]), _cross(w, _cross(w, P[i]))))
+        w = _mtv(R[i], w)
         wd = _mtv(R[i], wd)
-        if qd[i] != 0:
-            wd = [wd[0] + wp[1] * qd[i], wd[1] - wp[0] * qd[i], wd[2]]      # wp x (qd z)
-        if qdd[i] != 0:
-            wd = [wd[0], wd[1], wd[2] + qdd[i]]
-        w = t([wp[0], wp[1], wp[2] + qd[i]] if qd[i] != 0 else wp)
-        wd = t(wd)
+        if motions[i][0] == "revolute":
+            if qd[i] != 0:
+                wd = [wd[0] + w[1] * qd[i], wd[1] - w[0] * qd[i], wd[2]]      # w x (qd z)
+                w = [w[0], w[1], w[2] + qd[i]]
+            if qdd[i] != 0:
+                wd = [wd[0], wd[1], wd[2] + qdd[i]]
+        else:
+            if qd[i] != 0:
+                vd = [vd[0] + 2 * w[1] * qd[i], vd[1] - 2 * w[0] * qd[i], vd[2]]   # 2 w x (qd z)
+            if qdd[i] != 0:
+                vd = [vd[0], vd[1], vd[2] + qdd[i]]
+        vd, w, wd = t(vd), t(w), t(wd)
         m, h, I = bodies[i]
         F.append(t(_add(_scale(m, vd), _cross(wd, h), _cross(w, _cross(w, h)))))
         N.append(t(_add(_mv(I, wd), _cross(w, _mv(I, w)), _cross(h, vd))))
@@ -166,9 +183,9 @@ def rnea_pass(Rx, px, cq, sq, bodies, qd, qdd, gravity, zero, tidy=None):
             f, nn = F[i], N[i]
         else:
             Rf = _mv(R[i + 1], f)
-            nn = t(_add(N[i], _mv(R[i + 1], nn), _cross(px[i + 1], Rf)))
+            nn = t(_add(N[i], _mv(R[i + 1], nn), _cross(P[i + 1], Rf)))
             f = t(_add(F[i], Rf))
-        tau[i] = nn[2]
+        tau[i] = nn[2] if motions[i][0] == "revolute" else f[2]
     return tau
 
 
@@ -228,15 +245,16 @@ class Dynamics:
     qd: sp.Matrix
     qdd: sp.Matrix
     tau: sp.Matrix
-    mass_matrix: sp.Matrix
-    coriolis_coefficients: sp.Array
-    gravity_torques: sp.Matrix
-    load_torque: sp.Matrix
-    effective_inertia: sp.Matrix
     points: dict[str, sp.Matrix]
     velocity_terms_ne: sp.Matrix        # the same torques by one nested Newton-Euler pass
     parameters: tuple[sp.Symbol, ...] = ()
     timings: dict[str, float] = field(default_factory=dict, compare=False)
+    closed_form: bool = True
+    mass_matrix: sp.Matrix | None = None
+    coriolis_coefficients: sp.Array | None = None
+    gravity_torques: sp.Matrix | None = None
+    load_torque: sp.Matrix | None = None
+    effective_inertia: sp.Matrix | None = None
 
     @property
     def n(self) -> int:
@@ -255,8 +273,21 @@ class Dynamics:
         return sp.Matrix(n, n, lambda k, j: sum(h[i, j, k] * qd[i] for i in range(n)))
 
 
-def derive(model: RobotModel, symbolic_inertia: bool = False) -> Dynamics:
-    """Derive the closed-form dynamics of eq. (1) and eqs. (3), (4) of ``model``.
+#: Largest number of terms any one polynomial may reach while the closed forms are
+#: expanded in ``closed_form="auto"`` mode.  Chains whose fixed angles are multiples
+#: of pi/2 and few joints stay below it (the SDT peaks at 6 terms, the PUMA 560 at 86;
+#: the 7-DoF arm7 would reach 1223); generic geometry, where every fixed angle adds a
+#: cos/sin pair to the ring, passes it in well under a second, and
+#: the generator then uses the traced recursions instead (``sdt_sym.codegen.trace``).
+TERM_BUDGET = 400
+
+
+class ClosedFormTooLarge(Exception):
+    """The expanded closed forms passed :data:`TERM_BUDGET` terms."""
+
+
+def derive(model: RobotModel, symbolic_inertia: bool = False, closed_form: bool | str = "auto") -> Dynamics:
+    """Derive the dynamics of eq. (1) and eqs. (3), (4) of ``model``.
 
     Parameters
     ----------
@@ -264,14 +295,24 @@ def derive(model: RobotModel, symbolic_inertia: bool = False) -> Dynamics:
     symbolic_inertia : bool
         Leave the ten inertial parameters of every link symbolic (see
         :func:`body_parameters`); rotor inertias and gear ratios stay numeric.
+    closed_form : True, False or "auto"
+        Expand D, h, g (and eqs. 3, 4) into exact closed forms.  ``True`` always
+        does, however long it takes; ``False`` never does; ``"auto"`` (default) does
+        while no polynomial passes :data:`TERM_BUDGET` terms, which keeps the
+        compact closed forms of chains such as the SDT and skips those of generic
+        geometry, whose expansion costs minutes and gives more operations than the
+        recursion.  Without closed forms, ``mass_matrix``, ``coriolis_coefficients``,
+        ``gravity_torques``, ``load_torque`` and ``effective_inertia`` are None and
+        ``closed_form`` is False; ``tau`` is always there.
 
     Notes
     -----
     ``tau`` is the Newton-Euler pass on symbols, kept nested (short, O(n)).
     D, h and g come from passes with unit inputs carried out in a sparse
-    polynomial ring over the rationals in ``cos q_i, sin q_i`` (and the
-    parameters, if symbolic), reduced modulo ``sin^2 + cos^2 = 1``: exact,
-    canonical, and much faster than expanding SymPy expressions.
+    polynomial ring over the rationals in ``cos q_i, sin q_i`` of the revolute
+    joints, ``q_i`` of the prismatic ones (and the parameters, if symbolic),
+    reduced modulo ``sin^2 + cos^2 = 1``: exact, canonical, and much faster than
+    expanding SymPy expressions.
 
     Load torque and effective inertia, motor side, with ``r_k`` the gear ratio
     and ``J_mk`` the rotor inertia (eqs. 3 and 4):
@@ -281,53 +322,132 @@ def derive(model: RobotModel, symbolic_inertia: bool = False) -> Dynamics:
         \\hat T_{Lk} = (\\tau_k - d_{kk}\\ddot q_k) / r_k, \\qquad
         J_{eff,k} = J_{mk} + d_{kk} / r_k^2
     """
+    if closed_form not in (True, False, "auto"):
+        raise ValueError(f"closed_form must be True, False or 'auto', not {closed_form!r}")
     t0 = time.perf_counter()
     n = model.n
-    q = sp.Matrix(sp.symbols(f"q1:{n + 1}", real=True))
-    qd = sp.Matrix(sp.symbols(f"qd1:{n + 1}", real=True))
-    qdd = sp.Matrix(sp.symbols(f"qdd1:{n + 1}", real=True))
+    q, qd, qdd = joint_symbols(n)
     ch = chain(model)
     bodies, params = body_parameters(model, ch, symbolic_inertia)
     grav = [exact(x) for x in model.gravity]
+    timings: dict[str, float] = {}
+    closed = None
+    if closed_form is not False:
+        try:
+            closed = _closed_forms(model, ch, bodies, params, grav, q, timings, t0,
+                                   budget=TERM_BUDGET if closed_form == "auto" else None)
+        except ClosedFormTooLarge:
+            timings["closed_form_abandoned"] = time.perf_counter() - t0
+    # tau: one pass on symbols, nested.
+    t1 = time.perf_counter()
     Rx = [X.R.tolist() for X in ch.X]
     px = [list(X.p) for X in ch.X]
-    timings: dict[str, float] = {}
-
-    # tau: one pass on symbols, nested.
     sb = [(b.m, list(b.h), b.I.tolist()) for b in bodies]
-    tau_raw = rnea_pass(Rx, px, [sp.cos(x) for x in q], [sp.sin(x) for x in q], sb,
-                        list(qd), list(qdd), grav, sp.Integer(0))
+    motions = [("revolute", sp.cos(x), sp.sin(x)) if k == "revolute" else ("prismatic", x)
+               for k, x in zip(ch.kinds, q)]
+    tau_raw = rnea_pass(Rx, px, motions, sb, list(qd), list(qdd), grav, sp.Integer(0))
     tau = sp.Matrix([ch.constants(t) for t in tau_raw])
-    vel_raw = rnea_pass(Rx, px, [sp.cos(x) for x in q], [sp.sin(x) for x in q], sb,
-                        list(qd), [0] * n, [0, 0, 0], sp.Integer(0))
+    vel_raw = rnea_pass(Rx, px, motions, sb, list(qd), [0] * n, [0, 0, 0], sp.Integer(0))
     vel = sp.Matrix([ch.constants(t) for t in vel_raw])
-    timings["tau"] = time.perf_counter() - t0
+    timings["tau"] = time.perf_counter() - t1
+    pts = point_positions(model, q)
+    common = dict(model=model, q=q, qd=qd, qdd=qdd, tau=tau, points=pts, velocity_terms_ne=vel,
+                  parameters=tuple(params), timings=timings)
+    if closed is None:
+        timings["total"] = time.perf_counter() - t0
+        return Dynamics(**common, closed_form=False)
+    D, h, gvec = closed
+    r = [exact(j.actuator.gear_ratio) for j in model.joints]
+    jm = [exact(j.actuator.rotor_inertia) for j in model.joints]
+    load = sp.Matrix([(tau[k] - D[k, k] * qdd[k]) / r[k] for k in range(n)])
+    jeff = sp.Matrix([jm[k] + D[k, k] / r[k] ** 2 for k in range(n)])
+    timings["total"] = time.perf_counter() - t0
+    return Dynamics(**common, mass_matrix=D, coriolis_coefficients=sp.ImmutableDenseNDimArray(h),
+                    gravity_torques=gvec, load_torque=load, effective_inertia=jeff, closed_form=True)
 
-    # Coefficients in the ring QQ[c_1..c_n, s_1..s_n, C_k, S_k, parameters].
-    cs = sp.symbols(f"c1:{n + 1}", real=True)
-    ss = sp.symbols(f"s1:{n + 1}", real=True)
+
+def joint_symbols(n: int) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
+    """The symbols ``q``, ``qd``, ``qdd`` (n x 1 each) every derivation uses."""
+    return (sp.Matrix(sp.symbols(f"q1:{n + 1}", real=True)), sp.Matrix(sp.symbols(f"qd1:{n + 1}", real=True)),
+            sp.Matrix(sp.symbols(f"qdd1:{n + 1}", real=True)))
+
+
+def closed_forms(model: RobotModel, budget: int | None = TERM_BUDGET):
+    """The exact closed forms ``(D, h, g)`` of eq. (1) alone, or None past ``budget`` terms.
+
+    What the generator needs of SymPy: no nested ``tau``, no point kinematics
+    (those come from the traced recursions).  ``D`` is an n x n Matrix, ``h`` an
+    (n, n, n) array ``h[i, j, k] = h_ijk``, ``g`` an n x 1 Matrix, in the symbols of
+    :func:`joint_symbols`.
+    """
+    t0 = time.perf_counter()
+    ch = chain(model)
+    bodies, params = body_parameters(model, ch)
+    try:
+        D, h, g = _closed_forms(model, ch, bodies, params, [exact(x) for x in model.gravity],
+                                joint_symbols(model.n)[0], {}, t0, budget)
+    except ClosedFormTooLarge:
+        return None
+    return D, sp.ImmutableDenseNDimArray(h), g
+
+
+def _closed_forms(model, ch, bodies, params, grav, q, timings, t0, budget):
+    """D, h, g expanded in the ring QQ[c_i, s_i | q_i, C_k, S_k, parameters]."""
+    n = model.n
+    Rx = [X.R.tolist() for X in ch.X]
+    px = [list(X.p) for X in ch.X]
+    kinds = ch.kinds
+    # one or two generators per joint: (c_i, s_i) revolute, q_i prismatic
+    joint_syms, back = [], []
+    for i, (k, x) in enumerate(zip(kinds, q)):
+        if k == "revolute":
+            joint_syms += list(sp.symbols(f"c{i + 1} s{i + 1}", real=True))
+            back += [sp.cos(x), sp.sin(x)]
+        else:
+            joint_syms.append(sp.Symbol(f"p{i + 1}", real=True))
+            back.append(x)
     consts = [x for pair in ch.trig.pairs for x in pair]
-    ring_syms = list(cs) + list(ss) + consts + list(params)
+    ring_syms = joint_syms + consts + list(params)
     Rg, *gens = ring(ring_syms, QQ)
-    pairs = [(i, n + i) for i in range(n)] + [(2 * n + 2 * k, 2 * n + 2 * k + 1) for k in range(len(ch.trig.pairs))]
-    to_ring = lambda e: Rg(sp.sympify(e))   # noqa: E731
+    pairs, motions, g = [], [], 0
+    for k in kinds:
+        if k == "revolute":
+            pairs.append((g, g + 1))
+            motions.append(("revolute", gens[g], gens[g + 1]))
+            g += 2
+        else:
+            motions.append(("prismatic", gens[g]))
+            g += 1
+    m0 = len(joint_syms)
+    pairs += [(m0 + 2 * k, m0 + 2 * k + 1) for k in range(len(ch.trig.pairs))]
+    def to_ring(e):          # the fixed parts hold no joint variable
+        return Rg(sp.sympify(e))
+
     rRx = [[[to_ring(x) for x in row] for row in M] for M in Rx]
     rpx = [[to_ring(x) for x in v] for v in px]
     rb = [(to_ring(b.m), [to_ring(x) for x in b.h], [[to_ring(x) for x in row] for row in b.I.tolist()])
           for b in bodies]
     rgrav = [to_ring(x) for x in grav]
     rzero = [Rg.zero] * 3
-    cq, sq = gens[:n], gens[n:2 * n]
     zeros = [0] * n
     unit = [[1 if k == i else 0 for k in range(n)] for i in range(n)]
-    tidy = lambda v: [_reduce_pythagoras(x, pairs) for x in v]   # noqa: E731
-    run = lambda v, a, g: rnea_pass(rRx, rpx, cq, sq, rb, v, a, g, Rg.zero, tidy)  # noqa: E731
-    back_syms = ([sp.cos(x) for x in q] + [sp.sin(x) for x in q]
-                 + [ch.trig.values[x] for x in consts] + list(params))
-    to_expr = lambda p: p.as_expr(*back_syms)   # noqa: E731
 
+    def tidy(v):
+        out = [_reduce_pythagoras(x, pairs) for x in v]
+        if budget is not None and any(len(x) > budget for x in out):
+            raise ClosedFormTooLarge
+        return out
+
+    def run(v, a, gv):
+        return rnea_pass(rRx, rpx, motions, rb, v, a, gv, Rg.zero, tidy)
+
+    back_syms = back + [ch.trig.values[x] for x in consts] + list(params)
+
+    def to_expr(p):
+        return p.as_expr(*back_syms)
+
+    D_ring = [run(zeros, unit[j], rzero) for j in reversed(range(n))][::-1]   # column j: d_kj = d_jk
     g_ring = run(zeros, zeros, rgrav)
-    D_ring = [run(zeros, unit[j], rzero) for j in range(n)]         # column j: d_kj = d_jk
     timings["mass_matrix"] = time.perf_counter() - t0 - sum(timings.values())
     diag = [run(unit[i], zeros, rzero) for i in range(n)]
     h = sp.MutableDenseNDimArray.zeros(n, n, n)
@@ -341,14 +461,4 @@ def derive(model: RobotModel, symbolic_inertia: bool = False) -> Dynamics:
     timings["coriolis_coefficients"] = time.perf_counter() - t0 - sum(timings.values())
     D = sp.Matrix(n, n, lambda k, j: to_expr(D_ring[min(j, k)][max(j, k)]))
     gvec = sp.Matrix([to_expr(x) for x in g_ring])
-
-    r = [exact(j.actuator.gear_ratio) for j in model.joints]
-    jm = [exact(j.actuator.rotor_inertia) for j in model.joints]
-    load = sp.Matrix([(tau[k] - D[k, k] * qdd[k]) / r[k] for k in range(n)])
-    jeff = sp.Matrix([jm[k] + D[k, k] / r[k] ** 2 for k in range(n)])
-    pts = point_positions(model, q)
-    timings["total"] = time.perf_counter() - t0
-    return Dynamics(model=model, q=q, qd=qd, qdd=qdd, tau=tau, mass_matrix=D,
-                    coriolis_coefficients=sp.ImmutableDenseNDimArray(h), gravity_torques=gvec,
-                    load_torque=load, effective_inertia=jeff, points=pts,
-                    velocity_terms_ne=vel, parameters=tuple(params), timings=timings)
+    return D, h, gvec

@@ -1,11 +1,16 @@
-"""Symbolic kinematics: one chain of "fixed placement, rotation about z, link".
+"""Symbolic kinematics: one chain of "fixed placement, motion along or about z, link".
 
-Both Denavit-Hartenberg conventions reduce to the same chain.  For joint i
+Both Denavit-Hartenberg conventions and URDF reduce to the same chain.  For joint i
 
 * ``pre_i``: fixed transform from the parent link frame to the joint frame J_i,
-* ``Rz(q_i)``: the joint rotation about the z axis of J_i,
-* ``post_i``: fixed transform from the rotated joint frame to the link frame L_i,
-  in which the model file gives the link's ``com``, ``inertia`` and points.
+* ``Rz(q_i)`` (revolute) or ``Tz(q_i)`` (prismatic): the joint's motion along the
+  z axis of J_i,
+* ``post_i``: fixed transform from the moved joint frame to the link frame L_i,
+  in which the model gives the link's ``com``, ``inertia`` and points.
+
+``pre`` and ``post`` are products of elementary translations and rotations
+(:class:`sdt_sym.model.Joint`); a URDF joint's axis is turned onto z by rotations
+in ``pre`` and turned back in ``post``.
 
 standard (Spong, Corke)
     ``A_i = Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``:
@@ -29,7 +34,8 @@ import sympy as sp
 
 from .model import Angle, Joint, RobotModel
 
-__all__ = ["Chain", "Placement", "Trig", "chain", "exact", "exact_angle", "forward_kinematics", "point_positions"]
+__all__ = ["Chain", "Placement", "Trig", "chain", "exact", "exact_angle", "forward_kinematics", "motion",
+           "placement", "point_positions"]
 
 
 def exact(x: float | int | Fraction) -> sp.Expr:
@@ -65,6 +71,9 @@ class Trig:
         if isinstance(k, sp.Integer):
             k = int(k)
             return [(1, 0), (0, 1), (-1, 0), (0, -1)][k % 4]
+        if theta.could_extract_minus_sign():        # cos(-t) = cos t, sin(-t) = -sin t: one pair
+            c, s = self(-theta)
+            return c, -s
         if theta not in self._seen:
             i = len(self.pairs) + 1
             c, s = sp.symbols(f"C_{i} S_{i}", real=True)
@@ -77,6 +86,11 @@ class Trig:
 def rot_x(cs: tuple[sp.Expr, sp.Expr]) -> sp.Matrix:
     c, s = cs
     return sp.Matrix([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def rot_y(cs: tuple[sp.Expr, sp.Expr]) -> sp.Matrix:
+    c, s = cs
+    return sp.Matrix([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
 def rot_z(cs: tuple[sp.Expr, sp.Expr]) -> sp.Matrix:
@@ -106,37 +120,44 @@ def _tz(d: sp.Expr) -> Placement:
     return Placement(sp.eye(3), sp.Matrix([0, 0, d]))
 
 
-def _tx(a: sp.Expr) -> Placement:
-    return Placement(sp.eye(3), sp.Matrix([a, 0, 0]))
-
-
-def _rx(cs: tuple[sp.Expr, sp.Expr]) -> Placement:
-    return Placement(rot_x(cs), sp.zeros(3, 1))
-
-
 def _rz(cs: tuple[sp.Expr, sp.Expr]) -> Placement:
     return Placement(rot_z(cs), sp.zeros(3, 1))
 
 
-def joint_pre_post(j: Joint, convention: str, trig: Trig) -> tuple[Placement, Placement]:
+def placement(ops, trig: Trig) -> Placement:
+    """The exact :class:`Placement` of a product of elementary transforms."""
+    T = Placement.identity()
+    for kind, v in ops:
+        if kind[0] == "t":
+            p = [0, 0, 0]
+            p["xyz".index(kind[1])] = exact(v)
+            T = T * Placement(sp.eye(3), sp.Matrix(p))
+        else:
+            R = {"x": rot_x, "y": rot_y, "z": rot_z}[kind[1]](trig(exact_angle(v)))
+            T = T * Placement(R, sp.zeros(3, 1))
+    return T
+
+
+def joint_pre_post(j: Joint, trig: Trig) -> tuple[Placement, Placement]:
     """``(pre_i, post_i)`` of one joint, exact."""
-    a, d = exact(j.a), exact(j.d)
-    alpha, off = trig(exact_angle(j.alpha)), trig(exact_angle(j.offset))
-    if convention == "standard":
-        return Placement.identity(), _rz(off) * _tz(d) * _tx(a) * _rx(alpha)
-    if convention == "modified":
-        return _rx(alpha) * _tx(a) * _rz(off) * _tz(d), Placement.identity()
-    raise ValueError(f"unknown convention {convention!r}")
+    return placement(j.pre, trig), placement(j.post, trig)
+
+
+def motion(kind: str, q: sp.Expr) -> Placement:
+    """The joint's own motion: ``Rz(q)`` or ``Tz(q)``."""
+    return _rz((sp.cos(q), sp.sin(q))) if kind == "revolute" else _tz(q)
 
 
 @dataclass(frozen=True)
 class Chain:
-    """Fixed parts of the chain: ``X[i]`` from the rotated frame J_{i-1} (the base
-    for i = 0) to J_i before its rotation; ``post[i]`` from J_i to L_i."""
+    """Fixed parts of the chain: ``X[i]`` from the moved frame J_{i-1} (the base
+    for i = 0) to J_i before its motion; ``post[i]`` from J_i to L_i; ``kinds[i]``
+    revolute or prismatic."""
 
     X: tuple[Placement, ...]
     post: tuple[Placement, ...]
     trig: Trig
+    kinds: tuple[str, ...]
 
     def constants(self, e):
         """Replace the fixed-angle symbols ``C_k``, ``S_k`` by their cos and sin."""
@@ -145,9 +166,9 @@ class Chain:
 
 def chain(model: RobotModel) -> Chain:
     trig = Trig()
-    pres, posts = zip(*(joint_pre_post(j, model.convention, trig) for j in model.joints))
+    pres, posts = zip(*(joint_pre_post(j, trig) for j in model.joints))
     X = [pres[0]] + [posts[i - 1] * pres[i] for i in range(1, model.n)]
-    return Chain(tuple(X), tuple(posts), trig)
+    return Chain(tuple(X), tuple(posts), trig, model.kinds)
 
 
 def forward_kinematics(model: RobotModel, q: sp.Matrix) -> list[Placement]:
@@ -156,7 +177,7 @@ def forward_kinematics(model: RobotModel, q: sp.Matrix) -> list[Placement]:
     T = Placement.identity()
     out = []
     for i in range(model.n):
-        T = T * ch.X[i] * _rz((sp.cos(q[i]), sp.sin(q[i])))
+        T = T * ch.X[i] * motion(ch.kinds[i], q[i])
         F = T * ch.post[i]
         out.append(Placement(ch.constants(F.R), ch.constants(F.p)))
     return out

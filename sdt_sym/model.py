@@ -34,6 +34,9 @@ __all__ = [
     "load_model",
     "parse_angle",
     "with_payload",
+    "dh_placement",
+    "joint_placements",
+    "JOINT_KINDS",
 ]
 
 _IDENT = re.compile(r"[a-z](?:[a-z0-9]|_(?=[a-z0-9]))*\Z")
@@ -231,9 +234,51 @@ class Actuator:
     viscous_friction: float = 0.0
 
 
+#: One elementary fixed transform: ``("tx" | "ty" | "tz", metres)`` or
+#: ``("rx" | "ry" | "rz", Angle)``.  A placement is a tuple of them, applied left
+#: to right (``x_parent = T_1 T_2 ... x_child``), exact where the input was exact.
+Op = tuple[str, "float | Angle"]
+
+JOINT_KINDS = ("revolute", "prismatic")
+
+
+def dh_placement(convention: str, a: float, alpha: Angle, d: float, theta: Angle) -> tuple[tuple, tuple]:
+    """``(pre, post)`` of a Denavit-Hartenberg joint around its motion along or about z.
+
+    standard (Spong, Corke)
+        ``A_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``; the motion ``Rz(q_i)`` or
+        ``Tz(q_i)`` commutes with ``Rz(theta_i) Tz(d_i)``, so ``pre = I`` and
+        ``post = Rz(theta) Tz(d) Tx(a) Rx(alpha)``.
+    modified (Craig, Khalil)
+        ``A_i = Rx(alpha_{i-1}) Tx(a_{i-1}) Rz(theta_i) Tz(d_i)``: ``pre`` is all of it
+        and ``post = I``.
+
+    ``theta`` is the revolute joint's offset or the prismatic joint's fixed angle.
+    Zero lengths and angles are left out, so the chain stays short.
+    """
+    ops = {"rz": ("rz", theta), "tz": ("tz", d), "tx": ("tx", a), "rx": ("rx", alpha)}
+    order = ("rz", "tz", "tx", "rx") if convention == "standard" else ("rx", "tx", "rz", "tz")
+    chain = tuple(ops[k] for k in order if not _is_zero(ops[k][1]))
+    return ((), chain) if convention == "standard" else (chain, ())
+
+
+def _is_zero(v) -> bool:
+    return v == Angle() if isinstance(v, Angle) else float(v) == 0.0
+
+
 @dataclass(frozen=True)
 class Joint:
-    """One revolute joint and the link it moves (lengths m, angles rad)."""
+    """One joint and the link it moves (lengths m, angles rad).
+
+    ``kind`` is ``"revolute"`` (q in rad, about z of the joint frame) or
+    ``"prismatic"`` (q in m, along that z).  ``pre`` and ``post`` are the fixed
+    placements before and after the motion: from the parent link's frame to the
+    joint frame, and from the moved joint frame to this link's frame, in which
+    ``link.com``, ``link.inertia`` and the points are given.  A model file's DH
+    parameters (``a``, ``alpha``, ``d``, ``offset``; for a prismatic joint ``offset``
+    holds its fixed ``theta``) fill them through :func:`dh_placement`; a URDF gives
+    them directly.
+    """
 
     name: str
     a: float
@@ -245,6 +290,18 @@ class Joint:
     q_limits: tuple[float, float] = (-math.inf, math.inf)
     qd_max: float | None = None
     qdd_max: float | None = None
+    kind: str = "revolute"
+    pre: tuple = ()
+    post: tuple = ()
+
+    @property
+    def prismatic(self) -> bool:
+        return self.kind == "prismatic"
+
+    @property
+    def unit(self) -> str:
+        """SI unit of the joint variable: ``rad`` or ``m``."""
+        return "m" if self.prismatic else "rad"
 
 
 @dataclass(frozen=True)
@@ -258,7 +315,12 @@ class Point:
 
 @dataclass(frozen=True)
 class RobotModel:
-    """An immutable serial chain of revolute joints read from a model file."""
+    """An immutable serial chain of revolute and prismatic joints.
+
+    ``convention`` is the model file's DH convention, or ``"urdf"`` for a chain
+    read from a URDF; either way every joint carries its ``pre`` and ``post``
+    placements, which is all the derivation uses.
+    """
 
     name: str
     convention: str
@@ -282,10 +344,19 @@ class RobotModel:
     def joint_index(self, name: str) -> int:
         return self.joint_names.index(name)
 
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        return tuple(j.kind for j in self.joints)
+
+
+def joint_placements(model: RobotModel) -> list[tuple[tuple, tuple]]:
+    """``(pre_i, post_i)`` of every joint (see :class:`Joint`)."""
+    return [(j.pre, j.post) for j in model.joints]
+
 
 # --------------------------------------------------------------------------- reading
 _TOP = {"name", "title", "convention", "gravity", "joint", "structure", "point"}
-_JOINT = {"name", "a", "alpha", "d", "offset", "q_limits", "qd_max", "qdd_max", "link", "actuator"}
+_JOINT = {"name", "type", "a", "alpha", "d", "offset", "theta", "q_limits", "qd_max", "qdd_max", "link", "actuator"}
 _LINK = {"mass", "com", "inertia", "physical"}
 _INERTIA = {"xx", "yy", "zz", "xy", "xz", "yz"}
 _ACTUATOR = {"rotor_inertia", "gear_ratio", "rated_torque", "rated_speed", "viscous_friction"}
@@ -458,17 +529,27 @@ def _check_inertia(rd: _Reader, where: str, inertia: tuple[tuple[float, ...], ..
         rd.err(where, "link.inertia violates the triangle inequality (principal moments)")
 
 
-def _read_joint(rd: _Reader, k: int, tj: Any) -> Joint | None:
+def _read_joint(rd: _Reader, k: int, tj: Any, convention: str) -> Joint | None:
     label = tj.get("name") if isinstance(tj, dict) and isinstance(tj.get("name"), str) else None
     where = f"joint '{_short(label)}'" if label else f"joint {k + 1}"
     if not rd.keys(tj, _JOINT, {"name", "a", "alpha", "d", "link"}, where):
         return None
     before = len(rd.problems)
     name = rd.name(tj, "name", where, "name")
+    kind = tj.get("type", "revolute")
+    if kind not in JOINT_KINDS:
+        near = difflib.get_close_matches(str(kind), JOINT_KINDS, n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else ""
+        rd.err(where, f"type must be \"revolute\" or \"prismatic\", not {_short(repr(kind))}{hint}")
+        kind = None
     a = rd.number(tj, "a", where, "a")
     d = rd.number(tj, "d", where, "d")
     alpha = rd.angle(tj, "alpha", where)
-    offset = rd.angle(tj, "offset", where, default=Angle())
+    if kind == "prismatic" and "offset" in tj:
+        rd.err(where, "offset is for revolute joints; a prismatic joint's fixed angle is theta")
+    if kind == "revolute" and "theta" in tj:
+        rd.err(where, "theta is for prismatic joints; a revolute joint's angle is q + offset")
+    offset = rd.angle(tj, "theta" if kind == "prismatic" else "offset", where, default=Angle())
     qd_max = rd.number(tj, "qd_max", where, "qd_max")
     qdd_max = rd.number(tj, "qdd_max", where, "qdd_max")
     for key, val in (("qd_max", qd_max), ("qdd_max", qdd_max)):
@@ -524,10 +605,12 @@ def _read_joint(rd: _Reader, k: int, tj: Any) -> Joint | None:
         if None not in (jm, r, b):
             actuator = Actuator(rotor_inertia=jm, gear_ratio=r, rated_torque=tr, rated_speed=wr,
                                 viscous_friction=b)
-    if len(rd.problems) > before or link is None or None in (name, a, d, alpha, offset):
+    if len(rd.problems) > before or link is None or None in (name, kind, a, d, alpha, offset):
         return None
+    pre, post = dh_placement(convention, a, alpha, d, offset)
     return Joint(name=name, a=a, alpha=alpha, d=d, offset=offset, link=link, actuator=actuator,
-                 q_limits=q_limits or (-math.inf, math.inf), qd_max=qd_max, qdd_max=qdd_max)
+                 q_limits=q_limits or (-math.inf, math.inf), qd_max=qd_max, qdd_max=qdd_max,
+                 kind=kind, pre=pre, post=post)
 
 
 def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotModel:
@@ -558,7 +641,7 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
     else:
         seen: set[str] = set()
         for k, tj in enumerate(tjs):
-            j = _read_joint(rd, k, tj)
+            j = _read_joint(rd, k, tj, convention if convention in ("standard", "modified") else "standard")
             jname = tj.get("name") if isinstance(tj, dict) else None
             if isinstance(jname, str):
                 if jname in seen:

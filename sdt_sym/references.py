@@ -18,12 +18,17 @@ import numpy as np
 
 from .model import RobotModel
 
-__all__ = ["dh_link_transforms", "numpy_rnea", "pinocchio_model", "rtb_robot"]
+__all__ = ["dh_link_transforms", "link_transforms", "numpy_rnea", "pinocchio_model", "rtb_robot"]
 
 
 def _rx(t: float) -> np.ndarray:
     c, s = math.cos(t), math.sin(t)
     return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _ry(t: float) -> np.ndarray:
+    c, s = math.cos(t), math.sin(t)
+    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
 
 
 def _rz(t: float) -> np.ndarray:
@@ -38,10 +43,12 @@ def _T(R: np.ndarray, p) -> np.ndarray:
 
 
 def dh_link_transforms(model: RobotModel) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per joint, the fixed 4x4 ``(pre, post)`` around ``Rz(q_i)`` (numeric).
+    """Per joint, the fixed 4x4 ``(pre, post)`` around ``Rz(q_i)`` or ``Tz(q_i)`` (numeric),
+    from the DH parameters themselves.
 
     standard: ``A_i = Rz(q+offset) Tz(d) Tx(a) Rx(alpha)``, pre = I;
-    modified: ``A_i = Rx(alpha) Tx(a) Rz(q+offset) Tz(d)``, post = I.
+    modified: ``A_i = Rx(alpha) Tx(a) Rz(q+offset) Tz(d)``, post = I
+    (for a prismatic joint ``offset`` holds its fixed theta and q adds to d).
     """
     out = []
     for j in model.joints:
@@ -56,8 +63,28 @@ def dh_link_transforms(model: RobotModel) -> list[tuple[np.ndarray, np.ndarray]]
     return out
 
 
+def _ops_matrix(ops) -> np.ndarray:
+    T = np.eye(4)
+    for kind, v in ops:
+        if kind[0] == "t":
+            p = [0.0, 0.0, 0.0]
+            p["xyz".index(kind[1])] = float(v)
+            T = T @ _T(np.eye(3), p)
+        else:
+            T = T @ _T({"x": _rx, "y": _ry, "z": _rz}[kind[1]](v.value), [0, 0, 0])
+    return T
+
+
+def link_transforms(model: RobotModel) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(pre, post)`` per joint: from the DH parameters for a model file, from the
+    joints' placements for a URDF (whose origins are already such transforms)."""
+    if model.convention in ("standard", "modified"):
+        return dh_link_transforms(model)
+    return [(_ops_matrix(j.pre), _ops_matrix(j.post)) for j in model.joints]
+
+
 def pinocchio_model(model: RobotModel):
-    """Build a ``pinocchio.Model`` of the same chain (revolute-z joints)."""
+    """Build a ``pinocchio.Model`` of the same chain (revolute-z or prismatic-z joints)."""
     import pinocchio as pin
 
     pm = pin.Model()
@@ -65,9 +92,10 @@ def pinocchio_model(model: RobotModel):
     pm.gravity = pin.Motion(np.array(model.gravity, dtype=float), np.zeros(3))
     parent = 0
     prev_post = np.eye(4)
-    for j, (pre, post) in zip(model.joints, dh_link_transforms(model)):
+    for j, (pre, post) in zip(model.joints, link_transforms(model)):
         X = prev_post @ pre
-        jid = pm.addJoint(parent, pin.JointModelRZ(), pin.SE3(X[:3, :3], X[:3, 3]), j.name)
+        kind = pin.JointModelPZ() if j.kind == "prismatic" else pin.JointModelRZ()
+        jid = pm.addJoint(parent, kind, pin.SE3(X[:3, :3], X[:3, 3]), j.name)
         R, p = post[:3, :3], post[:3, 3]
         com = R @ np.array(j.link.com) + p
         I_c = R @ np.array(j.link.inertia) @ R.T
@@ -95,8 +123,9 @@ def rtb_robot(model: RobotModel):
 def numpy_rnea(model: RobotModel, q, qd, qdd, gravity: bool = True) -> np.ndarray:
     """Joint torques by a textbook recursive Newton-Euler in numpy, world frame.
 
-    Each joint i turns about the unit axis ``a_i`` through the point ``o_i``;
-    every quantity is in base coordinates (Featherstone 2008, ch. 5, in vector form):
+    Each joint i turns about (or, prismatic, slides along) the unit axis ``a_i``
+    through the point ``o_i``; every quantity is in base coordinates (Featherstone
+    2008, ch. 5, in vector form), for a revolute joint:
 
     .. math::
 
@@ -106,18 +135,23 @@ def numpy_rnea(model: RobotModel, q, qd, qdd, gravity: bool = True) -> np.ndarra
         \\ddot o_i = \\ddot o_{i-1} + \\dot\\omega_{i-1}\\times(o_i - o_{i-1})
                    + \\omega_{i-1}\\times(\\omega_{i-1}\\times(o_i - o_{i-1})),
 
-    with ``\\ddot o_0 = -g``; then Newton and Euler per link and the moments about
-    ``o_i`` summed from the tip, ``\\tau_i = a_i \\cdot n_i``.
+    with ``\\ddot o_0 = -g``; a prismatic joint leaves the rates alone and adds
+    ``2\\omega\\times\\dot q_i a_i + \\ddot q_i a_i`` to ``\\ddot o_i``.  Then Newton and
+    Euler per link and the moments about ``o_i`` summed from the tip,
+    ``\\tau_i = a_i \\cdot n_i`` (revolute) or ``a_i \\cdot f_i`` (prismatic).
     """
     q, qd, qdd = (np.asarray(x, dtype=float) for x in (q, qd, qdd))
     n = model.n
     T = np.eye(4)
     axes, points, coms, inertias = [], [], [], []
-    for i, (pre, post) in enumerate(dh_link_transforms(model)):
-        T = T @ pre                                   # joint frame, before the rotation
+    prismatic = [j.kind == "prismatic" for j in model.joints]
+    for i, (pre, post) in enumerate(link_transforms(model)):
+        T = T @ pre                                   # joint frame, before the motion
         axes.append(T[:3, 2].copy())
-        points.append(T[:3, 3].copy())
-        T = T @ _T(_rz(q[i]), [0, 0, 0]) @ post       # link frame i
+        motion = _T(np.eye(3), [0, 0, q[i]]) if prismatic[i] else _T(_rz(q[i]), [0, 0, 0])
+        T = T @ motion
+        points.append(T[:3, 3].copy())                # on the axis, after the motion
+        T = T @ post                                  # link frame i
         link = model.joints[i].link
         coms.append(T[:3, :3] @ np.array(link.com) + T[:3, 3])
         inertias.append(T[:3, :3] @ np.array(link.inertia) @ T[:3, :3].T)
@@ -130,8 +164,11 @@ def numpy_rnea(model: RobotModel, q, qd, qdd, gravity: bool = True) -> np.ndarra
     for i in range(n):
         r = points[i] - prev
         acc = acc + np.cross(wd, r) + np.cross(w, np.cross(w, r))
-        wd = wd + qdd[i] * axes[i] + np.cross(w, qd[i] * axes[i])
-        w = w + qd[i] * axes[i]
+        if prismatic[i]:
+            acc = acc + 2 * np.cross(w, qd[i] * axes[i]) + qdd[i] * axes[i]
+        else:
+            wd = wd + qdd[i] * axes[i] + np.cross(w, qd[i] * axes[i])
+            w = w + qd[i] * axes[i]
         rc = coms[i] - points[i]
         ac = acc + np.cross(wd, rc) + np.cross(w, np.cross(w, rc))
         m = model.joints[i].link.mass
@@ -146,5 +183,5 @@ def numpy_rnea(model: RobotModel, q, qd, qdd, gravity: bool = True) -> np.ndarra
             nm = nm + np.cross(points[i + 1] - points[i], f)
         f = F[i] + f
         nm = N[i] + nm
-        tau[i] = axes[i] @ nm
+        tau[i] = axes[i] @ (f if prismatic[i] else nm)
     return tau

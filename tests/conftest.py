@@ -14,7 +14,7 @@ MODELS = bundled_models()
 
 @functools.lru_cache(maxsize=None)
 def derived(name: str):
-    return derive(load_model(name))
+    return derive(load_model(name), closed_form=True)
 
 
 @functools.lru_cache(maxsize=None)

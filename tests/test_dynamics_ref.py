@@ -125,7 +125,7 @@ inertia = { xx = 0.02, yy = 0.02, zz = 0.01 }
     from sdt_sym import derive
 
     m = load_model(path)
-    d = derive(m)
+    d = derive(m, closed_form=True)
     assert d.mass_matrix.free_symbols <= set(d.q)
     tau = sp.lambdify([list(d.q), list(d.qd), list(d.qdd)], d.tau, "numpy", cse=True)
     D = sp.lambdify([list(d.q)], d.mass_matrix, "numpy", cse=True)

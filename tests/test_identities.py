@@ -93,7 +93,7 @@ def test_nested_velocity_terms_equal_the_h_quadratic_form(name):
 @pytest.mark.parametrize("name", ["planar_2r", "sdt", "puma560"])
 def test_symbolic_inertia_is_linear_and_matches_numeric(name):
     m = load_model(name)
-    ds = derive(m, symbolic_inertia=True)
+    ds = derive(m, symbolic_inertia=True, closed_form=True)
     assert len(ds.parameters) == 10 * m.n
     values = {}
     for j in m.joints:

@@ -18,7 +18,7 @@ int sdt_inverse_dynamics(const double *q, const double *qd, const double *qdd, d
   const double *arg[3];
   double *res[1];
   int iw[1];
-  double w[30];
+  double w[32];
   arg[0] = q;
   arg[1] = qd;
   arg[2] = qdd;
@@ -77,7 +77,7 @@ int sdt_velocity_terms(const double *q, const double *qd, double *h) {
   const double *arg[2];
   double *res[1];
   int iw[1];
-  double w[21];
+  double w[18];
   arg[0] = q;
   arg[1] = qd;
   res[0] = h;
@@ -116,7 +116,7 @@ int sdt_forward_dynamics(const double *q, const double *qd, const double *tau, d
   const double *arg[3];
   double *res[1];
   int iw[1];
-  double w[29];
+  double w[26];
   arg[0] = q;
   arg[1] = qd;
   arg[2] = tau;
@@ -137,7 +137,7 @@ int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *
   const double *arg[3];
   double *res[1];
   int iw[1];
-  double w[29];
+  double w[26];
   arg[0] = q;
   arg[1] = qd;
   arg[2] = tau_m;
@@ -158,7 +158,7 @@ int sdt_drive_terms(const double *q, const double *qd, double *M, double *bias) 
   const double *arg[2];
   double *res[2];
   int iw[1];
-  double w[21];
+  double w[19];
   arg[0] = q;
   arg[1] = qd;
   res[0] = M;
@@ -179,7 +179,7 @@ int sdt_load_torque(const double *q, const double *qd, const double *qdd, double
   const double *arg[3];
   double *res[1];
   int iw[1];
-  double w[32];
+  double w[33];
   arg[0] = q;
   arg[1] = qd;
   arg[2] = qdd;

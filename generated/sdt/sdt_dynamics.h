@@ -21,12 +21,12 @@ int sdt_inverse_dynamics(const double *q, const double *qd, const double *qdd, d
 /* The same over `count` samples stored one after another (sample-major). */
 int sdt_inverse_dynamics_batch(int count, const double *q, const double *qd, const double *qdd, double *tau);
 
-/* Inertia matrix D(q), d_jk, row-major n x n [kg m^2]. */
+/* Inertia matrix D(q), d_jk, row-major n x n [kg m^2, kg m, kg]. */
 int sdt_mass_matrix(const double *q, double *M);
 /* The same over `count` samples stored one after another (sample-major). */
 int sdt_mass_matrix_batch(int count, const double *q, double *M);
 
-/* Coriolis/centrifugal coefficients h_ijk(q), row-major (i, j, k) [kg m^2]. */
+/* Coriolis/centrifugal coefficients h_ijk(q), row-major (i, j, k) [kg m^2, kg m, kg]. */
 int sdt_coriolis_coefficients(const double *q, double *h);
 /* The same over `count` samples stored one after another (sample-major). */
 int sdt_coriolis_coefficients_batch(int count, const double *q, double *h);
@@ -41,17 +41,17 @@ int sdt_gravity_torques(const double *q, double *g);
 /* The same over `count` samples stored one after another (sample-major). */
 int sdt_gravity_torques_batch(int count, const double *q, double *g);
 
-/* Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) [rad/s^2]. */
+/* Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) by L D L^T [rad/s^2 or m/s^2]. */
 int sdt_forward_dynamics(const double *q, const double *qd, const double *tau, double *qdd);
 /* The same over `count` samples stored one after another (sample-major). */
 int sdt_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau, double *qdd);
 
-/* Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2]. */
+/* Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2 or m/s^2]. */
 int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *tau_m, double *qdd);
 /* The same over `count` samples stored one after another (sample-major). */
 int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau_m, double *qdd);
 
-/* Inertia matrix D(q), row-major [kg m^2], and bias torques h + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs. */
+/* Inertia matrix D(q), row-major, and bias torques h + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs. */
 int sdt_drive_terms(const double *q, const double *qd, double *M, double *bias);
 /* The same over `count` samples stored one after another (sample-major). */
 int sdt_drive_terms_batch(int count, const double *q, const double *qd, double *M, double *bias);

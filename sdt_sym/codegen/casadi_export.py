@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import casadi as ca
 import sympy as sp
 
-from ..dynamics import Dynamics
+from ..dynamics import joint_symbols as _joint_symbols
+from ..model import RobotModel
 
 __all__ = ["API_FUNCTIONS", "FunctionSpec", "build_functions", "function_keys", "sympy_to_sx"]
 
@@ -108,90 +109,126 @@ def _fn(prefix: str, key: str, ins: list[tuple[str, ca.SX]], outs: list[tuple[st
                         tuple((nm, shape) for nm, _, shape in outs), doc)
 
 
-def build_functions(dyn: Dynamics) -> list[FunctionSpec]:
-    """The CasADi functions of the product API for one derived model.
+def _instructions(ins: list[ca.SX], out: ca.SX) -> int:
+    return ca.Function("candidate", ins, [ca.cse(out)]).n_instructions()
 
-    inverse_dynamics (eq. 1, Newton-Euler nested form), mass_matrix (d_jk),
-    coriolis_coefficients (h_ijk), velocity_terms (sum h qd qd), gravity_torques
-    (g_k), forward_dynamics (eq. 1 solved for qdd), load_torque (eq. 3, motor side),
-    effective_inertia (eq. 4, motor side) and point_<name> kinematics.
+
+def _vec(xs) -> ca.SX:
+    return ca.vertcat(*[ca.SX(x) if not isinstance(x, ca.SX) else x for x in xs])
+
+
+def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec], dict[str, str]]:
+    """The CasADi functions of the product API for one model, and the form each took.
+
+    Every function has a traced-recursion form (:mod:`sdt_sym.codegen.trace`:
+    Newton-Euler, composite rigid bodies, ``L D L^T``).  Where ``closed`` holds the
+    exact closed forms ``(D, h, g)`` (:func:`sdt_sym.dynamics.closed_forms`), those
+    are candidates too, and each function takes whichever form needs fewer
+    instructions after common-subexpression elimination; the forms are returned
+    by API name ("closed" or "recursive"; composed functions name their parts).
+
+    inverse_dynamics (eq. 1), mass_matrix (d_jk), coriolis_coefficients (h_ijk),
+    velocity_terms (sum h qd qd), gravity_torques (g_k), forward_dynamics (eq. 1
+    solved for qdd), motor_forward_dynamics (rotors reflected), drive_terms
+    (D and h + g), load_torque (eq. 3, motor side), effective_inertia (eq. 4,
+    motor side) and point_<name> kinematics.
     """
-    n, name = dyn.n, dyn.model.name
+    from .trace import Trace, christoffel, ldlt_solve
+
+    n, name = model.n, model.name
     q, qd, qdd, tau = (ca.SX.sym(s, n) for s in ("q", "qd", "qdd", "tau"))
-    smap = {}
-    for sy, cx in ((dyn.q, q), (dyn.qd, qd), (dyn.qdd, qdd)):
-        for i in range(n):
-            smap[sy[i]] = cx[i]
+    tr = Trace(model)
+    T = tr.joint_transforms(q)
+    rec = {
+        "M": _vec(x for row in tr.crba(q, T=T) for x in row),
+        "g": _vec(tr.rnea(q, None, None, T=T)),
+        "vel": _vec(tr.rnea(q, qd, None, gravity=False, T=T)),
+        "bias": _vec(tr.rnea(q, qd, None, T=T)),
+        "tau": _vec(tr.rnea(q, qd, qdd, T=T)),
+    }
+    rec["h"] = christoffel(rec["M"], q, n)
+    forms: dict[str, str] = {}
+    chosen = dict(rec)
+    if closed is not None:
+        D, hc, gc = closed
+        qs, _, _ = _joint_symbols(n)
+        smap = {qs[i]: q[i] for i in range(n)}
 
-    def conv(exprs) -> ca.SX:
-        return ca.vertcat(*sympy_to_sx(list(exprs), smap))
+        def conv(exprs) -> ca.SX:
+            return ca.vertcat(*sympy_to_sx(list(exprs), smap))
 
-    tau_ne = conv(dyn.tau)
-    vel_ne = conv(dyn.velocity_terms_ne)
-    zero = ca.SX.zeros(n)
+        cl = {"M": conv(D[r, c] for r in range(n) for c in range(n)),
+              "g": conv(gc),
+              "h": conv(hc[i, j, k] for i in range(n) for j in range(n) for k in range(n))}
+        hk = [ca.reshape(cl["h"][k::n], n, n) for k in range(n)]     # (i, j) of each k, symmetric
+        cl["vel"] = _vec(ca.mtimes(qd.T, ca.mtimes(hk[k], qd)) for k in range(n))
+        cl["bias"] = cl["vel"] + cl["g"]
+        Mc = ca.reshape(cl["M"], n, n)
+        cl["tau"] = ca.mtimes(Mc, qdd) + cl["bias"]
+        ins = {"M": [q], "g": [q], "h": [q], "vel": [q, qd], "bias": [q, qd], "tau": [q, qd, qdd]}
+        for key in cl:
+            if _instructions(ins[key], cl[key]) < _instructions(ins[key], rec[key]):
+                chosen[key] = cl[key]
+                forms[key] = "closed"
+    form = {key: forms.get(key, "recursive") for key in rec}
 
-    def cheaper(closed: ca.SX, from_ne: ca.SX, ins: list[ca.SX]) -> ca.SX:
-        """The expanded closed form or CasADi AD of the nested Newton-Euler pass,
-        whichever takes fewer instructions (both exact; tests check both kinds)."""
-        a = ca.Function("a", ins, [ca.cse(closed)]).n_instructions()
-        b = ca.Function("b", ins, [ca.cse(from_ne)]).n_instructions()
-        return closed if a <= b else from_ne
-
-    M_ne = ca.jacobian(ca.substitute(tau_ne, ca.vertcat(qd), zero), qdd)
-    M_ne = ca.substitute(M_ne, qdd, zero)
-    M_ne = ca.vertcat(*[M_ne[r, c] for r in range(n) for c in range(n)])            # row-major
-    M = cheaper(conv(dyn.mass_matrix[r, c] for r in range(n) for c in range(n)), M_ne, [q])
-    g = cheaper(conv(dyn.gravity_torques), ca.substitute(tau_ne, ca.vertcat(qd, qdd), ca.SX.zeros(2 * n)), [q])
-    h_ne = [ca.hessian(vel_ne[k], qd)[0] / 2 for k in range(n)]      # h_ijk = (1/2) d2 vel_k / dqd_i dqd_j
-    h_ne_vec = ca.vertcat(*[h_ne[k][i, j] for i in range(n) for j in range(n) for k in range(n)])
-    h = cheaper(conv(dyn.coriolis_coefficients[i, j, k] for i in range(n) for j in range(n) for k in range(n)),
-                ca.substitute(h_ne_vec, qd, zero), [q])
-    vel = vel_ne
-    r = [j.actuator.gear_ratio for j in dyn.model.joints]
-    jm = [j.actuator.rotor_inertia for j in dyn.model.joints]
-    Mdiag = ca.vertcat(*[M[k * n + k] for k in range(n)])
-    tl = ca.vertcat(*[(tau_ne[k] - Mdiag[k] * qdd[k]) / r[k] for k in range(n)])
-    jeff = ca.vertcat(*[jm[k] + Mdiag[k] / r[k] ** 2 for k in range(n)])
-    Mmat = ca.reshape(M, n, n).T          # column-major reshape of a row-major vector
-    qdd_fd = ca.solve(Mmat, tau - vel - g)
+    M, bias = chosen["M"], chosen["bias"]
+    Mrows = [[M[r * n + c] for c in range(n)] for r in range(n)]
+    qdd_fd = _vec(ldlt_solve(Mrows, [tau[k] - bias[k] for k in range(n)]))
+    r = [j.actuator.gear_ratio for j in model.joints]
+    jm = [j.actuator.rotor_inertia for j in model.joints]
+    bm = [j.actuator.viscous_friction for j in model.joints]
     # The drive train's plant: eq. (1) with the rotors reflected, driven by motor torques.
     # (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m
-    bm = [j.actuator.viscous_friction for j in dyn.model.joints]
     taum = ca.SX.sym("tau_m", n)
-    Mp = Mmat + ca.diag(ca.DM([jm[k] * r[k] ** 2 for k in range(n)]))
-    rhs = ca.vertcat(*[r[k] * taum[k] - bm[k] * r[k] ** 2 * qd[k] for k in range(n)]) - vel - g
-    qdd_motor = ca.solve(Mp, rhs)
+    Mp = [[Mrows[i][k] + (jm[i] * r[i] ** 2 if i == k else 0.0) for k in range(n)] for i in range(n)]
+    qdd_motor = _vec(ldlt_solve(Mp, [r[k] * taum[k] - bm[k] * r[k] ** 2 * qd[k] - bias[k] for k in range(n)]))
+    tau_id = chosen["tau"]
+    tl = _vec((tau_id[k] - M[k * n + k] * qdd[k]) / r[k] for k in range(n))
+    jeff = _vec(jm[k] + M[k * n + k] / r[k] ** 2 for k in range(n))
+    unit = "N m or N" if "prismatic" in model.kinds else "N m"
 
     specs = [
-        _fn(name, "inverse_dynamics", [("q", q), ("qd", qd), ("qdd", qdd)], [("tau", tau_ne, (n,))],
-            "Joint torques of eq. (1), tau = D(q) qdd + sum_ij h_ijk qd_i qd_j + g(q) [N m]."),
+        _fn(name, "inverse_dynamics", [("q", q), ("qd", qd), ("qdd", qdd)], [("tau", tau_id, (n,))],
+            f"Joint torques of eq. (1), tau = D(q) qdd + sum_ij h_ijk qd_i qd_j + g(q) [{unit}]."),
         _fn(name, "mass_matrix", [("q", q)], [("M", M, (n, n))],
-            "Inertia matrix D(q), d_jk, row-major n x n [kg m^2]."),
-        _fn(name, "coriolis_coefficients", [("q", q)], [("h", h, (n, n, n))],
-            "Coriolis/centrifugal coefficients h_ijk(q), row-major (i, j, k) [kg m^2]."),
-        _fn(name, "velocity_terms", [("q", q), ("qd", qd)], [("h", vel, (n,))],
-            "Velocity torques sum_ij h_ijk qd_i qd_j [N m]."),
-        _fn(name, "gravity_torques", [("q", q)], [("g", g, (n,))], "Gravity torques g_k(q) [N m]."),
+            "Inertia matrix D(q), d_jk, row-major n x n [kg m^2, kg m, kg]."),
+        _fn(name, "coriolis_coefficients", [("q", q)], [("h", chosen["h"], (n, n, n))],
+            "Coriolis/centrifugal coefficients h_ijk(q), row-major (i, j, k) [kg m^2, kg m, kg]."),
+        _fn(name, "velocity_terms", [("q", q), ("qd", qd)], [("h", chosen["vel"], (n,))],
+            f"Velocity torques sum_ij h_ijk qd_i qd_j [{unit}]."),
+        _fn(name, "gravity_torques", [("q", q)], [("g", chosen["g"], (n,))], f"Gravity torques g_k(q) [{unit}]."),
         _fn(name, "forward_dynamics", [("q", q), ("qd", qd), ("tau", tau)], [("qdd", qdd_fd, (n,))],
-            "Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) [rad/s^2]."),
+            "Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) by L D L^T [rad/s^2 or m/s^2]."),
         _fn(name, "motor_forward_dynamics", [("q", q), ("qd", qd), ("tau_m", taum)], [("qdd", qdd_motor, (n,))],
             "Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: "
-            "(D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2]."),
-        _fn(name, "drive_terms", [("q", q), ("qd", qd)], [("M", M, (n, n)), ("bias", vel + g, (n,))],
-            "Inertia matrix D(q), row-major [kg m^2], and bias torques h + g [N m], sharing one evaluation "
+            "(D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2 or m/s^2]."),
+        _fn(name, "drive_terms", [("q", q), ("qd", qd)], [("M", M, (n, n)), ("bias", bias, (n,))],
+            f"Inertia matrix D(q), row-major, and bias torques h + g [{unit}], sharing one evaluation "
             "of the trigonometry: the terms a simulation's own solver needs."),
         _fn(name, "load_torque", [("q", q), ("qd", qd), ("qdd", qdd)], [("tl", tl, (n,))],
             "Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]."),
         _fn(name, "effective_inertia", [("q", q)], [("jeff", jeff, (n,))],
             "Effective inertia of eq. (4), motor side: J_m,k + d_kk / r_k^2 [kg m^2]."),
     ]
-    for pname, pos_expr in dyn.points.items():
-        p = conv(pos_expr)
+    forms_out = {
+        "inverse_dynamics": form["tau"], "mass_matrix": form["M"], "coriolis_coefficients": form["h"],
+        "velocity_terms": form["vel"], "gravity_torques": form["g"],
+        "forward_dynamics": f"ldlt({form['M']} D, {form['bias']} h + g)",
+        "motor_forward_dynamics": f"ldlt({form['M']} D, {form['bias']} h + g)",
+        "drive_terms": f"{form['M']} D, {form['bias']} h + g",
+        "load_torque": f"{form['tau']} tau, {form['M']} D", "effective_inertia": f"{form['M']} D",
+    }
+    frames = tr.frames(q, T=T)
+    for pt in model.points:
+        R, o = frames[model.joint_index(pt.link)]
+        p = _vec(o[r_] + sum(R[r_][c] * pt.position[c] for c in range(3)) for r_ in range(3))
         J = ca.jacobian(p, q)
         v = ca.mtimes(J, qd)
         a = ca.mtimes(J, qdd) + ca.mtimes(ca.jacobian(v, q), qd)
-        specs.append(_fn(name, f"point_{pname}", [("q", q), ("qd", qd), ("qdd", qdd)],
+        specs.append(_fn(name, f"point_{pt.name}", [("q", q), ("qd", qd), ("qdd", qdd)],
                          [("pos", p, (3,)), ("vel", v, (3,)), ("acc", a, (3,))],
                          f"Position [m], velocity [m/s] and acceleration [m/s^2] of point "
-                         f"'{pname}' in the base frame."))
-    return specs
+                         f"'{pt.name}' in the base frame."))
+        forms_out[f"point_{pt.name}"] = "recursive"
+    return specs, forms_out

@@ -24,7 +24,8 @@ import sympy as sp
 from sympy.printing.latex import LatexPrinter
 
 from .. import __version__
-from ..dynamics import Dynamics, derive
+from ..dynamics import TERM_BUDGET, closed_forms, joint_symbols
+from ..kinematics import exact
 from ..model import ModelError, RobotModel, load_model
 from .casadi_export import FunctionSpec, build_functions, function_keys
 
@@ -207,47 +208,79 @@ class _Printer(LatexPrinter):
         return ("-" if p < 0 else "") + text
 
 
-def _latex(expr: sp.Expr, dyn: Dynamics) -> str:
-    n = dyn.n
+def _latex(expr: sp.Expr, q) -> str:
+    n = len(q)
     c = sp.symbols(f"c_1:{n + 1}")
     s = sp.symbols(f"s_1:{n + 1}")
-    sub = {sp.cos(x): ci for x, ci in zip(dyn.q, c)} | {sp.sin(x): si for x, si in zip(dyn.q, s)}
+    sub = {sp.cos(x): ci for x, ci in zip(q, c)} | {sp.sin(x): si for x, si in zip(q, s)}
     e = sp.sympify(expr).xreplace(sub)
     return _Printer({"mul_symbol": None}).doprint(e)
 
 
-def equations_context(dyn: Dynamics) -> dict:
-    n = dyn.n
-    m = dyn.model
-    D = [{"j": j + 1, "k": k + 1, "tex": _latex(dyn.mass_matrix[j, k], dyn)}
-         for j in range(n) for k in range(j, n)]
-    H = [{"i": i + 1, "j": j + 1, "k": k + 1, "tex": _latex(dyn.coriolis_coefficients[i, j, k], dyn)}
-         for k in range(n) for i in range(n) for j in range(i, n) if dyn.coriolis_coefficients[i, j, k] != 0]
-    G = [{"k": k + 1, "tex": _latex(dyn.gravity_torques[k], dyn)} for k in range(n)]
-    J = [{"k": k + 1, "tex": _latex(dyn.effective_inertia[k], dyn)} for k in range(n)]
-    joints = [{"k": k + 1, "name": j.name, "a": j.a, "alpha": str(j.alpha), "d": j.d, "offset": str(j.offset),
+#: equations.md lists the closed forms only while they take at most this many
+#: characters of LaTeX; past it a page of formulas is no longer worth reading.
+EQUATIONS_LIMIT = 200_000
+
+
+def _ops_text(ops) -> str:
+    return " ".join(f"{k[0].upper()}{k[1]}({v})" for k, v in ops) or "I"
+
+
+def equations_context(model: RobotModel, closed, forms: dict[str, str]) -> dict:
+    """What equations.md shows: the joints, each function's form and, when they
+    were expanded and are short enough, the closed forms of D, h, g and J_eff."""
+    n = model.n
+    joints = [{"k": k + 1, "name": j.name, "type": j.kind, "a": j.a, "alpha": str(j.alpha), "d": j.d,
+               "offset": str(j.offset), "pre": _ops_text(j.pre), "post": _ops_text(j.post),
                "mass": j.link.mass, "r": j.actuator.gear_ratio, "jm": j.actuator.rotor_inertia}
-              for k, j in enumerate(m.joints)]
-    return {"D": D, "H": H, "G": G, "J": J, "joints": joints,
-            "zero_h": n * n * (n + 1) // 2 - len(H)}
+              for k, j in enumerate(model.joints)]
+    ctx = {"joints": joints, "forms": sorted(forms.items()), "dh": model.convention in ("standard", "modified"),
+           "kinds": sorted(set(model.kinds)), "listed": False, "too_long": False, "expanded": closed is not None}
+    if closed is None:
+        return ctx
+    D, h, g = closed
+    q = joint_symbols(n)[0]
+    r = [exact(j.actuator.gear_ratio) for j in model.joints]
+    jm = [exact(j.actuator.rotor_inertia) for j in model.joints]
+    Dl = [{"j": j + 1, "k": k + 1, "tex": _latex(D[j, k], q)} for j in range(n) for k in range(j, n)]
+    Hl = [{"i": i + 1, "j": j + 1, "k": k + 1, "tex": _latex(h[i, j, k], q)}
+          for k in range(n) for i in range(n) for j in range(i, n) if h[i, j, k] != 0]
+    Gl = [{"k": k + 1, "tex": _latex(g[k], q)} for k in range(n)]
+    Jl = [{"k": k + 1, "tex": _latex(jm[k] + D[k, k] / r[k] ** 2, q)} for k in range(n)]
+    size = sum(len(e["tex"]) for e in Dl + Hl + Gl + Jl)
+    if size > EQUATIONS_LIMIT:
+        return {**ctx, "too_long": True, "size": size}
+    return {**ctx, "listed": True, "D": Dl, "H": Hl, "G": Gl, "J": Jl, "zero_h": n * n * (n + 1) // 2 - len(Hl)}
 
 
 # ----------------------------------------------------------------------------- render
-def render(model_or_name: RobotModel | str | Path, log=None) -> dict[str, bytes]:
+#: ``closed_form`` settings of :func:`render` and ``sdt-gen --closed-form``.
+CLOSED_FORM_MODES = {"auto": "auto", "always": True, "never": False}
+
+
+def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = "auto") -> dict[str, bytes]:
     """Every file of ``generated/<name>/`` as bytes, keyed by file name.
 
-    ``log``, if given, is called with one progress line per stage.
+    ``closed_form``: ``"auto"`` expands the exact closed forms of D, h, g while
+    they stay compact (:data:`sdt_sym.dynamics.TERM_BUDGET`), ``"always"`` expands
+    them however long it takes, ``"never"`` skips them; each generated function
+    then takes the cheaper of its closed and recursive forms (recorded in the
+    manifest).  ``log``, if given, is called with one progress line per stage.
     """
     import time
 
+    if closed_form not in CLOSED_FORM_MODES:
+        raise ValueError(f"closed_form must be one of {', '.join(CLOSED_FORM_MODES)}, not {closed_form!r}")
     say = log or (lambda msg: None)
     t0 = time.perf_counter()
     model = model_or_name if isinstance(model_or_name, RobotModel) else load_model(model_or_name)
     check_identifiers(model)
-    dyn = derive(model)
-    say(f"derived {model.name} ({model.n} DoF) in {dyn.timings['total']:.2f} s")
+    mode = CLOSED_FORM_MODES[closed_form]
+    closed = None if mode is False else closed_forms(model, budget=TERM_BUDGET if mode == "auto" else None)
+    say(f"closed forms of {model.name} ({model.n} DoF) "
+        f"{'expanded' if closed is not None else 'not expanded'} in {time.perf_counter() - t0:.2f} s")
     t1 = time.perf_counter()
-    specs = build_functions(dyn)
+    specs, forms = build_functions(model, closed)
     say(f"built {len(specs)} CasADi functions in {time.perf_counter() - t1:.2f} s")
     cfuncs = c_functions(model, specs)
     env = _env()
@@ -274,8 +307,8 @@ def render(model_or_name: RobotModel | str | Path, log=None) -> dict[str, bytes]
         f"{name}_sim.c": tpl("sim.c.j2", joints=[
             {"gear_ratio": repr(float(j.actuator.gear_ratio)), "rotor_inertia": repr(float(j.actuator.rotor_inertia)),
              "viscous_friction": repr(float(j.actuator.viscous_friction))} for j in model.joints]),
-        "equations.md": tpl("equations.md.j2", **equations_context(dyn), model=model,
-                            model_file=model_file_name(model)),
+        "equations.md": tpl("equations.md.j2", **equations_context(model, closed, forms), model=model,
+                            model_file=model_file_name(model), closed_form_mode=closed_form),
     }
     ser = ca.StringSerializer()
     for s in specs:
@@ -291,8 +324,10 @@ def render(model_or_name: RobotModel | str | Path, log=None) -> dict[str, bytes]
         "dof": model.n,
         "joints": list(model.joint_names),
         "points": [p.name for p in model.points],
+        "closed_form": {"mode": closed_form, "expanded": closed is not None},
         "functions": {s.key: {"c": f"{name}_{s.key}", "inputs": dict(s.inputs), "outputs": dict(s.outputs),
-                              "instructions": int(s.function.n_instructions())} for s in specs},
+                              "instructions": int(s.function.n_instructions()), "form": forms[s.key]}
+                      for s in specs},
         "files": {fn: hashlib.sha256(data).hexdigest() for fn, data in sorted(files.items())},
     }
     files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode("utf-8")
@@ -337,9 +372,21 @@ class CheckResult:
     diff: str
 
 
-def check_output(model_or_name: RobotModel | str | Path, out: Path, log=None) -> CheckResult:
-    """Render into a temporary folder and compare with ``out`` file by file."""
-    files = render(model_or_name, log=log)
+def check_output(model_or_name: RobotModel | str | Path, out: Path, log=None, closed_form: str | None = None
+                 ) -> CheckResult:
+    """Render into a temporary folder and compare with ``out`` file by file.
+
+    ``closed_form`` defaults to the mode recorded in ``out``'s manifest (else "auto"),
+    so output generated with ``--closed-form always`` is checked as such.
+    """
+    out = Path(out)
+    if closed_form is None:
+        try:
+            recorded = json.loads((out / "manifest.json").read_text())["closed_form"]["mode"]
+        except (OSError, ValueError, KeyError, TypeError):
+            recorded = "auto"
+        closed_form = recorded if recorded in CLOSED_FORM_MODES else "auto"
+    files = render(model_or_name, log=log, closed_form=closed_form)
     out = Path(out)
     with tempfile.TemporaryDirectory(prefix="sdt-gen-check-") as tmpdir:
         tmp = Path(tmpdir)

@@ -1,0 +1,308 @@
+"""Numeric-structure dynamics: Newton-Euler, CRBA and LDL^T traced in CasADi SX.
+
+For chains whose closed forms are not compact (fixed angles that are not
+multiples of pi/2, joint offsets, many joints) expanding SymPy polynomials costs
+minutes and yields more operations than the recursion it came from.  Here the
+recursive algorithms run once on CasADi SX symbols instead, with the model's
+numbers as constants: the result is the same function (to rounding) with the
+operation count of the recursion, built in a fraction of a second.
+
+Frames and conventions are those of :mod:`sdt_sym.kinematics`: joint i moves its
+rotated frame J_i by ``Rz(q_i)`` (revolute) or ``Tz(q_i)`` (prismatic) after the
+fixed placement ``X_i`` from J_{i-1}; bodies carry ``(m, h = m c, I)`` about the
+J_i origin in J_i axes.  Exact multiples of pi/2 stay exact (0 and +/-1), so
+CasADi drops the terms they cancel.
+
+* inverse dynamics: recursive Newton-Euler (Luh, Walker and Paul 1980; Craig
+  eqs. 6.45-6.53), extended to prismatic joints;
+* mass matrix: composite rigid body algorithm (Walker and Orin 1982, method 3;
+  Featherstone 2008, ch. 6);
+* forward dynamics: the mass matrix factored as ``L D L^T`` (Featherstone 2008,
+  sec. 6.5), then two triangular solves;
+* Coriolis coefficients h_ijk: Christoffel symbols of the first kind of D by
+  CasADi's forward-mode derivatives of the CRBA trace.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+
+from ..model import Angle, RobotModel, joint_placements
+
+__all__ = ["Trace", "christoffel", "ldlt_solve"]
+
+
+def _cs(a: Angle) -> tuple[float, float]:
+    """cos and sin of a fixed angle; exact 0 and +/-1 at multiples of pi/2."""
+    if a.const == 0 and (a.pi_coeff * 2).denominator == 1:
+        k = int(a.pi_coeff * 2) % 4
+        return [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)][k]
+    return math.cos(a.value), math.sin(a.value)
+
+
+def _elementary(op) -> tuple[list[list[float]], list[float]]:
+    kind, v = op
+    if kind[0] == "t":
+        p = [0.0, 0.0, 0.0]
+        p["xyz".index(kind[1])] = float(v)
+        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], p
+    c, s = _cs(v)
+    R = {"x": [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]],
+         "y": [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]],
+         "z": [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]}[kind[1]]
+    return R, [0.0, 0.0, 0.0]
+
+
+def _compose(ops) -> tuple[list[list[float]], list[float]]:
+    """``x_parent = R x_child + p`` of a product of elementary placements."""
+    R = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    p = [0.0, 0.0, 0.0]
+    for op in ops:
+        R2, p2 = _elementary(op)
+        p = [p[r] + sum(R[r][k] * p2[k] for k in range(3)) for r in range(3)]
+        R = [[sum(R[r][k] * R2[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+    return R, p
+
+
+# 3-vectors and 3x3 matrices as lists of SX scalars or floats
+def _mv(M, v):
+    return [M[r][0] * v[0] + M[r][1] * v[1] + M[r][2] * v[2] for r in range(3)]
+
+
+def _mtv(M, v):
+    return [M[0][r] * v[0] + M[1][r] * v[1] + M[2][r] * v[2] for r in range(3)]
+
+
+def _cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _add(*vs):
+    return [sum((v[r] for v in vs[1:]), vs[0][r]) for r in range(3)]
+
+
+def _sub(a, b):
+    return [a[r] - b[r] for r in range(3)]
+
+
+def _scale(k, v):
+    return [k * x for x in v]
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@dataclass(frozen=True)
+class Body:
+    """Inertial parameters about the J_i origin in J_i axes (numbers)."""
+
+    m: float
+    h: list[float]
+    I: list[list[float]]
+
+
+def _shift(m, h, I, R, p):
+    """Parameters ``(m, h, I)`` given in a frame F moved into frame P with
+    ``x_P = R x_F + p`` (parallel-axis theorem between two points)."""
+    hp = _mv(R, h)
+    RI = [[sum(R[r][k] * I[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+    RIRt = [[sum(RI[r][k] * R[c][k] for k in range(3)) for c in range(3)] for r in range(3)]
+    hd = 2 * _dot(hp, p) + m * _dot(p, p)
+    I2 = [[RIRt[r][c] + (hd if r == c else 0) - (hp[r] * p[c] + p[r] * hp[c] + m * p[r] * p[c])
+           for c in range(3)] for r in range(3)]
+    return m, [hp[r] + m * p[r] for r in range(3)], I2
+
+
+def bodies(model: RobotModel, posts) -> list[Body]:
+    out = []
+    for j, (R, p) in zip(model.joints, posts):
+        m = j.link.mass
+        c = list(j.link.com)
+        Ic = [list(r) for r in j.link.inertia]
+        h = [m * x for x in c]
+        cc = _dot(c, c)
+        I_L = [[Ic[r][k] + m * ((cc if r == k else 0.0) - c[r] * c[k]) for k in range(3)] for r in range(3)]
+        mm, hh, II = _shift(m, h, I_L, R, p)
+        out.append(Body(mm, hh, II))
+    return out
+
+
+class Trace:
+    """The chain's fixed numbers and the traced recursions over SX arguments."""
+
+    def __init__(self, model: RobotModel):
+        self.model = model
+        self.n = model.n
+        self.kinds = [j.kind for j in model.joints]
+        pres, posts = zip(*joint_placements(model))
+        self.post = [_compose(ops) for ops in posts]
+        pre = [_compose(ops) for ops in pres]
+        # X_i = post_{i-1} pre_i
+        self.X = [pre[0]] + [_compose(tuple(posts[i - 1]) + tuple(pres[i])) for i in range(1, self.n)]
+        self.bodies = bodies(model, self.post)
+        self.gravity = [float(x) for x in model.gravity]
+
+    # ----------------------------------------------------------------- kinematics
+    def joint_transforms(self, q):
+        """Per joint ``(R_i, p_i)``: x_{J_{i-1}} = R_i x_{J_i} + p_i at ``q``."""
+        out = []
+        for i in range(self.n):
+            RX, pX = self.X[i]
+            if self.kinds[i] == "revolute":
+                c, s = ca.cos(q[i]), ca.sin(q[i])
+                R = [[row[0] * c + row[1] * s, row[1] * c - row[0] * s, row[2]] for row in RX]
+                out.append((R, list(pX)))
+            else:
+                out.append(([list(r) for r in RX], [pX[r] + RX[r][2] * q[i] for r in range(3)]))
+        return out
+
+    # ----------------------------------------------------------------- RNEA
+    def rnea(self, q, qd, qdd, gravity=True, T=None):
+        """Joint forces and torques of eq. (1) by one Newton-Euler pass.
+
+        ``qd``, ``qdd`` may be None (zero).  ``T``: joint transforms if already
+        traced (shared between functions of the same ``q``).
+        """
+        n = self.n
+        T = T or self.joint_transforms(q)
+        z = 0
+        w = [z, z, z]
+        wd = [z, z, z]
+        vd = [-x for x in self.gravity] if gravity else [z, z, z]
+        F, N = [], []
+        for i in range(n):
+            R, p = T[i]
+            vd = _mtv(R, _add(vd, _cross(wd, p), _cross(w, _cross(w, p))))
+            w = _mtv(R, w)
+            wd = _mtv(R, wd)
+            qdi = qd[i] if qd is not None else None
+            qddi = qdd[i] if qdd is not None else None
+            if self.kinds[i] == "revolute":
+                if qdi is not None:
+                    wd = [wd[0] + w[1] * qdi, wd[1] - w[0] * qdi, wd[2]]      # w x (qd z)
+                    w = [w[0], w[1], w[2] + qdi]
+                if qddi is not None:
+                    wd = [wd[0], wd[1], wd[2] + qddi]
+            else:
+                if qdi is not None:
+                    vd = [vd[0] + 2 * w[1] * qdi, vd[1] - 2 * w[0] * qdi, vd[2]]  # 2 w x (qd z)
+                if qddi is not None:
+                    vd = [vd[0], vd[1], vd[2] + qddi]
+            b = self.bodies[i]
+            F.append(_add(_scale(b.m, vd), _cross(wd, b.h), _cross(w, _cross(w, b.h))))
+            N.append(_add(_mv(b.I, wd), _cross(w, _mv(b.I, w)), _cross(b.h, vd)))
+        tau = [None] * n
+        f = nn = None
+        for i in reversed(range(n)):
+            if f is None:
+                f, nn = F[i], N[i]
+            else:
+                R, p = T[i + 1]
+                Rf = _mv(R, f)
+                nn = _add(N[i], _mv(R, nn), _cross(p, Rf))
+                f = _add(F[i], Rf)
+            tau[i] = nn[2] if self.kinds[i] == "revolute" else f[2]
+        return tau
+
+    # ----------------------------------------------------------------- CRBA
+    def crba(self, q, T=None):
+        """The inertia matrix D(q) (n x n nested lists) by composite rigid bodies.
+
+        .. math::  I^c_i = I_i + {}^iX_{i+1} I^c_{i+1}, \\qquad
+                   d_{ij} = S_i^T\\,{}^iX_j\\,(I^c_j S_j),\\ i \\le j
+        """
+        n = self.n
+        T = T or self.joint_transforms(q)
+        comp = [None] * n
+        for i in reversed(range(n)):
+            b = self.bodies[i]
+            m, h, I = b.m, list(b.h), [list(r) for r in b.I]
+            if i + 1 < n:
+                R, p = T[i + 1]
+                mc, hc, Ic = _shift(*comp[i + 1], R, p)
+                m, h, I = m + mc, _add(h, hc), [[I[r][c] + Ic[r][c] for c in range(3)] for r in range(3)]
+            comp[i] = (m, h, I)
+        M = [[None] * n for _ in range(n)]
+        ez = [0, 0, 1]
+        for j in range(n):
+            m, h, I = comp[j]
+            if self.kinds[j] == "revolute":       # force of a unit rotation rate about z
+                f, nn = _cross(ez, h), [I[0][2], I[1][2], I[2][2]]
+            else:                                 # of a unit translation along z
+                f, nn = [0, 0, m], _cross(h, ez)
+            for i in range(j, -1, -1):
+                M[i][j] = M[j][i] = nn[2] if self.kinds[i] == "revolute" else f[2]
+                if i > 0:
+                    R, p = T[i]
+                    Rf = _mv(R, f)
+                    nn = _add(_mv(R, nn), _cross(p, Rf))
+                    f = Rf
+        return M
+
+    # ----------------------------------------------------------------- points
+    def frames(self, q, T=None):
+        """Base-frame ``(R, p)`` of the link frames L_i at ``q``."""
+        T = T or self.joint_transforms(q)
+        R = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+        p = [0, 0, 0]
+        out = []
+        for i in range(self.n):
+            Ri, pi = T[i]
+            p = _add(p, _mv(R, pi))
+            R = [[sum(R[r][k] * Ri[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+            Rp, pp = self.post[i]
+            out.append(([[sum(R[r][k] * Rp[k][c] for k in range(3)) for c in range(3)] for r in range(3)],
+                        _add(p, _mv(R, pp))))
+        return out
+
+
+def ldlt_solve(M, b):
+    """Solve ``M x = b`` for symmetric positive definite ``M`` by ``L D L^T``.
+
+    .. math::  D_j = M_{jj} - \\sum_{k<j} L_{jk}^2 D_k, \\quad
+               L_{ij} = (M_{ij} - \\sum_{k<j} L_{ik} L_{jk} D_k) / D_j
+    """
+    n = len(b)
+    L = [[None] * n for _ in range(n)]
+    D = [None] * n
+    for j in range(n):
+        d = M[j][j]
+        for k in range(j):
+            d = d - L[j][k] * L[j][k] * D[k]
+        D[j] = d
+        inv = 1 / d
+        for i in range(j + 1, n):
+            v = M[i][j]
+            for k in range(j):
+                v = v - L[i][k] * L[j][k] * D[k]
+            L[i][j] = v * inv
+    y = list(b)
+    for i in range(n):
+        for k in range(i):
+            y[i] = y[i] - L[i][k] * y[k]
+    x = [y[i] / D[i] for i in range(n)]
+    for i in reversed(range(n)):
+        for k in range(i + 1, n):
+            x[i] = x[i] - L[k][i] * x[k]
+    return x
+
+
+def christoffel(M: ca.SX, q: ca.SX, n: int) -> ca.SX:
+    """h_ijk, row-major (i, j, k), from the row-major D(q) by forward-mode derivatives.
+
+    .. math::  h_{ijk} = \\tfrac12\\left(\\frac{\\partial d_{kj}}{\\partial q_i}
+               + \\frac{\\partial d_{ki}}{\\partial q_j} - \\frac{\\partial d_{ij}}{\\partial q_k}\\right)
+
+    (Christoffel symbols of the first kind of D, so that
+    ``sum_ij h_ijk qd_i qd_j`` are the velocity torques of eq. (1)).
+    """
+    dM = ca.jacobian(M, q)          # (n*n, n): row r*n + c, column i: d d_rc / d q_i
+    out = []
+    for i in range(n):
+        for j in range(n):
+            for k in range(n):
+                out.append(0.5 * (dM[k * n + j, i] + dM[k * n + i, j] - dM[i * n + j, k]))
+    return ca.vertcat(*out)
