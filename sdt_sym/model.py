@@ -1,8 +1,8 @@
 """Robot model files: reading, validation and the immutable :class:`RobotModel`.
 
-The file format is the interface contract in ``docs/MODEL-FORMAT.md`` (a copy of
-the project's shared format page): one TOML file describes one serial chain of
-revolute joints with Denavit-Hartenberg kinematics, rigid-body mass properties per
+The file format is documented in ``docs/model-format.md``: one TOML file
+describes one serial chain of revolute joints with Denavit-Hartenberg
+kinematics, rigid-body mass properties per
 link and an optional actuator per joint.
 
 This module is pure Python (``tomllib``, ``fractions``, ``math``): the runtime can
