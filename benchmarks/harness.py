@@ -68,27 +68,22 @@ def _c_array(name: str, a: np.ndarray) -> str:
 C_HARNESS = r"""
 #include <stdio.h>
 #include <time.h>
-#include "{name}_dynamics.h"
-#define N {NAME}_DOF
+{includes}
+#define N {n}
 #define S {S}
 {arrays}
+{prelude}
 static double now(void) {{ struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec + 1e-9 * t.tv_nsec; }}
 int main(void) {{
   static double out[S * N * N];
   volatile double sink = 0;
   int rep, i, s;
   long calls = {calls};
+  double t[{k} + 1];
   for (rep = 0; rep < {repeats}; ++rep) {{
-    double t0 = now();
-    for (i = 0; i < calls; ++i) {{ s = i % S; {name}_inverse_dynamics(Q + s * N, QD + s * N, QDD + s * N, out); sink += out[0]; }}
-    double t1 = now();
-    for (i = 0; i < calls; ++i) {{ s = i % S; {name}_mass_matrix(Q + s * N, out); sink += out[0]; }}
-    double t2 = now();
-    for (i = 0; i < calls; ++i) {{ s = i % S; {name}_forward_dynamics(Q + s * N, QD + s * N, QDD + s * N, out); sink += out[0]; }}
-    double t3 = now();
-    for (i = 0; i < calls; ++i) {{ s = i % S; {name}_gravity_torques(Q + s * N, out); sink += out[0]; }}
-    double t4 = now();
-    printf("%.6e %.6e %.6e %.6e\n", (t1 - t0) / calls, (t2 - t1) / calls, (t3 - t2) / calls, (t4 - t3) / calls);
+{loops}
+    for (i = 0; i < {k}; ++i) printf("%.6e ", (t[i + 1] - t[i]) / calls);
+    printf("\n");
   }}
   return sink == 12345.678;
 }}
@@ -141,18 +136,79 @@ C_KEYS = ("inverse_dynamics", "mass_matrix", "forward_dynamics", "gravity_torque
 CPP_KEYS = ("rnea", "crba", "aba", "gravity")
 
 
-def build_generated_c(gen_dir: Path, name: str, n: int, workdir: Path, calls: int = 200_000,
-                      repeats: int = 3) -> Path:
-    """Executable timing the generated C called from C (same flags as the binding)."""
+def build_c_timer(workdir: Path, stem: str, n: int, statements: list[str], sources: list[Path],
+                  include_dirs: list[Path], includes: list[str], prelude: str = "", calls: int = 200_000,
+                  repeats: int = 3) -> Path:
+    """Executable timing C calls on the same 256 seeded states, one column per statement.
+
+    Each statement may use ``Q + s * N``, ``QD + s * N``, ``QDD + s * N`` (the state of
+    this iteration) and writes into ``out``; ``out[0]`` feeds a volatile sink so no
+    call is optimised away.  Compiled as C99 with ``-O3``, the flags of the binding.
+    """
     q, qd, qdd = states(n, 256)
     arrays = _c_array("Q", q) + _c_array("QD", qd) + _c_array("QDD", qdd)
-    src = workdir / f"bench_{name}.c"
-    src.write_text(C_HARNESS.format(name=name, NAME=name.upper(), S=256, arrays=arrays, calls=calls, repeats=repeats))
-    exe = workdir / f"bench_{name}_c"
-    subprocess.run([compiler(), "-std=c99", "-O3", "-D_POSIX_C_SOURCE=199309L", f"-I{gen_dir}", str(src),
-                    str(gen_dir / f"{name}_dynamics.c"), str(gen_dir / f"{name}_casadi.c"), "-o", str(exe), "-lm"],
-                   check=True, capture_output=True)
+    loops = [f"    t[{k}] = now();\n    for (i = 0; i < calls; ++i) {{ s = i % S; {st} sink += out[0]; }}"
+             for k, st in enumerate(statements)] + [f"    t[{len(statements)}] = now();"]
+    src = workdir / f"bench_{stem}.c"
+    src.write_text(C_HARNESS.format(includes="\n".join(f'#include "{h}"' for h in includes), n=n, S=256,
+                                    arrays=arrays, prelude=prelude, calls=calls, repeats=repeats,
+                                    k=len(statements), loops="\n".join(loops)))
+    exe = workdir / f"bench_{stem}_c"
+    proc = subprocess.run([compiler(), "-std=c99", "-O3", "-D_POSIX_C_SOURCE=199309L",
+                           *(f"-I{d}" for d in include_dirs), str(src), *map(str, sources), "-o", str(exe), "-lm"],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"building the C timer {stem} failed: " + proc.stderr[-1500:])
     return exe
+
+
+def build_generated_c(gen_dir: Path, name: str, n: int, workdir: Path, calls: int = 200_000,
+                      repeats: int = 3, keys: tuple[str, ...] = C_KEYS) -> Path:
+    """Executable timing the generated C called from C (same flags as the binding),
+    one column per function in ``keys`` (default: the four of ``C_KEYS``)."""
+    q, qqq = "Q + s * N", "Q + s * N, QD + s * N, QDD + s * N"
+    args = {"inverse_dynamics": qqq, "forward_dynamics": qqq, "mass_matrix": q, "gravity_torques": q}
+    return build_c_timer(workdir, name, n, [f"{name}_{k}({args[k]}, out);" for k in keys],
+                         [gen_dir / f"{name}_dynamics.c", gen_dir / f"{name}_casadi.c"], [gen_dir],
+                         [f"{name}_dynamics.h"], calls=calls, repeats=repeats)
+
+
+_MEASURE = r"""
+import json, os, signal, subprocess, sys, time
+timeout, cmd = float(sys.argv[1]), sys.argv[2:]
+t0 = time.perf_counter()
+proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+try:
+    _, err = proc.communicate(timeout=timeout)
+    status = "ok" if proc.returncode == 0 else "failed"
+except subprocess.TimeoutExpired:
+    os.killpg(proc.pid, signal.SIGKILL)
+    _, err = proc.communicate()
+    status = "timeout"
+wall = time.perf_counter() - t0
+import resource
+peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+print(json.dumps({"status": status, "wall": wall, "peak_mb": peak / 1024, "returncode": proc.returncode,
+                  "stderr": err[-2000:].decode("utf-8", "replace")}))
+"""
+
+
+def run_measured(cmd: list[str], timeout: float, **popen) -> dict:
+    """Run ``cmd`` with a timeout; its wall time and peak resident memory.
+
+    A fresh small Python process starts ``cmd`` in its own process group and reads
+    ``getrusage(RUSAGE_CHILDREN)``: the figure is the largest of ``cmd`` and the
+    processes it waited for (the compiler), not inherited from this benchmark (a
+    child's high-water mark starts at its parent's size at fork).  On timeout the
+    whole group is killed.  Returns ``{"status": "ok" | "timeout" | "failed",
+    "wall": s, "peak_mb": MB, "returncode": int, "stderr": tail}``.
+    """
+    import json
+    import sys
+
+    proc = subprocess.run([sys.executable, "-S", "-c", _MEASURE, repr(float(timeout)), *cmd], capture_output=True,
+                          text=True, timeout=timeout + 120, **popen)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def run_interleaved(exes: list[Path], rounds: int = 5) -> list[list[float]]:
@@ -192,8 +248,16 @@ def eigen_include() -> Path | None:
     return None
 
 
+def is_prismatic(joint) -> bool:
+    """Whether a model joint slides along its z axis (``type = "prismatic"``, being added);
+    joints without a ``type`` attribute are revolute."""
+    return getattr(joint, "type", "revolute") == "prismatic"
+
+
 def build_pinocchio_cpp(model, workdir: Path, calls: int = 200_000, repeats: int = 3) -> Path | None:
     """Executable timing Pinocchio's C++ rnea, crba, aba and gravity on the same chain.
+
+    Joints about (revolute) or along (prismatic) z, placed by ``dh_link_transforms``.
 
     Built against the pip wheel's headers and libraries (``pin``) with the compile
     definitions its CMake config exports; needs Eigen's headers
@@ -214,8 +278,9 @@ def build_pinocchio_cpp(model, workdir: Path, calls: int = 200_000, repeats: int
         com = Rp @ np.array(j.link.com) + pp
         Ic = Rp @ np.array(j.link.inertia) @ Rp.T
         fmt = lambda a: ", ".join(repr(float(x)) for x in np.ravel(a))  # noqa: E731
+        jtype = "JointModelPZ" if is_prismatic(j) else "JointModelRZ"
         lines.append(f"""  {{ Eigen::Matrix3d R; R << {fmt(R)}; Eigen::Vector3d p; p << {fmt(p)};
-    JointIndex id = m.addJoint(parent, JointModelRZ(), SE3(R, p), "j{i}");
+    JointIndex id = m.addJoint(parent, {jtype}(), SE3(R, p), "j{i}");
     Eigen::Vector3d c; c << {fmt(com)}; Eigen::Matrix3d I; I << {fmt(Ic)};
     m.appendBodyToJoint(id, Inertia({float(j.link.mass)!r}, c, I), SE3::Identity()); parent = id; }}""")
         prev_post = post
