@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -25,48 +24,10 @@ from sdt_sym import load_model
 from sdt_sym.references import numpy_rnea, pinocchio_model, rtb_robot
 from sdt_sym.runtime.loader import _CasadiFallback, dynamics_for, load_dynamics
 
-from .harness import states, time_batch, time_c_and_cpp, time_python
+from .harness import fmt_t, machine, ratio, states, time_batch, time_c_and_cpp, time_python
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
-
-
-def fmt_t(s: float | None) -> str:
-    if s is None:
-        return "n/a"
-    if s < 1e-6:
-        return f"{s * 1e9:.0f} ns"
-    if s < 1e-3:
-        return f"{s * 1e6:.2f} us"
-    return f"{s * 1e3:.2f} ms"
-
-
-def ratio(a, b) -> str:
-    return "n/a" if a is None or b is None else f"{a / b:.3f}"
-
-
-def machine() -> str:
-    cpu = platform.processor() or ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    mem = ""
-    try:
-        kb = int(Path("/proc/meminfo").read_text().split()[1])
-        mem = f", {kb / 2**20:.0f} GiB RAM"
-    except (OSError, ValueError, IndexError):
-        pass
-    cc = subprocess.run(["cc", "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
-    import casadi
-    import pinocchio
-
-    return (f"{cpu}, {os.cpu_count()} cores{mem}; {platform.system()} {platform.release()}; "
-            f"Python {platform.python_version()}; {cc[0] if cc else 'cc ?'}; numpy {np.__version__}, "
-            f"pinocchio {pinocchio.__version__}, casadi {casadi.__version__}")
 
 
 def bench_model(name: str, repeats: int) -> dict:

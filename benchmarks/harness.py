@@ -7,6 +7,7 @@ every implementation.
 from __future__ import annotations
 
 import os
+import platform
 import re
 import statistics
 import subprocess
@@ -21,6 +22,44 @@ from sdt_sym.codegen.build import compiler
 from sdt_sym.references import dh_link_transforms
 
 STATES = 1000
+
+
+def fmt_t(s: float | None) -> str:
+    if s is None:
+        return "n/a"
+    if s < 1e-6:
+        return f"{s * 1e9:.0f} ns"
+    if s < 1e-3:
+        return f"{s * 1e6:.2f} us"
+    return f"{s * 1e3:.2f} ms"
+
+
+def ratio(a, b) -> str:
+    return "n/a" if a is None or b is None else f"{a / b:.3f}"
+
+
+def machine() -> str:
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem = ""
+    try:
+        kb = int(Path("/proc/meminfo").read_text().split()[1])
+        mem = f", {kb / 2**20:.0f} GiB RAM"
+    except (OSError, ValueError, IndexError):
+        pass
+    cc = subprocess.run(["cc", "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
+    import casadi
+    import pinocchio
+
+    return (f"{cpu}, {os.cpu_count()} cores{mem}; {platform.system()} {platform.release()}; "
+            f"Python {platform.python_version()}; {cc[0] if cc else 'cc ?'}; numpy {np.__version__}, "
+            f"pinocchio {pinocchio.__version__}, casadi {casadi.__version__}")
 
 
 def states(n: int, count: int = STATES, seed: int = 7):
