@@ -135,39 +135,55 @@ CPP_HARNESS = r"""
 #include <pinocchio/algorithm/aba.hpp>
 #include <chrono>
 #include <cstdio>
-#define N {n}
-#define S {S}
-{arrays}
-static double now() {{ return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }}
-int main() {{
+#include <fstream>
+// The chain and the states come from the file named by argv[1] (written by harness.py):
+// n S calls repeats, gravity(3), per joint: prismatic R(9, row-major) p(3) mass com(3) I(9),
+// then Q, QD, QDD (S * n each).  One executable serves every chain.
+static double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+int main(int argc, char** argv) {
   using namespace pinocchio;
+  if (argc != 2) return 2;
+  std::ifstream in(argv[1]);
+  int n, S, repeats; long calls;
+  in >> n >> S >> calls >> repeats;
   Model m;
-  m.gravity.linear() << {gravity};
+  in >> m.gravity.linear()[0] >> m.gravity.linear()[1] >> m.gravity.linear()[2];
   JointIndex parent = 0;
-{joints}
+  for (int i = 0; i < n; ++i) {
+    int prismatic; Eigen::Matrix3d R, I; Eigen::Vector3d p, c; double mass;
+    in >> prismatic;
+    for (int k = 0; k < 9; ++k) in >> R(k / 3, k % 3);
+    for (int k = 0; k < 3; ++k) in >> p[k];
+    in >> mass;
+    for (int k = 0; k < 3; ++k) in >> c[k];
+    for (int k = 0; k < 9; ++k) in >> I(k / 3, k % 3);
+    std::string name = "j" + std::to_string(i);
+    JointIndex id = prismatic ? m.addJoint(parent, JointModelPZ(), SE3(R, p), name)
+                              : m.addJoint(parent, JointModelRZ(), SE3(R, p), name);
+    m.appendBodyToJoint(id, Inertia(mass, c, I), SE3::Identity());
+    parent = id;
+  }
+  std::vector<Eigen::VectorXd> q(S, Eigen::VectorXd(n)), v(S, Eigen::VectorXd(n)), a(S, Eigen::VectorXd(n));
+  for (auto* x : {&q, &v, &a})
+    for (int s = 0; s < S; ++s)
+      for (int k = 0; k < n; ++k) in >> (*x)[s][k];
+  if (!in) return 3;
   Data d(m);
-  std::vector<Eigen::VectorXd> q(S), v(S), a(S);
-  for (int s = 0; s < S; ++s) {{
-    q[s] = Eigen::Map<const Eigen::VectorXd>(Q + s * N, N);
-    v[s] = Eigen::Map<const Eigen::VectorXd>(QD + s * N, N);
-    a[s] = Eigen::Map<const Eigen::VectorXd>(QDD + s * N, N);
-  }}
   volatile double sink = 0;
-  long calls = {calls};
-  for (int rep = 0; rep < {repeats}; ++rep) {{
+  for (int rep = 0; rep < repeats; ++rep) {
     double t0 = now();
-    for (long i = 0; i < calls; ++i) {{ int s = i % S; rnea(m, d, q[s], v[s], a[s]); sink += d.tau[0]; }}
+    for (long i = 0; i < calls; ++i) { int s = i % S; rnea(m, d, q[s], v[s], a[s]); sink += d.tau[0]; }
     double t1 = now();
-    for (long i = 0; i < calls; ++i) {{ int s = i % S; crba(m, d, q[s]); sink += d.M(0, 0); }}
+    for (long i = 0; i < calls; ++i) { int s = i % S; crba(m, d, q[s]); sink += d.M(0, 0); }
     double t2 = now();
-    for (long i = 0; i < calls; ++i) {{ int s = i % S; aba(m, d, q[s], v[s], a[s]); sink += d.ddq[0]; }}
+    for (long i = 0; i < calls; ++i) { int s = i % S; aba(m, d, q[s], v[s], a[s]); sink += d.ddq[0]; }
     double t3 = now();
-    for (long i = 0; i < calls; ++i) {{ int s = i % S; computeGeneralizedGravity(m, d, q[s]); sink += d.g[0]; }}
+    for (long i = 0; i < calls; ++i) { int s = i % S; computeGeneralizedGravity(m, d, q[s]); sink += d.g[0]; }
     double t4 = now();
     std::printf("%.6e %.6e %.6e %.6e\n", (t1 - t0) / calls, (t2 - t1) / calls, (t3 - t2) / calls, (t4 - t3) / calls);
-  }}
+  }
   return sink == 12345.678;
-}}
+}
 """
 
 
@@ -250,13 +266,14 @@ def run_measured(cmd: list[str], timeout: float, **popen) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def run_interleaved(exes: list[Path], rounds: int = 5) -> list[list[float]]:
+def run_interleaved(exes: list, rounds: int = 5) -> list[list[float]]:
     """Run the executables in turn, ``rounds`` times, so machine noise hits all alike;
     per executable the medians, over every printed repeat, of each column."""
     rows: list[list[list[float]]] = [[] for _ in exes]
     for _ in range(rounds):
         for i, exe in enumerate(exes):
-            out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+            cmd = [str(x) for x in exe] if isinstance(exe, (list, tuple)) else [str(exe)]   # a path or an argv
+            out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
             rows[i] += [[float(x) for x in line.split()] for line in out.strip().splitlines()]
     return [[float(np.median(np.array(r)[:, c])) for c in range(len(r[0]))] for r in rows]
 
@@ -293,49 +310,61 @@ def is_prismatic(joint) -> bool:
     return getattr(joint, "type", "revolute") == "prismatic"
 
 
-def build_pinocchio_cpp(model, workdir: Path, calls: int = 200_000, repeats: int = 3) -> Path | None:
-    """Executable timing Pinocchio's C++ rnea, crba, aba and gravity on the same chain.
+_PIN_EXE: dict[str, Path] = {}
 
-    Joints about (revolute) or along (prismatic) z, placed by ``dh_link_transforms``.
 
-    Built against the pip wheel's headers and libraries (``pin``) with the compile
-    definitions its CMake config exports; needs Eigen's headers
-    (``apt-get install libeigen3-dev``).  None when either is missing.
-    """
-    prefix, eigen = _find_prefix(), eigen_include()
-    if prefix is None or eigen is None or not (prefix / "include" / "pinocchio").is_dir():
-        return None
-    n = model.n
-    q, qd, qdd = states(n, 256)
-    arrays = _c_array("Q", q) + _c_array("QD", qd) + _c_array("QDD", qdd)
-    lines = []
-    prev_post = np.eye(4)
-    for i, (j, (pre, post)) in enumerate(zip(model.joints, dh_link_transforms(model))):
-        X = prev_post @ pre
-        R, p = X[:3, :3], X[:3, 3]
-        Rp, pp = post[:3, :3], post[:3, 3]
-        com = Rp @ np.array(j.link.com) + pp
-        Ic = Rp @ np.array(j.link.inertia) @ Rp.T
-        fmt = lambda a: ", ".join(repr(float(x)) for x in np.ravel(a))  # noqa: E731
-        jtype = "JointModelPZ" if is_prismatic(j) else "JointModelRZ"
-        lines.append(f"""  {{ Eigen::Matrix3d R; R << {fmt(R)}; Eigen::Vector3d p; p << {fmt(p)};
-    JointIndex id = m.addJoint(parent, {jtype}(), SE3(R, p), "j{i}");
-    Eigen::Vector3d c; c << {fmt(com)}; Eigen::Matrix3d I; I << {fmt(Ic)};
-    m.appendBodyToJoint(id, Inertia({float(j.link.mass)!r}, c, I), SE3::Identity()); parent = id; }}""")
-        prev_post = post
-    src_text = CPP_HARNESS.format(n=n, S=256, arrays=arrays, calls=calls, repeats=repeats,
-                                  gravity=", ".join(repr(float(x)) for x in model.gravity), joints="\n".join(lines))
+def _pinocchio_exe(prefix: Path, eigen: Path) -> Path:
+    """The Pinocchio C++ timer, compiled once per process (a minute or more: templates)
+    into a folder removed at exit."""
+    import atexit
+    import shutil
+
     cxx = os.environ.get("CXX", "g++")
-    src = workdir / f"bench_{model.name}.cpp"
-    src.write_text(src_text)
-    exe = workdir / f"bench_{model.name}_cpp"
+    key = f"{cxx} {prefix} {eigen}"
+    if key in _PIN_EXE:
+        return _PIN_EXE[key]
+    workdir = Path(tempfile.mkdtemp(prefix="sdt-bench-pinocchio-"))
+    atexit.register(shutil.rmtree, workdir, True)
+    src = workdir / "bench_pinocchio.cpp"
+    src.write_text(CPP_HARNESS)
+    exe = workdir / "bench_pinocchio_cpp"
     cmd = [cxx, "-O3", "-DNDEBUG", "-std=c++17", *pinocchio_cpp_flags(prefix), f"-I{prefix / 'include'}",
            f"-I{eigen}", str(src), "-o", str(exe), f"-L{prefix / 'lib'}", "-lpinocchio_default",
            f"-Wl,-rpath,{prefix / 'lib'}"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError("building the Pinocchio C++ benchmark failed: " + proc.stderr[-1500:])
+    _PIN_EXE[key] = exe
     return exe
+
+
+def build_pinocchio_cpp(model, workdir: Path, calls: int = 200_000, repeats: int = 3) -> list[str] | None:
+    """Command timing Pinocchio's C++ rnea, crba, aba and gravity on the same chain.
+
+    Joints about (revolute) or along (prismatic) z, placed by ``dh_link_transforms``,
+    each link's inertia moved into its joint frame.  The executable is built once
+    per process against the pip wheel's headers and libraries (``pin``) with the compile definitions its CMake
+    config exports, and needs Eigen's headers (``apt-get install libeigen3-dev``);
+    the chain and states go in a data file in ``workdir``.  None when either is missing.
+    """
+    prefix, eigen = _find_prefix(), eigen_include()
+    if prefix is None or eigen is None or not (prefix / "include" / "pinocchio").is_dir():
+        return None
+    exe = _pinocchio_exe(prefix, eigen)
+    n = model.n
+    fmt = lambda a: " ".join(repr(float(x)) for x in np.ravel(a))  # noqa: E731
+    lines = [f"{n} 256 {calls} {repeats}", fmt(model.gravity)]
+    prev_post = np.eye(4)
+    for j, (pre, post) in zip(model.joints, dh_link_transforms(model)):
+        X = prev_post @ pre
+        Rp, pp = post[:3, :3], post[:3, 3]
+        lines.append(f"{int(is_prismatic(j))} {fmt(X[:3, :3])} {fmt(X[:3, 3])} {float(j.link.mass)!r} "
+                     f"{fmt(Rp @ np.array(j.link.com) + pp)} {fmt(Rp @ np.array(j.link.inertia) @ Rp.T)}")
+        prev_post = post
+    lines += [fmt(x) for x in states(n, 256)]
+    data = workdir / f"bench_{model.name}_pinocchio.txt"
+    data.write_text("\n".join(lines) + "\n")
+    return [str(exe), str(data)]
 
 
 def time_c_and_cpp(gen_dir: Path, model, calls: int = 200_000, rounds: int = 5) -> tuple[dict, dict]:
