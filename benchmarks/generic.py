@@ -173,15 +173,19 @@ def generation_cell(r: dict) -> tuple[str, str]:
 
 
 def sdt_sym_commit() -> str:
+    """The checkout's commit and the last commit that changed the generator itself."""
     git = ["git", "-C", str(REPO)]
     try:
         head = subprocess.run([*git, "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True,
                               check=True).stdout.strip()
+        last = subprocess.run([*git, "log", "-1", "--format=%h %s", "--", "sdt_sym", "templates"],
+                              capture_output=True, text=True, check=True).stdout.strip()
         dirty = subprocess.run([*git, "status", "--porcelain", "--", "sdt_sym", "templates"], capture_output=True,
                                text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown (not a git checkout)"
-    return head + (" with uncommitted changes in sdt_sym/ or templates/" if dirty else "")
+    return (f"{head} (sdt_sym/ and templates/ as of {last.split()[0]}: \"{last[len(last.split()[0]) + 1:][:80]}\")"
+            + (", with uncommitted changes in sdt_sym/ or templates/" if dirty else ""))
 
 
 def report(results: list[dict], cmd: str, date: str, commit: str) -> str:
