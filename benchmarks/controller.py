@@ -81,7 +81,7 @@ def main() -> int:
         src.write_text(PROGRAM.format(S=256, arrays=arrays, steps=STEPS))
         exe = Path(tmp) / "ctl"
         subprocess.run([compiler(), "-std=c99", "-O3", "-D_POSIX_C_SOURCE=199309L", f"-I{gen}", str(src),
-                        str(gen / "sdt_controller.c"), str(gen / "sdt_dynamics.c"), str(gen / "sdt_casadi.c"),
+                        str(gen / "sdt_controller.c"), str(gen / "sdt_dynamics.c"), str(gen / "sdt_casadi.c"), str(gen / "sdt_casadi_cold.c"),
                         "-o", str(exe), "-lm"], check=True)
         for _ in range(5):
             out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()

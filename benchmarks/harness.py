@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sdt_sym.codegen.build import compiler
-from sdt_sym.references import dh_link_transforms
+from sdt_sym.codegen.build import BuildError, compile_c, compiler, dynamics_sources
+from sdt_sym.references import link_transforms
 
 STATES = 1000
 
@@ -209,11 +209,11 @@ def build_c_timer(workdir: Path, stem: str, n: int, statements: list[str], sourc
                                     arrays=arrays, prelude=prelude, calls=calls, repeats=repeats,
                                     k=len(statements), loops="\n".join(loops)))
     exe = workdir / f"bench_{stem}_c"
-    proc = subprocess.run([compiler(), "-std=c99", "-O3", "-D_POSIX_C_SOURCE=199309L",
-                           *(f"-I{d}" for d in include_dirs), str(src), *map(str, sources), "-o", str(exe), "-lm"],
-                          capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"building the C timer {stem} failed: " + proc.stderr[-1500:])
+    try:      # sources may carry flags of their own (the generated cold functions: -O1)
+        compile_c([src, *sources], exe, flags=["-std=c99", "-O3", "-D_POSIX_C_SOURCE=199309L",
+                                               *(f"-I{d}" for d in include_dirs)])
+    except BuildError as exc:
+        raise RuntimeError(f"building the C timer {stem} failed: {exc}") from None
     return exe
 
 
@@ -224,7 +224,7 @@ def build_generated_c(gen_dir: Path, name: str, n: int, workdir: Path, calls: in
     q, qqq = "Q + s * N", "Q + s * N, QD + s * N, QDD + s * N"
     args = {"inverse_dynamics": qqq, "forward_dynamics": qqq, "mass_matrix": q, "gravity_torques": q}
     return build_c_timer(workdir, name, n, [f"{name}_{k}({args[k]}, out);" for k in keys],
-                         [gen_dir / f"{name}_dynamics.c", gen_dir / f"{name}_casadi.c"], [gen_dir],
+                         dynamics_sources(gen_dir, name), [gen_dir],
                          [f"{name}_dynamics.h"], calls=calls, repeats=repeats)
 
 
@@ -305,9 +305,8 @@ def eigen_include() -> Path | None:
 
 
 def is_prismatic(joint) -> bool:
-    """Whether a model joint slides along its z axis (``type = "prismatic"``, being added);
-    joints without a ``type`` attribute are revolute."""
-    return getattr(joint, "type", "revolute") == "prismatic"
+    """Whether a model joint slides along its z axis."""
+    return joint.kind == "prismatic"
 
 
 _PIN_EXE: dict[str, Path] = {}
@@ -341,7 +340,7 @@ def _pinocchio_exe(prefix: Path, eigen: Path) -> Path:
 def build_pinocchio_cpp(model, workdir: Path, calls: int = 200_000, repeats: int = 3) -> list[str] | None:
     """Command timing Pinocchio's C++ rnea, crba, aba and gravity on the same chain.
 
-    Joints about (revolute) or along (prismatic) z, placed by ``dh_link_transforms``,
+    Joints about (revolute) or along (prismatic) z, placed by ``link_transforms``,
     each link's inertia moved into its joint frame.  The executable is built once
     per process against the pip wheel's headers and libraries (``pin``) with the compile definitions its CMake
     config exports, and needs Eigen's headers (``apt-get install libeigen3-dev``);
@@ -355,7 +354,7 @@ def build_pinocchio_cpp(model, workdir: Path, calls: int = 200_000, repeats: int
     fmt = lambda a: " ".join(repr(float(x)) for x in np.ravel(a))  # noqa: E731
     lines = [f"{n} 256 {calls} {repeats}", fmt(model.gravity)]
     prev_post = np.eye(4)
-    for j, (pre, post) in zip(model.joints, dh_link_transforms(model)):
+    for j, (pre, post) in zip(model.joints, link_transforms(model)):
         X = prev_post @ pre
         Rp, pp = post[:3, :3], post[:3, 3]
         lines.append(f"{int(is_prismatic(j))} {fmt(X[:3, :3])} {fmt(X[:3, 3])} {float(j.link.mass)!r} "

@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from sdt_sym.model import RobotModel
-from sdt_sym.references import dh_link_transforms
+from sdt_sym.references import link_transforms
 
 from .harness import build_c_timer, is_prismatic
 
@@ -36,7 +36,7 @@ def _joint_frames(model: RobotModel):
     """Per joint: fixed rotation and position of its frame in the parent joint's
     frame, mass, centre of mass and inertia about it in the joint frame, prismatic?"""
     out, prev_post = [], np.eye(4)
-    for j, (pre, post) in zip(model.joints, dh_link_transforms(model)):
+    for j, (pre, post) in zip(model.joints, link_transforms(model)):
         X = prev_post @ pre
         R, p = post[:3, :3], post[:3, 3]
         out.append((X[:3, :3], X[:3, 3], j.link.mass, R @ np.array(j.link.com) + p,

@@ -300,7 +300,7 @@ def cmd_sil(args) -> int:
 
     import numpy as np
 
-    from .codegen.build import C_FLAGS, BuildError, compile_cached
+    from .codegen.build import C_FLAGS, BuildError, compile_cached, dynamics_sources
     from .runtime.loader import dynamics_for
     from .runtime.report_io import atomic_write
     from .runtime.simulate import sil_stdin
@@ -319,7 +319,7 @@ def cmd_sil(args) -> int:
         return EXIT_INPUT
     rows = tune(dyn.effective_inertia(traj.q), traj.t, model.joint_names, model.lowest_natural_frequency)
     gen, name = dyn.directory.resolve(), model.name
-    srcs = [gen / f"{name}_{part}.c" for part in ("sil", "controller", "dynamics", "casadi")]
+    srcs = [gen / f"{name}_{part}.c" for part in ("sil", "controller")] + dynamics_sources(gen, name)
     try:
         exe = compile_cached(name, "sil", srcs, [gen / f"{name}_{part}.h" for part in ("controller", "dynamics")],
                              f"{name}_sil", C_FLAGS + [f"-I{gen}"])

@@ -119,7 +119,7 @@ def _scale(k, v):
 
 
 def rnea_pass(Rx, px, motions, bodies, qd, qdd, gravity, zero, tidy=None):
-    """One recursive Newton-Euler pass over any scalar type (Craig eqs. 6.45-6.53).
+    r"""One recursive Newton-Euler pass over any scalar type (Craig eqs. 6.45-6.53).
 
     Forward, for i = 1..n; a revolute joint has ``R = R_X Rz(q_i)``, ``p = p_X``,
     a prismatic one ``R = R_X``, ``p = p_X + R_X z q_i``:

@@ -19,7 +19,7 @@ import pytest
 
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.codegen import build
-from sdt_sym.codegen.build import C_FLAGS, compile_c, compiler
+from sdt_sym.codegen.build import C_FLAGS, compile_c, compiler, dynamics_sources
 from sdt_sym.codegen.emit import check_output, render, write_output
 from sdt_sym.references import dh_link_transforms, pinocchio_model
 from conftest import MODELS, assert_rel, numeric, states
@@ -75,13 +75,13 @@ def test_headers_carry_provenance_and_nothing_machine_specific():
 def test_c_is_strict_c99_reentrant_and_heap_free(gen_root, tmp_path):
     for name in ("sdt", "planar_2r"):
         out = generated(name, gen_root)
-        for src in (f"{name}_dynamics.c", f"{name}_casadi.c"):
+        for src in (f"{name}_dynamics.c", f"{name}_casadi.c", f"{name}_casadi_cold.c"):
             text = (out / src).read_text()
             assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", text), src
             for line in text.splitlines():      # file-scope statics must be const data or functions
                 if line.startswith("static ") and "(" not in line:
                     assert line.startswith("static const "), line
-            compile_c([out / src], tmp_path / f"{src}.o", flags=C_FLAGS + ["-c", f"-I{out}"])
+            compile_c([out / src], tmp_path / f"{src}.so", flags=C_FLAGS + [f"-I{out}"], shared=True)
 
 
 HARNESS = r"""
@@ -127,7 +127,7 @@ def test_c_api_under_address_and_undefined_sanitizers(name, gen_root, tmp_path):
     out = generated(name, gen_root)
     n = load_model(name).n
     (tmp_path / "harness.c").write_text(HARNESS.replace("{name}", name).replace("{NAME}", name.upper()))
-    exe = compile_c([tmp_path / "harness.c", out / f"{name}_dynamics.c", out / f"{name}_casadi.c"],
+    exe = compile_c([tmp_path / "harness.c", *dynamics_sources(out, name)],
                     tmp_path / "harness", flags=C_FLAGS + ["-g", "-O1", "-fsanitize=address,undefined",
                                                             "-fno-sanitize-recover=all", f"-I{out}"])
     q, qd, qdd = states(n, 20, seed=99)

@@ -17,7 +17,7 @@ import pytest
 
 from conftest import run_cli
 from sdt_sym import load_dynamics, load_model
-from sdt_sym.codegen.build import C_FLAGS, compile_c, compiler
+from sdt_sym.codegen.build import C_FLAGS, compile_c, compiler, dynamics_sources
 from sdt_sym.runtime.simulate import ControllerConfig, controller_step, sil_stdin, simulate_nonlinear_reference
 from sdt_sym.runtime.trajectory import load_motion, sample
 from sdt_sym.runtime.tuning import tune
@@ -35,7 +35,7 @@ class Config(ctypes.Structure):
 @pytest.fixture(scope="module")
 def lib(tmp_path_factory):
     out = tmp_path_factory.mktemp("ctl") / "libsdt_controller.so"
-    compile_c([GEN / "sdt_controller.c", GEN / "sdt_dynamics.c", GEN / "sdt_casadi.c"], out,
+    compile_c([GEN / "sdt_controller.c", *dynamics_sources(GEN, "sdt")], out,
               flags=C_FLAGS + [f"-I{GEN}"], shared=True)
     so = ctypes.CDLL(str(out))
     so.sdt_controller_step.restype = ctypes.c_int
@@ -129,7 +129,7 @@ def test_bad_input_returns_an_error_and_zero_torque(lib, setup):
 @pytest.fixture(scope="module")
 def sil(tmp_path_factory):
     exe = tmp_path_factory.mktemp("sil") / "sdt_sil"
-    return compile_c([GEN / "sdt_sil.c", GEN / "sdt_controller.c", GEN / "sdt_dynamics.c", GEN / "sdt_casadi.c"],
+    return compile_c([GEN / "sdt_sil.c", GEN / "sdt_controller.c", *dynamics_sources(GEN, "sdt")],
                      exe, flags=C_FLAGS + [f"-I{GEN}"])
 
 
@@ -154,7 +154,7 @@ def test_sil_agrees_with_the_python_nonlinear_run_ref(sil, setup, ff):
 
 def test_sil_under_sanitizers_and_its_errors(setup, tmp_path):
     m, dyn, traj, kp, kd = setup
-    exe = compile_c([GEN / "sdt_sil.c", GEN / "sdt_controller.c", GEN / "sdt_dynamics.c", GEN / "sdt_casadi.c"],
+    exe = compile_c([GEN / "sdt_sil.c", GEN / "sdt_controller.c", *dynamics_sources(GEN, "sdt")],
                     tmp_path / "sil_asan", flags=C_FLAGS + ["-g", "-O1", "-fsanitize=address,undefined",
                                                             "-fno-sanitize-recover=all", f"-I{GEN}"])
     proc = subprocess.run([str(exe)], input=sil_stdin(traj, kp, kd, True, substeps=2, rows=3000),

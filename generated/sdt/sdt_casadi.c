@@ -23,7 +23,6 @@
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
-#define casadi_f10 CASADI_PREFIX(f10)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -35,7 +34,6 @@
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
-#define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_sq CASADI_PREFIX(sq)
 
 casadi_real casadi_sq(casadi_real x) { return x*x;}
@@ -51,8 +49,7 @@ int sdt_casadi_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {4, 1, 1};
 static const casadi_int casadi_s1[3] = {16, 1, 1};
-static const casadi_int casadi_s2[3] = {64, 1, 1};
-static const casadi_int casadi_s3[3] = {3, 1, 1};
+static const casadi_int casadi_s2[3] = {3, 1, 1};
 
 /* sdt_cs_inverse_dynamics:(q[4],qd[4],qdd[4])->(tau[4]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -417,199 +414,8 @@ int sdt_cs_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
   return 0;
 }
 
-/* sdt_cs_coriolis_coefficients:(q[4])->(h[64]) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13;
-  a00=0.;
-  if (res[0]!=0) res[0][0]=a00;
-  if (res[0]!=0) res[0][1]=a00;
-  a01=1.0759999999999999e+02;
-  a02=arg[0]? arg[0][2] : 0;
-  a03=cos(a02);
-  a01=(a01*a03);
-  a02=sin(a02);
-  a01=(a01*a02);
-  a04=9.2599999999999994e+01;
-  a05=arg[0]? arg[0][3] : 0;
-  a06=cos(a05);
-  a07=casadi_sq(a06);
-  a08=(a04*a07);
-  a08=(a08*a03);
-  a09=(a08*a02);
-  a01=(a01+a09);
-  if (res[0]!=0) res[0][2]=a01;
-  a09=casadi_sq(a03);
-  a10=(a04*a09);
-  a10=(a10*a06);
-  a05=sin(a05);
-  a10=(a10*a05);
-  if (res[0]!=0) res[0][3]=a10;
-  if (res[0]!=0) res[0][4]=a00;
-  if (res[0]!=0) res[0][5]=a00;
-  if (res[0]!=0) res[0][6]=a01;
-  if (res[0]!=0) res[0][7]=a10;
-  a11=-1.0759999999999999e+02;
-  a11=(a11*a03);
-  a11=(a11*a02);
-  a12=-9.2599999999999994e+01;
-  a07=(a12*a07);
-  a07=(a07*a03);
-  a13=(a07*a02);
-  a11=(a11+a13);
-  if (res[0]!=0) res[0][8]=a11;
-  if (res[0]!=0) res[0][9]=a11;
-  if (res[0]!=0) res[0][10]=a00;
-  a13=1.7180000000000001e+02;
-  a13=(a13*a03);
-  a13=(a13+a07);
-  if (res[0]!=0) res[0][11]=a13;
-  a09=(a12*a09);
-  a09=(a09*a06);
-  a09=(a09*a05);
-  if (res[0]!=0) res[0][12]=a09;
-  if (res[0]!=0) res[0][13]=a09;
-  a07=-1.7180000000000001e+02;
-  a07=(a07*a03);
-  a07=(a07+a08);
-  if (res[0]!=0) res[0][14]=a07;
-  if (res[0]!=0) res[0][15]=a00;
-  if (res[0]!=0) res[0][16]=a00;
-  if (res[0]!=0) res[0][17]=a00;
-  if (res[0]!=0) res[0][18]=a01;
-  if (res[0]!=0) res[0][19]=a10;
-  if (res[0]!=0) res[0][20]=a00;
-  if (res[0]!=0) res[0][21]=a00;
-  if (res[0]!=0) res[0][22]=a01;
-  if (res[0]!=0) res[0][23]=a10;
-  if (res[0]!=0) res[0][24]=a11;
-  if (res[0]!=0) res[0][25]=a11;
-  if (res[0]!=0) res[0][26]=a00;
-  if (res[0]!=0) res[0][27]=a13;
-  if (res[0]!=0) res[0][28]=a09;
-  if (res[0]!=0) res[0][29]=a09;
-  if (res[0]!=0) res[0][30]=a07;
-  if (res[0]!=0) res[0][31]=a00;
-  if (res[0]!=0) res[0][32]=a11;
-  if (res[0]!=0) res[0][33]=a11;
-  if (res[0]!=0) res[0][34]=a00;
-  if (res[0]!=0) res[0][35]=a13;
-  if (res[0]!=0) res[0][36]=a11;
-  if (res[0]!=0) res[0][37]=a11;
-  if (res[0]!=0) res[0][38]=a00;
-  if (res[0]!=0) res[0][39]=a13;
-  a12=(a12*a06);
-  a02=(a12*a02);
-  a02=(a02*a05);
-  if (res[0]!=0) res[0][40]=a02;
-  if (res[0]!=0) res[0][41]=a02;
-  if (res[0]!=0) res[0][42]=a00;
-  a12=(a12*a05);
-  if (res[0]!=0) res[0][43]=a12;
-  a12=7.9200000000000003e+01;
-  a12=(a12*a03);
-  a12=(a12+a08);
-  if (res[0]!=0) res[0][44]=a12;
-  if (res[0]!=0) res[0][45]=a12;
-  a04=(a04*a06);
-  a04=(a04*a05);
-  if (res[0]!=0) res[0][46]=a04;
-  if (res[0]!=0) res[0][47]=a00;
-  if (res[0]!=0) res[0][48]=a09;
-  if (res[0]!=0) res[0][49]=a09;
-  if (res[0]!=0) res[0][50]=a07;
-  if (res[0]!=0) res[0][51]=a00;
-  if (res[0]!=0) res[0][52]=a09;
-  if (res[0]!=0) res[0][53]=a09;
-  if (res[0]!=0) res[0][54]=a07;
-  if (res[0]!=0) res[0][55]=a00;
-  if (res[0]!=0) res[0][56]=a12;
-  if (res[0]!=0) res[0][57]=a12;
-  if (res[0]!=0) res[0][58]=a04;
-  if (res[0]!=0) res[0][59]=a00;
-  if (res[0]!=0) res[0][60]=a00;
-  if (res[0]!=0) res[0][61]=a00;
-  if (res[0]!=0) res[0][62]=a00;
-  if (res[0]!=0) res[0][63]=a00;
-  return 0;
-}
-
-int sdt_cs_coriolis_coefficients(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f2(arg, res, iw, w, mem);
-}
-
-int sdt_cs_coriolis_coefficients_checkout(void) {
-  return 0;
-}
-
-void sdt_cs_coriolis_coefficients_release(int mem) {
-  (void)mem;
-}
-
-void sdt_cs_coriolis_coefficients_incref(void) {
-}
-
-void sdt_cs_coriolis_coefficients_decref(void) {
-}
-
-casadi_int sdt_cs_coriolis_coefficients_n_in(void) { return 1;}
-
-casadi_int sdt_cs_coriolis_coefficients_n_out(void) { return 1;}
-
-casadi_real sdt_cs_coriolis_coefficients_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-const char* sdt_cs_coriolis_coefficients_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "q";
-    default: return 0;
-  }
-}
-
-const char* sdt_cs_coriolis_coefficients_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "h";
-    default: return 0;
-  }
-}
-
-const casadi_int* sdt_cs_coriolis_coefficients_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s0;
-    default: return 0;
-  }
-}
-
-const casadi_int* sdt_cs_coriolis_coefficients_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s2;
-    default: return 0;
-  }
-}
-
-int sdt_cs_coriolis_coefficients_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 1;
-  if (sz_res) *sz_res = 1;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
-
-int sdt_cs_coriolis_coefficients_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
-  return 0;
-}
-
 /* sdt_cs_velocity_terms:(q[4],qd[4])->(h[4]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17;
@@ -726,7 +532,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_velocity_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f3(arg, res, iw, w, mem);
+  return casadi_f2(arg, res, iw, w, mem);
 }
 
 int sdt_cs_velocity_terms_checkout(void) {
@@ -800,7 +606,7 @@ int sdt_cs_velocity_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 }
 
 /* sdt_cs_gravity_torques:(q[4])->(g[4]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0;
   a0=0.;
@@ -813,7 +619,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_gravity_torques(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f3(arg, res, iw, w, mem);
 }
 
 int sdt_cs_gravity_torques_checkout(void) {
@@ -885,7 +691,7 @@ int sdt_cs_gravity_torques_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 }
 
 /* sdt_cs_forward_dynamics:(q[4],qd[4],tau[4])->(qdd[4]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -1089,7 +895,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 int sdt_cs_forward_dynamics_checkout(void) {
@@ -1165,7 +971,7 @@ int sdt_cs_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
 }
 
 /* sdt_cs_motor_forward_dynamics:(q[4],qd[4],tau_m[4])->(qdd[4]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -1378,7 +1184,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_motor_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 int sdt_cs_motor_forward_dynamics_checkout(void) {
@@ -1454,7 +1260,7 @@ int sdt_cs_motor_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 }
 
 /* sdt_cs_drive_terms:(q[4],qd[4])->(M[16],bias[4]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18;
@@ -1611,7 +1417,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_drive_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 int sdt_cs_drive_terms_checkout(void) {
@@ -1687,7 +1493,7 @@ int sdt_cs_drive_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 }
 
 /* sdt_cs_load_torque:(q[4],qd[4],qdd[4])->(tl[4]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -1855,7 +1661,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_load_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 int sdt_cs_load_torque_checkout(void) {
@@ -1931,7 +1737,7 @@ int sdt_cs_load_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 }
 
 /* sdt_cs_effective_inertia:(q[4])->(jeff[4]) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5;
   a0=2.9100000000000001e-02;
@@ -1973,7 +1779,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 int sdt_cs_effective_inertia(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f8(arg, res, iw, w, mem);
 }
 
 int sdt_cs_effective_inertia_checkout(void) {
@@ -2045,7 +1851,7 @@ int sdt_cs_effective_inertia_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 }
 
 /* sdt_cs_point_pilot_head:(q[4],qd[4],qdd[4])->(pos[3],vel[3],acc[3]) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=3.;
@@ -2089,7 +1895,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
 
 int sdt_cs_point_pilot_head(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f10(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 int sdt_cs_point_pilot_head_checkout(void) {
@@ -2145,9 +1951,9 @@ const casadi_int* sdt_cs_point_pilot_head_sparsity_in(casadi_int i) {
 
 const casadi_int* sdt_cs_point_pilot_head_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s3;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
+    case 0: return casadi_s2;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
     default: return 0;
   }
 }

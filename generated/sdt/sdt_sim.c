@@ -105,6 +105,7 @@ static int Derivative(Sim_ctx *c, double t, const double *x, double *dx) {
   for (k = 0; k < N; ++k) dx[k] = qd[k];
   if (o->plant == SDT_SIM_NONLINEAR) {
     int rc;
+    if (!All_finite(x, 2 * N)) return SDT_SIM_DIVERGED;   /* an RK4 stage left the finite numbers */
     for (k = 0; k < N; ++k) ue[k] = u[k] - dist * c->tl[k];
     rc = o->plant_dynamics ? o->plant_dynamics(q, qd, ue, dx + N)
                            : Scaled_forward_dynamics(o->mass_scale, q, qd, ue, dx + N);
@@ -129,16 +130,16 @@ static int Derivative(Sim_ctx *c, double t, const double *x, double *dx) {
 
 static int Rk4(Sim_ctx *c, double t, double h, double *x, int m) {
   double k1[4 * N], k2[4 * N], k3[4 * N], k4[4 * N], tmp[4 * N];
-  int i, rc = 0;
-  rc |= Derivative(c, t, x, k1);
+  int i, rc;
+  if ((rc = Derivative(c, t, x, k1)) != 0) return rc;        /* the first failure, by its own code */
   for (i = 0; i < m; ++i) tmp[i] = x[i] + 0.5 * h * k1[i];
-  rc |= Derivative(c, t + 0.5 * h, tmp, k2);
+  if ((rc = Derivative(c, t + 0.5 * h, tmp, k2)) != 0) return rc;
   for (i = 0; i < m; ++i) tmp[i] = x[i] + 0.5 * h * k2[i];
-  rc |= Derivative(c, t + 0.5 * h, tmp, k3);
+  if ((rc = Derivative(c, t + 0.5 * h, tmp, k3)) != 0) return rc;
   for (i = 0; i < m; ++i) tmp[i] = x[i] + h * k3[i];
-  rc |= Derivative(c, t + h, tmp, k4);
+  if ((rc = Derivative(c, t + h, tmp, k4)) != 0) return rc;
   for (i = 0; i < m; ++i) x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-  return rc;
+  return 0;
 }
 
 int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
@@ -149,7 +150,7 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
   const int flexible = opt && opt->plant == SDT_SIM_LTI && opt->omega_s > 0.0;
   const int m = flexible ? 4 * N : 2 * N;
   long i;
-  int k, s;
+  int k, s, rc;
   if (where) *where = 0;
   if (!cfg || !opt || !t || !q_ref || !qd_ref || !qdd_ref || !state || !err || !tau || !sat || !where ||
       count < 1 || opt->substeps < 1 || cfg->feedforward < 0 || cfg->feedforward > 2 ||
@@ -207,9 +208,11 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
       for (k = 0; k < N; ++k) tau[i * N + k] = c.u[k];
     }
     h = c.period / opt->substeps;
-    for (s = 0; s < opt->substeps; ++s)
-      if (Rk4(&c, c.t0 + s * h, h, x, m) != 0) return SDT_SIM_DYNAMICS;
-    if (!All_finite(x, m)) {
+    rc = 0;
+    for (s = 0; s < opt->substeps && rc == 0; ++s)
+      rc = Rk4(&c, c.t0 + s * h, h, x, m);
+    if (rc != 0 && rc != SDT_SIM_DIVERGED) return rc;
+    if (rc != 0 || !All_finite(x, m)) {
       *where = i + 1;
       return SDT_SIM_DIVERGED;
     }

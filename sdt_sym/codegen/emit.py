@@ -104,9 +104,14 @@ _CASADI_SIG = re.compile(r"^((?:static )?int \w+\(const casadi_real\*\* arg, cas
 _CASADI_RELEASE = re.compile(r"^(void \w+_release\(int mem\)\s*\{)$", re.M)
 
 
-def casadi_c_body(model: RobotModel, specs: list[FunctionSpec]) -> str:
+#: Functions emitted into ``<name>_casadi_cold.c``, compiled with
+#: :data:`sdt_sym.codegen.build.COLD_FLAGS`: n^3 outputs, not on a control path.
+COLD_FUNCTIONS = ("coriolis_coefficients",)
+
+
+def casadi_c_body(model: RobotModel, specs: list[FunctionSpec], file_name: str) -> str:
     """C from CasADi's code generator, with casts for its unused parameters."""
-    cg = ca.CodeGenerator(f"{model.name}_casadi.c", {
+    cg = ca.CodeGenerator(file_name, {
         "with_header": False, "with_mem": False, "with_export": False, "casadi_real": "double",
         "casadi_int": "int", "include_math": True, "indent": 2, "verbose": False})
     for s in specs:
@@ -277,8 +282,8 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     check_identifiers(model)
     mode = CLOSED_FORM_MODES[closed_form]
     closed = None if mode is False else closed_forms(model, budget=TERM_BUDGET if mode == "auto" else None)
-    say(f"closed forms of {model.name} ({model.n} DoF) "
-        f"{'expanded' if closed is not None else 'not expanded'} in {time.perf_counter() - t0:.2f} s")
+    say(f"derived {model.name} ({model.n} DoF) in {time.perf_counter() - t0:.2f} s: closed forms "
+        f"{'expanded' if closed is not None else 'not expanded'}")
     t1 = time.perf_counter()
     specs, forms = build_functions(model, closed)
     say(f"built {len(specs)} CasADi functions in {time.perf_counter() - t1:.2f} s")
@@ -296,7 +301,10 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     files: dict[str, bytes] = {
         f"{name}_dynamics.h": tpl("dynamics.h.j2"),
         f"{name}_dynamics.c": tpl("dynamics.c.j2"),
-        f"{name}_casadi.c": tpl("casadi.c.j2", body=casadi_c_body(model, specs).rstrip("\n")),
+        f"{name}_casadi.c": tpl("casadi.c.j2", body=casadi_c_body(
+            model, [s for s in specs if s.key not in COLD_FUNCTIONS], f"{name}_casadi.c").rstrip("\n")),
+        f"{name}_casadi_cold.c": tpl("casadi.c.j2", body=casadi_c_body(
+            model, [s for s in specs if s.key in COLD_FUNCTIONS], f"{name}_casadi_cold.c").rstrip("\n")),
         f"{name}_pyext.c": tpl("pyext.c.j2"),
         f"{name}_controller.h": tpl("controller.h.j2"),
         f"{name}_controller.c": tpl("controller.c.j2", joints=[

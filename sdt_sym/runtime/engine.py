@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..codegen.build import C_FLAGS, BuildError, compile_cached, compiler
+from ..codegen.build import C_FLAGS, BuildError, compile_cached, compiler, dynamics_sources
 from .simulate import SimulationResult
 
 __all__ = ["Engine", "SimOptions", "SimulationError", "engine_for"]
@@ -135,7 +135,7 @@ def build_engine(gen_dir: Path, name: str) -> Path:
     if compiler() is None:
         raise BuildError("no C compiler found (set CC or install gcc): the simulation engine is compiled C")
     gen_dir = Path(gen_dir).resolve()
-    srcs = [gen_dir / f"{name}_{part}.c" for part in ("sim", "controller", "dynamics", "casadi")]
+    srcs = [gen_dir / f"{name}_{part}.c" for part in ("sim", "controller")] + dynamics_sources(gen_dir, name)
     heads = [gen_dir / f"{name}_{part}.h" for part in ("sim", "controller", "dynamics")]
     flags = C_FLAGS + [f"-I{gen_dir}"]
     try:         # calls inside the library need not go through the PLT: about 15 % faster
