@@ -1,0 +1,260 @@
+"""Generic serial chains: any fixed angles and offsets, full inertia tensors, prismatic joints.
+
+Every generated function is checked against Pinocchio (``pip install pin``) built
+from the same numbers, at 100+ seeded random states: inverse dynamics (``rnea``),
+mass matrix (``crba``), gravity, forward dynamics (``aba``), the velocity terms,
+the Coriolis coefficients through ``C(q, qd) qd``, and point kinematics (frame
+position, velocity and classical acceleration).  A property-based test draws
+random valid chains; the compiled C is checked on a few fixed ones.
+"""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+
+import numpy as np
+import pytest
+
+import pinocchio as pin
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from conftest import assert_rel, run_cli
+from sdt_sym import ModelError, load_model
+from sdt_sym.codegen.casadi_export import build_functions
+from sdt_sym.codegen.emit import render, write_output
+from sdt_sym.dynamics import closed_forms
+from sdt_sym.model import parse_model
+from sdt_sym.references import link_transforms, numpy_rnea, pinocchio_model
+
+needs_cc = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="needs a C compiler")
+
+
+# ----------------------------------------------------------------------------- chains
+def chain_dict(n: int, seed: int, convention: str, prismatic=(), quarter: bool = False) -> dict:
+    """A random valid chain as the parsed TOML document of a model file.
+
+    Fixed angles are generic (or multiples of pi/2 with ``quarter``); inertia tensors
+    are full, rotated, with principal moments in [0.1, 0.19] so the triangle
+    inequality holds; every joint has an actuator.
+    """
+    rng = np.random.default_rng(seed)
+
+    def angle():
+        return f"{int(rng.integers(-2, 3))}*pi/2" if quarter else float(rng.uniform(-3.1, 3.1))
+
+    joints = []
+    for i in range(n):
+        A = rng.normal(size=(3, 3))
+        R, _ = np.linalg.qr(A)
+        I = R @ np.diag(rng.uniform(0.1, 0.19, 3)) @ R.T
+        j = {"name": f"j{i + 1}", "a": float(rng.uniform(-0.6, 0.6)), "alpha": angle(),
+             "d": float(rng.uniform(-0.4, 0.4)),
+             "link": {"mass": float(rng.uniform(0.5, 5.0)), "com": [float(x) for x in rng.uniform(-0.2, 0.2, 3)],
+                      "inertia": {"xx": I[0, 0], "yy": I[1, 1], "zz": I[2, 2], "xy": I[0, 1], "xz": I[0, 2],
+                                  "yz": I[1, 2]}},
+             "actuator": {"rotor_inertia": float(rng.uniform(1e-4, 1e-3)), "gear_ratio": float(rng.uniform(5, 100)),
+                          "viscous_friction": float(rng.uniform(0, 0.01))}}
+        if i in prismatic:
+            j["type"] = "prismatic"
+            j["theta"] = angle()
+        else:
+            j["offset"] = angle()
+        joints.append(j)
+    return {"name": f"chain{n}", "convention": convention, "gravity": [0.0, 0.0, -9.81], "joint": joints,
+            "point": [{"name": "tool", "link": f"j{n}", "position": [float(x) for x in rng.uniform(-0.3, 0.3, 3)]}]}
+
+
+def chain_model(*args, **kwargs):
+    return parse_model(chain_dict(*args, **kwargs), source="chain.toml", sha256=f"{args}{kwargs}")
+
+
+def pin_with_point(model):
+    """Pinocchio model of ``model`` plus a frame at each of its points."""
+    pm = pinocchio_model(model)
+    posts = [post for _, post in link_transforms(model)]
+    for pt in model.points:
+        k = model.joint_index(pt.link)
+        post = posts[k]
+        where = post[:3, :3] @ np.array(pt.position) + post[:3, 3]
+        pm.addFrame(pin.Frame(pt.name, k + 1, 0, pin.SE3(np.eye(3), where), pin.FrameType.OP_FRAME))
+    return pm
+
+
+def pin_point(pm, data, name, q, qd, qdd):
+    fid = pm.getFrameId(name)
+    pin.forwardKinematics(pm, data, q, qd, qdd)
+    pin.updateFramePlacements(pm, data)
+    frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    return (data.oMf[fid].translation.copy(), pin.getFrameVelocity(pm, data, fid, frame).linear.copy(),
+            pin.getFrameClassicalAcceleration(pm, data, fid, frame).linear.copy())
+
+
+def compare_with_pinocchio(model, call, count: int, seed: int, rel: float = 1e-9):
+    """``call(key, *args)`` evaluates our function ``key``; every check against Pinocchio."""
+    n = model.n
+    pm = pin_with_point(model)
+    data = pm.createData()
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        q, qd, qdd = rng.uniform(-math.pi, math.pi, n), rng.uniform(-2, 2, n), rng.uniform(-5, 5, n)
+        tau = pin.rnea(pm, data, q, qd, qdd)
+        assert_rel(call("inverse_dynamics", q, qd, qdd), tau, rel, "tau")
+        M = pin.crba(pm, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        assert_rel(np.ravel(call("mass_matrix", q)), np.ravel(M), rel, "D")
+        g = pin.computeGeneralizedGravity(pm, data, q)
+        assert_rel(call("gravity_torques", q), g, rel, "g", floor=np.max(np.abs(tau)))
+        b = pin.rnea(pm, data, q, qd, np.zeros(n)) - g
+        assert_rel(call("velocity_terms", q, qd), b, rel, "h qd qd", floor=np.max(np.abs(tau)))
+        h = np.asarray(call("coriolis_coefficients", q)).reshape(n, n, n)
+        assert_rel(np.einsum("ijk,i,j->k", h, qd, qd), b, rel, "h_ijk", floor=np.max(np.abs(tau)))
+        assert_rel(h, np.transpose(h, (1, 0, 2)), 1e-12, "h_ijk = h_jik")
+        assert_rel(call("forward_dynamics", q, qd, tau), qdd, 1e-8, "qdd")
+        aba = pin.aba(pm, data, q, qd, tau + rng.uniform(-1, 1, n))
+        assert np.all(np.isfinite(aba))
+        for ours, ref, what in zip(call("point_tool", q, qd, qdd), pin_point(pm, data, "tool", q, qd, qdd),
+                                   ("pos", "vel", "acc")):
+            assert_rel(ours, ref, rel, what, floor=1.0)
+
+
+def casadi_call(model, closed=None):
+    specs, forms = build_functions(model, closed)
+    fns = {s.key: s.function for s in specs}
+
+    def call(key, *args):
+        out = fns[key](*args)
+        if isinstance(out, tuple):
+            return tuple(np.asarray(o).ravel() for o in out)
+        return np.asarray(out).ravel()
+    return call, forms
+
+
+# ----------------------------------------------------------------------------- tests
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(1, 6), seed=st.integers(0, 2**31), convention=st.sampled_from(["standard", "modified"]),
+       kinds=st.lists(st.booleans(), min_size=6, max_size=6), quarter=st.booleans())
+def test_random_chains_against_pinocchio_ref(n, seed, convention, kinds, quarter):
+    prismatic = tuple(i for i in range(n) if kinds[i])
+    model = chain_model(n, seed, convention, prismatic, quarter=quarter)
+    call, _ = casadi_call(model)
+    compare_with_pinocchio(model, call, count=8, seed=seed)
+    # the project's own numpy oracle agrees with Pinocchio too, prismatic joints included
+    pm = pinocchio_model(model)
+    data = pm.createData()
+    q, qd, qdd = (np.random.default_rng(seed).uniform(-1, 1, n) for _ in range(3))
+    assert_rel(numpy_rnea(model, q, qd, qdd), pin.rnea(pm, data, q, qd, qdd), 1e-12, "numpy_rnea")
+
+
+@pytest.mark.parametrize("convention", ["standard", "modified"])
+def test_closed_and_recursive_forms_agree_on_quarter_angle_chains(convention):
+    # Closed forms exist for quarter angles; each function then has two independent
+    # derivations (ring expansion of SymPy passes, CasADi trace of CRBA / RNEA).
+    model = chain_model(4, 7, convention, prismatic=(1,), quarter=True)
+    closed = closed_forms(model, budget=None)
+    assert closed is not None
+    call_c, forms_c = casadi_call(model, closed)
+    call_r, forms_r = casadi_call(model, None)
+    assert set(forms_r.values()) <= {"recursive"} | {v for v in forms_r.values() if "recursive" in v}
+    assert "closed" in forms_c.values()
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q, qd, qdd = (rng.uniform(-3, 3, 4) for _ in range(3))
+        for key, args in (("mass_matrix", (q,)), ("coriolis_coefficients", (q,)), ("gravity_torques", (q,)),
+                          ("inverse_dynamics", (q, qd, qdd)), ("forward_dynamics", (q, qd, qdd)),
+                          ("load_torque", (q, qd, qdd)), ("effective_inertia", (q,))):
+            assert_rel(call_c(key, *args), call_r(key, *args), 1e-11, key, floor=1.0)
+
+
+@needs_cc
+@pytest.mark.parametrize("n, convention, prismatic", [(3, "standard", (1,)), (5, "modified", (0, 3)),
+                                                       (7, "standard", ())])
+def test_compiled_generic_chains_against_pinocchio_ref(n, convention, prismatic, tmp_path, monkeypatch):
+    monkeypatch.setenv("SDT_SYM_CACHE", str(tmp_path / "cache"))
+    import sdt_sym
+
+    model = chain_model(n, 100 + n, convention, prismatic)
+    t0 = time.perf_counter()
+    files = render(model)
+    manifest = json.loads(files["manifest.json"])
+    # generic geometry: the closed forms are not expanded, every function is the recursion
+    assert manifest["closed_form"] == {"mode": "auto", "expanded": False}
+    assert {f["form"] for f in manifest["functions"].values()} <= {
+        "recursive", "ldlt(recursive D, recursive h + g)", "recursive D, recursive h + g",
+        "recursive tau, recursive D", "recursive D"}
+    assert time.perf_counter() - t0 < 120          # a bound against a hang, not a benchmark
+    write_output(files, tmp_path / "gen")
+    dyn = sdt_sym.load_dynamics(tmp_path / "gen", backend="c")
+
+    def call(key, *args):
+        return getattr(dyn, key)(*args)
+    compare_with_pinocchio(model, call, count=100, seed=n)
+    # batches agree with single calls
+    Q = np.random.default_rng(1).uniform(-2, 2, (20, n))
+    assert_rel(dyn.inverse_dynamics(Q, Q, Q), np.array([dyn.inverse_dynamics(x, x, x) for x in Q]), 1e-15, "batch")
+
+
+def test_sdt_keeps_its_closed_forms_and_never_gives_the_same_numbers():
+    auto = render("sdt")
+    never = render("sdt", closed_form="never")
+    ma, mn = json.loads(auto["manifest.json"]), json.loads(never["manifest.json"])
+    assert ma["closed_form"]["expanded"] and not mn["closed_form"]["expanded"]
+    for key in ("inverse_dynamics", "mass_matrix", "coriolis_coefficients", "gravity_torques", "velocity_terms"):
+        assert ma["functions"][key]["form"] == "closed", key
+        assert mn["functions"][key]["form"] == "recursive", key
+        # the closed form was chosen because it is shorter
+        assert ma["functions"][key]["instructions"] <= mn["functions"][key]["instructions"], key
+    assert "d_{11}" in auto["equations.md"].decode()
+    assert "d_{11}" not in never["equations.md"].decode()
+    model = load_model("sdt")
+    call_a, _ = casadi_call(model, closed_forms(model))
+    call_n, _ = casadi_call(model, None)
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        q, qd, qdd = (rng.uniform(-3, 3, 4) for _ in range(3))
+        assert_rel(call_a("inverse_dynamics", q, qd, qdd), call_n("inverse_dynamics", q, qd, qdd), 1e-12, "tau")
+        assert_rel(call_a("forward_dynamics", q, qd, qdd), call_n("forward_dynamics", q, qd, qdd), 1e-11, "qdd")
+
+
+def test_generic_chain_generates_quickly_from_the_command_line(tmp_path):
+    import tomllib  # noqa: F401  (the model file below is TOML written by hand)
+
+    d = chain_dict(6, 42, "modified", prismatic=(2,))
+    lines = [f'name = "{d["name"]}"', f'convention = "{d["convention"]}"', "gravity = [0.0, 0.0, -9.81]"]
+    for j in d["joint"]:
+        lines.append("[[joint]]")
+        for key in ("name", "type", "a", "alpha", "d", "offset", "theta"):
+            if key in j:
+                v = j[key]
+                lines.append(f"{key} = {json.dumps(v) if isinstance(v, str) else repr(v)}")
+        link = j["link"]
+        lines.append("[joint.link]")
+        lines.append(f"mass = {link['mass']!r}")
+        lines.append(f"com = {link['com']!r}")
+        lines.append("inertia = { " + ", ".join(f"{k} = {float(v)!r}" for k, v in link["inertia"].items()) + " }")
+    path = tmp_path / "chain6.toml"
+    path.write_text("\n".join(lines) + "\n")
+    proc = run_cli(["--model", str(path), "--out", str(tmp_path / "out"), "--no-compile"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "closed forms not expanded" in proc.stderr
+    eq = (tmp_path / "out" / "equations.md").read_text()
+    assert "not expanded" in eq and "| 3 | j3 | prismatic |" in eq
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    ({"type": "prismatic", "offset": 0.1}, "offset is for revolute joints"),
+    ({"theta": 0.2}, "theta is for prismatic joints"),
+    ({"type": "prismatc"}, "did you mean 'prismatic'"),
+    ({"type": 3}, 'type must be "revolute" or "prismatic"'),
+])
+def test_bad_joint_types_are_one_line_each(extra, fragment):
+    d = chain_dict(2, 1, "standard")
+    j = d["joint"][1]
+    j.pop("offset")
+    j.update(extra)
+    with pytest.raises(ModelError) as exc:
+        parse_model(d, source="chain.toml")
+    assert len(exc.value.problems) == 1, exc.value.problems
+    assert exc.value.problems[0].startswith("chain.toml: joint 'j2': ") and fragment in exc.value.problems[0]
