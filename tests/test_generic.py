@@ -258,3 +258,112 @@ def test_bad_joint_types_are_one_line_each(extra, fragment):
         parse_model(d, source="chain.toml")
     assert len(exc.value.problems) == 1, exc.value.problems
     assert exc.value.problems[0].startswith("chain.toml: joint 'j2': ") and fragment in exc.value.problems[0]
+
+
+RP_MODEL = """
+name = "rp_arm"
+title = "Turntable with a telescoping arm (revolute, then prismatic)"
+convention = "standard"
+gravity = [0.0, 0.0, -9.81]
+
+[[joint]]
+name = "turn"
+a = 0.0
+alpha = "-pi/2"
+d = 0.5
+[joint.link]
+mass = 8.0
+com = [0.0, 0.05, 0.0]
+inertia = { xx = 0.3, yy = 0.2, zz = 0.3 }
+[joint.actuator]
+rotor_inertia = 2e-4
+gear_ratio = 50.0
+rated_torque = 20.0
+rated_speed = 300.0
+
+[[joint]]
+name = "reach"
+type = "prismatic"
+a = 0.0
+alpha = 0.0
+d = 0.2
+q_limits = [0.0, 0.8]
+[joint.link]
+mass = 3.0
+com = [0.0, 0.0, -0.25]
+inertia = { xx = 0.06, yy = 0.06, zz = 0.004 }
+[joint.actuator]
+rotor_inertia = 5e-5
+gear_ratio = 1256.6370614359173   # a 5 mm ball screw: 2 pi / 0.005 motor rad per metre
+rated_torque = 2.0
+rated_speed = 400.0
+
+[structure]
+lowest_natural_frequency = 60.0
+
+[[point]]
+name = "tool"
+link = "reach"
+position = [0.0, 0.0, 0.0]
+"""
+
+RP_MOTION = """
+name = "rp_moves"
+model = "rp_arm"
+interpolation_period = 0.001
+profile = "trapezoidal"
+
+[[joint]]
+name = "turn"
+[[joint.segment]]
+target = 1.0
+qd_max = 0.5
+qdd_max = 1.0
+dwell = 0.5
+
+[[joint]]
+name = "reach"
+start = 0.1
+[[joint.segment]]
+target = 0.6
+qd_max = 0.2
+qdd_max = 0.5
+delay = 0.5
+"""
+
+
+@needs_cc
+def test_prismatic_joint_through_tuning_and_simulation(tmp_path, monkeypatch):
+    """A linear drive's effective inertia is J_m + m / r^2 with r in motor rad per metre
+    (d_22 of a prismatic joint is the mass it moves, whatever the arm's angle), and
+    tune and simulate run on it like on a revolute joint."""
+    monkeypatch.setenv("SDT_SYM_CACHE", str(tmp_path / "cache"))
+    import sdt_sym
+
+    (tmp_path / "rp.toml").write_text(RP_MODEL)
+    (tmp_path / "rp_moves.toml").write_text(RP_MOTION)
+    model = load_model(tmp_path / "rp.toml")
+    assert model.kinds == ("revolute", "prismatic") and model.joints[1].unit == "m"
+    write_output(render(model), tmp_path / "gen")
+    dyn = sdt_sym.load_dynamics(tmp_path / "gen")
+    r2, jm2, m2 = 2 * math.pi / 0.005, 5e-5, 3.0
+    for q in np.random.default_rng(2).uniform([-3, 0], [3, 0.8], (20, 2)):
+        assert dyn.mass_matrix(q)[1, 1] == pytest.approx(m2, rel=1e-14)
+        assert dyn.effective_inertia(q)[1] == pytest.approx(jm2 + m2 / r2**2, rel=1e-13)
+        # the tool sits on the turntable's axis plane at radius d2 + q2 (standard DH: z1 horizontal)
+        pos, _, _ = dyn.point("tool", q, np.zeros(2), np.zeros(2))
+        assert np.hypot(pos[0], pos[1]) == pytest.approx(0.2 + q[1], rel=1e-13)
+    tune = run_cli(["tune", "--model", "rp.toml", "--motion", "rp_moves.toml", "--json", "t.json", "-q"], tmp_path)
+    assert tune.returncode == 0, tune.stderr
+    doc = json.loads((tmp_path / "t.json").read_text())
+    reach = doc["joints"][1]
+    assert reach["name"] == "reach"
+    assert reach["jeff_max"] == pytest.approx(jm2 + m2 / r2**2, rel=1e-9)
+    assert reach["variation"] == pytest.approx(0.0, abs=1e-9)
+    sim = run_cli(["simulate", "--model", "rp.toml", "--motion", "rp_moves.toml", "--plant", "nonlinear",
+                   "--scenario", "nominal", "--json", "s.json", "-q"], tmp_path)
+    assert sim.returncode == 0, sim.stderr
+    res = json.loads((tmp_path / "s.json").read_text())["scenarios"]["nominal"]
+    errs = res["pd"]["max_abs_error"]
+    assert len(errs) == 2 and all(math.isfinite(e) for e in errs)
+    assert errs[1] < 1e-3                      # metres: the PD loop tracks the reach within a millimetre

@@ -120,7 +120,7 @@ def test_limits_are_reported_per_joint_and_time():
      "m.toml: joint 'yaw' segment 1: unknown key 'dwel' (did you mean 'dwell'?)"),
     ({"name": "m", "profile": "cubic", "joint": [{"name": "yaw"}]}, "m.toml: profile must be"),
     ({"name": "m", "joint": [{"name": "roll", "segment": [{"target": 4, "qd_max": 1, "qdd_max": 1}]}]},
-     "m.toml: joint 'roll' segment 1: target 4.0 rad is outside the joint's q_limits [-3.0, 3.0]"),
+     "m.toml: joint 'roll' segment 1: target 4.0 is outside the joint's q_limits [-3.0, 3.0]"),
     ({"name": "m", "interpolation_period": -1, "joint": [{"name": "yaw"}]}, "m.toml: interpolation_period must be > 0"),
 ])
 def test_broken_motions_get_clear_errors(doc, message):

@@ -359,13 +359,13 @@ def parse_motion(data: dict, source: str, joint_names: tuple[str, ...] | None = 
                 err(sw, "an S-curve segment needs jerk_max")
                 continue
             if target is not None and not lim[0] <= target <= lim[1]:
-                err(sw, f"target {target} rad is outside the joint's q_limits [{lim[0]}, {lim[1]}]")
+                err(sw, f"target {target} is outside the joint's q_limits [{lim[0]}, {lim[1]}]")
                 continue
             if None in (target, v, a, delay, dwell):
                 continue
             segs.append(Segment(target, v, a, jerk, delay, dwell, prof))
         if start is not None and not lim[0] <= start <= lim[1]:
-            err(where, f"start {start} rad is outside the joint's q_limits [{lim[0]}, {lim[1]}]")
+            err(where, f"start {start} is outside the joint's q_limits [{lim[0]}, {lim[1]}]")
         joints.append(JointProgram(jname, start or 0.0, tuple(segs)))
     if errs:
         raise MotionError(errs)
@@ -430,8 +430,8 @@ def check_limits(traj: Trajectory, model, dynamics) -> list[Violation]:
     tau = dynamics.inverse_dynamics(traj.q, traj.qd, traj.qdd)
     for k, j in enumerate(model.joints):
         r, act = j.actuator.gear_ratio, j.actuator
-        series = [("qd_max", np.abs(traj.qd[:, k]), j.qd_max, "rad/s"),
-                  ("qdd_max", np.abs(traj.qdd[:, k]), j.qdd_max, "rad/s^2"),
+        series = [("qd_max", np.abs(traj.qd[:, k]), j.qd_max, f"{j.unit}/s"),
+                  ("qdd_max", np.abs(traj.qdd[:, k]), j.qdd_max, f"{j.unit}/s^2"),
                   ("rated_speed", np.abs(r * traj.qd[:, k]), act.rated_speed, "rad/s"),
                   ("rated_torque", np.abs(act.rotor_inertia * r * traj.qdd[:, k] + tau[:, k] / r),
                    act.rated_torque, "N m")]
