@@ -9,6 +9,10 @@
     sdt-gen report [--out DIR]                                Markdown + HTML report of the paper's results
     sdt-gen calibrate [--write]                               fit the SDT's masses to Table 1
     sdt-gen sil [--motion typical] [--feedforward] [--csv F]  controller + plant in C (software in the loop)
+    sdt-gen export --urdf FILE [--model ...] [--force]        the model as URDF (+ FILE's side file)
+
+``--model robot.urdf`` reads a URDF, with ``--base LINK``, ``--tip LINK`` and
+``--actuators FILE`` (the side file) wherever ``--model`` is accepted.
 
 Exit codes: 0 success, 1 stale output (check), 2 bad input (model file, options),
 3 a build failure.  Errors are one line each on stderr, without a traceback.
@@ -17,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 import time
 from pathlib import Path
 
@@ -33,7 +38,11 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", default="sdt", help="bundled model name or model file (default: sdt)")
+    p.add_argument("--model", default="sdt", help="bundled model name or model file, .toml or .urdf (default: sdt)")
+    p.add_argument("--base", default=None, metavar="LINK", help="URDF: the chain's base link (default: the root)")
+    p.add_argument("--tip", default=None, metavar="LINK", help="URDF: the chain's tip link (default: the only leaf)")
+    p.add_argument("--actuators", default=None, metavar="FILE",
+                   help="URDF: side file with actuators, limits, omega_r and points (TOML)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -108,7 +117,27 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     _motion_arg(p)
     p.add_argument("--write", action="store_true", help="rewrite the model file's masses and inertias")
+    p = sub.add_parser("export", help="write the model as URDF, with a side file for what URDF cannot hold")
+    _common(p)
+    p.add_argument("--urdf", type=Path, required=True, metavar="FILE",
+                   help="the URDF to write; its side file is FILE's name with .actuators.toml for .urdf")
+    p.add_argument("--force", action="store_true", help="overwrite files that sdt-gen export did not write")
     return parser
+
+
+def load(args, model: str | None = None):
+    """The model of ``--model`` (or ``model``) with ``--base``, ``--tip``, ``--actuators``;
+    the reader's warnings printed as one line each."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        if model is None:
+            m = load_model(args.model, base=getattr(args, "base", None), tip=getattr(args, "tip", None),
+                           actuators=getattr(args, "actuators", None))
+        else:
+            m = load_model(model)
+    for w in caught:
+        print(f"sdt-gen: warning: {' '.join(str(w.message).split())}", file=sys.stderr)
+    return m
 
 
 def _log(quiet: bool):
@@ -121,7 +150,7 @@ def cmd_generate(args) -> int:
 
     log = _log(args.quiet)
     t0 = time.perf_counter()
-    model = load_model(args.model)
+    model = load(args)
     out = args.out or Path("generated") / model.name
     files = render(model, log=log, closed_form=args.closed_form)
     try:
@@ -148,7 +177,7 @@ def cmd_generate(args) -> int:
 def cmd_check(args) -> int:
     from .codegen.emit import check_output
 
-    model = load_model(args.model)
+    model = load(args)
     out = args.out or Path("generated") / model.name
     result = check_output(model, out, log=_log(args.quiet), closed_form=args.closed_form)
     if result.fresh:
@@ -186,7 +215,7 @@ def cmd_trajectory(args) -> int:
     from .runtime.trajectory import check_limits
 
     log = _log(args.quiet)
-    model = load_model(args.model)
+    model = load(args)
     prog, traj = _load_motion(args, model)
     dyn = dynamics_for(model)
     sc = traj.scenario
@@ -250,7 +279,7 @@ def cmd_tune(args) -> int:
     from .runtime.report_io import atomic_write
 
     log = _log(args.quiet)
-    model = load_model(args.model)
+    model = load(args)
     _, traj = _load_motion(args, model)
     dyn = dynamics_for(model)
     try:
@@ -310,7 +339,7 @@ def cmd_sil(args) -> int:
     if args.substeps < 1:
         print("sdt-gen: --substeps must be >= 1", file=sys.stderr)
         return EXIT_INPUT
-    model = load_model(args.model)
+    model = load(args)
     _, traj = _load_motion(args, model)
     dyn = dynamics_for(model)
     if model.lowest_natural_frequency is None:
@@ -403,13 +432,13 @@ def cmd_simulate(args) -> int:
     if args.substeps < 1:
         print("sdt-gen: --substeps must be >= 1", file=sys.stderr)
         return EXIT_INPUT
-    model = load_model(args.model)
+    model = load(args)
     scenarios = check_scenarios(args.scenario if args.scenario is not None else list(SCENARIOS))
     prog = _load_program(args, model)
     dyn = dynamics_for(model)
     plant_dyn = None
     if args.plant_model is not None:
-        plant_model = load_model(args.plant_model)
+        plant_model = load(args, args.plant_model)
         if plant_model.joint_names != model.joint_names:
             print(f"sdt-gen: {plant_model.source}: joints {', '.join(plant_model.joint_names)} differ from "
                   f"{model.source}'s {', '.join(model.joint_names)}", file=sys.stderr)
@@ -463,7 +492,7 @@ def cmd_report(args) -> int:
     from .runtime.engine import SimulationError
     from .runtime.report import write_report
 
-    model = load_model(args.model)
+    model = load(args)
     try:
         paths = write_report(model, args.motion, args.out, log=_log(args.quiet))
     except (SimulationError, ValueError) as exc:
@@ -479,7 +508,10 @@ def cmd_calibrate(args) -> int:
     from .model import resolve_model_path
     from .runtime.report_io import atomic_write
 
-    model = load_model(args.model)
+    model = load(args)
+    if args.write and model.convention == "urdf":
+        print(f"sdt-gen: {model.source}: calibrate --write rewrites TOML model files only", file=sys.stderr)
+        return EXIT_INPUT
     cal = calibrate(model, args.motion)
     print(cal.report())
     if args.write:
@@ -490,10 +522,35 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from .runtime.report_io import atomic_write
+    from .urdf import export_side_file, export_urdf, side_file_path, written_by_sdt_gen
+
+    log = _log(args.quiet)
+    model = load(args)
+    target, side = args.urdf, side_file_path(args.urdf)
+    if target.suffix.lower() != ".urdf":
+        print(f"sdt-gen: {target}: the URDF file name must end in .urdf", file=sys.stderr)
+        return EXIT_INPUT
+    for path in (target, side):
+        if path.is_dir():
+            print(f"sdt-gen: {path}: is a folder", file=sys.stderr)
+            return EXIT_INPUT
+        if path.exists() and not args.force and not written_by_sdt_gen(path):
+            print(f"sdt-gen: {path}: exists and was not written by sdt-gen export; use --force to overwrite",
+                  file=sys.stderr)
+            return EXIT_INPUT
+    urdf, side_text = export_urdf(model), export_side_file(model)
+    atomic_write(side, side_text)
+    atomic_write(target, urdf)
+    log(f"wrote {target} and {side} (sdt-gen --model {target} --actuators {side} gives the model back)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    commands = {"generate", "check", "trajectory", "tune", "calibrate", "sil", "simulate", "report"}
+    commands = {"generate", "check", "trajectory", "tune", "calibrate", "sil", "simulate", "report", "export"}
     if "--check" in argv:                                  # `sdt-gen --check [opts]`
         argv.remove("--check")
         argv = ["check"] + argv
@@ -503,7 +560,8 @@ def main(argv: list[str] | None = None) -> int:
     from .runtime.trajectory import MotionError
 
     handlers = {"generate": cmd_generate, "check": cmd_check, "trajectory": cmd_trajectory, "tune": cmd_tune,
-                "calibrate": cmd_calibrate, "sil": cmd_sil, "simulate": cmd_simulate, "report": cmd_report}
+                "calibrate": cmd_calibrate, "sil": cmd_sil, "simulate": cmd_simulate, "report": cmd_report,
+                "export": cmd_export}
     try:
         return handlers[args.command](args)
     except (ModelError, MotionError) as exc:

@@ -704,7 +704,7 @@ def resolve_model_path(path_or_name: str | Path) -> tuple[Path, str]:
     """Return the file path and the display name used in messages."""
     text = str(path_or_name)
     p = Path(text)
-    if p.suffix == ".toml" or p.exists() or "/" in text:
+    if p.suffix.lower() in (".toml", ".urdf") or p.exists() or "/" in text:
         return p, text
     bundled = resources.files("sdt_sym") / "models" / f"{text}.toml"
     if not bundled.is_file():
@@ -714,13 +714,24 @@ def resolve_model_path(path_or_name: str | Path) -> tuple[Path, str]:
     return Path(str(bundled)), f"{text}.toml"
 
 
-def load_model(path_or_name: str | Path) -> RobotModel:
+def load_model(path_or_name: str | Path, base: str | None = None, tip: str | None = None,
+               actuators: str | Path | None = None) -> RobotModel:
     """Read and validate a model file, by path or by bundled name (``"sdt"``).
 
-    Raises :class:`ModelError` with one line per problem; nothing is evaluated as
-    code and nothing is written.
+    A path ending in ``.urdf`` is read by :func:`sdt_sym.urdf.load_urdf`, with the
+    chain from ``base`` to ``tip`` and the optional side file ``actuators``; those
+    keywords are an error for a TOML model.  Raises :class:`ModelError` with one
+    line per problem; nothing is evaluated as code and nothing is written.
     """
     path, display = resolve_model_path(path_or_name)
+    if path.suffix.lower() == ".urdf":
+        from .urdf import load_urdf
+
+        return load_urdf(display, base=base, tip=tip, actuators=actuators)
+    given = [k for k, v in (("base", base), ("tip", tip), ("actuators", actuators)) if v is not None]
+    if given:
+        raise ModelError([f"{display}: {', '.join(given)} {'is' if len(given) == 1 else 'are'} for URDF models "
+                          "only (a TOML model is one chain and holds its actuators)"])
     try:
         raw = path.read_bytes()
     except OSError as exc:
