@@ -274,6 +274,10 @@ def _parse_robot(root: ET.Element, display: str):
         text = " ".join(str(exc).split())
         m = re.match(r"ParseError in (\S+?):? (.*)", text)
         where, msg = (m.group(1), m.group(2)) if m else ("", text)
+        named = re.findall(r"(link|joint)\[@name='([^']*)'\]", where)
+        if named:                                # /robot[@name='r']/joint[@name='j']/limit -> joint 'j': limit
+            tail = where.split(f"[@name='{named[-1][1]}']", 1)[-1].strip("/")
+            where = f"{named[-1][0]} '{_short(named[-1][1])}'" + (f": <{tail}>" if tail else "")
         raise ModelError([f"{display}: {where}: {msg}" if where else f"{display}: {msg}"]) from None
     except Exception as exc:                     # noqa: BLE001 - the parser's own errors, as one line
         raise ModelError([f"{display}: cannot read the URDF: {' '.join(str(exc).split())}"]) from None
@@ -775,8 +779,8 @@ def export_urdf(model: RobotModel) -> str:
     out = ['<?xml version="1.0"?>',
            f"<!-- {MARKER} from {_xml_attr(Path(model.source).name or model.name)} "
            f"(model '{model.name}', sha256 {model.sha256[:16]}). Rotor inertias, rated speeds and the other "
-           f"values URDF cannot hold are in the side file beside it: sdt-gen --model NAME.urdf --actuators "
-           f"NAME{SIDE_SUFFIX} -->",
+           f"values URDF cannot hold are in the side file NAME{SIDE_SUFFIX} beside it; give sdt-gen both, "
+           f"this file as the model and that one as the actuators file -->",
            f'<robot name="{model.name}">', f'  <link name="{base}"/>']
     prev_post, parent = _Frame(), base
     for k, (j, (pre, post)) in enumerate(zip(model.joints, pl)):

@@ -1,0 +1,359 @@
+"""URDF input and export (sdt_sym/urdf.py) against Pinocchio's own URDF reader.
+
+Real URDFs come from the example-robot-data package (UR5, Panda); small fixtures
+in tests/urdf/ cover a fixed joint with rotated inertials, a prismatic joint, axes
+that are not z, a link off the chain, and a catalogue of bad files.
+"""
+from __future__ import annotations
+
+import importlib.metadata
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdt_sym import ModelError, bundled_models, load_dynamics, load_model
+from sdt_sym.cli import main as cli_main
+from sdt_sym.references import numpy_rnea, pinocchio_model
+from sdt_sym.urdf import export_side_file, export_urdf, load_urdf, side_file_path
+
+from conftest import run_cli
+
+pin = pytest.importorskip("pinocchio")
+
+HERE = Path(__file__).parent / "urdf"
+N_STATES = 120
+REL = 1e-9
+
+
+def robot_file(rel: str) -> Path:
+    """A URDF shipped by example-robot-data (installed under cmeel.prefix/share)."""
+    dist = importlib.metadata.distribution("example-robot-data")
+    for f in dist.files or []:
+        if str(f).replace("\\", "/").endswith("example-robot-data/robots/" + rel):
+            return Path(dist.locate_file(f))
+    pytest.fail(f"example-robot-data has no {rel}")
+
+
+def load_quiet(*args, **kwargs):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        m = load_model(*args, **kwargs)
+    return m, [str(w.message) for w in caught]
+
+
+def rel_err(got, ref, floor=0.0) -> float:
+    got, ref = np.asarray(got, dtype=float), np.asarray(ref, dtype=float)
+    return float(np.max(np.abs(got - ref)) / max(np.max(np.abs(ref)), floor, 1e-300))
+
+
+def pin_reduced(path: Path, joint_names) -> pin.Model:
+    """Pinocchio's model of the URDF with the joints that are not ours locked at 0."""
+    pm = pin.buildModelFromUrdf(str(path))
+    lock = [pm.getJointId(n) for n in list(pm.names)[1:] if n not in joint_names]
+    if lock:
+        pm = pin.buildReducedModel(pm, lock, pin.neutral(pm))
+    assert list(pm.names)[1:] == list(joint_names)
+    return pm
+
+
+def generated(model, tmp_path):
+    from sdt_sym.codegen.emit import render, write_output
+
+    out = tmp_path / "gen"
+    write_output(render(model), out)
+    return load_dynamics(out)
+
+
+def compare_with_pinocchio(model, pm, dyn, point: str, frame: str, states: int = N_STATES) -> dict[str, float]:
+    """Max relative errors of our compiled dynamics against Pinocchio at random states."""
+    data = pm.createData()
+    fid = pm.getFrameId(frame)
+    rng = np.random.default_rng(20261213)
+    n = model.n
+    worst = dict.fromkeys(["rnea", "crba", "gravity", "aba", "pos", "vel", "acc"], 0.0)
+    for _ in range(states):
+        th = rng.uniform(-np.pi, np.pi, n)
+        for k, j in enumerate(model.joints):
+            if j.prismatic:
+                th[k] = rng.uniform(-0.2, 0.2)
+        qd, qdd = rng.uniform(-2, 2, n), rng.uniform(-5, 5, n)
+        q = pin.integrate(pm, pin.neutral(pm), th)           # continuous joints: (cos, sin)
+        tau = pin.rnea(pm, data, q, qd, qdd)
+        worst["rnea"] = max(worst["rnea"], rel_err(dyn.inverse_dynamics(th, qd, qdd), tau))
+        M = pin.crba(pm, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        worst["crba"] = max(worst["crba"], rel_err(dyn.mass_matrix(th), M))
+        g = pin.computeGeneralizedGravity(pm, data, q)
+        worst["gravity"] = max(worst["gravity"], rel_err(dyn.gravity_torques(th), g, floor=np.max(np.abs(tau))))
+        a = pin.aba(pm, data, q, qd, tau)
+        worst["aba"] = max(worst["aba"], rel_err(dyn.forward_dynamics(th, qd, tau), a))
+        pin.forwardKinematics(pm, data, q, qd, qdd)
+        pin.updateFramePlacements(pm, data)
+        pos, vel, acc = dyn.point(point, th, qd, qdd)
+        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        worst["pos"] = max(worst["pos"], rel_err(pos, data.oMf[fid].translation))
+        worst["vel"] = max(worst["vel"], rel_err(vel, pin.getFrameVelocity(pm, data, fid, lwa).linear))
+        worst["acc"] = max(worst["acc"], rel_err(acc, pin.getFrameClassicalAcceleration(pm, data, fid, lwa).linear))
+    return worst
+
+
+# ----------------------------------------------------------------------------- real robots
+@pytest.mark.slow
+@pytest.mark.cc
+@pytest.mark.parametrize("rel, tip, point, n", [
+    ("ur_description/urdf/ur5_robot.urdf", None, "tool0", 6),
+    ("panda_description/urdf/panda.urdf", "panda_hand_tcp", "panda_hand_tcp", 7),
+])
+def test_real_robot_against_pinocchio_ref(rel, tip, point, n, tmp_path):
+    path = robot_file(rel)
+    model, messages = load_quiet(path, tip=tip)
+    assert model.n == n and model.convention == "urdf"
+    if "panda" in rel:                  # the fingers are off the chain: locked and named
+        assert any("panda_leftfinger" in m and "panda_rightfinger" in m for m in messages)
+        assert model.joints[0].actuator.viscous_friction == 0.003    # <dynamics damping>, r = 1
+        assert model.joints[0].actuator.rated_torque == 87.0         # <limit effort>
+        assert model.joints[3].q_limits == (-3.0718, -0.0698)
+    pm = pin_reduced(path, model.joint_names)
+    worst = compare_with_pinocchio(model, pm, generated(model, tmp_path), point, point)
+    print(f"{model.name}: max relative errors against Pinocchio: {worst}")
+    assert max(worst.values()) <= REL, worst
+
+
+def test_panda_without_tip_names_the_leaves():
+    with pytest.raises(ModelError) as exc:
+        load_model(robot_file("panda_description/urdf/panda.urdf"))
+    (line,) = exc.value.problems
+    assert "panda_hand_tcp, panda_leftfinger, panda_rightfinger" in line and "--tip" in line
+
+
+def test_ur5_points_and_default_tip():
+    """UR5's leaves (ee_link, tool0, base) all lie on one chain: no --tip needed."""
+    model, messages = load_quiet(robot_file("ur_description/urdf/ur5_robot.urdf"))
+    assert not messages
+    assert {p.name for p in model.points} >= {"tool0", "ee_link"}
+    assert all(p.link == "wrist_3_joint" for p in model.points)
+
+
+# ----------------------------------------------------------------------------- fixtures
+@pytest.mark.cc
+def test_fixed_rotated_prismatic_unaligned_against_pinocchio_ref(tmp_path):
+    path = HERE / "arm.urdf"
+    model, messages = load_quiet(path)
+    assert model.name == "test_arm_1"
+    assert model.kinds == ("revolute", "revolute", "prismatic", "revolute")
+    assert {p.name for p in model.points} == {"tool_0", "flange"}
+    assert any("Coulomb" in m and "j3" in m for m in messages)
+    j1, _, j3, j4 = model.joints
+    assert j1.actuator.gear_ratio == 100.0 and j1.actuator.rated_torque == 1.5           # 150 / 100
+    assert j1.actuator.viscous_friction == pytest.approx(5.0 / 100 ** 2)
+    assert j3.q_limits == (-0.1, 0.2) and j3.qd_max == 0.5
+    assert j4.q_limits == (-np.inf, np.inf)                                               # continuous
+    assert [op[0] for op in j3.pre][-1] == "ry" and str(j3.pre[-1][1]) == "pi/2"          # z onto +x
+    assert str(j4.pre[-1][1]) == "pi/2" and j4.pre[-1][0] == "rx"                          # z onto -y
+    # the bracket's mass is lumped into l2, whose frame is the URDF link frame
+    assert model.joints[1].link.mass == pytest.approx(2.2)
+    pm = pin.buildModelFromUrdf(str(path))
+    dyn = generated(model, tmp_path)
+    for point in ("tool_0", "flange"):
+        frame = {"tool_0": "Tool-0", "flange": "flange"}[point]
+        worst = compare_with_pinocchio(model, pm, dyn, point, frame, states=100)
+        assert max(worst.values()) <= REL, (point, worst)
+
+
+def test_numpy_reference_on_fixture():
+    """The numpy RNEA on our placements agrees with Pinocchio's URDF reader, no C needed."""
+    model, _ = load_quiet(HERE / "arm.urdf")
+    pm = pin.buildModelFromUrdf(str(HERE / "arm.urdf"))
+    data = pm.createData()
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        th, qd, qdd = rng.uniform(-1, 1, (3, model.n))
+        q = pin.integrate(pm, pin.neutral(pm), th)
+        assert rel_err(numpy_rnea(model, th, qd, qdd), pin.rnea(pm, data, q, qd, qdd)) <= 1e-12
+
+
+def test_link_off_the_chain_is_locked_with_a_warning():
+    path = HERE / "off_chain.urdf"
+    with pytest.raises(ModelError, match="choose the tip"):
+        load_model(path)
+    model, messages = load_quiet(path, tip="l2")
+    assert model.joint_names == ("j1", "j2")
+    assert len(messages) == 1 and "finger" in messages[0] and "locked" in messages[0]
+    assert model.joints[0].link.mass == pytest.approx(1.2)
+    pm = pin_reduced(path, model.joint_names)
+    data = pm.createData()
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        q, qd, qdd = rng.uniform(-1, 1, (3, 2))
+        assert rel_err(numpy_rnea(model, q, qd, qdd), pin.rnea(pm, data, q, qd, qdd)) <= 1e-12
+
+
+def test_base_and_tip_choose_a_sub_chain():
+    model, _ = load_quiet(HERE / "arm.urdf", base="l1", tip="slider")
+    assert model.joint_names == ("j2", "j3")
+    with pytest.raises(ModelError, match="cannot be reached from base 'slider'"):
+        load_model(HERE / "arm.urdf", base="slider", tip="l1")
+    with pytest.raises(ModelError, match="did you mean 'slider'"):
+        load_model(HERE / "arm.urdf", tip="slidr")
+
+
+def test_urdf_keywords_are_an_error_for_toml():
+    with pytest.raises(ModelError, match="for URDF models only"):
+        load_model("sdt", tip="x")
+
+
+def test_sha256_covers_urdf_side_file_and_chain(tmp_path):
+    side = tmp_path / "side.toml"
+    side.write_text('[[joint]]\nname = "j1"\n[joint.actuator]\nrotor_inertia = 1e-4\n')
+    a, _ = load_quiet(HERE / "arm.urdf")
+    b, _ = load_quiet(HERE / "arm.urdf", actuators=side)
+    c, _ = load_quiet(HERE / "arm.urdf", tip="slider")
+    assert len({a.sha256, b.sha256, c.sha256}) == 3
+    assert b.joints[0].actuator.rotor_inertia == 1e-4
+    assert b.joints[0].actuator.gear_ratio == 100.0          # the URDF's value where the side file has none
+
+
+def test_side_file_wins_and_is_checked(tmp_path):
+    side = tmp_path / "side.toml"
+    side.write_text('name = "my_arm"\n[structure]\nlowest_natural_frequency = 60.0\n'
+                    '[[joint]]\nname = "j1"\nqdd_max = 3.0\nq_limits = [-1.0, 1.0]\n'
+                    '[joint.actuator]\ngear_ratio = 50.0\n'
+                    '[[point]]\nname = "probe"\nlink = "j2"\nposition = [0.1, 0.0, 0.0]\n')
+    m, _ = load_quiet(HERE / "arm.urdf", actuators=side)
+    assert m.name == "my_arm" and m.lowest_natural_frequency == 60.0
+    j1 = m.joints[0]
+    assert j1.q_limits == (-1.0, 1.0) and j1.qdd_max == 3.0
+    assert j1.actuator.gear_ratio == 50.0 and j1.actuator.rated_torque == 3.0    # 150 / 50
+    assert "probe" in {p.name for p in m.points}
+    side.write_text('[[joint]]\nname = "j_1"\n[joint.actuator]\ngear_ratio = 0\n'
+                    '[[joint]]\nname = "j2"\nalpha = 1.0\n')
+    with pytest.raises(ModelError) as exc:
+        load_model(HERE / "arm.urdf", actuators=side)
+    lines = exc.value.problems
+    assert all(line.startswith(f"{side}: ") for line in lines)
+    assert any("'j_1' is not a joint of the chain" in line and "did you mean 'j1'" in line for line in lines)
+    assert any("joint 'j2': unknown key 'alpha'" in line for line in lines)
+
+
+# ----------------------------------------------------------------------------- bad files
+BAD = {
+    "not_xml.urdf": "not XML: mismatched tag",
+    "not_robot.urdf": "the root element is <model>, not <robot>",
+    "entity_bomb.urdf": "<!DOCTYPE> is not allowed",
+    "external_entity.urdf": "<!DOCTYPE> is not allowed",
+    "loop.urdf": "joint 'j1': joints 'j1', 'j2' form a loop",
+    "missing_parent.urdf": "joint 'j1': parent link 'nowhere' is not a link of this URDF",
+    "missing_child.urdf": "joint 'j1': Required element not set in XML: child",
+    "two_roots.urdf": "2 root links (base, other_base)",
+    "two_parents.urdf": "joint 'j3': link 'b' is already the child of joint 'j2'",
+    "negative_mass.urdf": "link 'a': <inertial><mass value> must be >= 0, not -1.0",
+    "not_psd.urdf": "link 'a': <inertia> is not positive semi-definite",
+    "nan_mass.urdf": "link 'a': <inertial/mass value='nan'> must be finite",
+    "bad_origin.urdf": "joint 'j1': <origin xyz='1 2'> must be 3 numbers",
+    "floating.urdf": "joint 'free': a floating joint on the chain",
+    "planar.urdf": "joint 'slide': a planar joint on the chain",
+    "several_leaves.urdf": "2 leaf links, choose the tip (--tip LINK, tip=): left, right",
+    "zero_axis.urdf": "joint 'j1': <axis xyz> must not be zero",
+    "unknown_type.urdf": "joint 'j1': Invalid joint type: revolut",
+    "mimic.urdf": "joint 'j2': a mimic joint on the chain",
+    "only_fixed.urdf": "no revolute, continuous or prismatic joint between 'base' and 'a'",
+    "bad_reduction.urdf": "transmission 't1': mechanicalReduction must be finite and not 0",
+}
+
+
+def test_every_bad_file_is_in_the_catalogue():
+    assert sorted(p.name for p in (HERE / "bad").glob("*.urdf")) == sorted(BAD)
+
+
+@pytest.mark.parametrize("name", sorted(BAD))
+def test_bad_urdf(name, tmp_path, capsys):
+    path = HERE / "bad" / name
+    with pytest.raises(ModelError) as exc:
+        load_model(path)
+    lines = exc.value.problems
+    assert lines and all(line.startswith(f"{path}: ") and "\n" not in line for line in lines), lines
+    assert any(BAD[name] in line for line in lines), lines
+    out = tmp_path / "out"
+    assert cli_main(["--model", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert BAD[name] in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_bad_urdf_from_the_command_line(tmp_path):
+    proc = run_cli(["--model", str(HERE / "bad" / "loop.urdf"), "--out", "out"], tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().endswith("form a loop (a URDF is a tree)")
+    assert not (tmp_path / "out").exists()
+
+
+def test_oversized_file_is_refused_unread(tmp_path):
+    big = tmp_path / "big.urdf"
+    with big.open("wb") as fh:
+        fh.truncate(33 * 1024 * 1024)                      # sparse: nothing is read
+    with pytest.raises(ModelError, match="at most 33554432 are read"):
+        load_model(big)
+
+
+# ----------------------------------------------------------------------------- export
+def round_trip(name: str, tmp_path: Path):
+    m = load_model(name)
+    urdf = tmp_path / f"{name}.urdf"
+    urdf.write_text(export_urdf(m))
+    side = side_file_path(urdf)
+    side.write_text(export_side_file(m))
+    m2, messages = load_quiet(urdf, actuators=side)
+    return m, m2, urdf, messages
+
+
+@pytest.mark.parametrize("name", bundled_models())
+def test_round_trip_gives_the_same_dynamics(name, tmp_path):
+    m, m2, _, messages = round_trip(name, tmp_path)
+    assert all("triangle inequality" in msg for msg in messages)      # puma560's published link 3
+    assert (m2.name, m2.title, m2.gravity, m2.lowest_natural_frequency) == \
+        (m.name, m.title, m.gravity, m.lowest_natural_frequency)
+    assert m2.joint_names == m.joint_names and m2.kinds == m.kinds
+    assert [p.name for p in m2.points] == [p.name for p in m.points]
+    for a, b in zip(m.joints, m2.joints):
+        assert (a.actuator, a.q_limits, a.qd_max, a.qdd_max) == (b.actuator, b.q_limits, b.qd_max, b.qdd_max)
+    rng = np.random.default_rng(11)
+    for _ in range(100):
+        q, qd, qdd = rng.uniform(-np.pi, np.pi, (3, m.n))
+        assert rel_err(numpy_rnea(m2, q, qd, qdd), numpy_rnea(m, q, qd, qdd)) <= 1e-12
+
+
+@pytest.mark.parametrize("name", bundled_models())
+def test_exported_urdf_in_pinocchio_ref(name, tmp_path):
+    m, _, urdf, _ = round_trip(name, tmp_path)
+    pu = pin.buildModelFromUrdf(str(urdf))
+    pu.gravity = pin.Motion(np.array(m.gravity), np.zeros(3))     # URDF has no gravity; the side file has
+    pr = pinocchio_model(m)
+    du, dr = pu.createData(), pr.createData()
+    rng = np.random.default_rng(12)
+    for _ in range(100):
+        q, qd, qdd = rng.uniform(-np.pi, np.pi, (3, m.n))
+        qu = pin.integrate(pu, pin.neutral(pu), q)
+        assert rel_err(pin.rnea(pu, du, qu, qd, qdd), pin.rnea(pr, dr, q, qd, qdd)) <= REL
+        assert rel_err(pin.crba(pu, du, qu), pin.crba(pr, dr, q)) <= REL
+    for p in m.points:
+        assert pu.existFrame(p.name)
+
+
+def test_export_command(tmp_path, capsys):
+    out = tmp_path / "sdt.urdf"
+    assert cli_main(["export", "--urdf", str(out), "--model", "sdt", "-q"]) == 0
+    side = tmp_path / "sdt.actuators.toml"
+    assert out.is_file() and side.is_file()
+    assert cli_main(["export", "--urdf", str(out), "--model", "planar_2r", "-q"]) == 0    # ours: overwritten
+    assert load_model(out, actuators=side).name == "planar_2r"
+    mine = tmp_path / "mine.urdf"
+    mine.write_text("<robot name='mine'/>\n")
+    assert cli_main(["export", "--urdf", str(mine), "-q"]) == 2
+    assert "not written by sdt-gen export; use --force" in capsys.readouterr().err
+    assert mine.read_text() == "<robot name='mine'/>\n"
+    assert cli_main(["export", "--urdf", str(mine), "--force", "-q"]) == 0
+    assert cli_main(["export", "--urdf", str(tmp_path / "x.xml"), "-q"]) == 2
+    assert cli_main(["export", "--urdf", str(tmp_path / "y.urdf"), "--model", "nosuch", "-q"]) == 2
+    assert not (tmp_path / "y.urdf").exists()
