@@ -51,11 +51,14 @@ from xml.etree import ElementTree as ET
 from .model import (MAX_NAME, RESERVED_NAMES, Actuator, Angle, Joint, Link, ModelError, Point, RobotModel,
                     _eig_sym3, _read_joint, _Reader, _short, check_name, check_title, parse_angle)
 
-__all__ = ["MAX_BYTES", "SIDE_SUFFIX", "export_side_file", "export_urdf", "load_urdf", "side_file_path",
+__all__ = ["MAX_BYTES", "MAX_ELEMENTS", "SIDE_SUFFIX", "export_side_file", "export_urdf", "load_urdf", "side_file_path",
            "written_by_sdt_gen"]
 
 #: Largest URDF or side file read, in bytes.
 MAX_BYTES = 32 * 1024 * 1024
+#: Most links plus joints read; real robots have a few hundred at most, and the
+#: reader's time grows with the count (100 000 would take a minute).
+MAX_ELEMENTS = 10_000
 #: Gravity of a URDF model unless its side file says otherwise (URDF has none).
 URDF_GRAVITY = (0.0, 0.0, -9.81)
 #: ``robot.urdf`` -> ``robot.actuators.toml`` beside it.
@@ -470,6 +473,10 @@ def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
     raw = _read_limited(path, display, "URDF")
     root = _safe_tree(raw, display)
     rd = _Reader(display)
+    count = sum(1 for el in root if el.tag in ("link", "joint"))
+    if count > MAX_ELEMENTS:
+        raise ModelError([f"{display}: robot '{_short(str(root.get('name')))}': {count} links and joints; "
+                          f"at most {MAX_ELEMENTS} are read"])
     _check_numbers(root, rd)
     reductions = _transmissions(root, rd)
     if rd.problems:
@@ -564,11 +571,23 @@ def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
         raise ModelError(rd.problems)
     base = base or root_link
     if tip is None:
-        below = [ln for ln in links if path_to(ln, base) is not None]
-        leaves = [ln for ln in below if not children[ln]]
-        chains = {ln: [j.name for j in path_to(ln, base) if j.type != "fixed"] for ln in leaves}
-        longest = max(leaves, key=lambda ln: len(chains[ln]))
-        if any(chains[ln] != chains[longest][:len(chains[ln])] for ln in leaves):
+        # one pass below the base: per link its nearest moving joint above and their count
+        last: dict[str, str | None] = {base: None}
+        count = {base: 0}
+        order, stack = [], [base]
+        while stack:
+            ln = stack.pop()
+            order.append(ln)
+            for j in children[ln]:
+                moves = j.type != "fixed"
+                last[j.child] = j.name if moves else last[ln]
+                count[j.child] = count[ln] + moves
+                stack.append(j.child)
+        leaves = [ln for ln in order if not children[ln]]
+        longest = max(leaves, key=lambda ln: count[ln])
+        on_longest = {j.name for j in path_to(longest, base)}
+        if any(last[ln] is not None and last[ln] not in on_longest for ln in leaves):
+            leaves.sort(key=list(links).index)
             rd.err(f"robot '{_short(robot.name)}'", f"{len(leaves)} leaf links, choose the tip (--tip LINK, "
                                                     f"tip=): {', '.join(map(_short, leaves))}")
             raise ModelError(rd.problems)

@@ -357,3 +357,16 @@ def test_export_command(tmp_path, capsys):
     assert cli_main(["export", "--urdf", str(tmp_path / "x.xml"), "-q"]) == 2
     assert cli_main(["export", "--urdf", str(tmp_path / "y.urdf"), "--model", "nosuch", "-q"]) == 2
     assert not (tmp_path / "y.urdf").exists()
+
+
+def test_too_many_elements_and_deep_nesting_are_refused(tmp_path, monkeypatch):
+    import sdt_sym.urdf as su
+
+    monkeypatch.setattr(su, "MAX_ELEMENTS", 5)
+    with pytest.raises(ModelError, match="links and joints; at most 5 are read"):
+        load_model(HERE / "arm.urdf")
+    deep = tmp_path / "deep.urdf"
+    deep.write_text('<robot name="d"><link name="a">' + "<x>" * 100_000 + "</x>" * 100_000 + "</link></robot>")
+    with pytest.raises(ModelError) as exc:
+        load_model(deep)
+    assert len(exc.value.problems) == 1 and exc.value.problems[0].startswith(f"{deep}: ")
