@@ -770,8 +770,12 @@ def _placements(model: RobotModel) -> list[tuple[_Frame, _Frame]]:
     return out
 
 
-def _xml_attr(v: str) -> str:
-    return v.replace("&", "&amp;").replace('"', "&quot;").replace("<", "&lt;").replace(">", "&gt;")
+def _comment_safe(v: str) -> str:
+    """Text that can stand inside an XML comment (no ``--``, no control characters)."""
+    v = "".join(c if c.isprintable() else "?" for c in v)
+    while "--" in v:
+        v = v.replace("--", "-_")
+    return v.rstrip("-")
 
 
 def _link_names(model: RobotModel) -> tuple[str, list[str], dict[str, str]]:
@@ -796,7 +800,7 @@ def export_urdf(model: RobotModel) -> str:
     base, link_names, point_joints = _link_names(model)
     pl = _placements(model)
     out = ['<?xml version="1.0"?>',
-           f"<!-- {MARKER} from {_xml_attr(Path(model.source).name or model.name)} "
+           f"<!-- {MARKER} from {_comment_safe(Path(model.source).name or model.name)} "
            f"(model '{model.name}', sha256 {model.sha256[:16]}). Rotor inertias, rated speeds and the other "
            f"values URDF cannot hold are in the side file NAME{SIDE_SUFFIX} beside it; give sdt-gen both, "
            f"this file as the model and that one as the actuators file -->",

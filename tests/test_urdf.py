@@ -370,3 +370,13 @@ def test_too_many_elements_and_deep_nesting_are_refused(tmp_path, monkeypatch):
     with pytest.raises(ModelError) as exc:
         load_model(deep)
     assert len(exc.value.problems) == 1 and exc.value.problems[0].startswith(f"{deep}: ")
+
+
+def test_export_of_an_oddly_named_file_is_xml(tmp_path):
+    from sdt_sym.model import resolve_model_path
+
+    src = tmp_path / "my--arm.toml"
+    src.write_bytes(resolve_model_path("planar_2r")[0].read_bytes())
+    out = tmp_path / "x.urdf"
+    out.write_text(export_urdf(load_model(src)))
+    assert load_model(out, actuators=None).n == 2
