@@ -130,6 +130,71 @@ def bodies(model: RobotModel, posts) -> list[Body]:
     return out
 
 
+def canonical(kind: str, pre, post) -> tuple[tuple, tuple, Angle]:
+    """The same joint with as much as possible moved into its motion.
+
+    ``Rz`` and ``Tz`` commute with a motion along or about z, so trailing ones of
+    ``pre`` move to the front of ``post``; for a revolute joint the leading ``Rz``
+    of ``post`` then become an offset of the joint angle (``Rz(q) Rz(t) = Rz(q + t)``).
+    What is left between two motions of a DH chain is then ``Tz Tx Rx`` (standard)
+    or ``Tz Rx Tx`` (modified): a rotation about x alone, whose products cost
+    less than a full rotation's.
+    """
+    pre, post = list(pre), list(post)
+    while pre and pre[-1][0] in ("rz", "tz"):
+        post.insert(0, pre.pop())
+    offset = Angle()
+    if kind == "revolute":
+        lead = []
+        while post and post[0][0] in ("rz", "tz"):
+            op = post.pop(0)
+            if op[0] == "rz":
+                offset = Angle(offset.pi_coeff + op[1].pi_coeff, offset.const + op[1].const)
+            else:
+                lead.append(op)
+        post = lead + post
+    return tuple(pre), tuple(post), offset
+
+
+class _Rotation:
+    """``R = R_X Rz(q)`` of one joint (``R_X`` alone for a prismatic joint).
+
+    Products with a vector go through the constant ``R_X`` and the 2x2 turn
+    separately when ``R_X`` is sparse (a DH twist), else through ``R`` formed once.
+    """
+
+    def __init__(self, RX, cs):
+        self.RX, self.cs = RX, cs
+        self.split = cs is not None and sum(1 for row in RX for x in row if x != 0.0) <= 5
+        if cs is None:
+            self.R = [list(r) for r in RX]
+        else:
+            c, s = cs
+            self.R = [[row[0] * c + row[1] * s, row[1] * c - row[0] * s, row[2]] for row in RX]
+
+    def mv(self, v):
+        if not self.split:
+            return _mv(self.R, v)
+        c, s = self.cs
+        return _mv(self.RX, [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
+
+    def mtv(self, v):
+        if not self.split:
+            return _mtv(self.R, v)
+        c, s = self.cs
+        u = _mtv(self.RX, v)
+        return [c * u[0] + s * u[1], c * u[1] - s * u[0], u[2]]
+
+
+def _turn(q, offset: Angle):
+    """cos and sin of ``q + offset``; a quarter-turn offset permutes them exactly."""
+    if offset.const == 0 and (offset.pi_coeff * 2).denominator == 1:
+        c, s = ca.cos(q), ca.sin(q)
+        return [(c, s), (-s, c), (-c, -s), (s, -c)][int(offset.pi_coeff * 2) % 4]
+    a = q + offset.value
+    return ca.cos(a), ca.sin(a)
+
+
 class Trace:
     """The chain's fixed numbers and the traced recursions over SX arguments."""
 
@@ -137,7 +202,8 @@ class Trace:
         self.model = model
         self.n = model.n
         self.kinds = [j.kind for j in model.joints]
-        pres, posts = zip(*joint_placements(model))
+        pres, posts, self.offsets = zip(*(canonical(j.kind, pre, post)
+                                          for j, (pre, post) in zip(model.joints, joint_placements(model))))
         self.post = [_compose(ops) for ops in posts]
         pre = [_compose(ops) for ops in pres]
         # X_i = post_{i-1} pre_i
@@ -147,16 +213,15 @@ class Trace:
 
     # ----------------------------------------------------------------- kinematics
     def joint_transforms(self, q):
-        """Per joint ``(R_i, p_i)``: x_{J_{i-1}} = R_i x_{J_i} + p_i at ``q``."""
+        """Per joint ``(R_i, p_i)``: x_{J_{i-1}} = R_i x_{J_i} + p_i at ``q``, ``R_i`` a
+        :class:`_Rotation`."""
         out = []
         for i in range(self.n):
             RX, pX = self.X[i]
             if self.kinds[i] == "revolute":
-                c, s = ca.cos(q[i]), ca.sin(q[i])
-                R = [[row[0] * c + row[1] * s, row[1] * c - row[0] * s, row[2]] for row in RX]
-                out.append((R, list(pX)))
+                out.append((_Rotation(RX, _turn(q[i], self.offsets[i])), list(pX)))
             else:
-                out.append(([list(r) for r in RX], [pX[r] + RX[r][2] * q[i] for r in range(3)]))
+                out.append((_Rotation(RX, None), [pX[r] + RX[r][2] * q[i] for r in range(3)]))
         return out
 
     # ----------------------------------------------------------------- RNEA
@@ -175,9 +240,9 @@ class Trace:
         F, N = [], []
         for i in range(n):
             R, p = T[i]
-            vd = _mtv(R, _add(vd, _cross(wd, p), _cross(w, _cross(w, p))))
-            w = _mtv(R, w)
-            wd = _mtv(R, wd)
+            vd = R.mtv(_add(vd, _cross(wd, p), _cross(w, _cross(w, p))))
+            w = R.mtv(w)
+            wd = R.mtv(wd)
             qdi = qd[i] if qd is not None else None
             qddi = qdd[i] if qdd is not None else None
             if self.kinds[i] == "revolute":
@@ -201,8 +266,8 @@ class Trace:
                 f, nn = F[i], N[i]
             else:
                 R, p = T[i + 1]
-                Rf = _mv(R, f)
-                nn = _add(N[i], _mv(R, nn), _cross(p, Rf))
+                Rf = R.mv(f)
+                nn = _add(N[i], R.mv(nn), _cross(p, Rf))
                 f = _add(F[i], Rf)
             tau[i] = nn[2] if self.kinds[i] == "revolute" else f[2]
         return tau
@@ -222,7 +287,7 @@ class Trace:
             m, h, I = b.m, list(b.h), [list(r) for r in b.I]
             if i + 1 < n:
                 R, p = T[i + 1]
-                mc, hc, Ic = _shift(*comp[i + 1], R, p)
+                mc, hc, Ic = _shift(*comp[i + 1], R.R, p)
                 m, h, I = m + mc, _add(h, hc), [[I[r][c] + Ic[r][c] for c in range(3)] for r in range(3)]
             comp[i] = (m, h, I)
         M = [[None] * n for _ in range(n)]
@@ -237,8 +302,8 @@ class Trace:
                 M[i][j] = M[j][i] = nn[2] if self.kinds[i] == "revolute" else f[2]
                 if i > 0:
                     R, p = T[i]
-                    Rf = _mv(R, f)
-                    nn = _add(_mv(R, nn), _cross(p, Rf))
+                    Rf = R.mv(f)
+                    nn = _add(R.mv(nn), _cross(p, Rf))
                     f = Rf
         return M
 
@@ -252,7 +317,7 @@ class Trace:
         for i in range(self.n):
             Ri, pi = T[i]
             p = _add(p, _mv(R, pi))
-            R = [[sum(R[r][k] * Ri[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+            R = [[sum(R[r][k] * Ri.R[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
             Rp, pp = self.post[i]
             out.append(([[sum(R[r][k] * Rp[k][c] for k in range(3)) for c in range(3)] for r in range(3)],
                         _add(p, _mv(R, pp))))
