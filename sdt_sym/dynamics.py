@@ -38,6 +38,7 @@ from sympy.polys.rings import ring
 
 from .kinematics import Chain, Placement, chain, exact, point_positions
 from .model import RobotModel
+from .vec3 import add as _add, cross as _cross, mtv as _mtv, mv as _mv, scale as _scale
 
 __all__ = ["ClosedFormTooLarge", "Dynamics", "TERM_BUDGET", "body_parameters", "closed_forms", "derive",
            "joint_symbols", "rnea_pass", "trig_normal_form"]
@@ -94,28 +95,6 @@ def body_parameters(model: RobotModel, ch: Chain, symbolic_inertia: bool = False
             I_L = I_c + m * (c.dot(c) * sp.eye(3) - c * c.T)      # parallel axis, COM -> L origin
         bodies.append(_to_joint_frame(I_L, m, h_L, post))
     return bodies, params
-
-
-# 3-vectors and 3x3 matrices as plain lists, so one pass serves SymPy expressions
-# and polynomial-ring elements alike.
-def _mv(M, v):
-    return [M[r][0] * v[0] + M[r][1] * v[1] + M[r][2] * v[2] for r in range(3)]
-
-
-def _mtv(M, v):
-    return [M[0][r] * v[0] + M[1][r] * v[1] + M[2][r] * v[2] for r in range(3)]
-
-
-def _cross(a, b):
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
-def _add(*vs):
-    return [sum((v[r] for v in vs[1:]), vs[0][r]) for r in range(3)]
-
-
-def _scale(k, v):
-    return [k * x for x in v]
 
 
 def rnea_pass(Rx, px, motions, bodies, qd, qdd, gravity, zero, tidy=None):

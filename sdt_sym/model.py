@@ -736,13 +736,17 @@ def load_model(path_or_name: str | Path, base: str | None = None, tip: str | Non
         raw = path.read_bytes()
     except OSError as exc:
         raise ModelError([f"{display}: cannot read the file ({exc.strerror or exc})"]) from None
+    return parse_model(parse_toml(raw, display), source=display, sha256=hashlib.sha256(raw).hexdigest())
+
+
+def parse_toml(raw: bytes, display: str) -> dict:
+    """The TOML document in ``raw``; :class:`ModelError` naming ``display`` if it is not one."""
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        return tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as exc:
         raise ModelError([f"{display}: not UTF-8 text ({exc.reason} at byte {exc.start})"]) from None
     except tomllib.TOMLDecodeError as exc:
         raise ModelError([f"{display}: TOML syntax error: {exc}"]) from None
-    return parse_model(data, source=display, sha256=hashlib.sha256(raw).hexdigest())
 
 
 def with_payload(model: RobotModel, joint: str, mass: float, position, name: str | None = None) -> RobotModel:

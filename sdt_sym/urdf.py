@@ -42,14 +42,14 @@ import difflib
 import hashlib
 import math
 import re
-import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from .model import (MAX_NAME, RESERVED_NAMES, Actuator, Angle, Joint, Link, ModelError, Point, RobotModel,
-                    _eig_sym3, _read_joint, _Reader, _short, check_name, check_title, parse_angle)
+                    _eig_sym3, _read_joint, _Reader, _short, check_name, check_title, parse_angle,
+                    parse_toml)
 
 __all__ = ["MAX_BYTES", "MAX_ELEMENTS", "SIDE_SUFFIX", "export_side_file", "export_urdf", "load_urdf", "side_file_path",
            "written_by_sdt_gen"]
@@ -377,12 +377,7 @@ def _read_side(path: Path, rd_urdf: _Reader, chain_names: dict[str, str]):
     """The side file's values: top level and per model joint name."""
     display = str(path)
     raw = _read_limited(path, display, "side file")
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ModelError([f"{display}: not UTF-8 text ({exc.reason} at byte {exc.start})"]) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ModelError([f"{display}: TOML syntax error: {exc}"]) from None
+    data = parse_toml(raw, display)
     rd = _Reader(display)
     rd.keys(data, _SIDE_TOP, set(), "")
     top: dict = {}

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from ..model import Angle, RobotModel, joint_placements
+from ..vec3 import add as _add, cross as _cross, dot as _dot, mtv as _mtv, mv as _mv, scale as _scale
 
 __all__ = ["Trace", "christoffel", "ldlt_solve"]
 
@@ -64,35 +65,6 @@ def _compose(ops) -> tuple[list[list[float]], list[float]]:
         p = [p[r] + sum(R[r][k] * p2[k] for k in range(3)) for r in range(3)]
         R = [[sum(R[r][k] * R2[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
     return R, p
-
-
-# 3-vectors and 3x3 matrices as lists of SX scalars or floats
-def _mv(M, v):
-    return [M[r][0] * v[0] + M[r][1] * v[1] + M[r][2] * v[2] for r in range(3)]
-
-
-def _mtv(M, v):
-    return [M[0][r] * v[0] + M[1][r] * v[1] + M[2][r] * v[2] for r in range(3)]
-
-
-def _cross(a, b):
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
-def _add(*vs):
-    return [sum((v[r] for v in vs[1:]), vs[0][r]) for r in range(3)]
-
-
-def _sub(a, b):
-    return [a[r] - b[r] for r in range(3)]
-
-
-def _scale(k, v):
-    return [k * x for x in v]
-
-
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 @dataclass(frozen=True)
