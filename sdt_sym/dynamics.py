@@ -38,10 +38,10 @@ from sympy.polys.rings import ring
 
 from .kinematics import Chain, Placement, chain, exact, point_positions
 from .model import RobotModel
-from .vec3 import add as _add, cross as _cross, mtv as _mtv, mv as _mv, scale as _scale
+from .vec3 import Rotation, add as _add, cross as _cross, mv as _mv, scale as _scale
 
 __all__ = ["ClosedFormTooLarge", "Dynamics", "TERM_BUDGET", "body_parameters", "closed_forms", "derive",
-           "joint_symbols", "rnea_pass", "trig_normal_form"]
+           "joint_symbols", "newton_euler", "rnea_pass", "trig_normal_form"]
 
 
 
@@ -122,34 +122,54 @@ def rnea_pass(Rx, px, motions, bodies, qd, qdd, gravity, zero, tidy=None):
     keep them small (optional).
     """
     t = tidy or (lambda v: v)
-    n = len(bodies)
-    R, P = [], []
-    for i in range(n):
+    T = []
+    for i in range(len(bodies)):
         if motions[i][0] == "revolute":
             c, s = motions[i][1], motions[i][2]
-            R.append([[row[0] * c + row[1] * s, row[1] * c - row[0] * s, row[2]] for row in Rx[i]])
-            P.append(px[i])
+            T.append((Rotation([[row[0] * c + row[1] * s, row[1] * c - row[0] * s, row[2]] for row in Rx[i]]),
+                      px[i]))
         else:
-            R.append(Rx[i])
-            P.append(t([px[i][r] + Rx[i][r][2] * motions[i][1] for r in range(3)]))
+            T.append((Rotation(Rx[i]), t([px[i][r] + Rx[i][r][2] * motions[i][1] for r in range(3)])))
+    return newton_euler(T, [mo[0] for mo in motions], bodies, qd, qdd, gravity, zero, tidy)
+
+
+def _given(x) -> bool:
+    """A joint rate that is there: not None and not the literal number 0."""
+    return x is not None and not (isinstance(x, (int, float)) and x == 0)
+
+
+def newton_euler(T, kinds, bodies, qd, qdd, gravity, zero, tidy=None):
+    """The two sweeps of :func:`rnea_pass` over joint transforms already formed.
+
+    ``T[i] = (R_i, p_i)`` with ``x_{J_{i-1}} = R_i x_{J_i} + p_i``, ``R_i`` any object
+    with ``mv`` and ``mtv`` (``R v``, ``R^T v``); ``kinds[i]`` revolute or prismatic;
+    ``qd``, ``qdd`` lists (entries None or 0 prune the work) or None for all zero.
+    One copy serves the symbolic pass here and the CasADi trace
+    (:mod:`sdt_sym.codegen.trace`).
+    """
+    t = tidy or (lambda v: v)
+    n = len(bodies)
+    qd = qd if qd is not None else [None] * n
+    qdd = qdd if qdd is not None else [None] * n
     w = [zero] * 3
     wd = [zero] * 3
     vd = [-x for x in gravity]
     F, N = [], []
     for i in range(n):
-        vd = _mtv(R[i], _add(vd, _cross(wd, P[i]), _cross(w, _cross(w, P[i]))))
-        w = _mtv(R[i], w)
-        wd = _mtv(R[i], wd)
-        if motions[i][0] == "revolute":
-            if qd[i] != 0:
+        R, p = T[i]
+        vd = R.mtv(_add(vd, _cross(wd, p), _cross(w, _cross(w, p))))
+        w = R.mtv(w)
+        wd = R.mtv(wd)
+        if kinds[i] == "revolute":
+            if _given(qd[i]):
                 wd = [wd[0] + w[1] * qd[i], wd[1] - w[0] * qd[i], wd[2]]      # w x (qd z)
                 w = [w[0], w[1], w[2] + qd[i]]
-            if qdd[i] != 0:
+            if _given(qdd[i]):
                 wd = [wd[0], wd[1], wd[2] + qdd[i]]
         else:
-            if qd[i] != 0:
+            if _given(qd[i]):
                 vd = [vd[0] + 2 * w[1] * qd[i], vd[1] - 2 * w[0] * qd[i], vd[2]]   # 2 w x (qd z)
-            if qdd[i] != 0:
+            if _given(qdd[i]):
                 vd = [vd[0], vd[1], vd[2] + qdd[i]]
         vd, w, wd = t(vd), t(w), t(wd)
         m, h, I = bodies[i]
@@ -161,10 +181,11 @@ def rnea_pass(Rx, px, motions, bodies, qd, qdd, gravity, zero, tidy=None):
         if f is None:
             f, nn = F[i], N[i]
         else:
-            Rf = _mv(R[i + 1], f)
-            nn = t(_add(N[i], _mv(R[i + 1], nn), _cross(P[i + 1], Rf)))
+            R, p = T[i + 1]
+            Rf = R.mv(f)
+            nn = t(_add(N[i], R.mv(nn), _cross(p, Rf)))
             f = t(_add(F[i], Rf))
-        tau[i] = nn[2] if motions[i][0] == "revolute" else f[2]
+        tau[i] = nn[2] if kinds[i] == "revolute" else f[2]
     return tau
 
 

@@ -8,7 +8,7 @@ scalar type to simplify.
 """
 from __future__ import annotations
 
-__all__ = ["add", "cross", "dot", "mtv", "mv", "scale"]
+__all__ = ["Rotation", "add", "cross", "dot", "mtv", "mv", "scale"]
 
 
 def mv(M, v):
@@ -39,3 +39,16 @@ def scale(k, v):
 def dot(a, b):
     """``a . b``."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+class Rotation:
+    """A 3x3 matrix given by its rows, applied to vectors with :meth:`mv` and :meth:`mtv`."""
+
+    def __init__(self, R):
+        self.R = R
+
+    def mv(self, v):
+        return mv(self.R, v)
+
+    def mtv(self, v):
+        return mtv(self.R, v)

@@ -29,8 +29,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from ..dynamics import newton_euler
 from ..model import Angle, RobotModel, joint_placements
-from ..vec3 import add as _add, cross as _cross, dot as _dot, mtv as _mtv, mv as _mv, scale as _scale
+from ..vec3 import Rotation, add as _add, cross as _cross, dot as _dot, mtv as _mtv, mv as _mv, scale as _scale
 
 __all__ = ["Trace", "christoffel", "ldlt_solve"]
 
@@ -128,7 +129,7 @@ def canonical(kind: str, pre, post) -> tuple[tuple, tuple, Angle]:
     return tuple(pre), tuple(post), offset
 
 
-class _Rotation:
+class _Rotation(Rotation):
     """``R = R_X Rz(q)`` of one joint (``R_X`` alone for a prismatic joint).
 
     Products with a vector go through the constant ``R_X`` and the 2x2 turn
@@ -139,20 +140,20 @@ class _Rotation:
         self.RX, self.cs = RX, cs
         self.split = cs is not None and sum(1 for row in RX for x in row if x != 0.0) <= 5
         if cs is None:
-            self.R = [list(r) for r in RX]
+            super().__init__([list(r) for r in RX])
         else:
             c, s = cs
-            self.R = [[row[0] * c + row[1] * s, row[1] * c - row[0] * s, row[2]] for row in RX]
+            super().__init__([[row[0] * c + row[1] * s, row[1] * c - row[0] * s, row[2]] for row in RX])
 
     def mv(self, v):
         if not self.split:
-            return _mv(self.R, v)
+            return super().mv(v)
         c, s = self.cs
         return _mv(self.RX, [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
 
     def mtv(self, v):
         if not self.split:
-            return _mtv(self.R, v)
+            return super().mtv(v)
         c, s = self.cs
         u = _mtv(self.RX, v)
         return [c * u[0] + s * u[1], c * u[1] - s * u[0], u[2]]
@@ -198,51 +199,17 @@ class Trace:
 
     # ----------------------------------------------------------------- RNEA
     def rnea(self, q, qd, qdd, gravity=True, T=None):
-        """Joint forces and torques of eq. (1) by one Newton-Euler pass.
+        """Joint forces and torques of eq. (1) by one Newton-Euler pass
+        (:func:`sdt_sym.dynamics.newton_euler`, the sweeps the symbolic pass uses).
 
         ``qd``, ``qdd`` may be None (zero).  ``T``: joint transforms if already
         traced (shared between functions of the same ``q``).
         """
-        n = self.n
         T = T or self.joint_transforms(q)
-        z = 0
-        w = [z, z, z]
-        wd = [z, z, z]
-        vd = [-x for x in self.gravity] if gravity else [z, z, z]
-        F, N = [], []
-        for i in range(n):
-            R, p = T[i]
-            vd = R.mtv(_add(vd, _cross(wd, p), _cross(w, _cross(w, p))))
-            w = R.mtv(w)
-            wd = R.mtv(wd)
-            qdi = qd[i] if qd is not None else None
-            qddi = qdd[i] if qdd is not None else None
-            if self.kinds[i] == "revolute":
-                if qdi is not None:
-                    wd = [wd[0] + w[1] * qdi, wd[1] - w[0] * qdi, wd[2]]      # w x (qd z)
-                    w = [w[0], w[1], w[2] + qdi]
-                if qddi is not None:
-                    wd = [wd[0], wd[1], wd[2] + qddi]
-            else:
-                if qdi is not None:
-                    vd = [vd[0] + 2 * w[1] * qdi, vd[1] - 2 * w[0] * qdi, vd[2]]  # 2 w x (qd z)
-                if qddi is not None:
-                    vd = [vd[0], vd[1], vd[2] + qddi]
-            b = self.bodies[i]
-            F.append(_add(_scale(b.m, vd), _cross(wd, b.h), _cross(w, _cross(w, b.h))))
-            N.append(_add(_mv(b.I, wd), _cross(w, _mv(b.I, w)), _cross(b.h, vd)))
-        tau = [None] * n
-        f = nn = None
-        for i in reversed(range(n)):
-            if f is None:
-                f, nn = F[i], N[i]
-            else:
-                R, p = T[i + 1]
-                Rf = R.mv(f)
-                nn = _add(N[i], R.mv(nn), _cross(p, Rf))
-                f = _add(F[i], Rf)
-            tau[i] = nn[2] if self.kinds[i] == "revolute" else f[2]
-        return tau
+        return newton_euler(T, self.kinds, [(b.m, b.h, b.I) for b in self.bodies],
+                            None if qd is None else [qd[i] for i in range(self.n)],
+                            None if qdd is None else [qdd[i] for i in range(self.n)],
+                            self.gravity if gravity else [0, 0, 0], 0)
 
     # ----------------------------------------------------------------- CRBA
     def crba(self, q, T=None):
