@@ -1,22 +1,37 @@
-"""Compile generated C: the Python extension (cached by content hash) and tools.
+"""Compile generated C: the Python extension, the engine and tools, cached by content.
 
-The cache lives in ``$SDT_SYM_CACHE`` or ``$XDG_CACHE_HOME/sdt-sym`` (default
-``~/.cache/sdt-sym``); its key covers the sources, the compiler's version, the
-flags and the Python ABI, so a changed model never loads stale code.
+The cache folder is ``$SDT_SYM_CACHE``, else ``$XDG_CACHE_HOME/sdt-sym`` when that
+is an absolute path, else ``~/.cache/sdt-sym`` when ``$HOME`` is an absolute,
+existing folder; otherwise :class:`CacheError` asks for ``SDT_SYM_CACHE`` (there
+is no fallback to a shared temporary folder, where another user could plant a
+library).  An entry's key covers the sources, the compiler's version, the flags
+and the Python ABI, so a changed model never loads stale code.
+
+Each cached library ``<entry>/<file>`` has a record ``<file>.sha256`` beside it
+(``sha256sum -c`` reads it), written after the library is complete.  A library
+is handed out only when its bytes match its record; a missing, truncated or
+altered one is rebuilt, never loaded.  Builds of one entry take a lock file
+``<cache>/.<entry>.lock``, so concurrent builders (threads or processes) wait
+for one build instead of racing; every temporary name is unique per build.
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import os
+import re
 import shutil
+import stat
 import subprocess
 import sysconfig
 import tempfile
+import time
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["BuildError", "C_FLAGS", "COLD_FLAGS", "build_extension", "cache_root", "compile_cached", "compiler",
-           "compile_c", "dynamics_sources"]
+__all__ = ["BuildError", "CacheError", "C_FLAGS", "COLD_FLAGS", "build_extension", "build_lock", "cache_root",
+           "compile_cached", "compiler", "compile_c", "dynamics_sources", "verified"]
 
 #: Flags for the generated C (the contract: C99, warnings as errors).
 C_FLAGS = ["-std=c99", "-O3", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -28,8 +43,20 @@ COLD_FLAGS = ["-O1"]
 EXT_FLAGS = ["-std=c11", "-O3", "-Wall", "-Wextra"]
 
 
+#: Seconds a build waits for another live build of the same entry before giving up
+#: (a dead holder's lock is released by the kernel at once).
+LOCK_TIMEOUT = 1200.0
+#: A cached file larger than this is taken as damaged and rebuilt, not hashed.
+_MAX_LIBRARY_BYTES = 1 << 30
+
+
 class BuildError(RuntimeError):
     """The C compiler failed; the message carries its first lines of output."""
+
+
+class CacheError(BuildError):
+    """The build cache's folder cannot be chosen, created, locked or written; the
+    message names the folder.  A :class:`BuildError`, so ``sdt-gen`` exits with 3."""
 
 
 def compiler() -> str | None:
@@ -49,15 +76,133 @@ def _compiler_id(cc: str) -> str:
 
 
 def cache_root() -> Path:
+    """The build cache's folder (not created here); see the module's docstring.
+
+    Raises :class:`CacheError` when neither ``SDT_SYM_CACHE``, an absolute
+    ``XDG_CACHE_HOME`` nor a real home folder gives one.
+    """
     env = os.environ.get("SDT_SYM_CACHE")
     if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "sdt-sym"
+        return Path(env).absolute()
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if os.path.isabs(xdg):                      # a relative one is invalid (XDG base directory spec)
+        return Path(xdg) / "sdt-sym"
+    # not Path.home(): with HOME='' it answers "/" and the cache would be /.cache
+    home = os.environ["HOME"] if "HOME" in os.environ else os.path.expanduser("~")
+    if home and os.path.isabs(home) and os.path.isdir(home):
+        return Path(home) / ".cache" / "sdt-sym"
+    raise CacheError(f"no folder for the build cache: HOME ({home!r}) is not an absolute, existing folder and "
+                     "XDG_CACHE_HOME is not an absolute path; set SDT_SYM_CACHE to a folder")
+
+
+def _make_folder(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CacheError(f"build cache {folder}: cannot create the folder ({exc.strerror or exc})") from None
+
+
+def _record(lib: Path) -> Path:
+    return lib.with_name(lib.name + ".sha256")
+
+
+def _sha256(path: Path) -> str:
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+def verified(lib: Path) -> bool:
+    """Whether a cached library is a regular file whose sha256 matches its record
+    (``<lib>.sha256``, written after the library was complete)."""
+    lib = Path(lib)
+    try:
+        with open(_record(lib), "rb") as fh:
+            text = fh.read(512)
+        m = re.fullmatch(rb"([0-9a-f]{64})  ([^/\n]+)\n", text)
+        st = os.stat(lib)
+        if not m or m[2].decode(errors="replace") != lib.name or not stat.S_ISREG(st.st_mode) \
+                or st.st_size > _MAX_LIBRARY_BYTES:
+            return False
+        return _sha256(lib) == m[1].decode()
+    except OSError:
+        return False
+
+
+# fcntl.flock rather than the filelock package: it is in the standard library (no new
+# dependency), it excludes threads of one process as well as processes (each build
+# opens its own descriptor), and the kernel drops it when its holder dies, so a
+# killed build never blocks the next one.  The cache is POSIX-only anyway (cc, .so).
+@contextmanager
+def build_lock(path: Path, timeout: float | None = None):
+    """Hold an exclusive lock on the file ``path`` (created if missing).
+
+    Waits for another holder, at most ``timeout`` seconds (default
+    :data:`LOCK_TIMEOUT`), then raises :class:`BuildError`.
+    """
+    path = Path(path)
+    timeout = LOCK_TIMEOUT if timeout is None else timeout
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
+    except OSError as exc:
+        raise CacheError(f"build cache {path.parent}: cannot create the lock file {path.name} "
+                         f"({exc.strerror or exc})") from None
+    try:
+        deadline, delay = time.monotonic() + timeout, 0.005
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    raise BuildError(f"{path}: another build has held this lock for over {timeout:.0f} s; "
+                                     "try again when it has finished") from None
+                time.sleep(delay)
+                delay = min(2 * delay, 0.2)
+            except OSError as exc:
+                raise CacheError(f"build cache {path.parent}: cannot lock {path.name} "
+                                 f"({exc.strerror or exc})") from None
+        yield
+    finally:
+        os.close(fd)                               # releases the lock
+
+
+def _cached(entry: str, target: str, build) -> Path:
+    """``<cache>/<entry>/<target>`` when it matches its record, else built by
+    ``build(path)`` into a temporary folder of its own and moved into place under
+    the entry's lock, the library first and its record after it."""
+    root = cache_root()
+    lib = root / entry / target
+    if verified(lib):
+        return lib
+    _make_folder(root)
+    with build_lock(root / f".{entry}.lock"):
+        if verified(lib):                          # built while this one waited
+            return lib
+        folder = lib.parent
+        _make_folder(folder)
+        try:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{target}.build-", dir=folder))
+        except OSError as exc:
+            raise CacheError(f"build cache {folder}: cannot write there ({exc.strerror or exc})") from None
+        try:
+            out = tmp / target
+            build(out)
+            try:
+                (tmp / "record").write_text(f"{_sha256(out)}  {target}\n")
+                os.replace(out, lib)
+                os.replace(tmp / "record", _record(lib))
+            except OSError as exc:
+                raise CacheError(f"build cache {folder}: cannot write {target} ({exc.strerror or exc})") from None
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return lib
 
 
 def _run(cmd: list[str], cwd: Path) -> None:
-    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    try:
+        proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    except OSError as exc:
+        raise BuildError(f"{cmd[0]}: cannot run the C compiler ({exc.strerror or exc})") from None
     if proc.returncode != 0:
         out = (proc.stderr or proc.stdout).strip().splitlines()
         raise BuildError(f"{' '.join(cmd[:2])} ... failed: " + " | ".join(out[:6]))
@@ -110,35 +255,37 @@ def compile_c(sources: list, output: Path, flags: list[str] | None = None, share
     return output
 
 
+def _need_compiler() -> str:
+    cc = compiler()
+    if cc is None:
+        raise BuildError("no C compiler found (set CC or install gcc)")
+    return cc
+
+
 def compile_cached(name: str, kind: str, sources: list[Path], headers: list[Path], target: str,
                    flags: list[str], shared: bool = False) -> Path:
     """Compile ``sources`` into ``<cache>/<name>-<kind>-<key>/<target>``, or reuse it.
 
     The key covers the compiler's version, the flags and the name and bytes of every
-    source and header; the output is written beside its final name and renamed, so a
-    concurrent build or a failed one never leaves a partial file in place.
+    source and header.  The file returned matches its sha256 record: a damaged one
+    is rebuilt; concurrent callers wait for one build (see the module's docstring).
     """
-    cc = compiler()
-    if cc is None:
-        raise BuildError("no C compiler found (set CC or install gcc)")
+    cc = _need_compiler()
     h = hashlib.sha256((_compiler_id(cc) + " ".join(flags) + (" -shared" if shared else "")).encode())
     for item in list(sources) + list(headers):
         p, more = _source(item)
         h.update(p.name.encode() + b"\0" + " ".join(more).encode() + b"\0" + p.read_bytes() + b"\0")
-    out = cache_root() / f"{name}-{kind}-{h.hexdigest()[:20]}" / target
-    if not out.is_file():
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-        compile_c(list(sources), tmp, flags=flags, shared=shared)
-        tmp.replace(out)
-    return out
+    return _cached(f"{name}-{kind}-{h.hexdigest()[:20]}", target,
+                   lambda out: compile_c(list(sources), out, flags=flags, shared=shared))
 
 
 def build_extension(gen_dir: Path, name: str) -> Path:
-    """Build (or find in the cache) the Python extension of a generated model."""
-    cc = compiler()
-    if cc is None:
-        raise BuildError("no C compiler found (set CC or install gcc)")
+    """Build (or find in the cache) the Python extension of a generated model.
+
+    The file returned matches its sha256 record: a damaged one is rebuilt;
+    concurrent callers wait for one build (see the module's docstring).
+    """
+    cc = _need_compiler()
     gen_dir = Path(gen_dir).resolve()          # the compiler runs in a temporary folder
     names = [f"{name}_casadi.c", f"{name}_casadi_cold.c", f"{name}_dynamics.c", f"{name}_pyext.c",
              f"{name}_dynamics.h"]
@@ -149,29 +296,15 @@ def build_extension(gen_dir: Path, name: str) -> Path:
         h.update(part.encode() + b"\0")
     for fn in names:
         h.update(fn.encode() + b"\0" + (gen_dir / fn).read_bytes() + b"\0")
-    key = h.hexdigest()[:20]
-    target_dir = cache_root() / f"{name}-{key}"
-    target = target_dir / f"_{name}_ext{suffix}"
-    if target.is_file():
-        return target
-    cache_root().mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=f".{name}-build-", dir=cache_root()) as tmpdir:
-        tmp = Path(tmpdir)
+
+    def build(out: Path) -> None:
         objs, cmds = [], []
         for fn, flags in ((f"{name}_casadi.c", C_FLAGS), (f"{name}_casadi_cold.c", C_FLAGS + COLD_FLAGS),
                           (f"{name}_dynamics.c", C_FLAGS), (f"{name}_pyext.c", EXT_FLAGS + [f"-I{include}"])):
-            obj = tmp / (fn[:-2] + ".o")
+            obj = out.parent / (fn[:-2] + ".o")
             cmds.append([cc, *flags, "-fPIC", f"-I{gen_dir}", "-c", str(gen_dir / fn), "-o", str(obj)])
             objs.append(str(obj))
-        _run_all(cmds, tmp)
-        so = tmp / target.name
-        _run([cc, "-shared", *objs, "-o", str(so), "-lm"], tmp)
-        tmp_final = tmp / "final"
-        tmp_final.mkdir()
-        so.rename(tmp_final / target.name)
-        try:
-            tmp_final.rename(target_dir)          # atomic: a concurrent build may win, which is fine
-        except OSError:
-            if not target.is_file():
-                raise
-    return target
+        _run_all(cmds, out.parent)
+        _run([cc, "-shared", *objs, "-o", str(out), "-lm"], out.parent)
+
+    return _cached(f"{name}-{h.hexdigest()[:20]}", f"_{name}_ext{suffix}", build)
