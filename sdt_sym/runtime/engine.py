@@ -4,12 +4,15 @@ The whole loop (controller, plant, RK4) runs in C, one call per chunk of the
 motion; Python only prepares the arrays.  ``<name>_sim.h`` documents the plants,
 the controller modes and the state layout; :class:`SimOptions` mirrors its
 options struct.  The shared library is built on first use from the generated
-sources (controller, dynamics, engine) and cached by their content hash.
+sources (controller, dynamics, engine) and cached by their content hash; it is
+loaded only when its bytes match the sha256 recorded at build (a damaged one is
+rebuilt), and threads or processes building it at once wait for one build.
 """
 from __future__ import annotations
 
 import ctypes
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -131,7 +134,8 @@ def _structs(n: int):
 
 
 def build_engine(gen_dir: Path, name: str) -> Path:
-    """Build (or find in the cache) ``lib<name>_sim.so`` from the generated sources."""
+    """Build (or find in the cache) ``lib<name>_sim.so`` from the generated sources: a
+    file that matches its sha256 record (see :mod:`sdt_sym.codegen.build`)."""
     if compiler() is None:
         raise BuildError("no C compiler found (set CC or install gcc): the simulation engine is compiled C")
     gen_dir = Path(gen_dir).resolve()
@@ -220,15 +224,18 @@ class Engine:
 
 
 _ENGINES: dict[tuple, Engine] = {}
+_ENGINES_LOCK = threading.Lock()
 
 
 def engine_for(dyn) -> Engine:
-    """The engine of a loaded :class:`~sdt_sym.runtime.loader.GeneratedDynamics` (cached)."""
+    """The engine of a loaded :class:`~sdt_sym.runtime.loader.GeneratedDynamics`, one per
+    process and generated folder (threads asking at once share one)."""
     key = (str(Path(dyn.directory).resolve()), dyn.manifest["files"].get(f"{dyn.name}_sim.c"))
-    if key not in _ENGINES:
-        if f"{dyn.name}_sim.c" not in dyn.manifest["files"]:
-            raise SimulationError(f"{dyn.directory}: no {dyn.name}_sim.c; rerun `sdt-gen --model {dyn.name}`")
-        _ENGINES[key] = Engine(dyn.directory, dyn.name, dyn.joint_names)
-    return _ENGINES[key]
+    with _ENGINES_LOCK:
+        if key not in _ENGINES:
+            if f"{dyn.name}_sim.c" not in dyn.manifest["files"]:
+                raise SimulationError(f"{dyn.directory}: no {dyn.name}_sim.c; rerun `sdt-gen --model {dyn.name}`")
+            _ENGINES[key] = Engine(dyn.directory, dyn.name, dyn.joint_names)
+        return _ENGINES[key]
 
 
