@@ -447,3 +447,65 @@ def test_a_malformed_manifest_is_one_clear_error(tmp_path, edit, problem):
     (out / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(GeneratedCodeError, match=f"manifest.json: cannot read it .*{problem}"):
         loader.load_dynamics(out)
+
+
+@needs_cc
+@pytest.mark.slow
+def test_clutter_in_a_cache_entry_is_cleared_on_rebuild(warm, cc_wrapper, tmp_path):
+    cache0, ref = warm
+    cache = tmp_path / "cache"
+    shutil.copytree(cache0, cache)
+    ext, sim = (cache / Path(ref[k]).relative_to(cache0) for k in ("ext", "sim"))
+    shutil.rmtree(sim.parent)
+    sim.parent.write_text("a file where the engine's folder belongs")
+    left = ext.parent / f".{ext.name}.build-killed"             # what a killed build leaves
+    left.mkdir()
+    (left / "half.o").write_bytes(b"\0" * 100)
+    _truncate(ext)
+    got = victim(cache, cc_wrapper, tmp_path / "cc.log")
+    assert got["tau"] == ref["tau"] and got["error"] == ref["error"]
+    assert verified(ext) and verified(sim) and not left.exists()
+    assert sorted(p.name for p in ext.parent.iterdir()) == sorted([ext.name, ext.name + ".sha256"])
+
+
+FIFOS = r"""
+import os, sys
+from pathlib import Path
+from sdt_sym.codegen.build import verified
+from sdt_sym.runtime.loader import GeneratedCodeError, load_dynamics
+d = Path(sys.argv[1])
+(d / "lib.so").write_bytes(b"x")
+os.mkfifo(d / "lib.so.sha256")
+print(verified(d / "lib.so"))
+os.mkfifo(d / "gen" / "manifest.json")
+try:
+    load_dynamics(d / "gen")
+except GeneratedCodeError as exc:
+    print("refused:", exc)
+"""
+
+
+def test_a_fifo_in_place_of_a_file_does_not_hang(tmp_path):
+    (tmp_path / "gen").mkdir()
+    proc = run_python(FIFOS, tmp_path, env=child_env(tmp_path / "cache"), timeout=60)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    first, second = proc.stdout.strip().splitlines()
+    assert first == "False"
+    assert second.startswith(f"refused: {tmp_path / 'gen'}/manifest.json: cannot read it") and "regular" in second
+
+
+@needs_cc
+@pytest.mark.slow
+def test_sdt_gen_rebuilds_a_truncated_cached_extension(tmp_path):
+    env = child_env(tmp_path / "cache")
+    cmd = [sys.executable, "-m", "sdt_sym", "--model", "planar_2r", "--out", str(tmp_path / "out"), "-q"]
+    assert subprocess.run(cmd, env=env, capture_output=True, timeout=600).returncode == 0
+    (so,) = (tmp_path / "cache").glob("planar_2r-*/_planar_2r_ext*.so")
+    whole = so.read_bytes()
+    _truncate(so)
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert verified(so) and len(so.read_bytes()) == len(whole)
+    check = run_python("import sys, sdt_sym; d = sdt_sym.load_dynamics(sys.argv[1], backend='c'); "
+                       "print(d.mass_matrix([0.0, 0.0]).shape)", tmp_path / "out", env=env)
+    assert check.stdout.strip() == "(2, 2)", check.stderr[-2000:]

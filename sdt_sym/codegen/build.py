@@ -31,7 +31,7 @@ from functools import lru_cache
 from pathlib import Path
 
 __all__ = ["BuildError", "CacheError", "C_FLAGS", "COLD_FLAGS", "build_extension", "build_lock", "cache_root",
-           "compile_cached", "compiler", "compile_c", "dynamics_sources", "verified"]
+           "compile_cached", "compiler", "compile_c", "dynamics_sources", "open_regular", "verified"]
 
 #: Flags for the generated C (the contract: C99, warnings as errors).
 C_FLAGS = ["-std=c99", "-O3", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -106,8 +106,22 @@ def _record(lib: Path) -> Path:
     return lib.with_name(lib.name + ".sha256")
 
 
+def open_regular(path: Path):
+    """``open(path, "rb")`` for a regular file only: a FIFO or device in its place
+    (which could block a read forever) raises OSError instead."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(f"{path}: not a regular file")
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 def _sha256(path: Path) -> str:
-    with open(path, "rb") as fh:
+    with open_regular(path) as fh:
         return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
@@ -116,16 +130,22 @@ def verified(lib: Path) -> bool:
     (``<lib>.sha256``, written after the library was complete)."""
     lib = Path(lib)
     try:
-        with open(_record(lib), "rb") as fh:
+        with open_regular(_record(lib)) as fh:
             text = fh.read(512)
         m = re.fullmatch(rb"([0-9a-f]{64})  ([^/\n]+)\n", text)
-        st = os.stat(lib)
-        if not m or m[2].decode(errors="replace") != lib.name or not stat.S_ISREG(st.st_mode) \
-                or st.st_size > _MAX_LIBRARY_BYTES:
+        if not m or m[2].decode(errors="replace") != lib.name or os.stat(lib).st_size > _MAX_LIBRARY_BYTES:
             return False
         return _sha256(lib) == m[1].decode()
     except OSError:
         return False
+
+
+def _clear(path: Path) -> None:
+    """Remove whatever is at ``path`` (a cache entry's own file or folder)."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
 
 
 # fcntl.flock rather than the filelock package: it is in the standard library (no new
@@ -179,8 +199,15 @@ def _cached(entry: str, target: str, build) -> Path:
         if verified(lib):                          # built while this one waited
             return lib
         folder = lib.parent
-        _make_folder(folder)
         try:
+            if folder.is_symlink() or folder.exists() and not folder.is_dir():
+                _clear(folder)
+            _make_folder(folder)
+            # under the lock no other build of this entry runs: what is left is a killed build's
+            for left in folder.glob(f".{target}.build-*"):
+                _clear(left)
+            if lib.is_dir() and not lib.is_symlink():
+                _clear(lib)
             tmp = Path(tempfile.mkdtemp(prefix=f".{target}.build-", dir=folder))
         except OSError as exc:
             raise CacheError(f"build cache {folder}: cannot write there ({exc.strerror or exc})") from None

@@ -25,7 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..codegen.build import BuildError, CacheError, build_extension, build_lock, cache_root, compiler
+from ..codegen.build import (BuildError, CacheError, build_extension, build_lock, cache_root, compiler,
+                             open_regular)
 
 __all__ = ["GeneratedDynamics", "GeneratedCodeError", "dynamics_for", "find_generated", "load_dynamics"]
 
@@ -53,8 +54,9 @@ def _bundled_sha256(name: str) -> str | None:
 def find_generated(name_or_dir: str | Path) -> Path:
     """The generated folder of a model name, or a folder given by path.
 
-    A :class:`~pathlib.Path`, or a string that is not a bare model name (it holds
-    a ``/`` or a dot, e.g. ``"./generated/sdt"``), names the folder itself.  A bare
+    A :class:`~pathlib.Path`, or a string that is not a bare model name (anything
+    but letters, digits and underscores, e.g. ``"./generated/sdt"``), names the
+    folder itself.  A bare
     name such as ``"sdt"`` is looked up, in this order:
 
     1. ``generated/<name>`` of the source checkout the package runs from (the
@@ -67,7 +69,7 @@ def find_generated(name_or_dir: str | Path) -> Path:
     """
     if isinstance(name_or_dir, Path) or not _NAME.match(str(name_or_dir)):
         p = Path(name_or_dir)
-        if not (p / "manifest.json").is_file():
+        if not (p / "manifest.json").exists():
             raise GeneratedCodeError(f"{p}: no manifest.json; not a folder written by `sdt-gen`")
         return p
     name = str(name_or_dir)
@@ -88,7 +90,7 @@ def find_generated(name_or_dir: str | Path) -> Path:
 
 def _read_manifest(gen_dir: Path) -> dict:
     try:
-        with open(gen_dir / "manifest.json", "rb") as fh:
+        with open_regular(gen_dir / "manifest.json") as fh:
             raw = fh.read(_MAX_MANIFEST_BYTES + 1)
         if len(raw) > _MAX_MANIFEST_BYTES:
             raise ValueError(f"larger than {_MAX_MANIFEST_BYTES} bytes")
@@ -105,7 +107,7 @@ def _read_manifest(gen_dir: Path) -> dict:
     for fn, digest in files.items():
         path = gen_dir / fn
         try:
-            with open(path, "rb") as fh:
+            with open_regular(path) as fh:
                 same = hashlib.file_digest(fh, "sha256").hexdigest() == digest
         except OSError:
             same = False
