@@ -54,10 +54,11 @@ def _bundled_sha256(name: str) -> str | None:
 def find_generated(name_or_dir: str | Path) -> Path:
     """The generated folder of a model name, or a folder given by path.
 
-    A :class:`~pathlib.Path`, or a string that is not a bare model name (anything
-    but letters, digits and underscores, e.g. ``"./generated/sdt"``), names the
-    folder itself.  A bare
-    name such as ``"sdt"`` is looked up, in this order:
+    Lookup order: an explicit path, then the checkout's ``generated/``, then the
+    cache of :func:`dynamics_for`.  A :class:`~pathlib.Path`, or a string that is
+    not a bare model name (anything but letters, digits and underscores, e.g.
+    ``"./generated/sdt"``), names the folder itself.  A bare name such as ``"sdt"``
+    is looked up, in this order:
 
     1. ``generated/<name>`` of the source checkout the package runs from (the
        committed code of the bundled models; an installed package has none);
