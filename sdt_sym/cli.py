@@ -65,13 +65,19 @@ def build_parser() -> argparse.ArgumentParser:
                         ("check", "regenerate into a temporary folder and diff against the output")):
         p = sub.add_parser(name, help=help_)
         _common(p)
-        p.add_argument("--out", type=Path, default=None, help="output folder (default: generated/<name>)")
+        p.add_argument("--out", type=Path, default=None, help="output folder (default: generated/<name>)" + (
+            "; replaced whole, and only when it is empty or holds nothing but sdt-gen's output for this model "
+            "(its manifest.json and the files it lists)" if name == "generate" else ""))
         p.add_argument("--closed-form", choices=["auto", "always", "never"], default=None if name == "check" else "auto",
                        help="expand the exact closed forms of D, h, g: while compact (auto, the default), always "
                             "(may take minutes on generic geometry) or never" + (
                                 "; default: as recorded in the output's manifest" if name == "check" else ""))
         if name == "generate":
-            p.add_argument("--no-compile", action="store_true", help="do not compile the C after writing")
+            p.add_argument("--no-compile", action="store_true", help="do not compile the C (by default it is "
+                           "compiled before the output replaces the old one, so a failure leaves the old one)")
+            p.add_argument("--force", action="store_true",
+                           help="replace a folder sdt-gen wrote for another model, or generated files edited since "
+                                "(files its manifest does not list are never removed)")
     p = sub.add_parser("trajectory", help="sample a motion program (the paper's Fig. 2)")
     _common(p)
     _motion_options(p)
@@ -146,30 +152,43 @@ def _log(quiet: bool):
 
 def cmd_generate(args) -> int:
     from .codegen.build import BuildError, build_extension, compiler
-    from .codegen.emit import OutputError, render, write_output
+    from .codegen.emit import OutputError, check_replaceable, render, shown, write_output
+    from .model import resolve_model_path
 
     log = _log(args.quiet)
     t0 = time.perf_counter()
     model = load(args)
     out = args.out or Path("generated") / model.name
-    files = render(model, log=log, closed_form=args.closed_form)
+    protect = [resolve_model_path(args.model)[0], args.actuators]      # the files this run reads
     try:
-        write_output(files, out)
+        check_replaceable(out, model.name, protect, args.force)        # before minutes of derivation
     except OutputError as exc:
         print(f"sdt-gen: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    log(f"wrote {len(files)} files to {out}")
+    files = render(model, log=log, closed_form=args.closed_form)
+    build, built = None, []
     if not args.no_compile:
         if compiler() is None:
             log("no C compiler found: skipped compiling (load_dynamics will use CasADi)")
         else:
-            t1 = time.perf_counter()
-            try:
-                so = build_extension(out, model.name)
-            except BuildError as exc:
-                print(f"sdt-gen: {out}: {exc}", file=sys.stderr)
-                return EXIT_BUILD
-            log(f"compiled in {time.perf_counter() - t1:.2f} s ({so.name}, cached)")
+            def build(tmp: Path) -> None:      # in the temporary folder, before it replaces the output
+                t1 = time.perf_counter()
+                try:
+                    built.append(build_extension(tmp, model.name))
+                except BuildError as exc:
+                    raise BuildError(str(exc).replace(str(tmp.resolve()), str(out))) from None
+                built.append(time.perf_counter() - t1)
+    try:
+        write_output(files, out, force=args.force, protect=protect, build=build)
+    except OutputError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except BuildError as exc:
+        print(f"sdt-gen: {shown(out)}: {shown(exc)}; the previous output is left as it was", file=sys.stderr)
+        return EXIT_BUILD
+    if built:
+        log(f"compiled in {built[1]:.2f} s ({built[0].name}, cached)")
+    log(f"wrote {len(files)} files to {out}")
     log(f"done in {time.perf_counter() - t0:.2f} s")
     return 0
 

@@ -29,7 +29,8 @@ from ..kinematics import exact
 from ..model import ModelError, RobotModel, load_model
 from .casadi_export import FunctionSpec, build_functions, function_keys
 
-__all__ = ["CheckResult", "render", "template_dir", "write_output", "check_output", "OutputError"]
+__all__ = ["CheckResult", "render", "template_dir", "write_output", "check_output", "check_replaceable",
+           "read_manifest", "OutputError"]
 
 
 class OutputError(RuntimeError):
@@ -344,33 +345,170 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
 
 
 # ----------------------------------------------------------------------------- write / check
-def write_output(files: dict[str, bytes], out: Path) -> None:
+#: Largest manifest.json read when deciding whether a folder is sdt-gen's (a real one is a few kB).
+MANIFEST_LIMIT = 4 << 20
+#: ``generator`` of a manifest that sdt-gen wrote: ``sdt-sym <version>``.
+_GENERATOR = re.compile(r"sdt-sym [0-9A-Za-z.+-]{1,40}")
+#: A file name sdt-gen writes into a generated folder: no path separators, not hidden.
+_FILE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,200}")
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+
+
+def file_sha256(path: Path) -> str:
+    """sha256 of a file, read in blocks (bounded memory whatever its size)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_manifest(folder: Path) -> dict:
+    """The manifest of a folder that ``sdt-gen generate`` wrote, checked for form:
+    ``generator`` ``sdt-sym <version>``, ``model`` a name, ``files`` file names with
+    their sha256.  Raises :class:`OutputError` (one line) for anything else."""
+    path = Path(folder) / "manifest.json"
+    why = None
+    try:
+        if path.is_symlink() or not path.is_file():
+            why = "it is not a regular file"
+        elif path.stat().st_size > MANIFEST_LIMIT:
+            why = f"it is larger than {MANIFEST_LIMIT >> 20} MB"
+        else:
+            doc = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, ValueError, RecursionError) as exc:
+        why = f"it cannot be read as JSON ({getattr(exc, 'strerror', None) or exc})"
+    if why is None:
+        if not isinstance(doc, dict):
+            why = "it is not a JSON object"
+        elif not isinstance(doc.get("generator"), str) or not _GENERATOR.fullmatch(doc["generator"]):
+            why = f"its generator is {str(doc.get('generator'))[:40]!r}, not sdt-sym"
+        elif not isinstance(doc.get("model"), str) or not doc["model"]:
+            why = "it names no model"
+        elif (not isinstance(doc.get("files"), dict) or not doc["files"]
+              or not all(isinstance(k, str) and _FILE_NAME.fullmatch(k) and k != "manifest.json"
+                         and isinstance(v, str) and _SHA256.fullmatch(v) for k, v in doc["files"].items())):
+            why = "its file list is not one sdt-gen writes"
+    if why is not None:
+        raise OutputError(f"{shown(path)}: not a manifest written by sdt-gen ({why}); refusing to replace "
+                          f"{shown(folder)}")
+    return doc
+
+
+def shown(path) -> str:
+    """A path as one printable line for a message (control characters escaped)."""
+    return "".join(c if c.isprintable() else f"\\x{ord(c):02x}" for c in str(path))
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    try:
+        path.resolve().relative_to(folder.resolve())
+        return True
+    except (ValueError, OSError):
+        return False
+
+
+def check_replaceable(out: Path, model_name: str, protect=(), force: bool = False) -> None:
+    """Raise :class:`OutputError` unless ``sdt-gen generate`` may replace ``out``.
+
+    ``out`` may be missing or an empty folder.  Otherwise it must hold a manifest
+    that sdt-gen wrote (:func:`read_manifest`) and nothing else but the files that
+    manifest lists, each a regular file with the sha256 it records (a file edited
+    since, or a folder written for another model, needs ``force``).  A file that is
+    not listed is never removed, with or without ``force``; nor is any of
+    ``protect`` (the model file and side file being read) when it lies in ``out``.
+    """
+    out = Path(out)
+    for p in protect:
+        if p is not None and _inside(Path(p), out):
+            raise OutputError(f"{shown(out)}: holds {shown(p)}, which this run reads; choose another --out "
+                              "(sdt-gen replaces the whole output folder)")
+    if out.is_symlink():
+        raise OutputError(f"{shown(out)}: is a symbolic link; give the folder itself as --out")
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise OutputError(f"{shown(out)}: exists and is not a folder")
+    try:
+        entries = sorted(os.listdir(out))
+    except OSError as exc:
+        raise OutputError(f"{shown(out)}: cannot be listed ({exc.strerror or exc})") from None
+    if not entries:
+        return
+    if "manifest.json" not in entries:
+        raise OutputError(f"{shown(out)}: not a folder written by sdt-gen (no manifest.json); refusing to "
+                          "replace it")
+    doc = read_manifest(out)
+    listed = doc["files"]
+    foreign = [e for e in entries if e != "manifest.json" and e not in listed]
+    if foreign:
+        more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+        raise OutputError(f"{shown(out / foreign[0])}{more}: not written by sdt-gen; move it out of {shown(out)} "
+                          "first (sdt-gen replaces the folder and removes only the files its manifest lists)")
+    for fn in entries:
+        p = out / fn
+        if fn != "manifest.json" and (p.is_symlink() or not p.is_file()):
+            raise OutputError(f"{shown(p)}: is not a regular file, so sdt-gen did not write it; move it out of "
+                              f"{shown(out)} first")
+    if force:
+        return
+    if doc["model"] != model_name:
+        raise OutputError(f"{shown(out)}: holds the generated code of model '{shown(doc['model'][:80])}', not "
+                          f"'{shown(model_name)}'; use --force to replace it")
+    for fn in entries:
+        if fn != "manifest.json" and file_sha256(out / fn) != listed[fn]:
+            raise OutputError(f"{shown(out / fn)}: differs from what sdt-gen wrote (edited since?); use --force to "
+                              "replace it")
+
+
+def write_output(files: dict[str, bytes], out: Path, *, force: bool = False, protect=(), build=None) -> None:
     """Write ``files`` into ``out`` all at once: a temporary folder beside it is
     filled first and then renamed into place, so a failure leaves the old output.
 
-    Refuses to replace a folder that ``sdt-gen`` did not write (no manifest.json).
+    Replaces only a folder that :func:`check_replaceable` allows (sdt-gen's own
+    output for the same model, or with ``force`` another model's), checked before
+    anything is written and again just before the rename.  ``build``, if given, is
+    called with the temporary folder before the rename (``sdt-gen`` compiles there),
+    and any exception it raises leaves ``out`` as it was.
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not (out / "manifest.json").is_file():
-        raise OutputError(f"{out}: not a folder written by sdt-gen (no manifest.json); refusing to replace it")
-    parent = out.resolve().parent
+    given, out = Path(out), Path(os.path.abspath(out))
+    try:
+        model_name = json.loads(files["manifest.json"])["model"]
+    except (KeyError, ValueError, TypeError):
+        raise OutputError("the files to write have no manifest.json naming their model") from None
+    if any(not _FILE_NAME.fullmatch(fn) for fn in files):
+        raise OutputError(f"{shown(given)}: refusing to write a file name that is not plain")
+    check_replaceable(given, model_name, protect, force)
+    parent = out.absolute().parent
+    made = [p for p in [parent, *parent.parents] if not p.exists()]
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=parent))
     try:
         for fn, data in files.items():
             (tmp / fn).write_bytes(data)
         os.chmod(tmp, 0o755)
+        if build is not None:
+            build(tmp)
+        check_replaceable(given, model_name, protect, force)      # nothing of the user's arrived meanwhile
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
             os.rename(out, old / "x")
-            os.rename(tmp, out)
+            try:
+                os.rename(tmp, out)
+            except BaseException:
+                os.rename(old / "x", out)
+                os.rmdir(old)
+                raise
             shutil.rmtree(old)
         else:
             os.rename(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        for p in made:                          # the parent folders this call created, if still empty
+            try:
+                p.rmdir()
+            except OSError:
+                break
         raise
 
 
