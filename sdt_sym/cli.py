@@ -97,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--feedforward", action="store_true", help="computed torque: add T^_L of eq. (3)")
     p.add_argument("--substeps", type=int, default=1, help="RK4 steps per interpolation period (default 1)")
     p.add_argument("--csv", type=Path, help="write t, e_<joint>, tau_<joint>, saturation per period")
+    from .runtime.report_io import RECORD as RESULT_RECORD
+
     p = sub.add_parser("simulate", help="closed loop, PD against computed torque (the paper's Figs. 5-9)")
     _common(p)
     _motion_arg(p)
@@ -113,12 +115,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--encoder-counts", type=float, default=0.0,
                    help="nonlinear plant: motor encoder counts per revolution (default: exact readings)")
     p.add_argument("--substeps", type=int, default=1, help="RK4 steps per interpolation period (default 1)")
-    p.add_argument("--out", type=Path, help="write <scenario>.csv and the plots (PNG) here")
+    p.add_argument("--out", type=Path, help="write <scenario>.csv and the plots (PNG) here: a new folder or one "
+                   f"sdt-gen wrote results into (it records them in {RESULT_RECORD})")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite files in --out that sdt-gen did not write, or that changed since")
     p.add_argument("--json", type=Path, help="write the summary as JSON")
     p = sub.add_parser("report", help="Markdown and HTML report: Table 1, Figs. 2 and 5-9, and past the paper")
     _common(p)
     _motion_arg(p)
-    p.add_argument("--out", type=Path, default=Path("report"), help="output folder (default: report/)")
+    p.add_argument("--out", type=Path, default=Path("report"),
+                   help="output folder (default: report/): a new folder or one sdt-gen wrote results into "
+                        f"(it records them in {RESULT_RECORD})")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite files in --out that sdt-gen did not write, or that changed since")
     p = sub.add_parser("calibrate", help="fit the SDT's masses and inertias to Table 1's J_eff,max")
     _common(p)
     _motion_arg(p)
@@ -444,7 +453,7 @@ def cmd_simulate(args) -> int:
     from .runtime.closedloop import RUN_LABELS, check_scenarios, run_scenario, summary
     from .runtime.engine import SimulationError
     from .runtime.loader import dynamics_for
-    from .runtime.report_io import atomic_write
+    from .runtime.report_io import FolderError, atomic_write, check_result_folder, write_result_folder
     from .runtime.trajectory import SCENARIOS
 
     log = _log(args.quiet)
@@ -453,6 +462,15 @@ def cmd_simulate(args) -> int:
         return EXIT_INPUT
     model = load(args)
     scenarios = check_scenarios(args.scenario if args.scenario is not None else list(SCENARIOS))
+    if args.out:                     # the files it will write, checked before the runs
+        suffixes = [".csv", "_tracking.png", "_errors_pd_ctc.png"] + (
+            ["_errors_jmax_jmin.png"] if args.plant == "lti" else [])
+        try:
+            check_result_folder(args.out, [sc + sfx for sc in scenarios for sfx in suffixes], args.force,
+                                "sdt-gen simulate")
+        except FolderError as exc:
+            print(f"sdt-gen: {exc}", file=sys.stderr)
+            return EXIT_INPUT
     prog = _load_program(args, model)
     dyn = dynamics_for(model)
     plant_dyn = None
@@ -497,9 +515,11 @@ def cmd_simulate(args) -> int:
         files = {}
         for res in results:
             files.update(scenario_files(res))
-        args.out.mkdir(parents=True, exist_ok=True)
-        for fn, data in files.items():
-            atomic_write(args.out / fn, data)
+        try:
+            write_result_folder(args.out, files, args.force, "sdt-gen simulate")
+        except FolderError as exc:
+            print(f"sdt-gen: {exc}", file=sys.stderr)
+            return EXIT_INPUT
         log(f"wrote {len(files)} files to {args.out}")
     if args.json:
         atomic_write(args.json, json.dumps(doc, indent=2) + "\n")
@@ -513,7 +533,7 @@ def cmd_report(args) -> int:
 
     model = load(args)
     try:
-        paths = write_report(model, args.motion, args.out, log=_log(args.quiet))
+        paths = write_report(model, args.motion, args.out, log=_log(args.quiet), force=args.force)
     except (SimulationError, ValueError) as exc:
         print(f"sdt-gen: {exc}", file=sys.stderr)
         return EXIT_INPUT

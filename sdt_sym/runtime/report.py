@@ -21,7 +21,7 @@ from .. import __version__
 from ..model import with_payload
 from .closedloop import RUN_LABELS, run_scenario, structural_study
 from .plots import plot_errors, plot_structural, plot_tracking, plot_trajectory
-from .report_io import atomic_write
+from .report_io import check_result_folder, write_result_folder
 from .trajectory import SCENARIOS, load_motion, sample
 
 __all__ = ["build_report", "findings", "write_report"]
@@ -370,18 +370,26 @@ def _html(blocks, figs: dict[str, bytes], title: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def write_report(model, motion: str, out: Path, log=None) -> list[Path]:
+def write_report(model, motion: str, out: Path, log=None, force: bool = False) -> list[Path]:
     """Compute the report, then write ``report.md``, ``report.html``, ``report.json`` and
-    ``figures/*.png`` into ``out`` (each file whole; nothing is written before all is computed)."""
+    ``figures/*.png`` into ``out`` (each file whole; nothing is written before all is computed).
+
+    ``out`` is a new folder or one ``sdt-gen`` wrote results into before: a file there
+    that it did not write (its record, :data:`sdt_sym.runtime.report_io.RECORD`) or that
+    changed since is overwritten only with ``force``; that is checked before the
+    report is computed and again, for every file, before anything is written.
+    Raises :class:`sdt_sym.runtime.report_io.FolderError` (a ValueError) otherwise.
+    """
     import json
 
+    names = ["report.md", "report.html", "report.json"]
+    check_result_folder(out, names, force, "sdt-gen report")
     blocks, figs, data = build_report(model, motion, log=log)
     out = Path(out)
     title = blocks[0][2]
-    paths = []
-    for key, png in figs.items():
-        atomic_write(out / "figures" / f"{key}.png", png)
-    paths.append(atomic_write(out / "report.md", _md(blocks, "figures")))
-    paths.append(atomic_write(out / "report.html", _html(blocks, figs, title)))
-    paths.append(atomic_write(out / "report.json", json.dumps(data, indent=2, default=float) + "\n"))
-    return paths
+    files: dict[str, bytes | str] = {f"figures/{key}.png": png for key, png in figs.items()}
+    files["report.md"] = _md(blocks, "figures")
+    files["report.html"] = _html(blocks, figs, title)
+    files["report.json"] = json.dumps(data, indent=2, default=float) + "\n"
+    written = write_result_folder(out, files, force, "sdt-gen report")
+    return [p for p in written if p.name in names]

@@ -1,11 +1,19 @@
-"""Writing result files whole: to a temporary file beside the target, then renamed."""
+"""Writing result files whole: to a temporary file beside the target, then renamed.
+
+Result folders (``sdt-gen simulate --out``, ``sdt-gen report --out``) keep a record
+of the files written into them (:data:`RECORD`); a later run overwrites those and,
+without ``--force``, no other file (:func:`write_result_folder`).
+"""
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+import re
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_write"]
+__all__ = ["atomic_write", "FolderError", "RECORD", "check_result_folder", "read_record", "write_result_folder"]
 
 
 def atomic_write(path: str | Path, data: bytes | str) -> Path:
@@ -22,3 +30,129 @@ def atomic_write(path: str | Path, data: bytes | str) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+# ----------------------------------------------------------------------------- result folders
+#: The record ``sdt-gen simulate --out`` and ``sdt-gen report --out`` keep in their folder:
+#: every file they wrote there, with its sha256, so a later run overwrites those and no other.
+RECORD = "sdt-gen-files.json"
+#: Largest record read (a real one holds a few dozen names).
+RECORD_LIMIT = 1 << 20
+_PART = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,200}")
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+
+
+class FolderError(ValueError):
+    """A result folder that cannot be written as asked (one line, names the file)."""
+
+
+def _shown(path) -> str:
+    return "".join(c if c.isprintable() else f"\\x{ord(c):02x}" for c in str(path))
+
+
+def _safe_name(name) -> bool:
+    """A relative file name of plain parts (``report.md``, ``figures/fig5.png``)."""
+    return isinstance(name, str) and all(_PART.fullmatch(part) for part in name.split("/"))
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _as_bytes(data: bytes | str) -> bytes:
+    return data.encode("utf-8") if isinstance(data, str) else data
+
+
+def read_record(folder: Path) -> dict[str, str] | None:
+    """The files sdt-gen recorded writing in ``folder`` (name -> sha256): ``{}`` when
+    there is no record, ``None`` when there is a file of that name that is not one."""
+    path = Path(folder) / RECORD
+    if not os.path.lexists(path):
+        return {}
+    try:
+        if path.is_symlink() or not path.is_file() or path.stat().st_size > RECORD_LIMIT:
+            return None
+        doc = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return None
+    if (not isinstance(doc, dict) or not str(doc.get("generator", "")).startswith("sdt-sym ")
+            or not isinstance(doc.get("files"), dict)):
+        return None
+    files = doc["files"]
+    if not all(_safe_name(k) and k != RECORD and isinstance(v, str) and _SHA256.fullmatch(v)
+               for k, v in files.items()):
+        return None
+    return dict(files)
+
+
+def check_result_folder(folder: str | Path, names, force: bool = False, command: str = "sdt-gen") -> dict:
+    """Raise :class:`FolderError` unless ``names`` may be written into ``folder``.
+
+    ``folder`` may be missing (it is created) or a folder; each name may be a new
+    file or one this folder's record lists with the sha256 it still has.  Any other
+    existing file, the record included, needs ``force``; a folder or symbolic link
+    in a file's way is refused even then.  Returns the record (``{}`` if none).
+    """
+    folder = Path(folder)
+    if os.path.lexists(folder) and not folder.is_dir():
+        raise FolderError(f"{_shown(folder)}: exists and is not a folder")
+    record = read_record(folder) if folder.is_dir() else {}
+    if record is None:
+        if not force:
+            raise FolderError(f"{_shown(folder / RECORD)}: exists and is not the record {command} keeps of the "
+                              "files it wrote; use --force to overwrite it")
+        record = {}
+    for name in list(names):
+        if not _safe_name(name) or name == RECORD:
+            raise FolderError(f"{_shown(folder)}: refusing to write {_shown(name)!r}")
+        parts = name.split("/")
+        for k in range(1, len(parts)):
+            sub = folder.joinpath(*parts[:k])
+            if sub.is_symlink() or (os.path.lexists(sub) and not sub.is_dir()):
+                raise FolderError(f"{_shown(sub)}: is in the way of {_shown(folder / name)} (not a folder)")
+        path = folder / name
+        if not os.path.lexists(path):
+            continue
+        if path.is_symlink() or not path.is_file():
+            raise FolderError(f"{_shown(path)}: exists and is not a regular file; move it away")
+        if force:
+            continue
+        if name not in record:
+            raise FolderError(f"{_shown(path)}: exists and was not written by {command}; use --force to overwrite it")
+        if _sha256_file(path) != record[name]:
+            raise FolderError(f"{_shown(path)}: changed since {command} wrote it; use --force to overwrite it")
+    return record
+
+
+def write_result_folder(folder: str | Path, files: dict[str, bytes | str], force: bool = False,
+                        command: str = "sdt-gen") -> list[Path]:
+    """Write ``files`` (relative name -> data) into ``folder`` under the rule of
+    :func:`check_result_folder`, checked for all of them before any is written, each
+    file whole (:func:`atomic_write`); then the folder's record, which keeps the
+    entries of earlier runs whose files are still as written.  Returns the paths."""
+    import sdt_sym
+
+    folder = Path(folder)
+    record = check_result_folder(folder, files, force, command)
+    folder.mkdir(parents=True, exist_ok=True)
+    kept = {}
+    for name, digest in record.items():
+        path = folder / name
+        try:
+            if name not in files and path.is_file() and not path.is_symlink() and _sha256_file(path) == digest:
+                kept[name] = digest
+        except OSError:
+            pass
+    paths = []
+    for name, data in files.items():
+        data = _as_bytes(data)
+        paths.append(atomic_write(folder / name, data))
+        kept[name] = hashlib.sha256(data).hexdigest()
+    doc = {"generator": f"sdt-sym {sdt_sym.__version__}", "files": dict(sorted(kept.items())),
+           "note": "files sdt-gen simulate and report wrote here; they overwrite these and no others"}
+    atomic_write(folder / RECORD, json.dumps(doc, indent=2) + "\n")
+    return paths
