@@ -1,6 +1,6 @@
 """``sdt-gen``: regenerate, check and use the generated dynamics of a model.
 
-    sdt-gen [generate] [--model NAME|PATH] [--out DIR] [-q]   write generated/<name>/
+    sdt-gen [generate] [--model NAME|PATH] [--out DIR] [--force] [-q]   write generated/<name>/
     sdt-gen check [--model ...] [--out DIR]                   exit 1 and a diff when stale
     sdt-gen --check                                           the same
     sdt-gen trajectory [--motion typical] [--scenario nominal] [--csv F] [--plot F.png]
@@ -16,6 +16,12 @@
 
 Exit codes: 0 success, 1 stale output (check), 2 bad input (model file, options),
 3 a build failure.  Errors are one line each on stderr, without a traceback.
+
+``generate`` compiles in a temporary folder and then renames it into place; it
+replaces only an empty folder or its own output for the same model (``--force``:
+another model's, or edited generated files), never a file its manifest does not
+list or the model file it reads.  ``simulate --out`` and ``report --out`` overwrite
+only files they recorded writing (``sdt-gen-files.json``), others with ``--force``.
 """
 from __future__ import annotations
 
