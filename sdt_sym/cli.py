@@ -198,6 +198,10 @@ def cmd_generate(args) -> int:
     except OutputError as exc:
         print(f"sdt-gen: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except OSError as exc:             # a parent that is a file, no permission, a full disk: nothing replaced
+        print(f"sdt-gen: {shown(exc.filename or out)}: cannot write the output ({exc.strerror or exc}); the "
+              "previous output is left as it was", file=sys.stderr)
+        return EXIT_INPUT
     except BuildError as exc:
         print(f"sdt-gen: {shown(out)}: {shown(exc)}; the previous output is left as it was", file=sys.stderr)
         return EXIT_BUILD
@@ -526,6 +530,9 @@ def cmd_simulate(args) -> int:
         except FolderError as exc:
             print(f"sdt-gen: {exc}", file=sys.stderr)
             return EXIT_INPUT
+        except OSError as exc:
+            print(f"sdt-gen: {exc.filename or args.out}: cannot write ({exc.strerror or exc})", file=sys.stderr)
+            return EXIT_INPUT
         log(f"wrote {len(files)} files to {args.out}")
     if args.json:
         atomic_write(args.json, json.dumps(doc, indent=2) + "\n")
@@ -542,6 +549,9 @@ def cmd_report(args) -> int:
         paths = write_report(model, args.motion, args.out, log=_log(args.quiet), force=args.force)
     except (SimulationError, ValueError) as exc:
         print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:             # a parent that is a file, no permission, a full disk
+        print(f"sdt-gen: {exc.filename or args.out}: cannot write ({exc.strerror or exc})", file=sys.stderr)
         return EXIT_INPUT
     for p in paths:
         print(p)

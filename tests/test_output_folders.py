@@ -366,3 +366,13 @@ def test_report_out_does_not_overwrite_a_users_file(tmp_path):
     proc = sdt_gen("report", "--out", "rep", "-q", cwd=tmp_path)      # found once the report is computed
     one_line_error(proc, 2, "rep/figures/fig5.png: exists and was not written by sdt-gen report")
     assert tree(out) == before
+
+
+def test_out_below_a_file_is_refused_before_any_work(tmp_path):
+    (tmp_path / "afile").write_text("x")
+    proc = sdt_gen("--model", "planar_2r", "--out", "afile/g", "--no-compile", cwd=tmp_path)
+    one_line_error(proc, 2, "afile/g: cannot be made", "is not a folder")
+    assert "derived" not in proc.stderr                               # checked before the derivation
+    with pytest.raises(FolderError, match="cannot be made"):
+        check_result_folder(tmp_path / "afile" / "s", ["nominal.csv"])
+    assert (tmp_path / "afile").read_text() == "x"

@@ -425,7 +425,10 @@ def check_replaceable(out: Path, model_name: str, protect=(), force: bool = Fals
                               "(sdt-gen replaces the whole output folder)")
     if out.is_symlink():
         raise OutputError(f"{shown(out)}: is a symbolic link; give the folder itself as --out")
-    if not out.exists():
+    if not os.path.lexists(out):
+        above = next((p for p in Path(os.path.abspath(out)).parents if os.path.lexists(p)), None)
+        if above is not None and not above.is_dir():
+            raise OutputError(f"{shown(out)}: cannot be made, {shown(above)} is not a folder")
         return
     if not out.is_dir():
         raise OutputError(f"{shown(out)}: exists and is not a folder")

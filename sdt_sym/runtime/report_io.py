@@ -100,6 +100,9 @@ def check_result_folder(folder: str | Path, names, force: bool = False, command:
     folder = Path(folder)
     if os.path.lexists(folder) and not folder.is_dir():
         raise FolderError(f"{_shown(folder)}: exists and is not a folder")
+    above = next((p for p in Path(os.path.abspath(folder)).parents if os.path.lexists(p)), None)
+    if not folder.is_dir() and above is not None and not above.is_dir():
+        raise FolderError(f"{_shown(folder)}: cannot be made, {_shown(above)} is not a folder")
     record = read_record(folder) if folder.is_dir() else {}
     if record is None:
         if not force:
