@@ -1,6 +1,6 @@
 """``sdt-gen``: regenerate, check and use the generated dynamics of a model.
 
-    sdt-gen [generate] [--model NAME|PATH] [--out DIR] [-q]   write generated/<name>/
+    sdt-gen [generate] [--model NAME|PATH] [--out DIR] [--force] [-q]   write generated/<name>/
     sdt-gen check [--model ...] [--out DIR]                   exit 1 and a diff when stale
     sdt-gen --check                                           the same
     sdt-gen trajectory [--motion typical] [--scenario nominal] [--csv F] [--plot F.png]
@@ -16,6 +16,12 @@
 
 Exit codes: 0 success, 1 stale output (check), 2 bad input (model file, options),
 3 a build failure.  Errors are one line each on stderr, without a traceback.
+
+``generate`` compiles in a temporary folder and then renames it into place; it
+replaces only an empty folder or its own output for the same model (``--force``:
+another model's, or edited generated files), never a file its manifest does not
+list or the model file it reads.  ``simulate --out`` and ``report --out`` overwrite
+only files they recorded writing (``sdt-gen-files.json``), others with ``--force``.
 """
 from __future__ import annotations
 
@@ -65,13 +71,19 @@ def build_parser() -> argparse.ArgumentParser:
                         ("check", "regenerate into a temporary folder and diff against the output")):
         p = sub.add_parser(name, help=help_)
         _common(p)
-        p.add_argument("--out", type=Path, default=None, help="output folder (default: generated/<name>)")
+        p.add_argument("--out", type=Path, default=None, help="output folder (default: generated/<name>)" + (
+            "; replaced whole, and only when it is empty or holds nothing but sdt-gen's output for this model "
+            "(its manifest.json and the files it lists)" if name == "generate" else ""))
         p.add_argument("--closed-form", choices=["auto", "always", "never"], default=None if name == "check" else "auto",
                        help="expand the exact closed forms of D, h, g: while compact (auto, the default), always "
                             "(may take minutes on generic geometry) or never" + (
                                 "; default: as recorded in the output's manifest" if name == "check" else ""))
         if name == "generate":
-            p.add_argument("--no-compile", action="store_true", help="do not compile the C after writing")
+            p.add_argument("--no-compile", action="store_true", help="do not compile the C (by default it is "
+                           "compiled before the output replaces the old one, so a failure leaves the old one)")
+            p.add_argument("--force", action="store_true",
+                           help="replace a folder sdt-gen wrote for another model, or generated files edited since "
+                                "(files its manifest does not list are never removed)")
     p = sub.add_parser("trajectory", help="sample a motion program (the paper's Fig. 2)")
     _common(p)
     _motion_options(p)
@@ -91,6 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--feedforward", action="store_true", help="computed torque: add T^_L of eq. (3)")
     p.add_argument("--substeps", type=int, default=1, help="RK4 steps per interpolation period (default 1)")
     p.add_argument("--csv", type=Path, help="write t, e_<joint>, tau_<joint>, saturation per period")
+    from .runtime.report_io import RECORD as RESULT_RECORD
+
     p = sub.add_parser("simulate", help="closed loop, PD against computed torque (the paper's Figs. 5-9)")
     _common(p)
     _motion_arg(p)
@@ -107,12 +121,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--encoder-counts", type=float, default=0.0,
                    help="nonlinear plant: motor encoder counts per revolution (default: exact readings)")
     p.add_argument("--substeps", type=int, default=1, help="RK4 steps per interpolation period (default 1)")
-    p.add_argument("--out", type=Path, help="write <scenario>.csv and the plots (PNG) here")
+    p.add_argument("--out", type=Path, help="write <scenario>.csv and the plots (PNG) here: a new folder or one "
+                   f"sdt-gen wrote results into (it records them in {RESULT_RECORD})")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite files in --out that sdt-gen did not write, or that changed since")
     p.add_argument("--json", type=Path, help="write the summary as JSON")
     p = sub.add_parser("report", help="Markdown and HTML report: Table 1, Figs. 2 and 5-9, and past the paper")
     _common(p)
     _motion_arg(p)
-    p.add_argument("--out", type=Path, default=Path("report"), help="output folder (default: report/)")
+    p.add_argument("--out", type=Path, default=Path("report"),
+                   help="output folder (default: report/): a new folder or one sdt-gen wrote results into "
+                        f"(it records them in {RESULT_RECORD})")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite files in --out that sdt-gen did not write, or that changed since")
     p = sub.add_parser("calibrate", help="fit the SDT's masses and inertias to Table 1's J_eff,max")
     _common(p)
     _motion_arg(p)
@@ -146,30 +167,47 @@ def _log(quiet: bool):
 
 def cmd_generate(args) -> int:
     from .codegen.build import BuildError, build_extension, compiler
-    from .codegen.emit import OutputError, render, write_output
+    from .codegen.emit import OutputError, check_replaceable, render, shown, write_output
+    from .model import resolve_model_path
 
     log = _log(args.quiet)
     t0 = time.perf_counter()
     model = load(args)
     out = args.out or Path("generated") / model.name
-    files = render(model, log=log, closed_form=args.closed_form)
+    protect = [resolve_model_path(args.model)[0], args.actuators]      # the files this run reads
     try:
-        write_output(files, out)
+        check_replaceable(out, model.name, protect, args.force)        # before minutes of derivation
     except OutputError as exc:
         print(f"sdt-gen: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    log(f"wrote {len(files)} files to {out}")
+    files = render(model, log=log, closed_form=args.closed_form)
+    build, built = None, []
     if not args.no_compile:
         if compiler() is None:
             log("no C compiler found: skipped compiling (load_dynamics will use CasADi)")
         else:
-            t1 = time.perf_counter()
-            try:
-                so = build_extension(out, model.name)
-            except BuildError as exc:
-                print(f"sdt-gen: {out}: {exc}", file=sys.stderr)
-                return EXIT_BUILD
-            log(f"compiled in {time.perf_counter() - t1:.2f} s ({so.name}, cached)")
+            def build(tmp: Path) -> None:      # in the temporary folder, before it replaces the output
+                t1 = time.perf_counter()
+                try:
+                    built.append(build_extension(tmp, model.name))
+                except BuildError as exc:
+                    raise BuildError(str(exc).replace(str(tmp.resolve()), str(out))) from None
+                built.append(time.perf_counter() - t1)
+    try:
+        write_output(files, out, force=args.force, protect=protect, build=build)
+    except OutputError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:             # a parent that is a file, no permission, a full disk: nothing replaced
+        print(f"sdt-gen: {shown(exc.filename or out)}: cannot write the output ({exc.strerror or exc}); the "
+              "previous output is left as it was", file=sys.stderr)
+        return EXIT_INPUT
+    except BuildError as exc:
+        print(f"sdt-gen: {shown(out)}: {shown(exc)}; the previous output is left as it was", file=sys.stderr)
+        return EXIT_BUILD
+    if built:
+        log(f"compiled in {built[1]:.2f} s ({built[0].name}, cached)")
+    log(f"wrote {len(files)} files to {out}")
     log(f"done in {time.perf_counter() - t0:.2f} s")
     return 0
 
@@ -425,7 +463,7 @@ def cmd_simulate(args) -> int:
     from .runtime.closedloop import RUN_LABELS, check_scenarios, run_scenario, summary
     from .runtime.engine import SimulationError
     from .runtime.loader import dynamics_for
-    from .runtime.report_io import atomic_write
+    from .runtime.report_io import FolderError, atomic_write, check_result_folder, write_result_folder
     from .runtime.trajectory import SCENARIOS
 
     log = _log(args.quiet)
@@ -434,6 +472,15 @@ def cmd_simulate(args) -> int:
         return EXIT_INPUT
     model = load(args)
     scenarios = check_scenarios(args.scenario if args.scenario is not None else list(SCENARIOS))
+    if args.out:                     # the files it will write, checked before the runs
+        suffixes = [".csv", "_tracking.png", "_errors_pd_ctc.png"] + (
+            ["_errors_jmax_jmin.png"] if args.plant == "lti" else [])
+        try:
+            check_result_folder(args.out, [sc + sfx for sc in scenarios for sfx in suffixes], args.force,
+                                "sdt-gen simulate")
+        except FolderError as exc:
+            print(f"sdt-gen: {exc}", file=sys.stderr)
+            return EXIT_INPUT
     prog = _load_program(args, model)
     dyn = dynamics_for(model)
     plant_dyn = None
@@ -478,9 +525,14 @@ def cmd_simulate(args) -> int:
         files = {}
         for res in results:
             files.update(scenario_files(res))
-        args.out.mkdir(parents=True, exist_ok=True)
-        for fn, data in files.items():
-            atomic_write(args.out / fn, data)
+        try:
+            write_result_folder(args.out, files, args.force, "sdt-gen simulate")
+        except FolderError as exc:
+            print(f"sdt-gen: {exc}", file=sys.stderr)
+            return EXIT_INPUT
+        except OSError as exc:
+            print(f"sdt-gen: {exc.filename or args.out}: cannot write ({exc.strerror or exc})", file=sys.stderr)
+            return EXIT_INPUT
         log(f"wrote {len(files)} files to {args.out}")
     if args.json:
         atomic_write(args.json, json.dumps(doc, indent=2) + "\n")
@@ -494,9 +546,12 @@ def cmd_report(args) -> int:
 
     model = load(args)
     try:
-        paths = write_report(model, args.motion, args.out, log=_log(args.quiet))
+        paths = write_report(model, args.motion, args.out, log=_log(args.quiet), force=args.force)
     except (SimulationError, ValueError) as exc:
         print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:             # a parent that is a file, no permission, a full disk
+        print(f"sdt-gen: {exc.filename or args.out}: cannot write ({exc.strerror or exc})", file=sys.stderr)
         return EXIT_INPUT
     for p in paths:
         print(p)
