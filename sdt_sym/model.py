@@ -55,6 +55,45 @@ RESERVED_NAMES = frozenset("""
 #: Floats this close to a multiple of pi/2 are taken as that exact multiple.
 _PI_HALF_TOL = 1e-12
 
+# Bounds on every input (docs/model-format.md, "Limits").  Each keeps the numbers
+# far from overflow and round-off trouble and every run within minutes and memory.
+#: Largest model, side or motion file read, in bytes.
+MAX_FILE_BYTES = 1024 * 1024
+#: Most joints in one chain: ``sdt-gen --model X --no-compile`` on a generic chain of
+#: 32 joints takes about 30 s and 0.5 GB (docs/model-format.md, "Limits").
+MAX_JOINTS = 32
+#: Most ``[[point]]`` tables.
+MAX_POINTS = 64
+#: Largest |length| in m: ``a``, ``d``, ``link.com``, point positions, prismatic limits.
+MAX_LENGTH = 1e6
+#: Largest |angle| in rad: ``alpha``, ``offset``, ``theta``, revolute ``q_limits``.
+MAX_ANGLE = 1e3
+#: Largest link mass, kg.
+MAX_MASS = 1e9
+#: Largest |inertia tensor entry| and rotor inertia, kg m^2.
+MAX_INERTIA = 1e12
+#: Largest speed or acceleration limit (``qd_max``, ``qdd_max``, ``rated_speed``), SI units.
+MAX_RATE = 1e6
+#: Largest rated torque (N m) and viscous friction (N m s/rad).
+MAX_TORQUE = 1e9
+#: Range of |gear_ratio|.
+GEAR_RANGE = (1e-6, 1e6)
+#: Largest |gravity component|, m/s^2.
+MAX_GRAVITY = 1e3
+#: Largest structural natural frequency, rad/s.
+MAX_FREQUENCY = 1e6
+#: Longest angle string, deepest nesting of parentheses and signs in it, longest
+#: number in it and largest |exponent| of a number in it.
+MAX_ANGLE_TEXT = 200
+MAX_ANGLE_DEPTH = 16
+MAX_NUMBER_TEXT = 40
+MAX_EXPONENT = 30
+#: A joint whose mass-matrix diagonal is below this fraction of the largest one moves
+#: (almost) nothing; a Cholesky pivot of the unit-diagonal mass matrix below
+#: :data:`PIVOT_TOL` makes it (numerically) singular.
+DIAGONAL_TOL = 1e-12
+PIVOT_TOL = 1e-10
+
 
 class ModelError(ValueError):
     """A model file was rejected.
@@ -113,14 +152,23 @@ class _AngleParser:
 
     def __init__(self, text: str):
         self.tokens: list[tuple[str, str]] = []
+        self.depth = 0
         pos = 0
         text = text.strip()
+        if len(text) > MAX_ANGLE_TEXT:
+            raise ValueError(f"{len(text)} characters long; at most {MAX_ANGLE_TEXT} are allowed")
         while pos < len(text):
             m = self._TOKEN.match(text, pos)
             if not m or m.end() == pos:
                 raise ValueError(f"unexpected character {text[pos:].lstrip()[:1]!r}")
             if m.group(1):
-                self.tokens.append(("num", m.group(1)))
+                num = m.group(1)
+                mant, _, exp = num.lower().partition("e")
+                if len(num) > MAX_NUMBER_TEXT:
+                    raise ValueError(f"a number of {len(num)} characters; at most {MAX_NUMBER_TEXT} are allowed")
+                if exp and abs(int(exp)) > MAX_EXPONENT:
+                    raise ValueError(f"exponent {exp} is out of range (at most {MAX_EXPONENT} in magnitude)")
+                self.tokens.append(("num", num))
             elif m.group(2):
                 self.tokens.append(("pi", "pi"))
             else:
@@ -175,33 +223,60 @@ class _AngleParser:
 
     def _factor(self) -> tuple[Fraction, Fraction]:
         kind, text = self._take()
-        if kind == "op" and text in "+-":
-            a, b = self._factor()
-            return (a, b) if text == "+" else (-a, -b)
+        if kind == "op" and text in "+-(":
+            self.depth += 1
+            if self.depth > MAX_ANGLE_DEPTH:
+                raise ValueError(f"nested more than {MAX_ANGLE_DEPTH} deep (parentheses and signs)")
+            if text == "(":
+                val = self._expr()
+                if self._take() != ("op", ")"):
+                    raise ValueError("missing ')'")
+            else:
+                a, b = self._factor()
+                val = (a, b) if text == "+" else (-a, -b)
+            self.depth -= 1
+            return val
         if kind == "num":
             return Fraction(0), Fraction(text)
         if kind == "pi":
             return Fraction(1), Fraction(0)
-        if text == "(":
-            val = self._expr()
-            if self._take() != ("op", ")"):
-                raise ValueError("missing ')'")
-            return val
         raise ValueError(f"unexpected {text!r}")
+
+
+def _show_number(v: int | float) -> str:
+    """A number as it appears in a message: an integer of many digits by its length."""
+    if isinstance(v, int) and abs(v) >= 10 ** 20:
+        return f"{'-' if v < 0 else ''}an integer of {len(str(abs(v)))} digits"
+    return repr(v) if isinstance(v, int) else f"{v:g}"
 
 
 def parse_angle(value: float | int | str) -> Angle:
     """Read an angle field: a number of radians or an exact string in ``pi``.
 
     A float within 1e-12 of a multiple of pi/2 becomes that exact multiple; any
-    other float is kept as the exact decimal it was written as.
+    other float is kept as the exact decimal it was written as.  Angles are at most
+    :data:`MAX_ANGLE` rad in magnitude; a string at most :data:`MAX_ANGLE_TEXT`
+    characters, nested at most :data:`MAX_ANGLE_DEPTH` deep, its numbers at most
+    :data:`MAX_NUMBER_TEXT` characters with exponents up to :data:`MAX_EXPONENT`, so
+    reading one is bounded work.
     """
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise ValueError(f"an angle is a number or a string, not {type(value).__name__}")
     if isinstance(value, str):
         a, b = _AngleParser(value).parse()
-        return Angle(a, b)
+        angle = Angle(a, b)
+        if not abs(angle.pi_coeff) * 4 + abs(angle.const) <= 4 * MAX_ANGLE:   # exact; no float overflow
+            raise ValueError(f"out of range; at most {MAX_ANGLE:g} rad in magnitude")
+        if not abs(angle.value) <= MAX_ANGLE:
+            raise ValueError(f"{angle.value:.6g} rad is out of range; at most {MAX_ANGLE:g} rad in magnitude")
+        return angle
+    if isinstance(value, int) and abs(value) > MAX_ANGLE:
+        raise ValueError(f"{_show_number(value)} rad is out of range; at most {MAX_ANGLE:g} rad in magnitude")
     x = float(value)
     if not math.isfinite(x):
         raise ValueError("angle must be finite")
+    if abs(x) > MAX_ANGLE:
+        raise ValueError(f"{x:g} rad is out of range; at most {MAX_ANGLE:g} rad in magnitude")
     k = round(x / (math.pi / 2))
     if abs(x - k * math.pi / 2) <= _PI_HALF_TOL:
         return Angle(Fraction(k, 2), Fraction(0))
@@ -391,22 +466,33 @@ class _Reader:
             self.err(where, f"missing key '{prefix}{key}'")
         return True
 
-    def number(self, table: dict, key: str, where: str, label: str, *, default: Any = None,
-               finite: bool = True) -> float | None:
-        if key not in table:
-            return default
-        v = table[key]
+    def _checked(self, v: Any, where: str, label: str, finite: bool, limit: float, unit: str) -> float | None:
+        """``v`` as a float if it is a number of magnitude at most ``limit`` (or, when
+        not ``finite``, an infinity), else None after one line saying why."""
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self.err(where, f"{label} must be a number, not {type(v).__name__}")
             return None
-        v = float(v)
-        if math.isnan(v) or (finite and math.isinf(v)):
-            self.err(where, f"{label} must be finite, not {v}")
+        if isinstance(v, int) and abs(v) > limit:         # before float(): an int may not fit one
+            self.err(where, f"{label} is {_show_number(v)}; at most {limit:g}{unit} in magnitude")
             return None
-        return v
+        x = float(v)
+        if math.isnan(x) or (finite and math.isinf(x)):
+            self.err(where, f"{label} must be finite, not {x}")
+            return None
+        if math.isfinite(x) and abs(x) > limit:
+            self.err(where, f"{label} is {x:g}; at most {limit:g}{unit} in magnitude")
+            return None
+        return x
+
+    def number(self, table: dict, key: str, where: str, label: str, *, default: Any = None,
+               finite: bool = True, limit: float = MAX_INERTIA, unit: str = "") -> float | None:
+        """The number at ``key``, of magnitude at most ``limit`` (``unit`` for the message)."""
+        if key not in table:
+            return default
+        return self._checked(table[key], where, label, finite, limit, f" {unit}" if unit else "")
 
     def vector(self, table: dict, key: str, where: str, label: str, size: int,
-               finite: bool = True) -> tuple[float, ...] | None:
+               finite: bool = True, limit: float = MAX_LENGTH, unit: str = "m") -> tuple[float, ...] | None:
         if key not in table:
             return None
         v = table[key]
@@ -415,12 +501,8 @@ class _Reader:
             return None
         out = []
         for i, x in enumerate(v):
-            if isinstance(x, bool) or not isinstance(x, (int, float)):
-                self.err(where, f"{label}[{i}] must be a number, not {type(x).__name__}")
-                return None
-            x = float(x)
-            if math.isnan(x) or (finite and math.isinf(x)):
-                self.err(where, f"{label}[{i}] must be finite, not {x}")
+            x = self._checked(x, where, f"{label}[{i}]", finite, limit, f" {unit}" if unit else "")
+            if x is None:
                 return None
             out.append(x)
         return tuple(out)
@@ -435,7 +517,8 @@ class _Reader:
         try:
             return parse_angle(v)
         except ValueError as exc:
-            self.err(where, f"{key} = {v!r} is not an angle: {exc}")
+            shown = _short(repr(v)) if isinstance(v, str) else _show_number(v)
+            self.err(where, f"{key} = {shown} is not an angle: {exc}")
             return None
 
     def name(self, table: dict, key: str, where: str, label: str) -> str | None:
@@ -542,20 +625,22 @@ def _read_joint(rd: _Reader, k: int, tj: Any, convention: str) -> Joint | None:
         hint = f" (did you mean '{near[0]}'?)" if near else ""
         rd.err(where, f"type must be \"revolute\" or \"prismatic\", not {_short(repr(kind))}{hint}")
         kind = None
-    a = rd.number(tj, "a", where, "a")
-    d = rd.number(tj, "d", where, "d")
+    a = rd.number(tj, "a", where, "a", limit=MAX_LENGTH, unit="m")
+    d = rd.number(tj, "d", where, "d", limit=MAX_LENGTH, unit="m")
     alpha = rd.angle(tj, "alpha", where)
     if kind == "prismatic" and "offset" in tj:
         rd.err(where, "offset is for revolute joints; a prismatic joint's fixed angle is theta")
     if kind == "revolute" and "theta" in tj:
         rd.err(where, "theta is for prismatic joints; a revolute joint's angle is q + offset")
     offset = rd.angle(tj, "theta" if kind == "prismatic" else "offset", where, default=Angle())
-    qd_max = rd.number(tj, "qd_max", where, "qd_max")
-    qdd_max = rd.number(tj, "qdd_max", where, "qdd_max")
+    qd_max = rd.number(tj, "qd_max", where, "qd_max", limit=MAX_RATE)
+    qdd_max = rd.number(tj, "qdd_max", where, "qdd_max", limit=MAX_RATE)
     for key, val in (("qd_max", qd_max), ("qdd_max", qdd_max)):
         if val is not None and val <= 0:
             rd.err(where, f"{key} must be > 0, not {val}")
-    q_limits = rd.vector(tj, "q_limits", where, "q_limits", 2, finite=False)
+    q_limits = rd.vector(tj, "q_limits", where, "q_limits", 2, finite=False,
+                         **({"limit": MAX_LENGTH, "unit": "m"} if kind == "prismatic" else
+                            {"limit": MAX_ANGLE, "unit": "rad"}))
     if q_limits is not None and not q_limits[0] < q_limits[1]:
         rd.err(where, f"q_limits must be [lower, upper] with lower < upper, not {list(q_limits)}")
 
@@ -566,18 +651,20 @@ def _read_joint(rd: _Reader, k: int, tj: Any, convention: str) -> Joint | None:
         if not isinstance(physical, bool):
             rd.err(where, f"link.physical must be true or false, not {physical!r}")
             physical = True
-        mass = rd.number(tl, "mass", where, "link.mass")
+        mass = rd.number(tl, "mass", where, "link.mass", limit=MAX_MASS, unit="kg")
         if mass is not None:
             if physical and mass <= 0:
                 rd.err(where, f"link.mass must be > 0, not {mass}")
             elif not physical and mass < 0:
                 rd.err(where, f"link.mass must be >= 0, not {mass}")
-        com = rd.vector(tl, "com", where, "link.com", 3)
+        com = rd.vector(tl, "com", where, "link.com", 3, limit=MAX_LENGTH, unit="m")
         inertia = None
         ti = tl.get("inertia")
         if ti is not None and rd.keys(ti, _INERTIA, {"xx", "yy", "zz"}, where, "link.inertia."):
-            vals = {key: rd.number(ti, key, where, f"link.inertia.{key}", default=0.0) for key in sorted(_INERTIA)}
-            if all(v is not None for v in vals.values()):
+            vals = {key: rd.number(ti, key, where, f"link.inertia.{key}", default=0.0, limit=MAX_INERTIA,
+                                   unit="kg m^2") for key in sorted(_INERTIA)}
+            # a missing moment is reported as missing, not also as a broken tensor
+            if all(v is not None for v in vals.values()) and {"xx", "yy", "zz"} <= set(ti):
                 inertia = ((vals["xx"], vals["xy"], vals["xz"]),
                            (vals["xy"], vals["yy"], vals["yz"]),
                            (vals["xz"], vals["yz"], vals["zz"]))
@@ -588,15 +675,19 @@ def _read_joint(rd: _Reader, k: int, tj: Any, convention: str) -> Joint | None:
     actuator = Actuator()
     ta = tj.get("actuator")
     if ta is not None and rd.keys(ta, _ACTUATOR, set(), where, "actuator."):
-        jm = rd.number(ta, "rotor_inertia", where, "actuator.rotor_inertia", default=0.0)
-        r = rd.number(ta, "gear_ratio", where, "actuator.gear_ratio", default=1.0)
-        tr = rd.number(ta, "rated_torque", where, "actuator.rated_torque")
-        wr = rd.number(ta, "rated_speed", where, "actuator.rated_speed")
-        b = rd.number(ta, "viscous_friction", where, "actuator.viscous_friction", default=0.0)
+        jm = rd.number(ta, "rotor_inertia", where, "actuator.rotor_inertia", default=0.0, limit=MAX_INERTIA,
+                       unit="kg m^2")
+        r = rd.number(ta, "gear_ratio", where, "actuator.gear_ratio", default=1.0, limit=GEAR_RANGE[1])
+        tr = rd.number(ta, "rated_torque", where, "actuator.rated_torque", limit=MAX_TORQUE, unit="N m")
+        wr = rd.number(ta, "rated_speed", where, "actuator.rated_speed", limit=MAX_RATE, unit="rad/s")
+        b = rd.number(ta, "viscous_friction", where, "actuator.viscous_friction", default=0.0, limit=MAX_TORQUE)
         if jm is not None and jm < 0:
             rd.err(where, f"actuator.rotor_inertia must be >= 0, not {jm}")
         if r is not None and r == 0:
             rd.err(where, "actuator.gear_ratio must not be 0")
+        elif r is not None and abs(r) < GEAR_RANGE[0]:
+            rd.err(where, f"actuator.gear_ratio is {r:g}; at least {GEAR_RANGE[0]:g} in magnitude")
+            r = None
         for key, val in (("rated_torque", tr), ("rated_speed", wr)):
             if val is not None and val <= 0:
                 rd.err(where, f"actuator.{key} must be > 0, not {val}")
@@ -631,13 +722,15 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
         near = difflib.get_close_matches(str(convention), ["standard", "modified"], n=1)
         hint = f" (did you mean '{near[0]}'?)" if near else ""
         rd.err("", f"unknown convention {convention!r}; use \"standard\" or \"modified\"{hint}")
-    gravity = rd.vector(data, "gravity", "", "gravity", 3)
+    gravity = rd.vector(data, "gravity", "", "gravity", 3, limit=MAX_GRAVITY, unit="m/s^2")
 
     joints: list[Joint] = []
     tjs = data.get("joint", [])
     if not isinstance(tjs, list) or not tjs:
         if "joint" in data:
             rd.err("joint", "at least one [[joint]] table is needed")
+    elif len(tjs) > MAX_JOINTS:
+        rd.err("joint", f"{len(tjs)} joints; at most {MAX_JOINTS} are allowed (docs/model-format.md, \"Limits\")")
     else:
         seen: set[str] = set()
         for k, tj in enumerate(tjs):
@@ -653,7 +746,8 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
     omega_r = None
     ts = data.get("structure")
     if ts is not None and rd.keys(ts, _STRUCTURE, set(), "structure", "structure."):
-        omega_r = rd.number(ts, "lowest_natural_frequency", "structure", "structure.lowest_natural_frequency")
+        omega_r = rd.number(ts, "lowest_natural_frequency", "structure", "structure.lowest_natural_frequency",
+                            limit=MAX_FREQUENCY, unit="rad/s")
         if omega_r is not None and omega_r <= 0:
             rd.err("structure", f"structure.lowest_natural_frequency must be > 0, not {omega_r}")
 
@@ -661,6 +755,9 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
     tps = data.get("point", [])
     if not isinstance(tps, list):
         rd.err("point", "point must be an array of [[point]] tables")
+        tps = []
+    elif len(tps) > MAX_POINTS:
+        rd.err("point", f"{len(tps)} points; at most {MAX_POINTS} are allowed")
         tps = []
     joint_names = [tj.get("name") for tj in tjs if isinstance(tj, dict)] if isinstance(tjs, list) else []
     seen_points: set[str] = set()
@@ -671,7 +768,7 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
             continue
         pname = rd.name(tp, "name", where, "name")
         plink = tp.get("link")
-        pos = rd.vector(tp, "position", where, "position", 3)
+        pos = rd.vector(tp, "position", where, "position", 3, limit=MAX_LENGTH, unit="m")
         if pname is not None:
             if pname in seen_points:
                 rd.err(where, f"duplicate point name '{_short(pname)}'")
@@ -689,9 +786,156 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
 
     if rd.problems:
         raise ModelError(rd.problems)
-    return RobotModel(name=name, convention=convention, gravity=gravity, joints=tuple(joints),
-                      points=tuple(points), title=title, lowest_natural_frequency=omega_r,
-                      source=source, sha256=sha256)
+    model = RobotModel(name=name, convention=convention, gravity=gravity, joints=tuple(joints),
+                       points=tuple(points), title=title, lowest_natural_frequency=omega_r,
+                       source=source, sha256=sha256)
+    problems = mass_matrix_problems(model)
+    if problems:
+        raise ModelError(problems)
+    return model
+
+
+# --------------------------------------------------------------------------- mass matrix
+def _op_frame(op) -> tuple[list[list[float]], list[float]]:
+    """``(R, p)`` of one elementary placement, exact 0 and +/-1 at multiples of pi/2."""
+    kind, v = op
+    if kind[0] == "t":
+        p = [0.0, 0.0, 0.0]
+        p["xyz".index(kind[1])] = float(v)
+        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], p
+    if isinstance(v, Angle) and v.const == 0 and (v.pi_coeff * 2).denominator == 1:
+        c, s = [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)][int(v.pi_coeff * 2) % 4]
+    else:
+        x = v.value if isinstance(v, Angle) else float(v)
+        c, s = math.cos(x), math.sin(x)
+    R = {"x": [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]],
+         "y": [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]],
+         "z": [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]}[kind[1]]
+    return R, [0.0, 0.0, 0.0]
+
+
+def _then(A, B):
+    """The frame ``A B`` of two ``(R, p)``: ``x = R_A (R_B y + p_B) + p_A``."""
+    (Ra, pa), (Rb, pb) = A, B
+    return ([[sum(Ra[r][k] * Rb[k][c] for k in range(3)) for c in range(3)] for r in range(3)],
+            [pa[r] + sum(Ra[r][k] * pb[k] for k in range(3)) for r in range(3)])
+
+
+def numeric_mass_matrix(model: RobotModel, q) -> list[list[float]]:
+    """The joint-space mass matrix at ``q`` in floats, from the base-frame Jacobians:
+    ``M = sum_k m_k Jv_k^T Jv_k + Jw_k^T I_k Jw_k`` (link side, no rotor inertia).
+
+    Pure Python, O(n^3) small products: milliseconds at :data:`MAX_JOINTS` joints.
+    It checks a model before anything is derived (:func:`mass_matrix_problems`).
+    """
+    T = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0, 0.0, 0.0])
+    axes, origins, coms, masses, inertias = [], [], [], [], []
+    for j, qi in zip(model.joints, q):
+        for op in j.pre:
+            T = _then(T, _op_frame(op))
+        axes.append([T[0][r][2] for r in range(3)])
+        origins.append(list(T[1]))
+        T = _then(T, _op_frame(("tz", qi) if j.prismatic else ("rz", float(qi))))
+        for op in j.post:
+            T = _then(T, _op_frame(op))
+        R, p = T
+        coms.append([p[r] + sum(R[r][k] * j.link.com[k] for k in range(3)) for r in range(3)])
+        Ic = j.link.inertia
+        RI = [[sum(R[r][k] * Ic[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+        inertias.append([[sum(RI[r][k] * R[c][k] for k in range(3)) for c in range(3)] for r in range(3)])
+        masses.append(j.link.mass)
+    n = model.n
+    zero = [0.0, 0.0, 0.0]
+
+    def jac(i, k):                     # (Jv, Jw) of link k's centre of mass for joint i <= k
+        z = axes[i]
+        if model.joints[i].prismatic:
+            return z, zero
+        d = [coms[k][r] - origins[i][r] for r in range(3)]
+        return [z[1] * d[2] - z[2] * d[1], z[2] * d[0] - z[0] * d[2], z[0] * d[1] - z[1] * d[0]], z
+
+    M = [[0.0] * n for _ in range(n)]
+    for k in range(n):
+        J = [jac(i, k) for i in range(k + 1)]
+        IJ = [[sum(inertias[k][r][c] * Jw[c] for c in range(3)) for r in range(3)] for _, Jw in J]
+        for i in range(k + 1):
+            for j in range(i + 1):
+                v = masses[k] * sum(J[i][0][r] * J[j][0][r] for r in range(3)) + \
+                    sum(J[i][1][r] * IJ[j][r] for r in range(3))
+                M[i][j] += v
+                if i != j:
+                    M[j][i] += v
+    return M
+
+
+def _check_configurations(model: RobotModel) -> list[list[float]]:
+    """``q = 0`` (or the middle of limits that exclude it) and two fixed scattered
+    configurations within the limits, the same every run."""
+    import random
+
+    rng = random.Random(20261214)
+    out = [[]]
+    for j in model.joints:
+        lo, hi = j.q_limits
+        out[0].append(0.0 if lo <= 0.0 <= hi else (lo + hi) / 2 if math.isfinite(lo + hi)
+                      else (lo + 1.0 if math.isfinite(lo) else hi - 1.0))
+    for _ in range(2):
+        row = []
+        for j in model.joints:
+            lo, hi = j.q_limits
+            span = math.pi if not j.prismatic else 1.0
+            lo2, hi2 = max(lo, -span), min(hi, span)
+            if lo2 >= hi2:                     # limits entirely beyond +/- span
+                lo2, hi2 = (lo, lo + span) if math.isfinite(lo) else (hi - span, hi)
+            row.append(rng.uniform(lo2, hi2))
+        out.append(row)
+    return out
+
+
+def mass_matrix_problems(model: RobotModel) -> list[str]:
+    """One line per joint that moves (almost) no mass or inertia, or one line if the
+    mass matrix is (numerically) singular, at three configurations
+    (:func:`_check_configurations`); empty if it is positive definite at all three.
+
+    Forward dynamics solves ``M qdd = tau - ...``: a joint that moves nothing about or
+    along its axis makes ``M`` singular and the result NaN or infinite.  "Almost no"
+    is a diagonal entry below :data:`DIAGONAL_TOL` of the largest; singular is a
+    Cholesky pivot of ``D^-1/2 M D^-1/2`` (unit diagonal) below :data:`PIVOT_TOL`.
+    """
+    src = model.source or "<model>"
+    for q in _check_configurations(model):
+        M = numeric_mass_matrix(model, q)
+        diag = [M[i][i] for i in range(model.n)]
+        top = max(diag)
+        if not (math.isfinite(top) and top > 0):
+            return [f"{src}: the mass matrix is not finite and positive at q = {_fmt_q(q)}: the links carry no "
+                    "mass or inertia the joints can move"]
+        small = [i for i, d in enumerate(diag) if not d > DIAGONAL_TOL * top]
+        if small:
+            return [f"{src}: joint '{model.joints[i].name}': moves {'no' if diag[i] <= 0 else 'almost no'} "
+                    f"{'mass' if model.joints[i].prismatic else 'inertia about its axis'} (mass-matrix "
+                    f"diagonal {diag[i]:.3g} {'kg' if model.joints[i].prismatic else 'kg m^2'}, under "
+                    f"{DIAGONAL_TOL:g} of the largest, {top:.3g}); give the links it moves mass and inertia, "
+                    "or forward dynamics divides by zero" for i in small]
+        s = [1.0 / math.sqrt(d) for d in diag]
+        C = [[M[i][j] * s[i] * s[j] for j in range(model.n)] for i in range(model.n)]
+        L = [[0.0] * model.n for _ in range(model.n)]
+        for i in range(model.n):
+            for j in range(i + 1):
+                v = C[i][j] - sum(L[i][k] * L[j][k] for k in range(j))
+                if i == j:
+                    if not v > PIVOT_TOL:
+                        return [f"{src}: joint '{model.joints[i].name}': the mass matrix is singular at "
+                                f"q = {_fmt_q(q)} (pivot {v:.3g}): this joint moves its links only as the "
+                                "joints before it already do; forward dynamics would divide by zero"]
+                    L[i][i] = math.sqrt(v)
+                else:
+                    L[i][j] = v / L[j][j]
+    return []
+
+
+def _fmt_q(q) -> str:
+    return "[" + ", ".join(f"{x:.3g}" for x in q) + "]"
 
 
 def bundled_models() -> list[str]:
@@ -732,11 +976,51 @@ def load_model(path_or_name: str | Path, base: str | None = None, tip: str | Non
     if given:
         raise ModelError([f"{display}: {', '.join(given)} {'is' if len(given) == 1 else 'are'} for URDF models "
                           "only (a TOML model is one chain and holds its actuators)"])
+    raw = read_limited(path, display, "model file")
+    return parse_model(parse_toml(raw, display), source=display, sha256=hashlib.sha256(raw).hexdigest())
+
+
+def read_limited(path: str | Path, display: str, what: str = "file", limit: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes; :class:`ModelError` otherwise.
+
+    The file is opened without blocking (a FIFO with no writer does not hang the
+    open) and checked to be a regular file on the open descriptor, so neither a
+    folder, a device (``/dev/zero``) nor a FIFO is read; at most ``limit + 1``
+    bytes are read, so a file that grows while it is read cannot exhaust memory.
+    """
+    import os
+    import stat
+
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
     try:
-        raw = path.read_bytes()
+        fd = os.open(path, flags)
     except OSError as exc:
         raise ModelError([f"{display}: cannot read the file ({exc.strerror or exc})"]) from None
-    return parse_model(parse_toml(raw, display), source=display, sha256=hashlib.sha256(raw).hexdigest())
+    except ValueError as exc:                        # a NUL in the path
+        raise ModelError([f"{display}: cannot read the file ({exc})"]) from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode)
+                    else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else "a socket"
+                    if stat.S_ISSOCK(st.st_mode) else "not a regular file")
+            raise ModelError([f"{display}: the {what} is {kind}; only a regular file is read"])
+        if st.st_size > limit:
+            raise ModelError([f"{display}: the {what} is {st.st_size} bytes; at most {limit} are read"])
+        chunks, total = [], 0
+        while total <= limit:
+            chunk = os.read(fd, min(1 << 16, limit + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+    except OSError as exc:
+        raise ModelError([f"{display}: cannot read the file ({exc.strerror or exc})"]) from None
+    finally:
+        os.close(fd)
+    if total > limit:
+        raise ModelError([f"{display}: the {what} is over {limit} bytes; at most {limit} are read"])
+    return b"".join(chunks)
 
 
 def parse_toml(raw: bytes, display: str) -> dict:
@@ -746,7 +1030,14 @@ def parse_toml(raw: bytes, display: str) -> dict:
     except UnicodeDecodeError as exc:
         raise ModelError([f"{display}: not UTF-8 text ({exc.reason} at byte {exc.start})"]) from None
     except tomllib.TOMLDecodeError as exc:
-        raise ModelError([f"{display}: TOML syntax error: {exc}"]) from None
+        raise ModelError([f"{display}: TOML syntax error: {' '.join(str(exc).split())}"]) from None
+    except RecursionError:
+        raise ModelError([f"{display}: TOML arrays or tables nested too deep"]) from None
+    except ValueError:                         # an integer beyond Python's digit limit
+        import sys
+
+        raise ModelError([f"{display}: TOML value out of range: an integer of more than "
+                          f"{sys.get_int_max_str_digits()} digits"]) from None
 
 
 def with_payload(model: RobotModel, joint: str, mass: float, position, name: str | None = None) -> RobotModel:

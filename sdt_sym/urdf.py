@@ -47,9 +47,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .model import (MAX_NAME, RESERVED_NAMES, Actuator, Angle, Joint, Link, ModelError, Point, RobotModel,
-                    _eig_sym3, _read_joint, _Reader, _short, check_name, check_title, parse_angle,
-                    parse_toml)
+from .model import (GEAR_RANGE, MAX_ANGLE, MAX_FILE_BYTES, MAX_INERTIA, MAX_JOINTS, MAX_LENGTH, MAX_MASS,
+                    MAX_NAME, MAX_RATE, MAX_TORQUE, RESERVED_NAMES, Actuator, Angle, Joint, Link, ModelError, Point,
+                    RobotModel, _eig_sym3, _read_joint, _Reader, _short, check_name, check_title,
+                    mass_matrix_problems, parse_angle, parse_toml, read_limited)
 
 __all__ = ["MAX_BYTES", "MAX_ELEMENTS", "SIDE_SUFFIX", "export_side_file", "export_urdf", "load_urdf", "side_file_path",
            "written_by_sdt_gen"]
@@ -167,18 +168,9 @@ def _unique(name: str, taken: set[str]) -> str:
 
 
 # ----------------------------------------------------------------------------- XML
-def _read_limited(path: Path, display: str, what: str) -> bytes:
-    try:
-        size = path.stat().st_size
-        if size > MAX_BYTES:
-            raise ModelError([f"{display}: the {what} is {size} bytes; at most {MAX_BYTES} are read"])
-        with path.open("rb") as fh:
-            raw = fh.read(MAX_BYTES + 1)
-    except OSError as exc:
-        raise ModelError([f"{display}: cannot read the file ({exc.strerror or exc})"]) from None
-    if len(raw) > MAX_BYTES:
-        raise ModelError([f"{display}: the {what} is over {MAX_BYTES} bytes"])
-    return raw
+def _read_limited(path: Path, display: str, what: str, limit: int = MAX_BYTES) -> bytes:
+    """A regular file of at most ``limit`` bytes (:func:`sdt_sym.model.read_limited`)."""
+    return read_limited(path, display, what, limit)
 
 
 def _safe_tree(raw: bytes, display: str) -> ET.Element:
@@ -212,6 +204,14 @@ _NUMERIC = {
 }
 
 
+#: Largest magnitude of each numeric attribute (docs/model-format.md, "Limits"):
+#: lengths, angles, mass, inertia, joint limits, effort, speed, damping and friction.
+_BOUND = {"xyz": MAX_LENGTH, "rpy": MAX_ANGLE, "value": MAX_MASS,
+          **{k: MAX_INERTIA for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")},
+          "lower": MAX_LENGTH, "upper": MAX_LENGTH, "effort": MAX_TORQUE, "velocity": MAX_RATE,
+          "damping": MAX_TORQUE, "friction": MAX_TORQUE}
+
+
 def _check_numbers(root: ET.Element, rd: _Reader) -> None:
     """Every number the dynamics use is a finite number, else one line naming the element."""
     for kind in ("link", "joint"):
@@ -237,6 +237,8 @@ def _check_numbers(root: ET.Element, rd: _Reader) -> None:
                             continue
                         if not all(math.isfinite(v) for v in vals):
                             rd.err(where, f"{label} must be finite")
+                        elif max(abs(v) for v in vals) > _BOUND[attr]:
+                            rd.err(where, f"{label} is out of range; at most {_BOUND[attr]:g} in magnitude")
 
 
 def _transmissions(root: ET.Element, rd: _Reader) -> dict[str, float]:
@@ -255,6 +257,10 @@ def _transmissions(root: ET.Element, rd: _Reader) -> dict[str, float]:
             continue
         if not math.isfinite(r) or r == 0:
             rd.err(where, f"mechanicalReduction must be finite and not 0, not {r}")
+            continue
+        if not GEAR_RANGE[0] <= abs(r) <= GEAR_RANGE[1]:
+            rd.err(where, f"mechanicalReduction {r:g} is out of range; {GEAR_RANGE[0]:g} to {GEAR_RANGE[1]:g} "
+                          "in magnitude")
             continue
         for j in joints:
             out[j] = r
@@ -376,7 +382,7 @@ def _body_in(frame: _Frame, inertial) -> tuple:
 def _read_side(path: Path, rd_urdf: _Reader, chain_names: dict[str, str]):
     """The side file's values: top level and per model joint name."""
     display = str(path)
-    raw = _read_limited(path, display, "side file")
+    raw = _read_limited(path, display, "side file", MAX_FILE_BYTES)
     data = parse_toml(raw, display)
     rd = _Reader(display)
     rd.keys(data, _SIDE_TOP, set(), "")
@@ -600,6 +606,9 @@ def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
     moving = [j for j in path_joints if j.type in _MOVING]
     if not moving and not rd.problems:
         rd.err("", f"no revolute, continuous or prismatic joint between '{_short(base)}' and '{_short(tip)}'")
+    if len(moving) > MAX_JOINTS:
+        rd.err("", f"{len(moving)} moving joints between '{_short(base)}' and '{_short(tip)}'; at most "
+                   f"{MAX_JOINTS} are allowed (docs/model-format.md, \"Limits\")")
     if rd.problems:
         raise ModelError(rd.problems)
 
@@ -737,10 +746,14 @@ def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
     h = hashlib.sha256(raw)
     h.update(f"\0base={base}\0tip={tip}\0side\0".encode())
     h.update(side_raw)
-    return RobotModel(name=name, convention="urdf", gravity=tuple(side_top.get("gravity") or URDF_GRAVITY),
-                      joints=tuple(joints), points=tuple(all_points.values()),
-                      title=side_top.get("title", ""), lowest_natural_frequency=side_top.get("omega_r"),
-                      source=display, sha256=h.hexdigest())
+    model = RobotModel(name=name, convention="urdf", gravity=tuple(side_top.get("gravity") or URDF_GRAVITY),
+                       joints=tuple(joints), points=tuple(all_points.values()),
+                       title=side_top.get("title", ""), lowest_natural_frequency=side_top.get("omega_r"),
+                       source=display, sha256=h.hexdigest())
+    problems = mass_matrix_problems(model)
+    if problems:
+        raise ModelError(problems)
+    return model
 
 
 # ----------------------------------------------------------------------------- export
