@@ -34,13 +34,14 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ..model import MAX_JOINTS, ModelError, _short, _show_number, check_title, parse_toml, read_limited
 
 __all__ = ["MotionError", "MotionProgram", "Scenario", "SCENARIOS", "Segment", "Trajectory", "Violation",
            "check_limits", "load_motion", "sample", "scurve_pieces", "trapezoid_pieces"]
@@ -247,6 +248,9 @@ def sample(program: MotionProgram, joint_names: tuple[str, ...], scenario: Scena
         spans.append(tuple(sp))
         ends.append(end)
     end = max(ends)
+    if not (end / T + 1) * max(len(joint_names), 1) <= MAX_JOINT_SAMPLES:    # a period or scenario of the caller's
+        raise MotionError([f"{program.source or program.name}: {end:.6g} s at {T:g} s for {len(joint_names)} "
+                           f"joints is over the {MAX_JOINT_SAMPLES:.3g} joint samples a run may hold"])
     K = int(math.ceil(end / T - 1e-9)) + 1
     t = np.arange(K) * T
     q, qd, qdd = (np.empty((K, len(joint_names))) for _ in range(3))
@@ -258,6 +262,22 @@ def sample(program: MotionProgram, joint_names: tuple[str, ...], scenario: Scena
 
 # ----------------------------------------------------------------------------- reading
 _TOP = {"name", "title", "model", "interpolation_period", "profile", "joint"}
+
+# Bounds on a motion file (docs/motion-format.md, "Limits").
+#: Range of the interpolation period, s.
+PERIOD_RANGE = (1e-6, 1.0)
+#: Most segments per joint.
+MAX_SEGMENTS = 1000
+#: Largest |start| and |target| (rad or m; the model's q_limits apply too).
+MAX_POSITION = 1e6
+#: Range of qd_max, qdd_max and jerk_max (SI units).
+RATE_RANGE = (1e-9, 1e6)
+JERK_RANGE = (1e-9, 1e9)
+#: Longest delay or dwell, s.
+MAX_WAIT = 1e6
+#: Most samples of a run times its joints: q, qd and qdd of the sampled run then take
+#: at most 3 x 8 x 8e6 bytes = 192 MB.
+MAX_JOINT_SAMPLES = 8_000_000
 _JOINT = {"name", "start", "segment"}
 _SEG = {"target", "qd_max", "qdd_max", "jerk_max", "delay", "dwell", "profile"}
 
@@ -276,12 +296,18 @@ def parse_motion(data: dict, source: str, joint_names: tuple[str, ...] | None = 
         errs.append(f"{source}: {where + ': ' if where else ''}{msg}")
 
     def num(table: dict, key: str, where: str, default: Any = None, positive: bool = False,
-            nonneg: bool = False) -> float | None:
+            nonneg: bool = False, limit: float = MAX_POSITION, least: float = 0.0,
+            unit: str = "") -> float | None:
+        """The number at ``key``: finite, at most ``limit`` in magnitude, and at least
+        ``least`` when ``positive``."""
         if key not in table:
             return default
         v = table[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             err(where, f"{key} must be a number, not {type(v).__name__}")
+            return None
+        if isinstance(v, int) and abs(v) > limit:         # before float(): an int may not fit one
+            err(where, f"{key} is {_show_number(v)}; at most {limit:g}{unit} in magnitude")
             return None
         v = float(v)
         if not math.isfinite(v):
@@ -293,25 +319,57 @@ def parse_motion(data: dict, source: str, joint_names: tuple[str, ...] | None = 
         if nonneg and v < 0:
             err(where, f"{key} must be >= 0, not {v}")
             return None
+        if abs(v) > limit:
+            err(where, f"{key} is {v:g}; at most {limit:g}{unit} in magnitude")
+            return None
+        if positive and v < least:
+            err(where, f"{key} is {v:g}; at least {least:g}{unit}")
+            return None
         return v
 
+    def text(table: dict, key: str, where: str, what: str) -> str | None:
+        v = table.get(key)
+        if v is None:
+            return None
+        if not isinstance(v, str):
+            err(where, f"{key} must be a string, not {type(v).__name__}")
+            return None
+        problems: list[str] = []
+        v = check_title(v, problems.append)
+        for msg in problems:
+            err(where, msg.replace("title", key, 1))
+        return None if problems else v
+
+    if not isinstance(data, dict):
+        raise MotionError([f"{source}: not a table of keys"])
     for key in data:
         if key not in _TOP:
-            err("", f"unknown key '{key}'{_near(key, _TOP)}")
+            err("", f"unknown key {_key(key)}{_near(key, _TOP)}")
     name = data.get("name")
-    if not isinstance(name, str) or not name:
-        err("", "missing key 'name'" if name is None else "name must be a string")
-        name = "motion"
-    period = num(data, "interpolation_period", "", 0.001, positive=True)
+    if name is None:
+        err("", "missing key 'name'")
+    elif isinstance(name, str) and not name:
+        err("", "name must not be empty")
+        name = None
+    else:
+        name = text(data, "name", "", "name")
+    title = text(data, "title", "", "title")
+    model = text(data, "model", "", "model")
+    period = num(data, "interpolation_period", "", 0.001, positive=True, limit=PERIOD_RANGE[1],
+                 least=PERIOD_RANGE[0], unit=" s")
     profile = data.get("profile", "trapezoidal")
     if profile not in ("trapezoidal", "scurve"):
-        err("", f"profile must be \"trapezoidal\" or \"scurve\", not {profile!r}")
+        err("", f"profile must be \"trapezoidal\" or \"scurve\", not {_short(repr(profile))}")
         profile = "trapezoidal"
-    model = data.get("model")
     joints = []
     tjs = data.get("joint", [])
+    limit_joints = len(joint_names) if joint_names is not None else MAX_JOINTS
     if not isinstance(tjs, list) or not tjs:
-        err("", "at least one [[joint]] table is needed")
+        err("", "at least one [[joint]] table is needed" if isinstance(tjs, list) or "joint" not in data
+            else "joint must be an array of [[joint]] tables")
+        tjs = []
+    elif len(tjs) > limit_joints:
+        err("", f"{len(tjs)} [[joint]] tables; at most {limit_joints} (one per joint of the model)")
         tjs = []
     seen = set()
     for k, tj in enumerate(tjs):
@@ -319,12 +377,12 @@ def parse_motion(data: dict, source: str, joint_names: tuple[str, ...] | None = 
             err(f"joint {k + 1}", "must be a table")
             continue
         jname = tj.get("name")
-        where = f"joint '{jname}'" if isinstance(jname, str) else f"joint {k + 1}"
+        where = f"joint '{_short(jname)}'" if isinstance(jname, str) else f"joint {k + 1}"
         for key in tj:
             if key not in _JOINT:
-                err(where, f"unknown key '{key}'{_near(key, _JOINT)}")
+                err(where, f"unknown key {_key(key)}{_near(key, _JOINT)}")
         if not isinstance(jname, str):
-            err(where, "missing key 'name'")
+            err(where, "missing key 'name'" if jname is None else f"name must be a string, not {type(jname).__name__}")
             continue
         if joint_names is not None and jname not in joint_names:
             err(where, f"not a joint of the model{_near(jname, joint_names)}")
@@ -334,26 +392,36 @@ def parse_motion(data: dict, source: str, joint_names: tuple[str, ...] | None = 
         start = num(tj, "start", where, 0.0)
         lim = (q_limits or {}).get(jname, (-math.inf, math.inf))
         segs = []
-        for s, ts in enumerate(tj.get("segment", [])):
+        tss = tj.get("segment", [])
+        if not isinstance(tss, list):
+            err(where, f"segment must be an array of [[joint.segment]] tables, not "
+                       f"{'one table' if isinstance(tss, dict) else type(tss).__name__}")
+            tss = []
+        elif len(tss) > MAX_SEGMENTS:
+            err(where, f"{len(tss)} segments; at most {MAX_SEGMENTS} per joint")
+            tss = []
+        for s, ts in enumerate(tss):
             sw = f"{where} segment {s + 1}"
             if not isinstance(ts, dict):
                 err(sw, "must be a table")
                 continue
             for key in ts:
                 if key not in _SEG:
-                    err(sw, f"unknown key '{key}'{_near(key, _SEG)}")
+                    err(sw, f"unknown key {_key(key)}{_near(key, _SEG)}")
             for key in ("target", "qd_max", "qdd_max"):
                 if key not in ts:
                     err(sw, f"missing key '{key}'")
             target = num(ts, "target", sw)
-            v = num(ts, "qd_max", sw, positive=True)
-            a = num(ts, "qdd_max", sw, positive=True)
-            jerk = num(ts, "jerk_max", sw, positive=True)
-            delay = num(ts, "delay", sw, 0.0, nonneg=True)
-            dwell = num(ts, "dwell", sw, 0.0, nonneg=True)
+            v = num(ts, "qd_max", sw, positive=True, limit=RATE_RANGE[1], least=RATE_RANGE[0])
+            a = num(ts, "qdd_max", sw, positive=True, limit=RATE_RANGE[1], least=RATE_RANGE[0])
+            jerk = num(ts, "jerk_max", sw, positive=True, limit=JERK_RANGE[1], least=JERK_RANGE[0])
+            delay = num(ts, "delay", sw, 0.0, nonneg=True, limit=MAX_WAIT, unit=" s")
+            dwell = num(ts, "dwell", sw, 0.0, nonneg=True, limit=MAX_WAIT, unit=" s")
             prof = ts.get("profile", profile)
             if prof not in ("trapezoidal", "scurve"):
-                err(sw, f"profile must be \"trapezoidal\" or \"scurve\", not {prof!r}")
+                err(sw, f"profile must be \"trapezoidal\" or \"scurve\", not {_short(repr(prof))}")
+                continue
+            if prof == "scurve" and "jerk_max" in ts and jerk is None:
                 continue
             if prof == "scurve" and "jerk_max" not in ts:
                 err(sw, "an S-curve segment needs jerk_max")
@@ -369,9 +437,32 @@ def parse_motion(data: dict, source: str, joint_names: tuple[str, ...] | None = 
         joints.append(JointProgram(jname, start or 0.0, tuple(segs)))
     if errs:
         raise MotionError(errs)
-    return MotionProgram(name=name, joints=tuple(joints), model=model if isinstance(model, str) else None,
-                         title=data.get("title", "") if isinstance(data.get("title", ""), str) else "",
-                         interpolation_period=period, source=source)
+    program = MotionProgram(name=name, joints=tuple(joints), model=model, title=title or "",
+                            interpolation_period=period, source=source)
+    # the nominal run is the longest: the bundled scenarios only raise the limits
+    n_joints = len(joint_names) if joint_names is not None else len(joints)
+    problem = _sample_count_problem(program, n_joints, period)
+    if problem:
+        raise MotionError([f"{source}: {problem}"])
+    return program
+
+
+def _sample_count_problem(program: MotionProgram, n_joints: int, period: float,
+                          velocity_scale: float = 1.0, acceleration_scale: float = 1.0) -> str | None:
+    """Why sampling ``program`` would take more than :data:`MAX_JOINT_SAMPLES`, or None."""
+    ends = [(_joint_motion(jp, velocity_scale, acceleration_scale)[2], jp.name) for jp in program.joints]
+    end, last = max(ends, default=(0.0, ""))
+    samples = end / period + 1
+    if not samples * max(n_joints, 1) <= MAX_JOINT_SAMPLES:
+        return (f"interpolation_period: the motion lasts {end:.6g} s (joint '{_short(last)}' ends last), "
+                f"{samples:.3g} samples at {period:g} s for {n_joints} joints; at most {MAX_JOINT_SAMPLES:.3g} "
+                "joint samples (samples x joints) are allowed: shorten the motion or lengthen the period")
+    return None
+
+
+def _key(key: str) -> str:
+    """A key as it appears in a message."""
+    return f"'{_short(key)}'" if key.isprintable() else _short(repr(key))
 
 
 def bundled_motions() -> list[str]:
@@ -391,11 +482,9 @@ def load_motion(path_or_name: str | Path, joint_names: tuple[str, ...] | None = 
                                f"{_near(text, bundled_motions())}"])
         p, text = Path(str(bundled)), f"{text}.toml"
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise MotionError([f"{text}: cannot read the file ({exc.strerror or exc})"]) from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise MotionError([f"{text}: TOML syntax error: {exc}"]) from None
+        data = parse_toml(read_limited(p, text, "motion file"), text)
+    except ModelError as exc:
+        raise MotionError(exc.problems) from None
     return parse_motion(data, text, joint_names, q_limits)
 
 
