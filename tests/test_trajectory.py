@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -133,3 +134,73 @@ def test_broken_motions_get_clear_errors(doc, message):
 def test_unknown_bundled_motion():
     with pytest.raises(MotionError, match="no such bundled motion"):
         load_motion("typcial")
+
+
+# ----------------------------------------------------------------------------- bounded input
+from pathlib import Path  # noqa: E402
+
+from sdt_sym.runtime.trajectory import MAX_JOINT_SAMPLES, MAX_SEGMENTS  # noqa: E402
+
+TYPICAL = (Path(__file__).parents[1] / "sdt_sym" / "motions" / "typical.toml").read_text()
+HEAD = TYPICAL.split("[[joint]]", 1)[0]
+SEG = "[[joint.segment]]\ntarget = 1.0\nqd_max = 0.5\nqdd_max = 0.5\njerk_max = 1.0\n"
+
+
+def _motion_problems(text: str, tmp_path) -> list[str]:
+    f = tmp_path / "m.toml"
+    f.write_text(text)
+    with pytest.raises(MotionError) as exc:
+        load_motion(f, NAMES, {j.name: j.q_limits for j in SDT.joints})
+    assert all(line.startswith(f"{f}: ") and "\n" not in line for line in exc.value.problems)
+    return exc.value.problems
+
+
+@pytest.mark.parametrize("body, message", [
+    ('[[joint]]\nname = "yaw"\nsegment = 5\n', "joint 'yaw': segment must be an array of [[joint.segment]] tables, not int"),
+    ('[[joint]]\nname = "yaw"\nsegment = "3"\n', "joint 'yaw': segment must be an array of [[joint.segment]] tables, not str"),
+    ('[[joint]]\nname = "yaw"\n[joint.segment]\ntarget = 1.0\nqd_max = 0.5\nqdd_max = 0.5\njerk_max = 1.0\n',
+     "joint 'yaw': segment must be an array of [[joint.segment]] tables, not one table"),
+    ('[[joint]]\nname = "yaw"\n' + SEG * (MAX_SEGMENTS + 1), f"joint 'yaw': {MAX_SEGMENTS + 1} segments; at most {MAX_SEGMENTS}"),
+    ('[[joint]]\nname = "yaw"\n' + SEG.replace("target = 1.0", "target = " + "9" * 400),
+     "joint 'yaw' segment 1: target is an integer of 400 digits; at most 1e+06 in magnitude"),
+    ('[[joint]]\nname = "yaw"\n' + SEG.replace("qd_max = 0.5", "qd_max = 1e-12"),
+     "joint 'yaw' segment 1: qd_max is 1e-12; at least 1e-09"),
+    ('[[joint]]\nname = "yaw"\n' + SEG.replace("qd_max = 0.5", "qd_max = 1e-6"),
+     "interpolation_period: the motion lasts 1e+06 s (joint 'yaw' ends last)"),
+    ('[[joint]]\nname = "yaw"\n' + SEG + "dwell = 1e7\n", "joint 'yaw' segment 1: dwell is 1e+07; at most 1e+06 s"),
+    ('joint = 3\n', "joint must be an array of [[joint]] tables"),
+])
+def test_hostile_motion_values_get_one_line(tmp_path, body, message):
+    problems = _motion_problems(HEAD + body, tmp_path)
+    assert len(problems) == 1 and message in problems[0], problems
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ("interpolation_period = 0.001", "interpolation_period = 1e-9", "interpolation_period is 1e-09; at least 1e-06 s"),
+    ("interpolation_period = 0.001", "interpolation_period = 2.0", "interpolation_period is 2; at most 1 s"),
+    ("interpolation_period = 0.001", "interpolation_period = 1e-6", "at most 8e+06 joint samples"),
+    ('model = "sdt"', "model = 4", "model must be a string, not int"),
+    ('name = "typical"', 'name = "two\\nlines"', "name must be one line of printable text"),
+])
+def test_hostile_top_level_values_get_one_line(tmp_path, old, new, message):
+    assert old in TYPICAL
+    problems = _motion_problems(TYPICAL.replace(old, new), tmp_path)
+    assert len(problems) == 1 and message in problems[0], problems
+
+
+def test_the_sample_budget_allows_the_bundled_motion_and_guards_sample():
+    prog = load_motion("typical", NAMES)
+    traj = sample(prog, NAMES)
+    assert len(traj.t) * len(NAMES) <= MAX_JOINT_SAMPLES
+    with pytest.raises(MotionError, match="joint samples a run may hold"):
+        sample(prog, NAMES, period=1e-6)               # a caller's period is held to the same budget
+
+
+@pytest.mark.parametrize("special", ["/dev/zero", "fifo"])
+def test_motion_files_are_regular_files(tmp_path, special):
+    path = Path(special) if special.startswith("/") else tmp_path / "f.toml"
+    if special == "fifo":
+        os.mkfifo(path)
+    with pytest.raises(MotionError) as exc:
+        load_motion(path, NAMES)
+    assert len(exc.value.problems) == 1 and "only a regular file is read" in exc.value.problems[0]
