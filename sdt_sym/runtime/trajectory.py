@@ -363,13 +363,12 @@ def parse_motion(data: dict, source: str, joint_names: tuple[str, ...] | None = 
         profile = "trapezoidal"
     joints = []
     tjs = data.get("joint", [])
-    limit_joints = len(joint_names) if joint_names is not None else MAX_JOINTS
     if not isinstance(tjs, list) or not tjs:
         err("", "at least one [[joint]] table is needed" if isinstance(tjs, list) or "joint" not in data
             else "joint must be an array of [[joint]] tables")
         tjs = []
-    elif len(tjs) > limit_joints:
-        err("", f"{len(tjs)} [[joint]] tables; at most {limit_joints} (one per joint of the model)")
+    elif len(tjs) > MAX_JOINTS:
+        err("", f"{len(tjs)} [[joint]] tables; at most {MAX_JOINTS}, as many as a model has joints")
         tjs = []
     seen = set()
     for k, tj in enumerate(tjs):
