@@ -259,3 +259,53 @@ inertia = { xx = 0.1, yy = 0.1, zz = 0.1 }
     ok = parse_model(tomllib.loads(text.replace("physical = false\nmass = 0.0", "mass = 1.0").replace(
         "inertia = { xx = 0.0, yy = 0.0, zz = 0.0 }", "inertia = { xx = 0.1, yy = 0.1, zz = 0.1 }")), "ok.toml")
     assert mass_matrix_problems(ok) == []
+
+
+SIMPLE_URDF = """<?xml version="1.0"?>
+<robot name="two">
+  <link name="base"/>
+  <link name="l1">
+    <inertial><origin xyz="0.1 0 0"/><mass value="2.0"/>
+      <inertia ixx="0.03" ixy="0" ixz="0" iyy="0.03" iyz="0" izz="0.02"/></inertial>
+  </link>
+  <joint name="j1" type="revolute">
+    <origin xyz="0 0 0.3" rpy="0 0 0"/><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit lower="-2" upper="2" effort="10" velocity="1"/>
+  </joint>
+  <link name="l2">
+    <inertial><origin xyz="0.1 0 0"/><mass value="1.0"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
+  </link>
+  <joint name="j2" type="revolute">
+    <origin xyz="0.4 0 0" rpy="0 0 0"/><parent link="l1"/><child link="l2"/><axis xyz="0 0 1"/>
+    <limit lower="-2" upper="2" effort="10" velocity="1"/>
+  </joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ('<origin xyz="0.4 0 0"', '<origin xyz="1e300 0 0"', "is out of range; at most 1e+06 in magnitude"),
+    ('rpy="0 0 0"/><parent link="base"/>', 'rpy="0 0 1e16"/><parent link="base"/>', "at most 1000 in magnitude"),
+    ('<mass value="1.0"/>', '<mass value="1e12"/>', "at most 1e+09 in magnitude"),
+    ('<mass value="1.0"/>\n      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>',
+     '<mass value="0"/>\n      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>',
+     "joint 'j2': moves no inertia about its axis"),
+])
+def test_urdf_numbers_are_bounded_and_its_chain_checked(tmp_path, old, new, message):
+    assert old in SIMPLE_URDF
+    ok = tmp_path / "ok.urdf"
+    ok.write_text(SIMPLE_URDF)
+    assert load_model(ok).n == 2
+    f = tmp_path / "r.urdf"
+    f.write_text(SIMPLE_URDF.replace(old, new))
+    with pytest.raises(ModelError) as exc:
+        load_model(f)
+    assert len(exc.value.problems) == 1 and message in exc.value.problems[0], exc.value.problems
+    assert exc.value.problems[0].startswith(f"{f}: ")
+
+
+def test_urdf_files_are_regular_files(tmp_path):
+    os.mkfifo(tmp_path / "r.urdf")
+    with pytest.raises(ModelError, match="the URDF is a FIFO; only a regular file is read"):
+        load_model(tmp_path / "r.urdf")
