@@ -163,7 +163,7 @@ class _AngleParser:
                 raise ValueError(f"unexpected character {text[pos:].lstrip()[:1]!r}")
             if m.group(1):
                 num = m.group(1)
-                mant, _, exp = num.lower().partition("e")
+                exp = num.lower().partition("e")[2]
                 if len(num) > MAX_NUMBER_TEXT:
                     raise ValueError(f"a number of {len(num)} characters; at most {MAX_NUMBER_TEXT} are allowed")
                 if exp and abs(int(exp)) > MAX_EXPONENT:
@@ -246,7 +246,7 @@ class _AngleParser:
 def _show_number(v: int | float) -> str:
     """A number as it appears in a message: an integer of many digits by its length."""
     if isinstance(v, int) and abs(v) >= 10 ** 20:
-        return f"{'-' if v < 0 else ''}an integer of {len(str(abs(v)))} digits"
+        return f"{'a negative' if v < 0 else 'an'} integer of {len(str(abs(v)))} digits"
     return repr(v) if isinstance(v, int) else f"{v:g}"
 
 
