@@ -7,7 +7,7 @@
     sdt-gen tune [--motion typical] [--scenario nominal] [--json F] [--rule paper|everywhere]
     sdt-gen simulate [--scenario ...] [--plant lti|nonlinear] [--out DIR] [--json F]   Figs. 5-9
     sdt-gen report [--out DIR]                                Markdown + HTML report of the paper's results
-    sdt-gen calibrate [--write]                               fit the SDT's masses to Table 1
+    sdt-gen calibrate [--target J=V ...|--targets F] [--write] fit link masses to J_eff,max (SDT: Table 1)
     sdt-gen sil [--motion typical] [--feedforward] [--csv F]  controller + plant in C (software in the loop)
     sdt-gen export --urdf FILE [--model ...] [--force]        the model as URDF (+ FILE's side file)
 
@@ -113,9 +113,14 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     _motion_arg(p)
     p.add_argument("--out", type=Path, default=Path("report"), help="output folder (default: report/)")
-    p = sub.add_parser("calibrate", help="fit the SDT's masses and inertias to Table 1's J_eff,max")
+    p = sub.add_parser("calibrate", help="fit the link masses and inertias to target J_eff,max (the SDT: Table 1)")
     _common(p)
     _motion_arg(p)
+    p.add_argument("--target", action="append", default=[], metavar="JOINT=VALUE",
+                   help="target J_eff,max of a joint along the motion [kg m^2, motor side]; repeat per joint "
+                        "(default for the bundled sdt: the paper's Table 1)")
+    p.add_argument("--targets", type=Path, default=None, metavar="FILE",
+                   help="TOML file with a [jeff_max] table of joint = value; --target overrides it")
     p.add_argument("--write", action="store_true", help="rewrite the model file's masses and inertias")
     p = sub.add_parser("export", help="write the model as URDF, with a side file for what URDF cannot hold")
     _common(p)
@@ -504,7 +509,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from .calibrate import calibrate, write_calibrated
+    from .calibrate import CalibrationError, calibrate, read_targets, write_calibrated
     from .model import resolve_model_path
     from .runtime.report_io import atomic_write
 
@@ -512,13 +517,23 @@ def cmd_calibrate(args) -> int:
     if args.write and model.convention == "urdf":
         print(f"sdt-gen: {model.source}: calibrate --write rewrites TOML model files only", file=sys.stderr)
         return EXIT_INPUT
-    cal = calibrate(model, args.motion)
-    print(cal.report())
-    if args.write:
-        path, _ = resolve_model_path(args.model)
-        atomic_write(path, write_calibrated(path, cal))
-        load_model(path)                      # the result must still be a valid model file
-        _log(args.quiet)(f"wrote {path}; run `sdt-gen --model {args.model}` to regenerate")
+    try:
+        targets = (read_targets(model.joint_names, args.target, args.targets)
+                   if args.target or args.targets is not None else None)
+        cal = calibrate(model, args.motion, targets=targets)
+        print(cal.report())
+        if args.write:
+            path, display = resolve_model_path(args.model)
+            text = write_calibrated(path, cal, display)      # validated by the model reader before writing
+            atomic_write(path, text)
+            _log(args.quiet)(f"wrote {display}; run `sdt-gen --model {args.model}` to regenerate")
+    except CalibrationError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:
+        print(f"sdt-gen: {args.model}: cannot rewrite the model file ({exc.strerror or exc}); left unchanged",
+              file=sys.stderr)
+        return EXIT_INPUT
     return 0
 
 
