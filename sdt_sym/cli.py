@@ -427,7 +427,7 @@ def scenario_files(res) -> dict[str, bytes | str]:
 def cmd_simulate(args) -> int:
     import json
 
-    from .runtime.closedloop import RUN_LABELS, check_scenarios, run_scenario, summary
+    from .runtime.closedloop import RUN_LABELS, check_scenarios, run_scenario, summary, torque_exceedances
     from .runtime.engine import SimulationError
     from .runtime.loader import dynamics_for
     from .runtime.report_io import atomic_write
@@ -473,12 +473,29 @@ def cmd_simulate(args) -> int:
         + (f", encoder {args.encoder_counts:g} counts/rev" if args.encoder_counts else ""))
     print(f"{model.name}: motion {prog.name}, {plant}; max |e| [mrad] per joint "
           f"({', '.join(model.joint_names)})")
+    warn = []
     for res in results:
         print(f"  {res.name} (A = {res.A:g}, omega_D = {res.omega_d:g} rad/s)")
         for key, run in res.runs.items():
             cells = " ".join(f"{1e3 * v:9.4f}" for v in run.max_abs_error)
             sat = int((run.saturation != 0).sum())
-            print(f"    {RUN_LABELS[key]:24s} {cells}" + (f"   ({sat} periods saturated)" if sat else ""))
+            check = res.checks[key]
+            notes = ([f"{sat} periods saturated"] if sat else []) + ([] if check.settled else ["NOT SETTLED"])
+            print(f"    {RUN_LABELS[key]:24s} {cells}" + (f"   ({'; '.join(notes)})" if notes else ""))
+            warn += [f"{res.name}: {RUN_LABELS[key]}: {p}" for p in check.problems]
+        margins = [[c.torque_margin[k] for c in res.checks.values()] for k in range(model.n)]
+        cells = " ".join(f"{'n/a':>9s}" if None in m else f"{100 * min(m):9.1f}" for m in margins)
+        print(f"    {'torque margin [%]':24s} {cells}   (1 - max |tau_m| / rated, worst run)")
+        for x in torque_exceedances(res, model):
+            runs = ", ".join(RUN_LABELS[k] for k in x["runs"])
+            if x["saturated"]:
+                warn.append(f"{res.name}: joint '{x['joint']}': motor torque held at its rating {x['rating']:.4g} "
+                            f"N m by saturation in up to {100 * x['saturated_share']:.1f} % of the periods ({runs})")
+            else:
+                warn.append(f"{res.name}: joint '{x['joint']}': peak motor torque {x['peak']:.4g} N m above its "
+                            f"rating {x['rating']:.4g} N m ({runs})")
+    for line in warn:
+        print(f"sdt-gen: warning: {line}", file=sys.stderr)
     if args.out:                     # the CSV and plots are rendered only when they are to be written
         files = {}
         for res in results:

@@ -438,3 +438,94 @@ def test_cli_plant_model_must_share_the_joints(tmp_path):
     proc = run_cli(["simulate", "--plant", "nonlinear", "--plant-model", "puma560", "--out", "out"], tmp_path)
     assert proc.returncode == 2 and "differ from" in proc.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "out").exists()
+
+
+def _simulate_here(args, tmp_path, monkeypatch, capsys):
+    """`sdt-gen simulate ARGS` in this process (the engine already built), in ``tmp_path``."""
+    from sdt_sym.cli import main as cli_main
+
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    rc = cli_main(["simulate", *args, "--json", "s.json", "-q"])
+    out = capsys.readouterr()
+    return rc, out.out, out.err, json.loads((tmp_path / "s.json").read_text())["scenarios"]
+
+
+def test_cli_simulate_warns_when_the_lti_plant_asks_more_than_the_ratings(setup, lti_results, tmp_path,
+                                                                           monkeypatch, capsys):
+    """acc_x50 on the LTI plant: every joint whose peak motor torque in the simulated runs
+    passes the model's rating is warned about on one line, and only those."""
+    m = setup[0]
+    rc, out, err, docs = _simulate_here(["--scenario", "acc_x50"], tmp_path, monkeypatch, capsys)
+    assert rc == 0, err
+    doc, res = docs["acc_x50"], lti_results["acc_x50"]
+    keys = ("pd", "pd_jmin", "ctc", "ctc_full")
+    warned = [ln for ln in err.splitlines() if "above its rating" in ln]
+    over = []
+    for k, j in enumerate(m.joints):
+        peak = max(float(np.abs(res.runs[key].tau_motor[:, k]).max()) for key in keys)
+        rating = j.actuator.rated_torque
+        margin = min(doc[key]["torque_margin"][k] for key in keys)
+        assert margin == pytest.approx(1 - peak / rating, rel=1e-12), j.name
+        lines = [ln for ln in warned if f"joint '{j.name}'" in ln]
+        if peak > rating:
+            over.append(j.name)
+            runs = ", ".join(lab for key, lab in (("pd", "PD"), ("pd_jmin", "PD at J_eff,min"), ("ctc", "CTC (T^_L)"),
+                                                  ("ctc_full", "CTC (inverse dynamics)"))
+                             if np.abs(res.runs[key].tau_motor[:, k]).max() > rating)
+            assert lines == [f"sdt-gen: warning: acc_x50: joint '{j.name}': peak motor torque {peak:.4g} N m above "
+                             f"its rating {rating:.4g} N m ({runs})"]
+        else:
+            assert lines == [] and margin > 0
+    assert len(over) >= 2 and len(warned) == len(over)       # the paper's acc_x50 motion is beyond the motors
+    assert [x["joint"] for x in doc["torque_exceeded"]] == over
+    row = next(ln for ln in out.splitlines() if "torque margin [%]" in ln)
+    cells = row.split("]", 1)[1].split("(")[0].split()
+    assert [float(c) for c in cells] == [round(100 * min(doc[key]["torque_margin"][k] for key in keys), 1)
+                                         for k in range(m.n)]
+
+
+def test_cli_simulate_names_a_saturated_loop_that_does_not_settle(tmp_path, monkeypatch, capsys):
+    """10 % more mass on vel_x20: the planetary drive (37 N m) saturates for most of the
+    motion and the arm is still far from its target after the reference stops; the
+    same command at the nominal masses holds the motion and says nothing of the kind."""
+    rc, out, err, docs = _simulate_here(["--plant", "nonlinear", "--mass-scale", "1.1", "--scenario", "vel_x20"],
+                                        tmp_path, monkeypatch, capsys)
+    assert rc == 0, err
+    doc = docs["vel_x20"]
+    for key, label in (("pd", "PD"), ("ctc", "CTC (T^_L)"), ("ctc_full", "CTC (inverse dynamics)")):
+        run = doc[key]
+        assert run["saturated_share"][0] > 0.5 and not run["settled"]
+        assert run["error_after_hold"][0] > 0.1 and run["error_at_stop"][0] > 0.1    # rad: far from the target
+        lines = [ln for ln in err.splitlines() if ln.startswith(f"sdt-gen: warning: vel_x20: {label}: ")]
+        assert any(f"joint 'planetary' saturated in {100 * run['saturated_share'][0]:.0f} % of the periods" in ln
+                   for ln in lines)
+        assert any("joint 'planetary' error" in ln and "after the reference stops" in ln for ln in lines)
+        assert run["problems"] == [ln.split(f"{label}: ", 1)[1] for ln in lines]
+    assert out.count("NOT SETTLED") == 3
+    rc, out, err, docs = _simulate_here(["--plant", "nonlinear", "--scenario", "nominal"], tmp_path, monkeypatch,
+                                        capsys)
+    assert rc == 0 and err == "" and "NOT SETTLED" not in out
+    doc = docs["nominal"]
+    assert all(doc[key]["settled"] and doc[key]["problems"] == [] for key in ("pd", "ctc", "ctc_full"))
+    assert all(0 < x < 1 for x in doc["pd"]["torque_margin"])
+
+
+def test_hold_continues_the_run_from_its_final_state(engine, setup):
+    """The hold after a motion is the same closed loop run on: a motion cut in two and
+    run as motion + hold from the first part's state gives the uncut run's errors."""
+    m, dyn, prog, traj, rows = setup
+    from sdt_sym.runtime.closedloop import _Reference, check_run
+
+    kp, kd = [r.kp for r in rows], [r.kd for r in rows]
+    opt = SimOptions("nonlinear", False, 1, True, None, 0.0, 0.0, 1.0, True)
+    cut = len(traj.t) - 1
+    run = engine.run(traj, kp, kd, 1, opt)
+    held = _Reference.hold(traj, 0.5)
+    ext = _Reference(np.concatenate([traj.t, held.t[1:]]), np.concatenate([traj.q, held.q[1:]]),
+                     np.concatenate([traj.qd, held.qd[1:]]), np.concatenate([traj.qdd, held.qdd[1:]]))
+    whole = engine.run(ext, kp, kd, 1, opt)
+    hold = engine.run(held, kp, kd, 1, opt, state=run.state)
+    np.testing.assert_allclose(hold.error, whole.error[cut:], rtol=0, atol=1e-12)
+    c = check_run(run, hold, m, 0.5)
+    assert c.settled and c.problems == [] and c.error_after_hold == list(np.abs(whole.error[-1]))

@@ -19,6 +19,12 @@ saturation at the rated torques, optional encoder quantisation, and the same
 ``A sin(omega_D t) T^_L`` load error on both controllers:
 
 * ``pd``, ``ctc`` and ``ctc_full`` on that one plant.
+
+Every run is then checked (:class:`RunCheck`, ``ScenarioResult.checks``): its peak
+motor torque per joint against the rating, the share of periods each drive
+saturates, and whether the loop settles: the engine goes on for
+:data:`HOLD_SECONDS` with the reference held at the motion's last sample, and a
+position error still growing, or beyond :data:`END_TOLERANCE` at the end, is named.
 """
 from __future__ import annotations
 
@@ -30,10 +36,99 @@ from .engine import EngineRun, SimOptions, SimulationError, engine_for
 from .trajectory import SCENARIOS, MotionError, sample
 from .tuning import gains, tune
 
-__all__ = ["RUN_LABELS", "ScenarioResult", "run_scenario", "run_scenarios", "summary", "structural_study"]
+__all__ = ["END_TOLERANCE", "HOLD_SECONDS", "RUN_LABELS", "RunCheck", "SATURATION_SHARE", "ScenarioResult",
+           "check_run", "run_scenario", "run_scenarios", "summary", "structural_study", "torque_exceedances"]
 
 #: The runs of a scenario, as tables and plots name them.
 RUN_LABELS = {"pd": "PD", "pd_jmin": "PD at J_eff,min", "ctc": "CTC (T^_L)", "ctc_full": "CTC (inverse dynamics)"}
+
+
+#: After the motion the reference is held at its last sample this long [s], to see the loop settle
+#: (the PD loops of eqs. 7, 8 settle in a fraction of a second: omega_n = omega_r / 2).
+HOLD_SECONDS = 2.0
+#: |q_r - q| at the end of the hold beyond which a run has not settled [rad, or m for a prismatic joint].
+END_TOLERANCE = 1e-2
+#: A drive saturated in more than this share of the periods is named in the run's problems.
+SATURATION_SHARE = 0.05
+
+
+@dataclass(frozen=True)
+class RunCheck:
+    """What one run shows beside its errors, per joint in model order.
+
+    ``torque_margin`` = 1 - peak / rating (negative: the run asks more than the motor
+    is rated for; None: no rating).  ``problems``: named findings, one line each
+    (saturation, an error still growing or not settled after the reference stops);
+    empty when the run holds the motion within its ratings.
+    """
+
+    peak_torque: list[float]
+    rated_torque: list[float | None]
+    torque_margin: list[float | None]
+    saturated_share: list[float]
+    error_at_stop: list[float]          # |e| at the motion's last sample
+    error_after_hold: list[float]       # |e| HOLD_SECONDS later, the reference held (inf: diverged)
+    hold_seconds: float
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def settled(self) -> bool:
+        return all(e <= END_TOLERANCE for e in self.error_after_hold)
+
+    def exceeded(self) -> list[int]:
+        """Joints whose peak motor torque is above the rating."""
+        return [k for k, (p, r) in enumerate(zip(self.peak_torque, self.rated_torque))
+                if r is not None and p > r * (1 + 1e-9)]
+
+    def at_rating(self) -> list[int]:
+        """Joints whose peak motor torque reaches the rating (a saturated drive's is clipped to it)."""
+        return [k for k, (p, r) in enumerate(zip(self.peak_torque, self.rated_torque))
+                if r is not None and p >= r * (1 - 1e-9)]
+
+
+def check_run(run: EngineRun, hold: EngineRun | None, model, hold_seconds: float = HOLD_SECONDS) -> RunCheck:
+    """The :class:`RunCheck` of a run and of its continuation with the reference held
+    (``hold`` None: the closed loop diverged while holding)."""
+    names = model.joint_names
+    units = [j.unit for j in model.joints]
+    peak = np.max(np.abs(run.tau_motor), axis=0)
+    rated = [j.actuator.rated_torque for j in model.joints]
+    margin = [None if r is None or r <= 0 else float(1 - p / r) for p, r in zip(peak, rated)]
+    sat = np.asarray(run.saturation, dtype=np.int64)
+    share = [float(np.mean((sat >> k) & 1)) if len(sat) else 0.0 for k in range(model.n)]
+    e_stop = np.abs(run.error[-1])
+    e_hold = np.abs(hold.error[-1]) if hold is not None else np.full(model.n, np.inf)
+    problems = []
+    for k, s in enumerate(share):
+        if s > SATURATION_SHARE:
+            problems.append(f"joint '{names[k]}' saturated in {100 * s:.0f} % of the periods")
+    if hold is None:
+        problems.append(f"the closed loop diverged within {hold_seconds:g} s of holding the final reference")
+    else:
+        for k in range(model.n):
+            if e_hold[k] <= END_TOLERANCE:
+                continue
+            how = ("still growing" if e_hold[k] > e_stop[k] else "not settled")
+            problems.append(f"joint '{names[k]}' error {how} after the reference stops: |e| = {e_stop[k]:.4g} "
+                            f"{units[k]} at the stop, {e_hold[k]:.4g} {units[k]} {hold_seconds:g} s later "
+                            f"(tolerance {END_TOLERANCE:g})")
+    return RunCheck([float(x) for x in peak], [None if r is None else float(r) for r in rated], margin, share,
+                    [float(x) for x in e_stop], [float(x) for x in e_hold], hold_seconds, problems)
+
+
+def torque_exceedances(res: ScenarioResult, model) -> list[dict]:
+    """Per joint whose peak motor torque in some run of ``res`` exceeds (or, clipped by
+    saturation, reaches) its rating: the worst peak, the rating and the runs."""
+    out = []
+    for k, j in enumerate(model.joints):
+        keys = [key for key, c in res.checks.items() if k in c.exceeded()]
+        clipped = [key for key, c in res.checks.items() if k in c.at_rating() and c.saturated_share[k] > 0]
+        if keys or clipped:
+            peak = max(res.checks[key].peak_torque[k] for key in keys or clipped)
+            out.append({"joint": j.name, "peak": peak, "rating": j.actuator.rated_torque,
+                        "runs": keys or clipped, "saturated": not keys,
+                        "saturated_share": max(res.checks[key].saturated_share[k] for key in keys or clipped)})
+    return out
 
 
 @dataclass
@@ -47,6 +142,8 @@ class ScenarioResult:
     runs: dict[str, EngineRun] = field(default_factory=dict)
     options: dict[str, tuple[SimOptions, int]] = field(default_factory=dict)   # key: (options, feedforward)
     plant_setup: dict = field(default_factory=dict)
+    checks: dict[str, RunCheck] = field(default_factory=dict)
+    holds: dict[str, EngineRun | None] = field(default_factory=dict)   # the runs' continuations, reference held
 
     @property
     def kp(self) -> list[float]:
@@ -110,6 +207,12 @@ def run_scenario(model, dyn, program, scenario: str, plant: str = "lti", mass_sc
         opt, ff = res.options[key]
         cb = (lambda f, i=i: progress(sc.name, key, (i + f) / len(keys))) if progress else None
         res.runs[key] = eng.run(traj, res.kp, res.kd, ff, opt, chunk=20_000, progress=cb)
+        held = _Reference.hold(traj, HOLD_SECONDS)
+        try:
+            res.holds[key] = eng.run(held, res.kp, res.kd, ff, opt, state=res.runs[key].state)
+        except SimulationError:
+            res.holds[key] = None
+        res.checks[key] = check_run(res.runs[key], res.holds[key], model)
     return res
 
 
@@ -130,6 +233,14 @@ def summary(results: list[ScenarioResult], model) -> dict:
                           "saturated_periods": int(np.count_nonzero(run.saturation)),
                           "max_abs_torque": np.max(np.abs(run.tau_motor), axis=0).tolist(),
                           "seconds": run.seconds}
+            c = r.checks.get(key)
+            if c is not None:
+                entry[key].update({"rated_torque": c.rated_torque, "torque_margin": c.torque_margin,
+                                   "saturated_share": c.saturated_share, "error_at_stop": c.error_at_stop,
+                                   "error_after_hold": [x if np.isfinite(x) else None for x in c.error_after_hold],
+                                   "hold_seconds": c.hold_seconds, "settled": c.settled, "problems": c.problems})
+        if r.checks:
+            entry["torque_exceeded"] = torque_exceedances(r, model)
         doc["scenarios"][r.name] = entry
     return doc
 
@@ -142,6 +253,14 @@ class _Reference:
     q: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
+
+    @staticmethod
+    def hold(traj, duration: float) -> _Reference:
+        """The last sample of ``traj`` held at rest for ``duration`` s, on from its last time."""
+        n = traj.q.shape[1]
+        t = traj.t[-1] + np.arange(int(round(duration / traj.period)) + 1) * traj.period
+        z = np.zeros((len(t), n))
+        return _Reference(t, z + traj.q[-1], z.copy(), z.copy())
 
     @staticmethod
     def step(n: int, size: float, duration: float, period: float) -> _Reference:
