@@ -4,6 +4,8 @@ from __future__ import annotations
 import json
 import re
 
+import numpy as np
+
 import pytest
 
 from conftest import run_cli
@@ -66,3 +68,50 @@ def test_report_needs_omega_r(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().endswith("[structure] lowest_natural_frequency is needed for the report")
     assert not (tmp_path / "rep").exists()
+
+
+@pytest.fixture(scope="module")
+def sdt_runs():
+    from sdt_sym import load_dynamics, load_model
+    from sdt_sym.runtime.trajectory import load_motion
+
+    m = load_model("sdt")
+    return m, load_dynamics("sdt"), load_motion("typical", m.joint_names)
+
+
+def test_report_names_the_torque_the_lti_runs_ask_beyond_the_ratings(report, sdt_runs):
+    """The acc_x50 paragraph states every joint whose simulated peak motor torque passes
+    its rating, with both numbers, and no joint within its rating."""
+    from sdt_sym.runtime.closedloop import run_scenario
+
+    out, md, html, data = report
+    m, dyn, prog = sdt_runs
+    res = run_scenario(m, dyn, prog, "acc_x50", plant="lti")
+    para = next(ln for ln in md.splitlines() if ln.startswith("The paper: computed torque is compared with PD"))
+    for k, j in enumerate(m.joints):
+        peak = max(float(np.abs(run.tau_motor[:, k]).max()) for run in res.runs.values())
+        rating = j.actuator.rated_torque
+        said = f"`{j.name}` up to {peak:.4g} N m against {rating:.4g} N m" in para
+        assert said == (peak > rating), j.name
+    assert "The LTI plant does not saturate" in para
+
+
+def test_report_verdict_on_the_heavier_plant_follows_the_simulation(report, sdt_runs):
+    """Mass scale 1.1 on vel_x20: whether the report calls the error bounded by the motor
+    ratings or says the loop does not hold the motion depends on the simulated settling."""
+    from sdt_sym.runtime.closedloop import run_scenario
+
+    out, md, html, data = report
+    m, dyn, prog = sdt_runs
+    res = run_scenario(m, dyn, prog, "vel_x20", plant="nonlinear", mass_scale=1.1)
+    para = next(ln for ln in md.splitlines() if ln.startswith("With the plant's masses off by 10 %"))
+    lost = [key for key, c in res.checks.items() if not c.settled]
+    assert lost == ["pd", "ctc", "ctc_full"]          # the planetary drive cannot hold the heavier arm
+    assert "does not hold the motion" in para and "set by the motor ratings" not in para
+    assert "bounded by the motor ratings" not in md
+    for key in lost:
+        c = res.checks[key]
+        assert f"{c.error_at_stop[0]:.3g} rad off its target when the reference stops and " \
+               f"{c.error_after_hold[0]:.3g} rad off 2 s later" in para
+    row = next(ln for ln in md.splitlines() if ln.startswith("| 1.1 | vel_x20 | pd |"))
+    assert row.rstrip(" |").endswith(f"no ({res.checks['pd'].error_after_hold[0]:.3g} off after 2 s)")

@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import __version__
 from ..model import with_payload
-from .closedloop import RUN_LABELS, run_scenario, structural_study
+from .closedloop import END_TOLERANCE, HOLD_SECONDS, RUN_LABELS, run_scenario, structural_study, torque_exceedances
 from .plots import plot_errors, plot_structural, plot_tracking, plot_trajectory
 from .report_io import atomic_write
 from .trajectory import SCENARIOS, load_motion, sample
@@ -62,9 +62,42 @@ def _mrad(v) -> list[str]:
 
 
 def _error_rows(lead: list[str], res, keys=("pd", "ctc", "ctc_full"), label=lambda key: key) -> list[list[str]]:
-    """Table rows ``lead + [run] + max |e| per joint + saturated periods`` for runs of one scenario."""
+    """Table rows ``lead + [run] + max |e| per joint + saturated periods + settles`` for runs of one scenario."""
     return [lead + [label(key)] + _mrad(res.runs[key].max_abs_error)
-            + [str(int(np.count_nonzero(res.runs[key].saturation)))] for key in keys]
+            + [str(int(np.count_nonzero(res.runs[key].saturation))), _settles(res, key)] for key in keys]
+
+
+def _settles(res, key) -> str:
+    """'yes', or how far off the worst joint still is after the hold."""
+    c = res.checks[key]
+    if c.settled:
+        return "yes"
+    k = int(np.argmax(c.error_after_hold))
+    return f"no ({c.error_after_hold[k]:.3g} off after {c.hold_seconds:g} s)"
+
+
+def _torque_sentence(res, model) -> str:
+    """What the runs of one scenario ask of the motors against their ratings, in words."""
+    over = [x for x in torque_exceedances(res, model) if not x["saturated"]]
+    if not over:
+        return ""
+    return (" These runs ask more motor torque than rated: " + "; ".join(
+        f"`{x['joint']}` up to {x['peak']:.4g} N m against {x['rating']:.4g} N m ({x['peak'] / x['rating']:.2f}x)"
+        for x in over) + ". The LTI plant does not saturate, so its errors here assume torque the motors do not "
+                         "have; the nonlinear plant below clips at the ratings.")
+
+
+def _not_holding(res, model, keys=("pd", "ctc", "ctc_full")) -> list[str]:
+    """The runs of ``res`` that do not settle after the reference stops, each in words."""
+    out = []
+    for key in keys:
+        c = res.checks[key]
+        if not c.settled:
+            k = int(np.argmax(c.error_after_hold))
+            name, unit = model.joints[k].name, model.joints[k].unit
+            out.append(f"{RUN_LABELS.get(key, key)}: `{name}` {c.error_at_stop[k]:.3g} {unit} off its target when "
+                       f"the reference stops and {c.error_after_hold[k]:.3g} {unit} off {c.hold_seconds:g} s later")
+    return out
 
 
 def build_report(model, motion: str = "typical", log=None):
@@ -170,7 +203,7 @@ def build_report(model, motion: str = "typical", log=None):
           + "; rms ratio " + ", ".join(f"{n} {r:.3f}" for n, r in zip(names, f["ratio_rms"]))
           + "; CTC's error is the larger in " + ", ".join(f"{100 * w:.0f} %" for w in f["ctc_worse_share"])
           + " of the periods; the inverse-dynamics feedforward cuts CTC's max error by "
-          + ", ".join(f"{r:.0f}x" for r in f["full_ratio_max"]) + ".")
+          + ", ".join(f"{r:.0f}x" for r in f["full_ratio_max"]) + "." + _torque_sentence(res, model))
     H(3, "Findings")
     nom, vel, acc = fnd["nominal"], fnd["vel_x20"], fnd["acc_x50"]
     dev = max(abs(r - 1) for r in nom["ratio_max"])
@@ -210,11 +243,22 @@ def build_report(model, motion: str = "typical", log=None):
         say(f"nonlinear {sc}")
         nl[sc] = run_scenario(model, dyn, prog, sc, plant="nonlinear")
     rows = [row for sc, res in nl.items() for row in _error_rows([sc], res, label=RUN_LABELS.get)]
-    T(["scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"], rows)
+    T(["scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods", "settles"], rows)
     diff = float(np.max(np.abs(nl["nominal"].runs["pd"].max_abs_error / lti["nominal"].runs["pd"].max_abs_error - 1)))
+    lti_over = [sc for sc, res in lti.items() if any(not x["saturated"] for x in torque_exceedances(res, model))]
+    nl_sat = [sc for sc, res in nl.items() if any(np.count_nonzero(r.saturation) for r in res.runs.values())]
+    failing = [f"`{sc}` ({'; '.join(lost)})" for sc, lost in ((sc, _not_holding(res, model)) for sc, res in nl.items())
+               if lost]
     P(f"On the nominal motion the nonlinear plant's PD errors are within {100 * diff:.1f} % of the LTI model's "
-      f"at J_eff,max: the per-joint model is good for the slow motion. The fast motions ask more torque than the "
-      f"motors are rated for (see the saturated periods), which the LTI model cannot show.")
+      f"at J_eff,max" + (": the per-joint model is good for the slow motion. " if diff < 0.15 else ". ")
+      + (f"On the LTI model the {', '.join(f'`{sc}`' for sc in lti_over)} motion(s) ask more motor torque than "
+         f"rated; " if lti_over else "No LTI run asks more motor torque than rated; ")
+      + (f"on the nonlinear plant the drives saturate in {', '.join(f'`{sc}`' for sc in nl_sat)} (see the "
+         f"saturated periods). " if nl_sat else "the nonlinear plant's drives never saturate. ")
+      + (f"After the reference stops, held {HOLD_SECONDS:g} s, every run settles within {END_TOLERANCE:g} rad "
+         f"of its target." if not failing else
+         f"Runs that do not settle within {END_TOLERANCE:g} rad of the target {HOLD_SECONDS:g} s after the "
+         f"reference stops: " + "; ".join(failing) + "."))
     for sc in ("nominal", "vel_x20"):
         res = nl[sc]
         F(f"nl_{sc}", plot_errors(res, [("pd", "PD", "tab:blue"), ("ctc", "CTC", "tab:red"),
@@ -225,14 +269,25 @@ def build_report(model, motion: str = "typical", log=None):
     H(3, "Model mismatch: link masses and inertias +/-10 %")
     scaled = {(s_, sc): run_scenario(model, dyn, prog, sc, plant="nonlinear", mass_scale=s_)
               for s_ in (0.9, 1.1) for sc in ("nominal", "vel_x20")}
-    T(["mass scale", "scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"],
+    T(["mass scale", "scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods", "settles"],
       [row for (s_, sc), res in scaled.items() for row in _error_rows([f"{s_:g}", sc], res)])
     heavy = [(res, key) for (s_, sc), res in scaled.items() if s_ == 1.1
              for key in ("pd", "ctc", "ctc_full") if np.count_nonzero(res.runs[key].saturation)]
+    def _heavy_sentence(res, key) -> str:
+        lost = _not_holding(res, model)
+        head = (f"; at mass scale 1.1 the `{res.name}` motion saturates the drives in "
+                f"{np.count_nonzero(res.runs[key].saturation)} of {len(res.traj.t) - 1} periods")
+        if lost:
+            return (head + ", and the loop does not hold the motion: " + "; ".join(lost) + ". "
+                    + ("None of the control laws holds it: the drive is too weak for the heavier plant on this "
+                       "motion, and the error is bounded neither by the control law nor by the ratings."
+                       if len(lost) == len(res.runs) else "Where a run does settle it is the control law that "
+                                                          "makes the difference."))
+        return (head + "; while saturated the error is set by the motor ratings, not by the control law, and every "
+                f"run settles within {END_TOLERANCE:g} rad {HOLD_SECONDS:g} s after the reference stops.")
+
     P("With the plant's masses off by 10 %, the feedforward is off by about as much and CTC's advantage shrinks"
-      + (f"; at mass scale 1.1 the `{heavy[0][0].name}` motion saturates the drives in "
-         f"{np.count_nonzero(heavy[0][0].runs[heavy[0][1]].saturation)} of {len(heavy[0][0].traj.t) - 1} periods, "
-         f"and the error is then bounded by the motor ratings, not by the control law." if heavy else "."))
+      + (_heavy_sentence(*heavy[0]) if heavy else "."))
 
     H(3, "Model mismatch: a heavier pilot, seated off the axis")
     last = model.joints[-1].name
@@ -240,7 +295,7 @@ def build_report(model, motion: str = "typical", log=None):
     heavy_model = with_payload(model, last, payload, offset)
     say(f"payload model {heavy_model.name}")
     heavy_dyn = dynamics_for(heavy_model)
-    T(["scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods"],
+    T(["scenario", "run"] + [f"max abs e {n}" for n in names] + ["saturated periods", "settles"],
       [row for sc in ("nominal", "vel_x20")
        for row in _error_rows([sc], run_scenario(model, dyn, prog, sc, plant="nonlinear", plant_dynamics=heavy_dyn))])
     grav = payload * float(np.linalg.norm(model.gravity)) * float(np.hypot(offset[0], offset[1]))
