@@ -148,6 +148,8 @@ def read_targets(joint_names, pairs=(), file: str | Path | None = None) -> dict[
         try:
             if path.is_dir():
                 raise CalibrationError(f"{file}: is a folder, not a targets file")
+            if path.exists() and not path.is_file():          # a pipe or a device would block or never end
+                raise CalibrationError(f"{file}: not a regular file")
             if path.stat().st_size > MAX_TARGETS_BYTES:
                 raise CalibrationError(f"{file}: larger than {MAX_TARGETS_BYTES} bytes; a targets file holds "
                                        f"one number per joint")

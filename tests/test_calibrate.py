@@ -10,6 +10,7 @@
 """
 from __future__ import annotations
 
+import os
 import re
 
 import numpy as np
@@ -204,6 +205,9 @@ def test_targets_file_and_override(files):
     with pytest.raises(CalibrationError, match="needs a \\[jeff_max\\] table"):
         (files / "e.toml").write_text("[jeff_max]\n")
         read_targets(("fore",), [], files / "e.toml")
+    os.mkfifo(files / "pipe.toml")                          # reading it would block: refused unread
+    with pytest.raises(CalibrationError, match="not a regular file"):
+        read_targets(("fore",), [], files / "pipe.toml")
 
 
 def test_invalid_result_is_not_written(files):
