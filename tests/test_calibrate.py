@@ -240,3 +240,28 @@ def test_sdt_default_is_table1_and_the_bundled_file_is_its_fixed_point():
     assert write_calibrated(path, cal) == path.read_text()
     for k, row in enumerate(PAPER_TABLE1):
         assert abs(cal.jeff_max[k] / row["jeff_max"] - 1) < 2e-4
+
+
+def test_sdt_with_inertia_sub_tables_gets_every_value(tmp_path):
+    """The SDT written with `[joint.link.inertia]` sub-tables and wrong mass properties:
+    `calibrate --write` (Table 1 by default) puts back every mass and moment of the
+    bundled file, not only the masses, and keeps its comments."""
+    from sdt_sym.model import resolve_model_path
+
+    path, _ = resolve_model_path("sdt")
+    text = path.read_text()
+    sub, count = re.subn(r"^inertia = \{ xx = [\d.]+, yy = [\d.]+, zz = [\d.]+ \}$",
+                         "[joint.link.inertia]  # principal moments\nxx = 100.0\nyy = 100.0\nzz = 100.0", text,
+                         flags=re.M)
+    sub, masses = re.subn(r"^mass = [\d.]+", "mass = 100.0", sub, flags=re.M)
+    assert count == masses == 4
+    (tmp_path / "sdt.toml").write_text(sub)
+    proc = run_cli(["calibrate", "--model", "sdt.toml", "--write", "-q"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    got, want = load_model(str(tmp_path / "sdt.toml")), load_model("sdt")
+    for jg, jw in zip(got.joints, want.joints):
+        assert jg.link == jw.link, jg.name
+    new = (tmp_path / "sdt.toml").read_text()
+    assert new.count("[joint.link.inertia]  # principal moments\n") == 4
+    comments = [ln.split("#", 1)[1] for ln in sub.splitlines() if "#" in ln]
+    assert [ln.split("#", 1)[1] for ln in new.splitlines() if "#" in ln] == comments
