@@ -7,7 +7,7 @@
     sdt-gen tune [--motion typical] [--scenario nominal] [--json F] [--rule paper|everywhere]
     sdt-gen simulate [--scenario ...] [--plant lti|nonlinear] [--out DIR] [--json F]   Figs. 5-9
     sdt-gen report [--out DIR]                                Markdown + HTML report of the paper's results
-    sdt-gen calibrate [--write]                               fit the SDT's masses to Table 1
+    sdt-gen calibrate [--target J=V ...|--targets F] [--write] fit link masses to J_eff,max (SDT: Table 1)
     sdt-gen sil [--motion typical] [--feedforward] [--csv F]  controller + plant in C (software in the loop)
     sdt-gen export --urdf FILE [--model ...] [--force]        the model as URDF (+ FILE's side file)
 
@@ -134,9 +134,14 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(it records them in {RESULT_RECORD})")
     p.add_argument("--force", action="store_true",
                    help="overwrite files in --out that sdt-gen did not write, or that changed since")
-    p = sub.add_parser("calibrate", help="fit the SDT's masses and inertias to Table 1's J_eff,max")
+    p = sub.add_parser("calibrate", help="fit the link masses and inertias to target J_eff,max (the SDT: Table 1)")
     _common(p)
     _motion_arg(p)
+    p.add_argument("--target", action="append", default=[], metavar="JOINT=VALUE",
+                   help="target J_eff,max of a joint along the motion [kg m^2, motor side]; repeat per joint "
+                        "(default for the bundled sdt: the paper's Table 1)")
+    p.add_argument("--targets", type=Path, default=None, metavar="FILE",
+                   help="TOML file with a [jeff_max] table of joint = value; --target overrides it")
     p.add_argument("--write", action="store_true", help="rewrite the model file's masses and inertias")
     p = sub.add_parser("export", help="write the model as URDF, with a side file for what URDF cannot hold")
     _common(p)
@@ -460,7 +465,7 @@ def scenario_files(res) -> dict[str, bytes | str]:
 def cmd_simulate(args) -> int:
     import json
 
-    from .runtime.closedloop import RUN_LABELS, check_scenarios, run_scenario, summary
+    from .runtime.closedloop import RUN_LABELS, check_scenarios, run_scenario, summary, torque_exceedances
     from .runtime.engine import SimulationError
     from .runtime.loader import dynamics_for
     from .runtime.report_io import FolderError, atomic_write, check_result_folder, write_result_folder
@@ -515,12 +520,29 @@ def cmd_simulate(args) -> int:
         + (f", encoder {args.encoder_counts:g} counts/rev" if args.encoder_counts else ""))
     print(f"{model.name}: motion {prog.name}, {plant}; max |e| [mrad] per joint "
           f"({', '.join(model.joint_names)})")
+    warn = []
     for res in results:
         print(f"  {res.name} (A = {res.A:g}, omega_D = {res.omega_d:g} rad/s)")
         for key, run in res.runs.items():
             cells = " ".join(f"{1e3 * v:9.4f}" for v in run.max_abs_error)
             sat = int((run.saturation != 0).sum())
-            print(f"    {RUN_LABELS[key]:24s} {cells}" + (f"   ({sat} periods saturated)" if sat else ""))
+            check = res.checks[key]
+            notes = ([f"{sat} periods saturated"] if sat else []) + ([] if check.settled else ["NOT SETTLED"])
+            print(f"    {RUN_LABELS[key]:24s} {cells}" + (f"   ({'; '.join(notes)})" if notes else ""))
+            warn += [f"{res.name}: {RUN_LABELS[key]}: {p}" for p in check.problems]
+        margins = [[c.torque_margin[k] for c in res.checks.values()] for k in range(model.n)]
+        cells = " ".join(f"{'n/a':>9s}" if None in m else f"{100 * min(m):9.1f}" for m in margins)
+        print(f"    {'torque margin [%]':24s} {cells}   (1 - max |tau_m| / rated, worst run)")
+        for x in torque_exceedances(res, model):
+            runs = ", ".join(RUN_LABELS[k] for k in x["runs"])
+            if x["saturated"]:
+                warn.append(f"{res.name}: joint '{x['joint']}': motor torque held at its rating {x['rating']:.4g} "
+                            f"N m by saturation in up to {100 * x['saturated_share']:.1f} % of the periods ({runs})")
+            else:
+                warn.append(f"{res.name}: joint '{x['joint']}': peak motor torque {x['peak']:.4g} N m above its "
+                            f"rating {x['rating']:.4g} N m ({runs})")
+    for line in warn:
+        print(f"sdt-gen: warning: {line}", file=sys.stderr)
     if args.out:                     # the CSV and plots are rendered only when they are to be written
         files = {}
         for res in results:
@@ -559,7 +581,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from .calibrate import calibrate, write_calibrated
+    from .calibrate import CalibrationError, calibrate, read_targets, write_calibrated
     from .model import resolve_model_path
     from .runtime.report_io import atomic_write
 
@@ -567,13 +589,23 @@ def cmd_calibrate(args) -> int:
     if args.write and model.convention == "urdf":
         print(f"sdt-gen: {model.source}: calibrate --write rewrites TOML model files only", file=sys.stderr)
         return EXIT_INPUT
-    cal = calibrate(model, args.motion)
-    print(cal.report())
-    if args.write:
-        path, _ = resolve_model_path(args.model)
-        atomic_write(path, write_calibrated(path, cal))
-        load_model(path)                      # the result must still be a valid model file
-        _log(args.quiet)(f"wrote {path}; run `sdt-gen --model {args.model}` to regenerate")
+    try:
+        targets = (read_targets(model.joint_names, args.target, args.targets)
+                   if args.target or args.targets is not None else None)
+        cal = calibrate(model, args.motion, targets=targets)
+        print(cal.report())
+        if args.write:
+            path, display = resolve_model_path(args.model)
+            text = write_calibrated(path, cal, display)      # validated by the model reader before writing
+            atomic_write(path, text)
+            _log(args.quiet)(f"wrote {display}; run `sdt-gen --model {args.model}` to regenerate")
+    except CalibrationError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:
+        print(f"sdt-gen: {args.model}: cannot rewrite the model file ({exc.strerror or exc}); left unchanged",
+              file=sys.stderr)
+        return EXIT_INPUT
     return 0
 
 
