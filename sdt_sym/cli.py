@@ -14,27 +14,257 @@
 ``--model robot.urdf`` reads a URDF, with ``--base LINK``, ``--tip LINK`` and
 ``--actuators FILE`` (the side file) wherever ``--model`` is accepted.
 
-Exit codes: 0 success, 1 stale output (check), 2 bad input (model file, options),
-3 a build failure.  Errors are one line each on stderr, without a traceback.
+Exit codes: 0 success, 1 stale output (check), 2 bad input (model, URDF, motion or
+side file, an option, an output path, a generated folder that fails its manifest,
+a closed loop that diverges), 3 a build failure (no C compiler, or it failed),
+4 an internal error (a bug: please report it with the command line).
+
+Errors are one line each on stderr, ``sdt-gen: <what and where>``, without a
+traceback; a model or motion file gets one line per problem, each naming the file.
+Warnings are one line each too.  ``SDT_SYM_DEBUG=1`` adds the traceback.
+Numeric options are range-checked when parsed (``--substeps`` 1 to 1000,
+``--mass-scale`` in (0, 100], ``--encoder-counts`` 0 to 2^32, all finite), and
+output files (``--csv``, ``--json``, ``--plot``, ``--urdf``) are checked before any
+computation: not a folder, in an existing writable folder, not one of the input
+files.  Misspelt commands, options and choices get a "did you mean".
 """
 from __future__ import annotations
 
 import argparse
+import difflib
+import math
+import os
+import re
+import stat
 import sys
+import tempfile
 import warnings
 import time
 from pathlib import Path
 
-from .model import ModelError, load_model
+from .model import ModelError, bundled_models, load_model
 
-EXIT_STALE, EXIT_INPUT, EXIT_BUILD = 1, 2, 3
+EXIT_STALE, EXIT_INPUT, EXIT_BUILD, EXIT_INTERNAL = 1, 2, 3, 4
+COMMANDS = ("generate", "check", "trajectory", "tune", "sil", "simulate", "report", "calibrate", "export")
+#: Set to 1 to get the traceback with an error.
+DEBUG_ENV = "SDT_SYM_DEBUG"
+SUBSTEPS = (1, 1000)              # RK4 steps per interpolation period
+MASS_SCALE_MAX = 100.0
+ENCODER_COUNTS_MAX = 2.0 ** 32    # counts per motor revolution of a 32-bit encoder
+
+
+def _shown(text: str, limit: int = 80) -> str:
+    """A user's string as it can be shown in a one-line message: as it is when printable and short, else
+    quoted with its control characters escaped and cut to ``limit`` characters."""
+    text = str(text)
+    if text.isprintable() and text == text.strip() and 0 < len(text) <= limit:
+        return text
+    return repr(text if len(text) <= limit else text[:limit] + "...")
+
+
+def _one_line(text: str) -> str:
+    """A message as one line: its lines joined by " | ", other control characters escaped."""
+    text = " | ".join(part.strip() for part in str(text).splitlines() if part.strip())
+    return re.sub(r"[\x00-\x1f\x7f]", lambda m: repr(m.group())[1:-1], text)
+
+
+def _did_you_mean(word: str, candidates, quote: str = "'") -> str:
+    """`` (did you mean 'x'?)`` for the closest candidate (or the only one ``word`` begins), else ''."""
+    candidates = [str(c) for c in candidates]
+    near = [c for c in candidates if c.startswith(str(word))] if len(str(word).lstrip("-")) >= 2 else []
+    if len(near) != 1:
+        near = difflib.get_close_matches(str(word), candidates, n=1)
+    return f" (did you mean {quote}{near[0]}{quote}?)" if near else ""
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):          # argparse's own errors are bad input too: exit 2, one line
-        self.print_usage(sys.stderr)
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
+    """argparse with sdt-gen's conventions: every error is one line and exit 2, with a "did you mean"."""
+
+    subcommands: dict[str, argparse.ArgumentParser] = {}     # set on the top-level parser by build_parser
+
+    def error(self, message):
+        m = re.fullmatch(r"argument ([^:]+): (.*)", message, re.S)
+        if m:                                  # "argument --substeps: must be >= 1" -> "--substeps must be >= 1"
+            message = f"{m.group(1)} {m.group(2)}"
+        elif message.startswith("the following arguments are required"):
+            message += f" (see `{self.prog} --help`)"
+        sys.stderr.write(f"sdt-gen: {_one_line(message)}\n")
         raise SystemExit(EXIT_INPUT)
+
+    def _check_value(self, action, value):
+        if action.choices is not None and value not in action.choices:
+            names = [str(c) for c in action.choices]
+            shown = f"'{value}'" if str(value).isprintable() and len(str(value)) <= 80 else _shown(value)
+            raise argparse.ArgumentError(action, f"{shown} is not one of {', '.join(names)}"
+                                                 f"{_did_you_mean(value, names)}")
+
+    def parse_args(self, args=None, namespace=None):
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            self.error(self._unknown(ns, extras))
+        return ns
+
+    def _unknown(self, ns, extras: list[str]) -> str:
+        """One line for arguments that no option took, with the closest option or command."""
+        sub = self.subcommands.get(getattr(ns, "command", None), self)
+        options = sorted({s for a in sub._actions for s in a.option_strings if s.startswith("--")})
+        flags = [e for e in extras if e.startswith("-") and len(e) > 1]
+        if not flags:
+            word = extras[0]
+            hint = _did_you_mean(word, COMMANDS)
+            if word in COMMANDS:
+                hint = f" (the command goes first: sdt-gen {word} ...)"
+            elif hint:
+                hint = f"{hint[:-2]}, which goes first?)"
+            return f"unexpected argument {_shown(word)} for `{sub.prog}`{hint}"
+        parts = [self._option_hint(f.split("=", 1)[0], options, sub) for f in flags]
+        return (f"unknown option{'s' if len(parts) > 1 else ''} {', '.join(parts)} for `{sub.prog}` "
+                f"(see `{sub.prog} --help`)")
+
+    def _option_hint(self, flag: str, options: list[str], sub) -> str:
+        """``--scenarion (did you mean --scenario?)``; for an option of other commands, which ones."""
+        hint = _did_you_mean(flag, options, "")
+        if not hint and flag.startswith("--"):
+            where = {}
+            for name, p in self.subcommands.items():
+                for a in p._actions:
+                    for o in a.option_strings:
+                        if o.startswith("--") and p is not sub:
+                            where.setdefault(o, []).append(name)
+            near = _did_you_mean(flag, sorted(where), "")
+            if flag in where:
+                hint = f" ({flag} is an option of {', '.join(where[flag])})"
+            elif near:
+                opt = near[len(" (did you mean "):-2]
+                hint = f" (did you mean {opt}, an option of {', '.join(where[opt])}?)"
+        return f"{_shown(flag)}{hint}"
+
+
+# ------------------------------------------------------------------ option types: one line when wrong
+def int_in(lo: int, hi: int):
+    """An argparse ``type=``: an integer in ``lo..hi``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer, not {_shown(text)}") from None
+        if value < lo:
+            raise argparse.ArgumentTypeError(f"must be >= {lo}")
+        if value > hi:
+            raise argparse.ArgumentTypeError(f"must be <= {hi}, not {_shown(text)}")
+        return value
+    parse.__name__ = "integer"
+    return parse
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else f"{x:g}"
+
+
+def float_in(lo: float, hi: float, lo_open: bool = False):
+    """An argparse ``type=``: a finite number in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number, not {_shown(text)}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be a finite number, not {_shown(text)}")
+        if lo_open and value <= lo:
+            raise argparse.ArgumentTypeError(
+                f"must be {'positive' if lo == 0 else f'> {_num(lo)}'}, not {_shown(text)}")
+        if value < lo:
+            raise argparse.ArgumentTypeError(f"must be >= {_num(lo)}, not {_shown(text)}")
+        if value > hi:
+            raise argparse.ArgumentTypeError(f"must be <= {_num(hi)}, not {_shown(text)}")
+        return value
+    parse.__name__ = "number"
+    return parse
+
+
+def _probe_folder(folder: Path) -> str | None:
+    """Why no file can be created in ``folder`` (None if one can): tried, not guessed from mode bits."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".sdt-gen-probe.", dir=folder)
+    except OSError as exc:
+        return f"cannot write in the folder {_shown(folder)} ({exc.strerror or exc})"
+    os.close(fd)
+    os.unlink(tmp)
+    return None
+
+
+def output_file_problem(path: Path, suffix: str | None = None) -> str | None:
+    """Why ``path`` cannot take a result file (None if it can): a folder, a missing or read-only folder,
+    a read-only file, a special file, a wrong suffix."""
+    if str(path) in ("", "."):
+        return "names no file"
+    if suffix and path.suffix.lower() != suffix:
+        return f"the file name must end in {suffix}"
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    except NotADirectoryError:
+        return "a part of the path is a file, not a folder"
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    if st is not None:
+        if stat.S_ISDIR(st.st_mode):
+            return "is a folder, not a file"
+        if stat.S_ISCHR(st.st_mode) or stat.S_ISFIFO(st.st_mode):          # /dev/null, /dev/stdout
+            return None if os.access(path, os.W_OK) else "is not writable"
+        if not stat.S_ISREG(st.st_mode):
+            return "is a special file, not a regular file"
+        if not os.access(path, os.W_OK):
+            return "the file is read-only"
+    target = Path(os.path.realpath(path)) if path.is_symlink() else path
+    folder = target.parent
+    if not folder.exists():
+        return f"the folder {_shown(folder)} does not exist"
+    if not folder.is_dir():
+        return f"{_shown(folder)} is not a folder"
+    return _probe_folder(folder)
+
+
+def output_folder_problem(path: Path) -> str | None:
+    """Why ``path`` cannot be made or written as an output folder (None if it can)."""
+    if str(path) == "":
+        return "names no folder"
+    p = Path(path)
+    if p.exists():
+        return _probe_folder(p) if p.is_dir() else "is a file, not a folder"
+    ancestor = p.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        return f"{_shown(ancestor)} is a file, not a folder"
+    return _probe_folder(ancestor)
+
+
+def require_output_file(path: Path, option: str) -> None:
+    """Raise ValueError (exit 2, one line) when ``option`` could not write ``path``: checked before the work."""
+    problem = output_file_problem(Path(path))
+    if problem:
+        raise ValueError(f"{option} {_shown(path)}: {problem}")
+
+
+def output_file(suffix: str | None = None):
+    """An argparse ``type=``: a path a result file can be written to, checked before any computation."""
+    def parse(text: str) -> Path:
+        problem = output_file_problem(Path(text), suffix)
+        if problem:
+            raise argparse.ArgumentTypeError(f"{_shown(text)}: {problem}")
+        return Path(text)
+    parse.__name__ = "file"
+    return parse
+
+
+def output_folder(text: str) -> Path:
+    """An argparse ``type=``: a folder that exists and is writable, or can be created."""
+    problem = output_folder_problem(Path(text))
+    if problem:
+        raise argparse.ArgumentTypeError(f"{_shown(text)}: {problem}")
+    return Path(text)
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -50,7 +280,7 @@ def _motion_options(p: argparse.ArgumentParser) -> None:
     from .runtime.trajectory import SCENARIOS
 
     _motion_arg(p)
-    p.add_argument("--scenario", default="nominal", choices=sorted(SCENARIOS))
+    p.add_argument("--scenario", default="nominal", choices=list(SCENARIOS))
 
 
 def _motion_arg(p: argparse.ArgumentParser) -> None:
@@ -58,7 +288,11 @@ def _motion_arg(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="sdt-gen", description="Symbolic dynamics code generator for serial manipulators.")
+    from .runtime.trajectory import SCENARIOS
+
+    parser = _Parser(prog="sdt-gen", description="Symbolic dynamics code generator for serial manipulators.",
+                     epilog="Exit codes: 0 ok, 1 stale (check), 2 bad input, 3 build failure, 4 internal error. "
+                            f"{DEBUG_ENV}=1 adds tracebacks to errors.")
     parser.add_argument("--check", action="store_true", help="same as `sdt-gen check`")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     for name, help_ in (("generate", "derive, emit and compile generated/<name>/ (the default)"),
@@ -75,53 +309,57 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("trajectory", help="sample a motion program (the paper's Fig. 2)")
     _common(p)
     _motion_options(p)
-    p.add_argument("--csv", type=Path, help="write t, q_<joint>, qd_<joint>, qdd_<joint> (SI units)")
-    p.add_argument("--plot", type=Path, help="write the q, qd, qdd plot (PNG)")
+    p.add_argument("--csv", type=output_file(), help="write t, q_<joint>, qd_<joint>, qdd_<joint> (SI units)")
+    p.add_argument("--plot", type=output_file(".png"), help="write the q, qd, qdd plot (PNG, a .png file)")
     p.add_argument("--strict", action="store_true", help="exit 2 when a limit or rating is exceeded")
     p = sub.add_parser("tune", help="effective inertias and PD gains (the paper's Table 1)")
     _common(p)
     _motion_options(p)
     p.add_argument("--rule", default="paper", choices=["paper", "everywhere"],
                    help="K_P from J_eff,max (eq. 8, paper) or from J_eff,min (omega_n <= omega_r/2 everywhere)")
-    p.add_argument("--json", type=Path, help="write the tuning as JSON")
+    p.add_argument("--json", type=output_file(), help="write the tuning as JSON")
     p.add_argument("--no-worst-case", action="store_true", help="skip the search over the whole joint range")
     p = sub.add_parser("sil", help="run the generated controller against the generated plant in C")
     _common(p)
     _motion_options(p)
     p.add_argument("--feedforward", action="store_true", help="computed torque: add T^_L of eq. (3)")
-    p.add_argument("--substeps", type=int, default=1, help="RK4 steps per interpolation period (default 1)")
-    p.add_argument("--csv", type=Path, help="write t, e_<joint>, tau_<joint>, saturation per period")
+    p.add_argument("--substeps", type=int_in(*SUBSTEPS), default=1,
+                   help="RK4 steps per interpolation period, 1 to 1000 (default 1)")
+    p.add_argument("--csv", type=output_file(), help="write t, e_<joint>, tau_<joint>, saturation per period")
     p = sub.add_parser("simulate", help="closed loop, PD against computed torque (the paper's Figs. 5-9)")
     _common(p)
     _motion_arg(p)
-    p.add_argument("--scenario", nargs="+", default=None, metavar="NAME",
+    p.add_argument("--scenario", nargs="+", default=None, metavar="NAME", choices=list(SCENARIOS),
                    help="nominal, vel_x20, acc_x50 (default: all three)")
     p.add_argument("--plant", default="lti", choices=["lti", "nonlinear"],
                    help="lti: eq. (5) per joint, the paper's; nonlinear: the coupled chain, discrete controller, "
                         "saturation (default: lti)")
-    p.add_argument("--mass-scale", type=float, default=1.0,
-                   help="nonlinear plant: link masses and inertias times this; the controller keeps the model's")
+    p.add_argument("--mass-scale", type=float_in(0.0, MASS_SCALE_MAX, lo_open=True), default=1.0,
+                   help="nonlinear plant: link masses and inertias times this, in (0, 100]; the controller keeps "
+                        "the model's")
     p.add_argument("--plant-model", default=None, metavar="NAME|PATH",
                    help="nonlinear plant: another model file with the same joints as the plant (a payload, other "
                         "mass properties); the controller keeps --model's")
-    p.add_argument("--encoder-counts", type=float, default=0.0,
-                   help="nonlinear plant: motor encoder counts per revolution (default: exact readings)")
-    p.add_argument("--substeps", type=int, default=1, help="RK4 steps per interpolation period (default 1)")
-    p.add_argument("--out", type=Path, help="write <scenario>.csv and the plots (PNG) here")
-    p.add_argument("--json", type=Path, help="write the summary as JSON")
+    p.add_argument("--encoder-counts", type=float_in(0.0, ENCODER_COUNTS_MAX), default=0.0,
+                   help="nonlinear plant: motor encoder counts per revolution, 0 to 2^32 (default 0: exact readings)")
+    p.add_argument("--substeps", type=int_in(*SUBSTEPS), default=1,
+                   help="RK4 steps per interpolation period, 1 to 1000 (default 1)")
+    p.add_argument("--out", type=output_folder, help="write <scenario>.csv and the plots (PNG) here")
+    p.add_argument("--json", type=output_file(), help="write the summary as JSON")
     p = sub.add_parser("report", help="Markdown and HTML report: Table 1, Figs. 2 and 5-9, and past the paper")
     _common(p)
     _motion_arg(p)
-    p.add_argument("--out", type=Path, default=Path("report"), help="output folder (default: report/)")
+    p.add_argument("--out", type=output_folder, default="report", help="output folder (default: report/)")
     p = sub.add_parser("calibrate", help="fit the SDT's masses and inertias to Table 1's J_eff,max")
     _common(p)
     _motion_arg(p)
     p.add_argument("--write", action="store_true", help="rewrite the model file's masses and inertias")
     p = sub.add_parser("export", help="write the model as URDF, with a side file for what URDF cannot hold")
     _common(p)
-    p.add_argument("--urdf", type=Path, required=True, metavar="FILE",
+    p.add_argument("--urdf", type=output_file(".urdf"), required=True, metavar="FILE",
                    help="the URDF to write; its side file is FILE's name with .actuators.toml for .urdf")
     p.add_argument("--force", action="store_true", help="overwrite files that sdt-gen export did not write")
+    parser.subcommands = dict(sub.choices)
     return parser
 
 
@@ -186,6 +424,16 @@ def cmd_check(args) -> int:
     sys.stdout.write(result.diff)
     print(f"sdt-gen: {out} is stale: run `sdt-gen --model {args.model}`", file=sys.stderr)
     return EXIT_STALE
+
+
+def require_compiler(command: str) -> None:
+    """Raise BuildError (exit 3) at once when there is no working C compiler: ``command`` runs compiled C."""
+    from .codegen.build import BuildError, _compiler_id, compiler
+
+    cc = compiler()
+    if cc is None:
+        raise BuildError(f"no C compiler found (set CC or install gcc): `sdt-gen {command}` runs compiled C")
+    _compiler_id(cc)                    # runs `cc --version` (cached): BuildError if it does not run
 
 
 def _load_program(args, model):
@@ -336,9 +584,7 @@ def cmd_sil(args) -> int:
     from .runtime.tuning import tune
 
     log = _log(args.quiet)
-    if args.substeps < 1:
-        print("sdt-gen: --substeps must be >= 1", file=sys.stderr)
-        return EXIT_INPUT
+    require_compiler("sil")
     model = load(args)
     _, traj = _load_motion(args, model)
     dyn = dynamics_for(model)
@@ -362,7 +608,13 @@ def cmd_sil(args) -> int:
         print(f"sdt-gen: {proc.stderr.strip() or f'{exe.name} failed ({proc.returncode})'}", file=sys.stderr)
         return EXIT_BUILD
     lines = proc.stdout.strip().splitlines()
-    maxe, rms = (np.array(line.split()[1:], dtype=float) for line in lines[-2:])
+    try:
+        maxe, rms = (np.array(line.split()[1:], dtype=float) for line in lines[-2:])
+        if not maxe.shape == rms.shape == (len(model.joint_names),):
+            raise ValueError
+    except ValueError:
+        print(f"sdt-gen: {exe}: its output ends without the max |e| and rms e lines", file=sys.stderr)
+        return EXIT_BUILD
     law = "PD + feedforward of T^_L (computed torque)" if args.feedforward else "decentralised PD"
     print(f"{name}: {law}, motion {traj.motion} / {traj.scenario.name}, nonlinear plant in C (RK4, "
           f"{args.substeps} step(s) per {1000 * traj.period:g} ms period), gains by eqs. (7), (8)")
@@ -432,6 +684,7 @@ def cmd_simulate(args) -> int:
     if args.substeps < 1:
         print("sdt-gen: --substeps must be >= 1", file=sys.stderr)
         return EXIT_INPUT
+    require_compiler("simulate")
     model = load(args)
     scenarios = check_scenarios(args.scenario if args.scenario is not None else list(SCENARIOS))
     prog = _load_program(args, model)
@@ -492,6 +745,7 @@ def cmd_report(args) -> int:
     from .runtime.engine import SimulationError
     from .runtime.report import write_report
 
+    require_compiler("report")
     model = load(args)
     try:
         paths = write_report(model, args.motion, args.out, log=_log(args.quiet))
@@ -512,6 +766,8 @@ def cmd_calibrate(args) -> int:
     if args.write and model.convention == "urdf":
         print(f"sdt-gen: {model.source}: calibrate --write rewrites TOML model files only", file=sys.stderr)
         return EXIT_INPUT
+    if args.write:
+        require_output_file(resolve_model_path(args.model)[0], "--write")
     cal = calibrate(model, args.motion)
     print(cal.report())
     if args.write:
@@ -547,34 +803,126 @@ def cmd_export(args) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        return False
+    return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_outputs(args) -> str | None:
+    """Why the output files of ``args`` would overwrite an input file or each other (None if they do not)."""
+    inputs = [(f"--{attr.replace('_', '-')}", Path(v)) for attr in ("model", "plant_model", "motion", "actuators")
+              if isinstance(v := getattr(args, attr, None), str) and Path(v).is_file()]
+    outputs = [(f"--{attr}", v) for attr in ("csv", "plot", "json", "urdf") if (v := getattr(args, attr, None))]
+    if getattr(args, "urdf", None):
+        from .urdf import side_file_path
+
+        outputs.append(("--urdf's side file", side_file_path(args.urdf)))
+    for k, (opt, path) in enumerate(outputs):
+        for src, inp in inputs:
+            if _same_file(path, inp):
+                return f"{opt} {_shown(path)}: is the {src} file, which would be overwritten"
+        for other, prev in outputs[:k]:
+            if _same_file(path, prev):
+                return f"{opt} {_shown(path)}: is the {other} file too"
+    return None
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """Warnings as one line each, ``sdt-gen: warning: ...``."""
+    print(f"sdt-gen: warning: {_one_line(message)}", file=sys.stderr)
+
+
+def _error_class(module: str, name: str):
+    """The class ``module.name`` if that module is imported (else an exception cannot be one of them)."""
+    return getattr(sys.modules.get(module), name, ())
+
+
+def describe_error(exc: BaseException) -> tuple[int, list[str]]:
+    """The exit code and the stderr lines for an exception that ended a command."""
+    from_file = (ModelError, _error_class("sdt_sym.runtime.trajectory", "MotionError"))
+    bad_state = tuple(c for c in (_error_class("sdt_sym.codegen.emit", "OutputError"),
+                                  _error_class("sdt_sym.runtime.loader", "GeneratedCodeError"),
+                                  _error_class("sdt_sym.runtime.engine", "SimulationError")) if c)
+    if isinstance(exc, from_file) and getattr(exc, "problems", None):
+        return EXIT_INPUT, [_one_line(p) for p in exc.problems]
+    if isinstance(exc, _error_class("sdt_sym.codegen.build", "BuildError")):
+        return EXIT_BUILD, [f"sdt-gen: {_one_line(exc)}"]
+    if isinstance(exc, bad_state):
+        return EXIT_INPUT, [f"sdt-gen: {_one_line(exc)}"]
+    if isinstance(exc, OSError):
+        what = exc.strerror or str(exc) or type(exc).__name__
+        where = exc.filename if exc.filename is not None else None
+        return EXIT_INPUT, [f"sdt-gen: {_one_line(f'{where}: {what}' if where is not None else what)}"]
+    if isinstance(exc, MemoryError):
+        return EXIT_INTERNAL, ["sdt-gen: out of memory; please report it with the command line"]
+    if isinstance(exc, ValueError):
+        return EXIT_INPUT, [f"sdt-gen: {_one_line(exc) or type(exc).__name__}"]
+    return EXIT_INTERNAL, [f"sdt-gen: internal error: {type(exc).__name__}: {_one_line(exc)}; please report it "
+                           f"with the command line ({DEBUG_ENV}=1 prints the traceback)"]
+
+
+def _unknown_command(word: str) -> str:
+    hint = _did_you_mean(word, COMMANDS)
+    if not hint and (Path(word).suffix.lower() in (".toml", ".urdf") or word in bundled_models()
+                     or Path(word).is_file()):
+        hint = f" (to use it as the model: --model {_shown(word)})"
+    return f"{_shown(word)} is not a command{hint}; the commands are {', '.join(COMMANDS)}"
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    """The options of ``argv``: ``sdt-gen [COMMAND] OPTIONS``, without a command ``generate`` (``--check``:
+    ``check``).  Exits 2 with one line for an unknown command or option, a bad value or an output path
+    that cannot be written."""
+    argv = list(argv)
     parser = build_parser()
-    commands = {"generate", "check", "trajectory", "tune", "calibrate", "sil", "simulate", "report", "export"}
-    if "--check" in argv:                                  # `sdt-gen --check [opts]`
+    if "--check" in argv and (not argv or argv[0] not in COMMANDS):        # `sdt-gen --check [opts]`
         argv.remove("--check")
         argv = ["check"] + argv
-    if not argv or argv[0] not in commands and argv[0] not in ("-h", "--help"):
+    if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
         argv = ["generate"] + argv
+    elif argv[0] not in COMMANDS and argv[0] not in ("-h", "--help"):
+        parser.error(_unknown_command(argv[0]))
     args = parser.parse_args(argv)
-    from .runtime.trajectory import MotionError
+    problem = check_outputs(args)
+    if problem:
+        parser.error(problem)
+    return args
 
+
+def main(argv: list[str] | None = None) -> int:
+    """``sdt-gen``: the exit code of the command.  Every failure is reported as one line on stderr (one per
+    problem of a model or motion file) with its exit code; ``SDT_SYM_DEBUG=1`` adds the traceback."""
+    debug = os.environ.get(DEBUG_ENV, "").strip() not in ("", "0")
     handlers = {"generate": cmd_generate, "check": cmd_check, "trajectory": cmd_trajectory, "tune": cmd_tune,
                 "calibrate": cmd_calibrate, "sil": cmd_sil, "simulate": cmd_simulate, "report": cmd_report,
                 "export": cmd_export}
-    try:
-        return handlers[args.command](args)
-    except (ModelError, MotionError) as exc:
-        for line in exc.problems:
-            print(line, file=sys.stderr)
-        return EXIT_INPUT
-    except KeyboardInterrupt:
-        return 130
-    except BrokenPipeError:                # `sdt-gen tune | head`: the reader left, not an error
-        import os
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            try:
+                args = parse(sys.argv[1:] if argv is None else argv)
+            except SystemExit as exc:      # argparse: --help (0) or the one line of a bad option (2)
+                return exc.code if isinstance(exc.code, int) else EXIT_INPUT if exc.code else 0
+            return handlers[args.command](args)
+        except KeyboardInterrupt:
+            print("sdt-gen: interrupted", file=sys.stderr)
+            return 130
+        except BrokenPipeError:            # `sdt-gen tune | head`: the reader left, not an error
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 0
+        except Exception as exc:           # noqa: BLE001 - the one place every failure becomes one line
+            if debug:
+                import traceback
 
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+                traceback.print_exc()
+            code, lines = describe_error(exc)
+            for line in lines:
+                print(line, file=sys.stderr)
+            return code
 
 
 if __name__ == "__main__":

@@ -359,7 +359,7 @@ def test_cli_simulate_writes_csv_plots_and_json(setup, tmp_path, lti_results):
     (["--scenario", "fast"], "scenario 'fast' is not one of nominal, vel_x20, acc_x50"),
     (["--motion", "nosuch"], "nosuch"),
     (["--mass-scale", "1.1"], "apply to the nonlinear plant"),
-    (["--plant", "nonlinear", "--mass-scale", "-1"], "mass_scale must be positive"),
+    (["--plant", "nonlinear", "--mass-scale", "-1"], "--mass-scale must be positive"),
     (["--substeps", "0"], "--substeps must be >= 1"),
 ])
 def test_cli_simulate_bad_input(tmp_path, args, message):
