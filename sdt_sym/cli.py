@@ -26,7 +26,8 @@ Numeric options are range-checked when parsed (``--substeps`` 1 to 1000,
 ``--mass-scale`` in (0, 100], ``--encoder-counts`` 0 to 2^32, all finite), and
 output files (``--csv``, ``--json``, ``--plot``, ``--urdf``) are checked before any
 computation: not a folder, in an existing writable folder, not one of the input
-files.  Misspelt commands, options and choices get a "did you mean".
+files.  Input files must be regular files of at most 32 MiB (a device or a pipe
+could block or never end).  Misspelt commands, options and choices get a "did you mean".
 """
 from __future__ import annotations
 
@@ -51,6 +52,7 @@ DEBUG_ENV = "SDT_SYM_DEBUG"
 SUBSTEPS = (1, 1000)              # RK4 steps per interpolation period
 MASS_SCALE_MAX = 100.0
 ENCODER_COUNTS_MAX = 2.0 ** 32    # counts per motor revolution of a 32-bit encoder
+INPUT_MAX_BYTES = 32 * 1024 * 1024   # model, motion and side files, as the URDF reader
 
 
 def _shown(text: str, limit: int = 80) -> str:
@@ -803,6 +805,31 @@ def cmd_export(args) -> int:
     return 0
 
 
+def input_file_problem(path: Path) -> str | None:
+    """Why the input file ``path`` is not read (None if it may be): a device or a pipe (which could block
+    or never end) or a file over :data:`INPUT_MAX_BYTES`.  A missing file or a folder is left to the reader."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    if stat.S_ISDIR(st.st_mode):
+        return None
+    if not stat.S_ISREG(st.st_mode):
+        return "is not a regular file (a device or a pipe is not read)"
+    if st.st_size > INPUT_MAX_BYTES:
+        return f"is {st.st_size} bytes; at most {INPUT_MAX_BYTES} are read"
+    return None
+
+
+def check_inputs(args) -> str | None:
+    """Why an input file of ``args`` is not read, with the option that names it (None if all may be)."""
+    for attr in ("model", "plant_model", "motion", "actuators"):
+        value = getattr(args, attr, None)
+        if isinstance(value, str) and value and (problem := input_file_problem(Path(value))):
+            return f"--{attr.replace('_', '-')} {_shown(value)}: {problem}"
+    return None
+
+
 def _same_file(a: Path, b: Path) -> bool:
     try:
         if a.exists() and b.exists():
@@ -887,7 +914,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     elif argv[0] not in COMMANDS and argv[0] not in ("-h", "--help"):
         parser.error(_unknown_command(argv[0]))
     args = parser.parse_args(argv)
-    problem = check_outputs(args)
+    problem = check_inputs(args) or check_outputs(args)
     if problem:
         parser.error(problem)
     return args

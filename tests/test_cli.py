@@ -161,6 +161,27 @@ def test_output_that_is_an_input_file_is_refused(tmp_path):
     assert motion.read_text() == "not even TOML"
 
 
+@pytest.mark.parametrize("option", ["--model", "--motion", "--actuators"])
+@pytest.mark.parametrize("kind", ["fifo", "device", "huge"])
+def test_input_that_is_a_pipe_a_device_or_huge_is_refused_unread(tmp_path, option, kind):
+    if kind == "fifo":                 # reading would wait for a writer for ever
+        path = tmp_path / "in.toml"
+        os.mkfifo(path)
+        message = "is not a regular file (a device or a pipe is not read)"
+    elif kind == "device":             # /dev/zero would never end; /dev/null stands in for it harmlessly
+        path = Path(os.devnull)
+        message = "is not a regular file (a device or a pipe is not read)"
+    else:
+        path = tmp_path / "in.toml"
+        with path.open("wb") as fh:
+            fh.truncate(33 * 1024 * 1024)                  # sparse: nothing is read
+        message = f"is {33 * 1024 * 1024} bytes; at most 33554432 are read"
+    command = ["trajectory"] if option == "--motion" else ["generate", "--no-compile"]
+    proc = subprocess.run([sys.executable, "-m", "sdt_sym", *command, option, str(path)], capture_output=True,
+                          text=True, cwd=tmp_path, timeout=120, env=dict(os.environ, PYTHONWARNINGS="ignore"))
+    assert one_line(proc, 2) == f"sdt-gen: {option} {path}: {message}"
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
 def test_read_only_folder_is_refused(tmp_path):
     ro = tmp_path / "ro"
