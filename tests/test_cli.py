@@ -342,6 +342,17 @@ def test_unexpected_exception_is_one_line_with_a_hint_and_traceback_on_request(m
                                                                                      "traceback)\n")
 
 
+def test_main_returns_the_code_of_a_bad_option_and_of_an_interrupt(monkeypatch, capsys, tmp_path):
+    from sdt_sym import cli
+
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["sil", "--substeps", "0"]) == 2                  # returned, not raised as SystemExit
+    assert capsys.readouterr().err == "sdt-gen: --substeps must be >= 1\n"
+    assert cli.main(["tune", "--help"]) == 0 and "--rule" in capsys.readouterr().out
+    code, err = run_main(monkeypatch, capsys, KeyboardInterrupt())
+    assert (code, err) == (130, "sdt-gen: interrupted\n")
+
+
 def test_warnings_are_one_line(monkeypatch, capsys, tmp_path):
     import warnings
 
