@@ -906,7 +906,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     that cannot be written."""
     argv = list(argv)
     parser = build_parser()
-    if "--check" in argv and (not argv or argv[0] not in COMMANDS):        # `sdt-gen --check [opts]`
+    if "--check" in argv and argv[0] not in COMMANDS:                      # `sdt-gen --check [opts]`
         argv.remove("--check")
         argv = ["check"] + argv
     if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
