@@ -30,7 +30,7 @@ from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["BuildError", "CacheError", "C_FLAGS", "COLD_FLAGS", "build_extension", "build_lock", "cache_root",
+__all__ = ["BuildError", "CacheError", "C_FLAGS", "COLD_FLAGS", "build_extension", "build_limits", "build_lock", "cache_root",
            "compile_cached", "compiler", "compile_c", "dynamics_sources", "open_regular", "verified"]
 
 #: Flags for the generated C (the contract: C99, warnings as errors).
@@ -225,14 +225,76 @@ def _cached(entry: str, target: str, build) -> Path:
     return lib
 
 
-def _run(cmd: list[str], cwd: Path) -> None:
+#: Seconds one compiler run may take (``$SDT_SYM_BUILD_TIMEOUT`` overrides): a long
+#: chain's generated C is large, and GCC's time grows faster than its size.
+BUILD_TIMEOUT = 1800.0
+#: Address space one compiler run may use, as a fraction of the machine's memory
+#: (``$SDT_SYM_BUILD_MEMORY_MB`` overrides): two run at once.
+_BUILD_MEMORY_FRACTION = 0.45
+
+
+def _env_limit(var: str, default: float, lo: float, hi: float) -> float:
+    text = os.environ.get(var, "").strip()
+    if not text:
+        return default
     try:
-        proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not lo <= value <= hi:                   # also refuses nan
+        raise BuildError(f"${var} = {text[:40]!r}: must be a number from {lo:g} to {hi:g}")
+    return value
+
+
+def build_limits() -> tuple[float, int | None]:
+    """(seconds, bytes) one compiler run may use; bytes None where the machine's memory is unknown."""
+    seconds = _env_limit("SDT_SYM_BUILD_TIMEOUT", BUILD_TIMEOUT, 1.0, 7 * 86400.0)
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        total = 0
+    default_mb = total * _BUILD_MEMORY_FRACTION / 2 ** 20 if total > 0 else 0.0
+    mb = _env_limit("SDT_SYM_BUILD_MEMORY_MB", default_mb, 256.0, 2.0 ** 40) if (
+        default_mb or os.environ.get("SDT_SYM_BUILD_MEMORY_MB")) else 0.0
+    return seconds, (int(mb * 2 ** 20) if mb else None)
+
+
+def _run(cmd: list[str], cwd: Path) -> None:
+    """Run one compiler command within :func:`build_limits`: its whole process group is
+    killed when it takes too long, and its address space is capped, so a huge
+    generated file ends in a BuildError that says so instead of a hang or a
+    machine out of memory."""
+    import resource
+    import signal
+
+    seconds, limit = build_limits()
+
+    def cap() -> None:                           # in the child, before exec: inherited by cc1
+        if limit:
+            resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+    try:
+        proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True, preexec_fn=cap)
     except OSError as exc:
         raise BuildError(f"{cmd[0]}: cannot run the C compiler ({exc.strerror or exc})") from None
+    try:
+        out, err = proc.communicate(timeout=seconds)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise BuildError(f"{' '.join(cmd[:2])} ... took more than {seconds:g} s and was stopped (a long chain's "
+                         "generated C; set SDT_SYM_BUILD_TIMEOUT to allow more)") from None
+    except BaseException:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise
     if proc.returncode != 0:
-        out = (proc.stderr or proc.stdout).strip().splitlines()
-        raise BuildError(f"{' '.join(cmd[:2])} ... failed: " + " | ".join(out[:6]))
+        lines = (err or out).strip().splitlines()
+        text = " | ".join(lines[:6])
+        if limit and re.search(r"out of memory|memory exhausted|cannot allocate", text, re.I):
+            text += f" (the compiler is limited to {limit / 2 ** 30:.1f} GiB; set SDT_SYM_BUILD_MEMORY_MB to allow more)"
+        raise BuildError(f"{' '.join(cmd[:2])} ... failed: " + text)
 
 
 def dynamics_sources(gen_dir: Path, name: str) -> list:
