@@ -264,18 +264,16 @@ def _run(cmd: list[str], cwd: Path) -> None:
     killed when it takes too long, and its address space is capped, so a huge
     generated file ends in a BuildError that says so instead of a hang or a
     machine out of memory."""
-    import resource
     import signal
 
     seconds, limit = build_limits()
-
-    def cap() -> None:                           # in the child, before exec: inherited by cc1
-        if limit:
-            resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-
+    # The cap is set by the shell's `ulimit -v` (KiB) just before it becomes the
+    # compiler, so cc1 and the assembler inherit it; a preexec_fn could deadlock
+    # in a process whose other threads are building too.
+    argv = (["/bin/sh", "-c", 'ulimit -v "$0" && exec "$@"', str(limit // 1024), *cmd] if limit else list(cmd))
     try:
-        proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                start_new_session=True, preexec_fn=cap)
+        proc = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)
     except OSError as exc:
         raise BuildError(f"{cmd[0]}: cannot run the C compiler ({exc.strerror or exc})") from None
     try:
