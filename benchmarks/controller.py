@@ -49,7 +49,7 @@ int main(void) {{
   for (i = 0; i < {steps}; ++i) {{
     int s = (int)(i % S);
     double t0 = now();
-    sdt_controller_step(&cfg, QR + s * N, QDR + s * N, QDDR + s * N, Q + s * N, QD + s * N, tau);
+    sdt_controller_step(&cfg, QR + s * N, QDR + s * N, QDDR + s * N, Q + s * N, QD + s * N, tau, NULL);
     double t1 = now();
     dt[i] = t1 - t0; sink += tau[0];
   }}

@@ -2,7 +2,8 @@
 
 * the C step (through ctypes) against the law written again in numpy
   (:mod:`sdt_sym.runtime.simulate`), with and without feedforward;
-* saturation at the rated torques and its bit mask; bad input;
+* saturation at the rated torques: the count of clipped joints and the byte per
+  joint, against the reference's bit mask; bad input;
 * the SIL program (controller + generated plant + RK4 in C) against the Python
   reference simulation over the whole typical motion, to 1e-9.
 """
@@ -56,9 +57,16 @@ def c_step(lib, cfg: ControllerConfig, *vecs):
                (ctypes.c_double * N)(*cfg.rated_torque), (ctypes.c_double * N)(*cfg.gear_ratio), int(cfg.feedforward))
     arrs = [np.ascontiguousarray(v, dtype=float) for v in vecs]
     out = np.full(N, 7.0)
+    clipped = np.full(N, 9, dtype=np.uint8)
     ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
-    rc = lib.sdt_controller_step(ctypes.byref(c), *[ptr(a) for a in arrs], ptr(out))
-    return out, rc
+    rc = lib.sdt_controller_step(ctypes.byref(c), *[ptr(a) for a in arrs], ptr(out),
+                                 clipped.ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte)))
+    return out, rc, clipped
+
+
+def mask_bits(mask: int) -> list[int]:
+    """The reference's bit mask as one 0/1 per joint."""
+    return [(mask >> k) & 1 for k in range(N)]
 
 
 def test_default_config_carries_the_models_ratings(lib):
@@ -77,27 +85,27 @@ def test_step_against_the_python_law_ref(lib, setup, ff):
     for i in rng.integers(0, len(traj.t), 300):
         q = traj.q[i] + rng.normal(0, 1e-4, N)
         qd = traj.qd[i] + rng.normal(0, 1e-3, N)
-        got, rc = c_step(lib, cfg, traj.q[i], traj.qd[i], traj.qdd[i], q, qd)
+        got, rc, clipped = c_step(lib, cfg, traj.q[i], traj.qd[i], traj.qdd[i], q, qd)
         want, mask = controller_step(cfg, traj.q[i], traj.qd[i], traj.qdd[i], q, qd, dyn.load_torque,
                                      dyn.effective_inertia)
         np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-12)
-        assert rc == mask
+        assert rc == bin(mask).count("1") and list(clipped) == mask_bits(mask)
     # the feedforward is eq. (3) at the reference, from the generated dynamics
     z = np.zeros(N)
-    got, _ = c_step(lib, ControllerConfig.for_model(m, z, z, True), traj.q[5000], traj.qd[5000], traj.qdd[5000],
+    got, _, _ = c_step(lib, ControllerConfig.for_model(m, z, z, True), traj.q[5000], traj.qd[5000], traj.qdd[5000],
                     traj.q[5000], traj.qd[5000])
     np.testing.assert_allclose(got, dyn.load_torque(traj.q[5000], traj.qd[5000], traj.qdd[5000]), rtol=1e-14)
     # mode 2 is the whole inverse dynamics with the rotors, motor side: (tau + J_m r^2 qdd) / r
     i = 5000
-    got, _ = c_step(lib, ControllerConfig.for_model(m, z, z, 2), traj.q[i], traj.qd[i], traj.qdd[i], traj.q[i],
+    got, _, _ = c_step(lib, ControllerConfig.for_model(m, z, z, 2), traj.q[i], traj.qd[i], traj.qdd[i], traj.q[i],
                     traj.qd[i])
     r = np.array([j.actuator.gear_ratio for j in m.joints])
     jm = np.array([j.actuator.rotor_inertia for j in m.joints])
     tau = dyn.inverse_dynamics(traj.q[i], traj.qd[i], traj.qdd[i])
     np.testing.assert_allclose(got, (tau + jm * r**2 * traj.qdd[i]) / r, rtol=1e-12, atol=1e-10)
     bad = ControllerConfig.for_model(m, kp, kd, 3)
-    got, rc = c_step(lib, bad, traj.q[i], traj.qd[i], traj.qdd[i], traj.q[i], traj.qd[i])
-    assert rc == -1 and np.all(got == 0)
+    got, rc, clipped = c_step(lib, bad, traj.q[i], traj.qd[i], traj.qdd[i], traj.q[i], traj.qd[i])
+    assert rc == -1 and np.all(got == 0) and np.all(clipped == 0)
 
 
 def test_saturation_clips_and_reports_each_joint(lib, setup):
@@ -105,25 +113,25 @@ def test_saturation_clips_and_reports_each_joint(lib, setup):
     cfg = ControllerConfig.for_model(m, kp, kd)
     z = np.zeros(N)
     err = np.array([1.0, -1.0, 0.0, 1e-6])            # joints 1, 2 far off; 3 on target; 4 barely off
-    got, rc = c_step(lib, cfg, z, z, z, -err, z)
+    got, rc, clipped = c_step(lib, cfg, z, z, z, -err, z)
     rated = cfg.rated_torque
     assert got[0] == rated[0] and got[1] == -rated[1] and got[2] == 0.0
     assert abs(got[3]) < rated[3]
-    assert rc == 0b0011
+    assert rc == 2 and list(clipped) == [1, 1, 0, 0]
     none = ControllerConfig(cfg.kp, cfg.kd, np.zeros(N), cfg.gear_ratio)   # rated <= 0: no clipping
-    got, rc = c_step(lib, none, z, z, z, -err, z)
-    assert rc == 0 and got[0] == pytest.approx(kp[0] * 67.2 * 1.0)
+    got, rc, clipped = c_step(lib, none, z, z, z, -err, z)
+    assert rc == 0 and np.all(clipped == 0) and got[0] == pytest.approx(kp[0] * 67.2 * 1.0)
 
 
 def test_bad_input_returns_an_error_and_zero_torque(lib, setup):
     m, _, _, kp, kd = setup
     cfg = ControllerConfig.for_model(m, kp, kd, True)
     z = np.zeros(N)
-    got, rc = c_step(lib, cfg, z, z, z, np.array([0, np.nan, 0, 0]), z)
-    assert rc == -1 and np.all(got == 0)
+    got, rc, clipped = c_step(lib, cfg, z, z, z, np.array([0, np.nan, 0, 0]), z)
+    assert rc == -1 and np.all(got == 0) and np.all(clipped == 0)
     out = np.full(N, 3.0)
     ptr = out.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-    assert lib.sdt_controller_step(None, ptr, ptr, ptr, ptr, ptr, ptr) == -1
+    assert lib.sdt_controller_step(None, ptr, ptr, ptr, ptr, ptr, ptr, None) == -1
 
 
 @pytest.fixture(scope="module")

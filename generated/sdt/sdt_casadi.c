@@ -690,7 +690,7 @@ int sdt_cs_gravity_torques_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
   return 0;
 }
 
-/* sdt_cs_forward_dynamics:(q[4],qd[4],tau[4])->(qdd[4]) */
+/* sdt_cs_forward_dynamics:(q[4],qd[4],tau[4])->(qdd[4],pivots[4]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -890,6 +890,10 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[0]!=0) res[0][1]=a16;
   if (res[0]!=0) res[0][2]=a09;
   if (res[0]!=0) res[0][3]=a02;
+  if (res[1]!=0) res[1][0]=a12;
+  if (res[1]!=0) res[1][1]=a21;
+  if (res[1]!=0) res[1][2]=a19;
+  if (res[1]!=0) res[1][3]=a15;
   return 0;
 }
 
@@ -914,7 +918,7 @@ void sdt_cs_forward_dynamics_decref(void) {
 
 casadi_int sdt_cs_forward_dynamics_n_in(void) { return 3;}
 
-casadi_int sdt_cs_forward_dynamics_n_out(void) { return 1;}
+casadi_int sdt_cs_forward_dynamics_n_out(void) { return 2;}
 
 casadi_real sdt_cs_forward_dynamics_default_in(casadi_int i) {
   switch (i) {
@@ -934,6 +938,7 @@ const char* sdt_cs_forward_dynamics_name_in(casadi_int i) {
 const char* sdt_cs_forward_dynamics_name_out(casadi_int i) {
   switch (i) {
     case 0: return "qdd";
+    case 1: return "pivots";
     default: return 0;
   }
 }
@@ -950,13 +955,14 @@ const casadi_int* sdt_cs_forward_dynamics_sparsity_in(casadi_int i) {
 const casadi_int* sdt_cs_forward_dynamics_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
+    case 1: return casadi_s0;
     default: return 0;
   }
 }
 
 int sdt_cs_forward_dynamics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
-  if (sz_res) *sz_res = 1;
+  if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -964,13 +970,13 @@ int sdt_cs_forward_dynamics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 
 int sdt_cs_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* sdt_cs_motor_forward_dynamics:(q[4],qd[4],tau_m[4])->(qdd[4]) */
+/* sdt_cs_motor_forward_dynamics:(q[4],qd[4],tau_m[4])->(qdd[4],pivots[4]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1179,6 +1185,10 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[0]!=0) res[0][1]=a16;
   if (res[0]!=0) res[0][2]=a09;
   if (res[0]!=0) res[0][3]=a18;
+  if (res[1]!=0) res[1][0]=a12;
+  if (res[1]!=0) res[1][1]=a21;
+  if (res[1]!=0) res[1][2]=a19;
+  if (res[1]!=0) res[1][3]=a24;
   return 0;
 }
 
@@ -1203,7 +1213,7 @@ void sdt_cs_motor_forward_dynamics_decref(void) {
 
 casadi_int sdt_cs_motor_forward_dynamics_n_in(void) { return 3;}
 
-casadi_int sdt_cs_motor_forward_dynamics_n_out(void) { return 1;}
+casadi_int sdt_cs_motor_forward_dynamics_n_out(void) { return 2;}
 
 casadi_real sdt_cs_motor_forward_dynamics_default_in(casadi_int i) {
   switch (i) {
@@ -1223,6 +1233,7 @@ const char* sdt_cs_motor_forward_dynamics_name_in(casadi_int i) {
 const char* sdt_cs_motor_forward_dynamics_name_out(casadi_int i) {
   switch (i) {
     case 0: return "qdd";
+    case 1: return "pivots";
     default: return 0;
   }
 }
@@ -1239,13 +1250,14 @@ const casadi_int* sdt_cs_motor_forward_dynamics_sparsity_in(casadi_int i) {
 const casadi_int* sdt_cs_motor_forward_dynamics_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
+    case 1: return casadi_s0;
     default: return 0;
   }
 }
 
 int sdt_cs_motor_forward_dynamics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
-  if (sz_res) *sz_res = 1;
+  if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -1253,7 +1265,7 @@ int sdt_cs_motor_forward_dynamics_work(casadi_int *sz_arg, casadi_int* sz_res, c
 
 int sdt_cs_motor_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

@@ -20,9 +20,12 @@ static int Finite_all(const double *x) {
 }
 
 int sdt_controller_step(const sdt_config *cfg, const double *q_ref, const double *qd_ref,
-                               const double *qdd_ref, const double *q, const double *qd, double *tau_motor) {
+                               const double *qdd_ref, const double *q, const double *qd, double *tau_motor,
+                               unsigned char *clipped) {
   double tl[N];
-  int k, saturated = 0;
+  int k, count = 0;
+  if (clipped)
+    for (k = 0; k < N; ++k) clipped[k] = 0;
   if (!tau_motor) return SDT_CONTROLLER_BAD_INPUT;
   for (k = 0; k < N; ++k) tau_motor[k] = 0.0;
   if (!cfg || !q_ref || !qd_ref || !qdd_ref || !q || !qd) return SDT_CONTROLLER_BAD_INPUT;
@@ -30,10 +33,10 @@ int sdt_controller_step(const sdt_config *cfg, const double *q_ref, const double
     return SDT_CONTROLLER_BAD_INPUT;
   if (cfg->feedforward < 0 || cfg->feedforward > 2) return SDT_CONTROLLER_BAD_INPUT;
   if (cfg->feedforward) {
-    if (sdt_load_torque(q_ref, qd_ref, qdd_ref, tl) != 0) return SDT_CONTROLLER_DYNAMICS;
+    if (sdt_load_torque(q_ref, qd_ref, qdd_ref, tl) != SDT_OK) return SDT_CONTROLLER_DYNAMICS;
     if (cfg->feedforward == 2) {
       double je[N];
-      if (sdt_effective_inertia(q_ref, je) != 0) return SDT_CONTROLLER_DYNAMICS;
+      if (sdt_effective_inertia(q_ref, je) != SDT_OK) return SDT_CONTROLLER_DYNAMICS;
       for (k = 0; k < N; ++k) tl[k] += je[k] * cfg->gear_ratio[k] * qdd_ref[k];
     }
   } else {
@@ -43,14 +46,23 @@ int sdt_controller_step(const sdt_config *cfg, const double *q_ref, const double
     const double r = cfg->gear_ratio[k];
     const double lim = cfg->rated_torque[k];
     double u = cfg->kp[k] * r * (q_ref[k] - q[k]) + cfg->kd[k] * r * (qd_ref[k] - qd[k]) + tl[k];
+    int hit = 0;
     if (lim > 0.0 && u > lim) {
       u = lim;
-      saturated |= 1 << k;
+      hit = 1;
     } else if (lim > 0.0 && u < -lim) {
       u = -lim;
-      saturated |= 1 << k;
+      hit = 1;
     }
     tau_motor[k] = u;
+    count += hit;
+    if (clipped) clipped[k] = (unsigned char)hit;
   }
-  return saturated;
+  if (!Finite_all(tau_motor)) {                /* finite inputs, non-finite gains or ratings */
+    for (k = 0; k < N; ++k) tau_motor[k] = 0.0;
+    if (clipped)
+      for (k = 0; k < N; ++k) clipped[k] = 0;
+    return SDT_CONTROLLER_BAD_INPUT;
+  }
+  return count;
 }

@@ -31,12 +31,18 @@ typedef struct {
 /* The model's gear ratios and rated torques, zero gains, feedforward off. */
 extern const sdt_config sdt_default_config;
 
-#define SDT_CONTROLLER_BAD_INPUT (-1)   /* a null pointer or a non-finite number */
-#define SDT_CONTROLLER_DYNAMICS  (-2)   /* the generated load torque failed */
+#define SDT_CONTROLLER_BAD_INPUT (-1)   /* a null pointer, a non-finite input, a feedforward
+                                              mode other than 0, 1, 2, or gains or ratings that
+                                              make a torque non-finite */
+#define SDT_CONTROLLER_DYNAMICS  (-2)   /* the generated load torque or effective inertia failed */
 
-/* One controller step.  Returns a bit mask of the joints whose torque was clipped
- * (bit k for joint k; 0 when none), or a negative code: then tau_motor is zero. */
+/* One controller step.  Returns the number of joints whose torque was clipped
+ * (0 .. SDT_DOF), or a negative code above: then every tau_motor[k] is 0 and
+ * no joint is reported clipped.  `clipped` may be NULL; otherwise it has
+ * SDT_DOF elements and clipped[k] is set to 1 when joint k's torque was
+ * clipped, else 0.  A count and a byte per joint hold at any number of joints. */
 int sdt_controller_step(const sdt_config *cfg, const double *q_ref, const double *qd_ref,
-                               const double *qdd_ref, const double *q, const double *qd, double *tau_motor);
+                               const double *qdd_ref, const double *q, const double *qd, double *tau_motor,
+                               unsigned char *clipped);
 
 #endif /* SDT_CONTROLLER_H */

@@ -5,9 +5,33 @@
 /* Closed-form dynamics of "Spatial disorientation trainer (representative parameters)".
  * Joints, in order: planetary, yaw, roll, pitch.
  * SI units: rad, rad/s, rad/s^2, N m, kg m^2, m.  Matrices are row-major.
- * Every function returns 0 on success.  No heap allocation, no mutable global
- * state (re-entrant), C99, libm only.
+ * No heap allocation, no mutable global state (re-entrant), C99, libm only.
+ *
+ * Every function returns SDT_OK (0) on success, else one of the codes below,
+ * checked in this order.  On any non-zero return every output that is not NULL
+ * is filled with NaN (a quiet NaN in every element), so a result that was not
+ * computed cannot pass for one.  Inputs are checked, outputs are not: finite
+ * inputs far outside a robot's range (say q = 1e300 on a prismatic joint) can
+ * still overflow.
  */
+
+#define SDT_OK 0
+#define SDT_ERR_NULL 1                   /* an input or output pointer is NULL */
+#define SDT_ERR_NOT_FINITE 2             /* an input element is NaN or +-Inf */
+#define SDT_ERR_NOT_POSITIVE_DEFINITE 3  /* forward dynamics: an L D L^T pivot of the
+                                                  mass matrix is not > 0 (a joint that moves
+                                                  no inertia, or a non-physical model) */
+#define SDT_ERR_COUNT 4                  /* a _batch function's count is negative */
+#define SDT_ERR_INTERNAL 5               /* CasADi's code reported a failure (not expected) */
+
+/* The same functions over `count` samples stored one after another (sample-major):
+ * each returns the first failing sample's code; the samples before it hold
+ * results, it and every later sample hold NaN.  count = 0 does nothing and
+ * returns SDT_OK; a negative count writes nothing.
+ *
+ * Compiling with -DSDT_SYM_NO_CHECKS removes the checks above (and with them
+ * every code but 0); benchmarks/c_checks.py uses it to measure what they cost.
+ * It is not a supported configuration. */
 
 #define SDT_DOF 4
 #define SDT_POINT_PILOT_HEAD 0
@@ -18,57 +42,46 @@ extern "C" {
 
 /* Joint torques of eq. (1), tau = D(q) qdd + sum_ij h_ijk qd_i qd_j + g(q) [N m]. */
 int sdt_inverse_dynamics(const double *q, const double *qd, const double *qdd, double *tau);
-/* The same over `count` samples stored one after another (sample-major). */
 int sdt_inverse_dynamics_batch(int count, const double *q, const double *qd, const double *qdd, double *tau);
 
 /* Inertia matrix D(q), d_jk, row-major n x n [kg m^2, kg m, kg]. */
 int sdt_mass_matrix(const double *q, double *M);
-/* The same over `count` samples stored one after another (sample-major). */
 int sdt_mass_matrix_batch(int count, const double *q, double *M);
 
 /* Coriolis/centrifugal coefficients h_ijk(q), row-major (i, j, k) [kg m^2, kg m, kg]. */
 int sdt_coriolis_coefficients(const double *q, double *h);
-/* The same over `count` samples stored one after another (sample-major). */
 int sdt_coriolis_coefficients_batch(int count, const double *q, double *h);
 
 /* Velocity torques sum_ij h_ijk qd_i qd_j [N m]. */
 int sdt_velocity_terms(const double *q, const double *qd, double *h);
-/* The same over `count` samples stored one after another (sample-major). */
 int sdt_velocity_terms_batch(int count, const double *q, const double *qd, double *h);
 
 /* Gravity torques g_k(q) [N m]. */
 int sdt_gravity_torques(const double *q, double *g);
-/* The same over `count` samples stored one after another (sample-major). */
 int sdt_gravity_torques_batch(int count, const double *q, double *g);
 
 /* Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) by L D L^T [rad/s^2 or m/s^2]. */
 int sdt_forward_dynamics(const double *q, const double *qd, const double *tau, double *qdd);
-/* The same over `count` samples stored one after another (sample-major). */
 int sdt_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau, double *qdd);
 
 /* Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2 or m/s^2]. */
 int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *tau_m, double *qdd);
-/* The same over `count` samples stored one after another (sample-major). */
 int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau_m, double *qdd);
 
 /* Inertia matrix D(q), row-major, and bias torques h + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs. */
 int sdt_drive_terms(const double *q, const double *qd, double *M, double *bias);
-/* The same over `count` samples stored one after another (sample-major). */
 int sdt_drive_terms_batch(int count, const double *q, const double *qd, double *M, double *bias);
 
 /* Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]. */
 int sdt_load_torque(const double *q, const double *qd, const double *qdd, double *tl);
-/* The same over `count` samples stored one after another (sample-major). */
 int sdt_load_torque_batch(int count, const double *q, const double *qd, const double *qdd, double *tl);
 
 /* Effective inertia of eq. (4), motor side: J_m,k + d_kk / r_k^2 [kg m^2]. */
 int sdt_effective_inertia(const double *q, double *jeff);
-/* The same over `count` samples stored one after another (sample-major). */
 int sdt_effective_inertia_batch(int count, const double *q, double *jeff);
 
 /* Position [m], velocity [m/s] and acceleration [m/s^2] of point 'pilot_head' in the base frame. */
 int sdt_point_pilot_head(const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc);
-/* The same over `count` samples stored one after another (sample-major). */
 int sdt_point_pilot_head_batch(int count, const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc);
 
 #ifdef __cplusplus

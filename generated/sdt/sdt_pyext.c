@@ -8,7 +8,7 @@
 #include <string.h>
 #include "sdt_dynamics.h"
 
-static PyObject *Np_empty, *Np_ascontiguousarray, *Np_float64;
+static PyObject *Np_empty, *Np_ascontiguousarray, *Np_float64, *Np_linalg_error;
 
 #define MAX_IO 4
 
@@ -21,41 +21,88 @@ typedef struct {
   int out_ndim[MAX_IO];
   Py_ssize_t out_shape[MAX_IO][3];
   Py_ssize_t out_size[MAX_IO];
-  int (*call)(int count, const double **in, double **out);
+  int (*call)(int count, const double **in, double **out, int *where);
 } Desc;
 
-static int Kernel_inverse_dynamics(int count, const double **in, double **out) {
-  return sdt_inverse_dynamics_batch(count, in[0], in[1], in[2], out[0]);
+/* Each kernel runs the generated function sample by sample and stops at the first
+ * non-zero code, leaving the failing sample's index in *where: the generated C is
+ * the one place that decides what a bad input is. */
+static int Kernel_inverse_dynamics(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_inverse_dynamics(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 4);
+  *where = s - 1;
+  return rc;
 }
-static int Kernel_mass_matrix(int count, const double **in, double **out) {
-  return sdt_mass_matrix_batch(count, in[0], out[0]);
+static int Kernel_mass_matrix(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_mass_matrix(in[0] + (long)s * 4, out[0] + (long)s * 16);
+  *where = s - 1;
+  return rc;
 }
-static int Kernel_coriolis_coefficients(int count, const double **in, double **out) {
-  return sdt_coriolis_coefficients_batch(count, in[0], out[0]);
+static int Kernel_coriolis_coefficients(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_coriolis_coefficients(in[0] + (long)s * 4, out[0] + (long)s * 64);
+  *where = s - 1;
+  return rc;
 }
-static int Kernel_velocity_terms(int count, const double **in, double **out) {
-  return sdt_velocity_terms_batch(count, in[0], in[1], out[0]);
+static int Kernel_velocity_terms(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_velocity_terms(in[0] + (long)s * 4, in[1] + (long)s * 4, out[0] + (long)s * 4);
+  *where = s - 1;
+  return rc;
 }
-static int Kernel_gravity_torques(int count, const double **in, double **out) {
-  return sdt_gravity_torques_batch(count, in[0], out[0]);
+static int Kernel_gravity_torques(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_gravity_torques(in[0] + (long)s * 4, out[0] + (long)s * 4);
+  *where = s - 1;
+  return rc;
 }
-static int Kernel_forward_dynamics(int count, const double **in, double **out) {
-  return sdt_forward_dynamics_batch(count, in[0], in[1], in[2], out[0]);
+static int Kernel_forward_dynamics(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_forward_dynamics(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 4);
+  *where = s - 1;
+  return rc;
 }
-static int Kernel_motor_forward_dynamics(int count, const double **in, double **out) {
-  return sdt_motor_forward_dynamics_batch(count, in[0], in[1], in[2], out[0]);
+static int Kernel_motor_forward_dynamics(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_motor_forward_dynamics(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 4);
+  *where = s - 1;
+  return rc;
 }
-static int Kernel_drive_terms(int count, const double **in, double **out) {
-  return sdt_drive_terms_batch(count, in[0], in[1], out[0], out[1]);
+static int Kernel_drive_terms(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_drive_terms(in[0] + (long)s * 4, in[1] + (long)s * 4, out[0] + (long)s * 16, out[1] + (long)s * 4);
+  *where = s - 1;
+  return rc;
 }
-static int Kernel_load_torque(int count, const double **in, double **out) {
-  return sdt_load_torque_batch(count, in[0], in[1], in[2], out[0]);
+static int Kernel_load_torque(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_load_torque(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 4);
+  *where = s - 1;
+  return rc;
 }
-static int Kernel_effective_inertia(int count, const double **in, double **out) {
-  return sdt_effective_inertia_batch(count, in[0], out[0]);
+static int Kernel_effective_inertia(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_effective_inertia(in[0] + (long)s * 4, out[0] + (long)s * 4);
+  *where = s - 1;
+  return rc;
 }
-static int Kernel_point_pilot_head(int count, const double **in, double **out) {
-  return sdt_point_pilot_head_batch(count, in[0], in[1], in[2], out[0], out[1], out[2]);
+static int Kernel_point_pilot_head(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_point_pilot_head(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 3, out[1] + (long)s * 3, out[2] + (long)s * 3);
+  *where = s - 1;
+  return rc;
 }
 
 static const Desc DESC[] = {
@@ -135,14 +182,46 @@ static int In_get(PyObject *obj, In *x) {
   return 0;
 }
 
+/* The exception for a non-zero code of the generated C (see sdt_dynamics.h). */
+static void Error(const Desc *d, int rc, int batched, int where, const double **pin, Py_ssize_t count) {
+  Py_ssize_t k;
+  int i;
+  if (rc == SDT_ERR_NOT_FINITE) {       /* name the first element that is not finite */
+    for (i = 0; i < d->n_in; ++i)
+      for (k = 0; k < count * d->in_size; ++k) {
+        const double x = pin[i][k];
+        if (!isfinite(x)) {
+          const char *what = isnan(x) ? "nan" : (x > 0 ? "inf" : "-inf");
+          if (batched)
+            PyErr_Format(PyExc_ValueError, "sdt.%s: %s[%zd, %zd] is not finite (%s)", d->name,
+                         d->in_names[i], k / d->in_size, k % d->in_size, what);
+          else
+            PyErr_Format(PyExc_ValueError, "sdt.%s: %s[%zd] is not finite (%s)", d->name,
+                         d->in_names[i], k, what);
+          return;
+        }
+      }
+  }
+  if (rc == SDT_ERR_NOT_POSITIVE_DEFINITE) {
+    if (batched)
+      PyErr_Format(Np_linalg_error, "sdt.%s: the mass matrix is not positive definite at sample %d "
+                   "(an L D L^T pivot is not > 0)", d->name, where);
+    else
+      PyErr_Format(Np_linalg_error, "sdt.%s: the mass matrix is not positive definite at this %s "
+                   "(an L D L^T pivot is not > 0)", d->name, d->in_names[0]);
+    return;
+  }
+  PyErr_Format(PyExc_RuntimeError, "sdt.%s: generated code returned %d", d->name, rc);
+}
+
 static PyObject *Call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
   In in[MAX_IO];
   Py_buffer ov[MAX_IO];
   PyObject *outs[MAX_IO] = {NULL, NULL, NULL, NULL};
   const double *pin[MAX_IO];
   double *pout[MAX_IO];
-  Py_ssize_t count = 1, c, k;
-  int batched = 0, i, nview = 0, rc;
+  Py_ssize_t count = 1, c;
+  int batched = 0, i, nview = 0, rc, where = 0;
   PyObject *result = NULL;
 
   if (nargs != d->n_in) {
@@ -185,18 +264,6 @@ static PyObject *Call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
       goto done;
     }
     pin[i] = (const double *)v->buf;
-    for (k = 0; k < c * d->in_size; ++k) {
-      if (!isfinite(pin[i][k])) {
-        const char *what = isnan(pin[i][k]) ? "nan" : (pin[i][k] > 0 ? "inf" : "-inf");
-        if (batched)
-          PyErr_Format(PyExc_ValueError, "sdt.%s: %s[%zd, %zd] is not finite (%s)", d->name,
-                       d->in_names[i], k / d->in_size, k % d->in_size, what);
-        else
-          PyErr_Format(PyExc_ValueError, "sdt.%s: %s[%zd] is not finite (%s)", d->name,
-                       d->in_names[i], k, what);
-        goto done;
-      }
-    }
   }
   if (count > 2147483647) {
     PyErr_SetString(PyExc_ValueError, "sdt: batch too large");
@@ -217,13 +284,13 @@ static PyObject *Call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
   }
   if (count > 256) {
     Py_BEGIN_ALLOW_THREADS
-    rc = d->call((int)count, pin, pout);
+    rc = d->call((int)count, pin, pout, &where);
     Py_END_ALLOW_THREADS
   } else {
-    rc = d->call((int)count, pin, pout);
+    rc = d->call((int)count, pin, pout, &where);
   }
-  if (rc != 0) {
-    PyErr_Format(PyExc_RuntimeError, "sdt.%s: generated code returned %d", d->name, rc);
+  if (rc != SDT_OK) {
+    Error(d, rc, batched, where, pin, count);
     goto done;
   }
   if (d->n_out == 1) {
@@ -315,7 +382,11 @@ PyMODINIT_FUNC PyInit__sdt_ext(void) {
   Np_ascontiguousarray = PyObject_GetAttrString(np, "ascontiguousarray");
   Np_float64 = PyObject_GetAttrString(np, "float64");
   Py_DECREF(np);
-  if (!Np_empty || !Np_ascontiguousarray || !Np_float64) return NULL;
+  np = PyImport_ImportModule("numpy.linalg");
+  if (!np) return NULL;
+  Np_linalg_error = PyObject_GetAttrString(np, "LinAlgError");
+  Py_DECREF(np);
+  if (!Np_empty || !Np_ascontiguousarray || !Np_float64 || !Np_linalg_error) return NULL;
   m = PyModule_Create(&Moddef);
   if (m) PyModule_AddIntConstant(m, "DOF", 4);
   return m;

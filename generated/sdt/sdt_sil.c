@@ -7,7 +7,8 @@
  * stdin:  kp k_1 .. k_n | kd k_1 .. k_n | ff 0|1|2 (see sdt_controller.h) | substeps S | print 0|1
  *         then one reference row per period: t q_1..q_n qd_1..qd_n qdd_1..qdd_n
  * stdout: with print 1, per period "t e_1..e_n tau_1..tau_n sat" (e = q_ref - q after the
- *         period's integration, tau the motor torques applied over it); last, a summary
+ *         period's integration, tau the motor torques applied over it, sat the mask of clipped
+ *         joints as in sdt_sim.h); last, a summary
  *         "max_abs_error e_1..e_n" and "rms_error e_1..e_n" in rad.
  */
 #include <math.h>
@@ -64,6 +65,7 @@ static int Read_row(double *t, double *q, double *qd, double *qdd) {
 int main(void) {
   sdt_config cfg = sdt_default_config;
   double q[N], qd[N], tau[N], maxe[N], sse[N];
+  unsigned char clipped[N];
   double t0, r0[N], rd0[N], rdd0[N], t1, r1[N], rd1[N], rdd1[N];
   int k, s, ff, substeps, print, sat, rc;
   long steps = 0;
@@ -80,11 +82,13 @@ int main(void) {
   for (k = 0; k < N; ++k) q[k] = r0[k], qd[k] = rd0[k], maxe[k] = 0.0, sse[k] = 0.0;
   while ((rc = Read_row(&t1, r1, rd1, rdd1)) == 1) {
     double h = (t1 - t0) / substeps;
-    sat = sdt_controller_step(&cfg, r0, rd0, rdd0, q, qd, tau);
+    sat = sdt_controller_step(&cfg, r0, rd0, rdd0, q, qd, tau, clipped);
     if (sat < 0) {
       fprintf(stderr, "sdt_sil: controller error %d at t = %.6f s\n", sat, t0);
       return 3;
     }
+    for (sat = 0, k = 0; k < N; ++k)           /* the mask of sdt_sim.h */
+      if (clipped[k]) sat |= k < 30 ? 1 << k : 1 << 30;
     for (s = 0; s < substeps; ++s)
       if (Rk4(q, qd, tau, h) != 0) {
         fprintf(stderr, "sdt_sil: plant error at t = %.6f s\n", t0);

@@ -23,6 +23,12 @@ typedef struct {
   int first, sat;
 } Sim_ctx;
 
+/* Joint k's bit in a period's saturation mask: bit k up to joint 30, bit 30 for every
+ * joint from the 31st on, so the mask stays a non-negative int at any joint count. */
+static int Joint_bit(int k) {
+  return k < 30 ? 1 << k : 1 << 30;
+}
+
 static int All_finite(const double *x, int m) {
   int k;
   for (k = 0; k < m; ++k)
@@ -77,10 +83,10 @@ static void Continuous_law(Sim_ctx *c, double t, const double *q, const double *
     double v = cfg->kp[k] * r * (qr - q[k]) + cfg->kd[k] * r * (qdr - qd[k]) + c->ff[k];
     if (lim > 0.0 && v > lim) {
       v = lim;
-      c->sat |= 1 << k;
+      c->sat |= Joint_bit(k);
     } else if (lim > 0.0 && v < -lim) {
       v = -lim;
-      c->sat |= 1 << k;
+      c->sat |= Joint_bit(k);
     }
     u[k] = v;
   }
@@ -147,6 +153,7 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
                         double *state, double *err, double *tau, int *sat, long *where) {
   Sim_ctx c;
   double x[4 * N], qm[N], qdm[N];
+  unsigned char clipped[N];
   const int flexible = opt && opt->plant == SDT_SIM_LTI && opt->omega_s > 0.0;
   const int m = flexible ? 4 * N : 2 * N;
   long i;
@@ -203,8 +210,10 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
           state[4 * N + k] = qm[k];
         }
       }
-      c.sat = sdt_controller_step(cfg, r0, rd0, rdd0, qm, qdm, c.u);
-      if (c.sat < 0) return c.sat == SDT_CONTROLLER_DYNAMICS ? SDT_SIM_DYNAMICS : SDT_SIM_BAD_INPUT;
+      rc = sdt_controller_step(cfg, r0, rd0, rdd0, qm, qdm, c.u, clipped);
+      if (rc < 0) return rc == SDT_CONTROLLER_DYNAMICS ? SDT_SIM_DYNAMICS : SDT_SIM_BAD_INPUT;
+      for (k = 0; k < N; ++k)
+        if (clipped[k]) c.sat |= Joint_bit(k);
       for (k = 0; k < N; ++k) tau[i * N + k] = c.u[k];
     }
     h = c.period / opt->substeps;

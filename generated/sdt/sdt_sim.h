@@ -34,7 +34,8 @@
  * angle, drive rate, load angle, load rate (both = the joint without a structural mode),
  * previous encoder reading.  Row i of err, tau and sat belongs to the period from
  * sample i to i+1: err = q_ref(t_i+1) - load angle at t_i+1, tau the motor torque at
- * the period's start, sat the OR of the clipped-joint masks within it.
+ * the period's start, sat the OR of the clipped-joint masks within it: bit k for joint
+ * k up to joint 30 (counting from 0), bit 30 for any joint from the 31st on.
  */
 
 #include "sdt_controller.h"

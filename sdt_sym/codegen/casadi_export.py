@@ -94,19 +94,43 @@ class FunctionSpec:
     inputs: tuple[tuple[str, tuple[int, ...]], ...]
     outputs: tuple[tuple[str, tuple[int, ...]], ...]
     doc: str
+    #: What the C is emitted from when it differs from ``function``: the same outputs
+    #: followed by the ``L D L^T`` pivots, which the C wrapper checks (every pivot > 0,
+    #: else the mass matrix is not positive definite) and does not return.  The
+    #: serialized functions (the CasADi fallback) stay ``function``.
+    c_function: ca.Function | None = None
 
     @property
     def c_name(self) -> str:
         return self.function.name()
 
+    @property
+    def emitted(self) -> ca.Function:
+        return self.c_function if self.c_function is not None else self.function
+
+    @property
+    def n_pivots(self) -> int:
+        return int(self.emitted.numel_out(self.emitted.n_out() - 1)) if self.c_function is not None else 0
+
 
 def _fn(prefix: str, key: str, ins: list[tuple[str, ca.SX]], outs: list[tuple[str, ca.SX, tuple[int, ...]]],
-        doc: str) -> FunctionSpec:
+        doc: str, pivots=None) -> FunctionSpec:
     # densify: CasADi leaves structurally-zero entries of a sparse output unwritten
-    f = ca.Function(f"{prefix}_cs_{key}", [x for _, x in ins], [ca.densify(ca.cse(y)) for _, y, _ in outs],
+    name = f"{prefix}_cs_{key}"
+    f = ca.Function(name, [x for _, x in ins], [ca.densify(ca.cse(y)) for _, y, _ in outs],
                     [nm for nm, _ in ins], [nm for nm, _, _ in outs])
+    cf = None
+    if pivots is not None:
+        # one cse over outputs and pivots together, so the pivots are the solve's own nodes
+        both = ca.cse(ca.vertcat(*[ca.vec(y) for _, y, _ in outs], _vec(pivots)))
+        parts, at = [], 0
+        for _, y, _ in outs:
+            parts.append(ca.reshape(both[at:at + y.numel()], y.shape[0], y.shape[1]))
+            at += y.numel()
+        cf = ca.Function(name, [x for _, x in ins], [ca.densify(p) for p in parts] + [ca.densify(both[at:])],
+                         [nm for nm, _ in ins], [nm for nm, _, _ in outs] + ["pivots"])
     return FunctionSpec(key, f, tuple((nm, (x.numel(),)) for nm, x in ins),
-                        tuple((nm, shape) for nm, _, shape in outs), doc)
+                        tuple((nm, shape) for nm, _, shape in outs), doc, cf)
 
 
 def _instructions(ins: list[ca.SX], out: ca.SX) -> int:
@@ -174,7 +198,8 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
 
     M, bias = chosen["M"], chosen["bias"]
     Mrows = [[M[r * n + c] for c in range(n)] for r in range(n)]
-    qdd_fd = _vec(ldlt_solve(Mrows, [tau[k] - bias[k] for k in range(n)]))
+    qdd_fd, piv_fd = ldlt_solve(Mrows, [tau[k] - bias[k] for k in range(n)], pivots=True)
+    qdd_fd = _vec(qdd_fd)
     r = [j.actuator.gear_ratio for j in model.joints]
     jm = [j.actuator.rotor_inertia for j in model.joints]
     bm = [j.actuator.viscous_friction for j in model.joints]
@@ -182,7 +207,9 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
     # (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m
     taum = ca.SX.sym("tau_m", n)
     Mp = [[Mrows[i][k] + (jm[i] * r[i] ** 2 if i == k else 0.0) for k in range(n)] for i in range(n)]
-    qdd_motor = _vec(ldlt_solve(Mp, [r[k] * taum[k] - bm[k] * r[k] ** 2 * qd[k] - bias[k] for k in range(n)]))
+    qdd_motor, piv_motor = ldlt_solve(Mp, [r[k] * taum[k] - bm[k] * r[k] ** 2 * qd[k] - bias[k] for k in range(n)],
+                                      pivots=True)
+    qdd_motor = _vec(qdd_motor)
     tau_id = chosen["tau"]
     tl = _vec((tau_id[k] - M[k * n + k] * qdd[k]) / r[k] for k in range(n))
     jeff = _vec(jm[k] + M[k * n + k] / r[k] ** 2 for k in range(n))
@@ -199,10 +226,11 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
             f"Velocity torques sum_ij h_ijk qd_i qd_j [{unit}]."),
         _fn(name, "gravity_torques", [("q", q)], [("g", chosen["g"], (n,))], f"Gravity torques g_k(q) [{unit}]."),
         _fn(name, "forward_dynamics", [("q", q), ("qd", qd), ("tau", tau)], [("qdd", qdd_fd, (n,))],
-            "Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) by L D L^T [rad/s^2 or m/s^2]."),
+            "Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) by L D L^T [rad/s^2 or m/s^2].",
+            pivots=piv_fd),
         _fn(name, "motor_forward_dynamics", [("q", q), ("qd", qd), ("tau_m", taum)], [("qdd", qdd_motor, (n,))],
             "Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: "
-            "(D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2 or m/s^2]."),
+            "(D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2 or m/s^2].", pivots=piv_motor),
         _fn(name, "drive_terms", [("q", q), ("qd", qd)], [("M", M, (n, n)), ("bias", bias, (n,))],
             f"Inertia matrix D(q), row-major, and bias torques h + g [{unit}], sharing one evaluation "
             "of the trigonometry: the terms a simulation's own solver needs."),

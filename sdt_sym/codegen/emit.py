@@ -115,7 +115,7 @@ def casadi_c_body(model: RobotModel, specs: list[FunctionSpec], file_name: str) 
         "with_header": False, "with_mem": False, "with_export": False, "casadi_real": "double",
         "casadi_int": "int", "include_math": True, "indent": 2, "verbose": False})
     for s in specs:
-        cg.add(s.function)
+        cg.add(s.emitted)
     body = cg.dump()
     body = _CASADI_SIG.sub(r"\1\n  (void)arg; (void)res; (void)iw; (void)w; (void)mem;", body)
     body = _CASADI_RELEASE.sub(r"\1\n  (void)mem;", body)
@@ -142,6 +142,7 @@ class CFunction:
     sz_iw: int
     sz_w: int
     doc: str
+    n_pivots: int                 # L D L^T pivots after the outputs, checked in C (0: none)
 
 
 #: Suffixes CasADi's code generator appends to a function's name for its helpers.
@@ -176,7 +177,7 @@ def check_identifiers(model: RobotModel) -> None:
 def c_functions(model: RobotModel, specs: list[FunctionSpec]) -> list[CFunction]:
     out = []
     for s in specs:
-        f = s.function
+        f, c = s.function, s.emitted
         ins = tuple(nm for nm, _ in s.inputs)
         outs = tuple(nm for nm, _ in s.outputs)
         params = ", ".join([f"const double *{a}" for a in ins] + [f"double *{r}" for r in outs])
@@ -185,8 +186,8 @@ def c_functions(model: RobotModel, specs: list[FunctionSpec]) -> list[CFunction]
             key=s.key, c_api=f"{model.name}_{s.key}", cs_name=s.c_name, c_params=params, inputs=ins,
             outputs=outs, in_sizes=tuple(int(f.size_in(i)[0]) for i in range(f.n_in())),
             out_sizes=out_sizes, out_shapes=tuple(shape for _, shape in s.outputs),
-            sz_arg=max(1, int(f.sz_arg())), sz_res=max(1, int(f.sz_res())),
-            sz_iw=max(1, int(f.sz_iw())), sz_w=max(1, int(f.sz_w())), doc=s.doc))
+            sz_arg=max(1, int(c.sz_arg())), sz_res=max(1, int(c.sz_res())),
+            sz_iw=max(1, int(c.sz_iw())), sz_w=max(1, int(c.sz_w())), doc=s.doc, n_pivots=s.n_pivots))
     return out
 
 

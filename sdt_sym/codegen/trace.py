@@ -263,11 +263,15 @@ class Trace:
         return out
 
 
-def ldlt_solve(M, b):
+def ldlt_solve(M, b, pivots: bool = False):
     """Solve ``M x = b`` for symmetric positive definite ``M`` by ``L D L^T``.
 
     .. math::  D_j = M_{jj} - \\sum_{k<j} L_{jk}^2 D_k, \\quad
                L_{ij} = (M_{ij} - \\sum_{k<j} L_{ik} L_{jk} D_k) / D_j
+
+    With ``pivots`` it returns ``(x, [D_1 .. D_n])``: ``M`` is positive definite
+    exactly when every pivot ``D_j`` is positive, which is what the generated C
+    checks (the pivots are computed for the solve anyway).
     """
     n = len(b)
     L = [[None] * n for _ in range(n)]
@@ -291,7 +295,7 @@ def ldlt_solve(M, b):
     for i in reversed(range(n)):
         for k in range(i + 1, n):
             x[i] = x[i] - L[k][i] * x[k]
-    return x
+    return (x, D) if pivots else x
 
 
 def christoffel(M: ca.SX, q: ca.SX, n: int) -> ca.SX:
