@@ -18,17 +18,18 @@ int sdt_cs_effective_inertia(const double **arg, double **res, int *iw, double *
 int sdt_cs_point_pilot_head(const double **arg, double **res, int *iw, double *w, int mem);
 
 #ifndef SDT_SYM_NO_CHECKS
-/* Bit 63 is set when some x[k] is not finite: the exponent field of an IEEE 754 double
- * is all ones for NaN and +-Inf, and only then does adding one unit to it carry into
- * bit 63.  Integer operations without branches, which the compiler can vectorise. */
-static uint64_t Not_finite(const double *x, int m) {
-  uint64_t acc = 0, b;
+/* acc with bit 63 set when some x[k] is not finite: the exponent field of an IEEE 754
+ * double is all ones for NaN and +-Inf, and only then does adding one unit to it carry
+ * into bit 63.  Integer operations without branches, which the compiler vectorises;
+ * the inputs of a call are chained through acc and tested once. */
+static uint64_t Not_finite(uint64_t acc, const double *x, int m) {
+  uint64_t b;
   int k;
   for (k = 0; k < m; ++k) {
     memcpy(&b, x + k, sizeof b);
     acc |= (b & UINT64_C(0x7ff0000000000000)) + UINT64_C(0x0010000000000000);
   }
-  return acc >> 63;
+  return acc;
 }
 
 /* 1 when every L D L^T pivot is positive (false for NaN too): the matrix is positive definite. */
@@ -57,7 +58,7 @@ int sdt_inverse_dynamics(const double *q, const double *qd, const double *qdd, d
     rc = SDT_ERR_NULL;
     goto fail;
   }
-  if (Not_finite(q, 4) | Not_finite(qd, 4) | Not_finite(qdd, 4)) {
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), qdd, 4) >> 63) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
@@ -104,7 +105,7 @@ int sdt_mass_matrix(const double *q, double *M) {
     rc = SDT_ERR_NULL;
     goto fail;
   }
-  if (Not_finite(q, 4)) {
+  if (Not_finite(0, q, 4) >> 63) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
@@ -149,7 +150,7 @@ int sdt_coriolis_coefficients(const double *q, double *h) {
     rc = SDT_ERR_NULL;
     goto fail;
   }
-  if (Not_finite(q, 4)) {
+  if (Not_finite(0, q, 4) >> 63) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
@@ -194,7 +195,7 @@ int sdt_velocity_terms(const double *q, const double *qd, double *h) {
     rc = SDT_ERR_NULL;
     goto fail;
   }
-  if (Not_finite(q, 4) | Not_finite(qd, 4)) {
+  if (Not_finite(Not_finite(0, q, 4), qd, 4) >> 63) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
@@ -240,7 +241,7 @@ int sdt_gravity_torques(const double *q, double *g) {
     rc = SDT_ERR_NULL;
     goto fail;
   }
-  if (Not_finite(q, 4)) {
+  if (Not_finite(0, q, 4) >> 63) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
@@ -286,7 +287,7 @@ int sdt_forward_dynamics(const double *q, const double *qd, const double *tau, d
     rc = SDT_ERR_NULL;
     goto fail;
   }
-  if (Not_finite(q, 4) | Not_finite(qd, 4) | Not_finite(tau, 4)) {
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), tau, 4) >> 63) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
@@ -341,7 +342,7 @@ int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *
     rc = SDT_ERR_NULL;
     goto fail;
   }
-  if (Not_finite(q, 4) | Not_finite(qd, 4) | Not_finite(tau_m, 4)) {
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), tau_m, 4) >> 63) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
@@ -395,7 +396,7 @@ int sdt_drive_terms(const double *q, const double *qd, double *M, double *bias) 
     rc = SDT_ERR_NULL;
     goto fail;
   }
-  if (Not_finite(q, 4) | Not_finite(qd, 4)) {
+  if (Not_finite(Not_finite(0, q, 4), qd, 4) >> 63) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
@@ -444,7 +445,7 @@ int sdt_load_torque(const double *q, const double *qd, const double *qdd, double
     rc = SDT_ERR_NULL;
     goto fail;
   }
-  if (Not_finite(q, 4) | Not_finite(qd, 4) | Not_finite(qdd, 4)) {
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), qdd, 4) >> 63) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
@@ -491,7 +492,7 @@ int sdt_effective_inertia(const double *q, double *jeff) {
     rc = SDT_ERR_NULL;
     goto fail;
   }
-  if (Not_finite(q, 4)) {
+  if (Not_finite(0, q, 4) >> 63) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
@@ -536,7 +537,7 @@ int sdt_point_pilot_head(const double *q, const double *qd, const double *qdd, d
     rc = SDT_ERR_NULL;
     goto fail;
   }
-  if (Not_finite(q, 4) | Not_finite(qd, 4) | Not_finite(qdd, 4)) {
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), qdd, 4) >> 63) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }

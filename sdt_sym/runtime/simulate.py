@@ -39,7 +39,8 @@ class ControllerConfig:
 
 def controller_step(cfg: ControllerConfig, q_ref, qd_ref, qdd_ref, q, qd, load_torque=None,
                     effective_inertia=None) -> tuple[np.ndarray, int]:
-    """The law of ``<name>_controller_step``: motor torques and the saturation mask.
+    """The law of ``<name>_controller_step``: motor torques and the saturation mask of
+    ``<name>_sim.h`` (bit k for joint k up to joint 30, bit 30 for any joint past it).
 
     .. math::  \\tau_{m,k} = K_{P,k} r_k (q_{r,k} - q_k) + K_{D,k} r_k (\\dot q_{r,k} - \\dot q_k)
                + \\text{ff}_k
@@ -56,7 +57,9 @@ def controller_step(cfg: ControllerConfig, q_ref, qd_ref, qdd_ref, q, qd, load_t
     lim = cfg.rated_torque
     hi, lo = (lim > 0) & (u > lim), (lim > 0) & (u < -lim)
     u = np.where(hi, lim, np.where(lo, -lim, u))
-    mask = int(sum(1 << k for k in np.nonzero(hi | lo)[0]))
+    mask = 0
+    for k in np.nonzero(hi | lo)[0]:        # the C engine's mask: joints past the 30th share bit 30
+        mask |= 1 << min(int(k), 30)
     return u, mask
 
 
