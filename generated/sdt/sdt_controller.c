@@ -31,7 +31,9 @@ int sdt_controller_step(const sdt_config *cfg, const double *q_ref, const double
   if (!cfg || !q_ref || !qd_ref || !qdd_ref || !q || !qd) return SDT_CONTROLLER_BAD_INPUT;
   if (!Finite_all(q_ref) || !Finite_all(qd_ref) || !Finite_all(qdd_ref) || !Finite_all(q) || !Finite_all(qd))
     return SDT_CONTROLLER_BAD_INPUT;
-  if (cfg->feedforward < 0 || cfg->feedforward > 2) return SDT_CONTROLLER_BAD_INPUT;
+  if (!Finite_all(cfg->kp) || !Finite_all(cfg->kd) || !Finite_all(cfg->rated_torque) || !Finite_all(cfg->gear_ratio) ||
+      cfg->feedforward < 0 || cfg->feedforward > 2)
+    return SDT_CONTROLLER_BAD_INPUT;
   if (cfg->feedforward) {
     if (sdt_load_torque(q_ref, qd_ref, qdd_ref, tl) != SDT_OK) return SDT_CONTROLLER_DYNAMICS;
     if (cfg->feedforward == 2) {
@@ -57,12 +59,6 @@ int sdt_controller_step(const sdt_config *cfg, const double *q_ref, const double
     tau_motor[k] = u;
     count += hit;
     if (clipped) clipped[k] = (unsigned char)hit;
-  }
-  if (!Finite_all(tau_motor)) {                /* finite inputs, non-finite gains or ratings */
-    for (k = 0; k < N; ++k) tau_motor[k] = 0.0;
-    if (clipped)
-      for (k = 0; k < N; ++k) clipped[k] = 0;
-    return SDT_CONTROLLER_BAD_INPUT;
   }
   return count;
 }

@@ -31,9 +31,9 @@ typedef struct {
 /* The model's gear ratios and rated torques, zero gains, feedforward off. */
 extern const sdt_config sdt_default_config;
 
-#define SDT_CONTROLLER_BAD_INPUT (-1)   /* a null pointer, a non-finite input, a feedforward
-                                              mode other than 0, 1, 2, or gains or ratings that
-                                              make a torque non-finite */
+#define SDT_CONTROLLER_BAD_INPUT (-1)   /* a null pointer, a non-finite input, gain, rating
+                                              or gear ratio, or a feedforward mode other than
+                                              0, 1, 2 (finite inputs may still overflow) */
 #define SDT_CONTROLLER_DYNAMICS  (-2)   /* the generated load torque or effective inertia failed */
 
 /* One controller step.  Returns the number of joints whose torque was clipped

@@ -17,7 +17,6 @@ int sdt_cs_load_torque(const double **arg, double **res, int *iw, double *w, int
 int sdt_cs_effective_inertia(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_point_pilot_head(const double **arg, double **res, int *iw, double *w, int mem);
 
-#ifndef SDT_SYM_NO_CHECKS
 /* acc with bit 63 set when some x[k] is not finite: the exponent field of an IEEE 754
  * double is all ones for NaN and +-Inf, and only then does adding one unit to it carry
  * into bit 63.  Integer operations without branches, which the compiler vectorises;
@@ -38,7 +37,6 @@ static int All_positive(const double *x, int m) {
   for (k = 0; k < m; ++k) ok &= x[k] > 0.0;
   return ok;
 }
-#endif
 
 /* x[0 .. m-1] = NaN, unless x is NULL. */
 static void Fill_nan(double *x, long m) {
@@ -53,7 +51,6 @@ int sdt_inverse_dynamics(const double *q, const double *qd, const double *qdd, d
   int iw[1];
   double w[32];
   int rc;
-#ifndef SDT_SYM_NO_CHECKS
   if (!q || !qd || !qdd || !tau) {
     rc = SDT_ERR_NULL;
     goto fail;
@@ -62,7 +59,6 @@ int sdt_inverse_dynamics(const double *q, const double *qd, const double *qdd, d
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
-#endif
   arg[0] = q;
   arg[1] = qd;
   arg[2] = qdd;
@@ -75,6 +71,18 @@ int sdt_inverse_dynamics(const double *q, const double *qd, const double *qdd, d
 fail:
   Fill_nan(tau, 4);
   return rc;
+}
+
+int sdt_inverse_dynamics_unchecked(const double *q, const double *qd, const double *qdd, double *tau) {
+  const double *arg[3];
+  double *res[1];
+  int iw[1];
+  double w[32];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = tau;
+  return sdt_cs_inverse_dynamics(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
 int sdt_inverse_dynamics_batch(int count, const double *q, const double *qd, const double *qdd, double *tau) {
@@ -100,7 +108,6 @@ int sdt_mass_matrix(const double *q, double *M) {
   int iw[1];
   double w[9];
   int rc;
-#ifndef SDT_SYM_NO_CHECKS
   if (!q || !M) {
     rc = SDT_ERR_NULL;
     goto fail;
@@ -109,7 +116,6 @@ int sdt_mass_matrix(const double *q, double *M) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
-#endif
   arg[0] = q;
   res[0] = M;
   if (sdt_cs_mass_matrix(arg, res, iw, w, 0) != 0) {
@@ -120,6 +126,16 @@ int sdt_mass_matrix(const double *q, double *M) {
 fail:
   Fill_nan(M, 16);
   return rc;
+}
+
+int sdt_mass_matrix_unchecked(const double *q, double *M) {
+  const double *arg[1];
+  double *res[1];
+  int iw[1];
+  double w[9];
+  arg[0] = q;
+  res[0] = M;
+  return sdt_cs_mass_matrix(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
 int sdt_mass_matrix_batch(int count, const double *q, double *M) {
@@ -145,7 +161,6 @@ int sdt_coriolis_coefficients(const double *q, double *h) {
   int iw[1];
   double w[14];
   int rc;
-#ifndef SDT_SYM_NO_CHECKS
   if (!q || !h) {
     rc = SDT_ERR_NULL;
     goto fail;
@@ -154,7 +169,6 @@ int sdt_coriolis_coefficients(const double *q, double *h) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
-#endif
   arg[0] = q;
   res[0] = h;
   if (sdt_cs_coriolis_coefficients(arg, res, iw, w, 0) != 0) {
@@ -165,6 +179,16 @@ int sdt_coriolis_coefficients(const double *q, double *h) {
 fail:
   Fill_nan(h, 64);
   return rc;
+}
+
+int sdt_coriolis_coefficients_unchecked(const double *q, double *h) {
+  const double *arg[1];
+  double *res[1];
+  int iw[1];
+  double w[14];
+  arg[0] = q;
+  res[0] = h;
+  return sdt_cs_coriolis_coefficients(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
 int sdt_coriolis_coefficients_batch(int count, const double *q, double *h) {
@@ -190,7 +214,6 @@ int sdt_velocity_terms(const double *q, const double *qd, double *h) {
   int iw[1];
   double w[18];
   int rc;
-#ifndef SDT_SYM_NO_CHECKS
   if (!q || !qd || !h) {
     rc = SDT_ERR_NULL;
     goto fail;
@@ -199,7 +222,6 @@ int sdt_velocity_terms(const double *q, const double *qd, double *h) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
-#endif
   arg[0] = q;
   arg[1] = qd;
   res[0] = h;
@@ -211,6 +233,17 @@ int sdt_velocity_terms(const double *q, const double *qd, double *h) {
 fail:
   Fill_nan(h, 4);
   return rc;
+}
+
+int sdt_velocity_terms_unchecked(const double *q, const double *qd, double *h) {
+  const double *arg[2];
+  double *res[1];
+  int iw[1];
+  double w[18];
+  arg[0] = q;
+  arg[1] = qd;
+  res[0] = h;
+  return sdt_cs_velocity_terms(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
 int sdt_velocity_terms_batch(int count, const double *q, const double *qd, double *h) {
@@ -236,7 +269,6 @@ int sdt_gravity_torques(const double *q, double *g) {
   int iw[1];
   double w[1];
   int rc;
-#ifndef SDT_SYM_NO_CHECKS
   if (!q || !g) {
     rc = SDT_ERR_NULL;
     goto fail;
@@ -245,7 +277,6 @@ int sdt_gravity_torques(const double *q, double *g) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
-#endif
   arg[0] = q;
   res[0] = g;
   if (sdt_cs_gravity_torques(arg, res, iw, w, 0) != 0) {
@@ -256,6 +287,16 @@ int sdt_gravity_torques(const double *q, double *g) {
 fail:
   Fill_nan(g, 4);
   return rc;
+}
+
+int sdt_gravity_torques_unchecked(const double *q, double *g) {
+  const double *arg[1];
+  double *res[1];
+  int iw[1];
+  double w[1];
+  arg[0] = q;
+  res[0] = g;
+  return sdt_cs_gravity_torques(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
 int sdt_gravity_torques_batch(int count, const double *q, double *g) {
@@ -282,7 +323,6 @@ int sdt_forward_dynamics(const double *q, const double *qd, const double *tau, d
   double w[26];
   double pivots[4];
   int rc;
-#ifndef SDT_SYM_NO_CHECKS
   if (!q || !qd || !tau || !qdd) {
     rc = SDT_ERR_NULL;
     goto fail;
@@ -291,7 +331,6 @@ int sdt_forward_dynamics(const double *q, const double *qd, const double *tau, d
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
-#endif
   arg[0] = q;
   arg[1] = qd;
   arg[2] = tau;
@@ -301,16 +340,28 @@ int sdt_forward_dynamics(const double *q, const double *qd, const double *tau, d
     rc = SDT_ERR_INTERNAL;
     goto fail;
   }
-#ifndef SDT_SYM_NO_CHECKS
   if (!All_positive(pivots, 4)) {
     rc = SDT_ERR_NOT_POSITIVE_DEFINITE;
     goto fail;
   }
-#endif
   return SDT_OK;
 fail:
   Fill_nan(qdd, 4);
   return rc;
+}
+
+int sdt_forward_dynamics_unchecked(const double *q, const double *qd, const double *tau, double *qdd) {
+  const double *arg[3];
+  double *res[2];
+  int iw[1];
+  double w[26];
+  double pivots[4];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = tau;
+  res[0] = qdd;
+  res[1] = pivots;
+  return sdt_cs_forward_dynamics(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
 int sdt_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau, double *qdd) {
@@ -337,7 +388,6 @@ int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *
   double w[26];
   double pivots[4];
   int rc;
-#ifndef SDT_SYM_NO_CHECKS
   if (!q || !qd || !tau_m || !qdd) {
     rc = SDT_ERR_NULL;
     goto fail;
@@ -346,7 +396,6 @@ int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
-#endif
   arg[0] = q;
   arg[1] = qd;
   arg[2] = tau_m;
@@ -356,16 +405,28 @@ int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *
     rc = SDT_ERR_INTERNAL;
     goto fail;
   }
-#ifndef SDT_SYM_NO_CHECKS
   if (!All_positive(pivots, 4)) {
     rc = SDT_ERR_NOT_POSITIVE_DEFINITE;
     goto fail;
   }
-#endif
   return SDT_OK;
 fail:
   Fill_nan(qdd, 4);
   return rc;
+}
+
+int sdt_motor_forward_dynamics_unchecked(const double *q, const double *qd, const double *tau_m, double *qdd) {
+  const double *arg[3];
+  double *res[2];
+  int iw[1];
+  double w[26];
+  double pivots[4];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = tau_m;
+  res[0] = qdd;
+  res[1] = pivots;
+  return sdt_cs_motor_forward_dynamics(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
 int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau_m, double *qdd) {
@@ -391,7 +452,6 @@ int sdt_drive_terms(const double *q, const double *qd, double *M, double *bias) 
   int iw[1];
   double w[19];
   int rc;
-#ifndef SDT_SYM_NO_CHECKS
   if (!q || !qd || !M || !bias) {
     rc = SDT_ERR_NULL;
     goto fail;
@@ -400,7 +460,6 @@ int sdt_drive_terms(const double *q, const double *qd, double *M, double *bias) 
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
-#endif
   arg[0] = q;
   arg[1] = qd;
   res[0] = M;
@@ -414,6 +473,18 @@ fail:
   Fill_nan(M, 16);
   Fill_nan(bias, 4);
   return rc;
+}
+
+int sdt_drive_terms_unchecked(const double *q, const double *qd, double *M, double *bias) {
+  const double *arg[2];
+  double *res[2];
+  int iw[1];
+  double w[19];
+  arg[0] = q;
+  arg[1] = qd;
+  res[0] = M;
+  res[1] = bias;
+  return sdt_cs_drive_terms(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
 int sdt_drive_terms_batch(int count, const double *q, const double *qd, double *M, double *bias) {
@@ -440,7 +511,6 @@ int sdt_load_torque(const double *q, const double *qd, const double *qdd, double
   int iw[1];
   double w[33];
   int rc;
-#ifndef SDT_SYM_NO_CHECKS
   if (!q || !qd || !qdd || !tl) {
     rc = SDT_ERR_NULL;
     goto fail;
@@ -449,7 +519,6 @@ int sdt_load_torque(const double *q, const double *qd, const double *qdd, double
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
-#endif
   arg[0] = q;
   arg[1] = qd;
   arg[2] = qdd;
@@ -462,6 +531,18 @@ int sdt_load_torque(const double *q, const double *qd, const double *qdd, double
 fail:
   Fill_nan(tl, 4);
   return rc;
+}
+
+int sdt_load_torque_unchecked(const double *q, const double *qd, const double *qdd, double *tl) {
+  const double *arg[3];
+  double *res[1];
+  int iw[1];
+  double w[33];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = tl;
+  return sdt_cs_load_torque(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
 int sdt_load_torque_batch(int count, const double *q, const double *qd, const double *qdd, double *tl) {
@@ -487,7 +568,6 @@ int sdt_effective_inertia(const double *q, double *jeff) {
   int iw[1];
   double w[6];
   int rc;
-#ifndef SDT_SYM_NO_CHECKS
   if (!q || !jeff) {
     rc = SDT_ERR_NULL;
     goto fail;
@@ -496,7 +576,6 @@ int sdt_effective_inertia(const double *q, double *jeff) {
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
-#endif
   arg[0] = q;
   res[0] = jeff;
   if (sdt_cs_effective_inertia(arg, res, iw, w, 0) != 0) {
@@ -507,6 +586,16 @@ int sdt_effective_inertia(const double *q, double *jeff) {
 fail:
   Fill_nan(jeff, 4);
   return rc;
+}
+
+int sdt_effective_inertia_unchecked(const double *q, double *jeff) {
+  const double *arg[1];
+  double *res[1];
+  int iw[1];
+  double w[6];
+  arg[0] = q;
+  res[0] = jeff;
+  return sdt_cs_effective_inertia(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
 int sdt_effective_inertia_batch(int count, const double *q, double *jeff) {
@@ -532,7 +621,6 @@ int sdt_point_pilot_head(const double *q, const double *qd, const double *qdd, d
   int iw[1];
   double w[7];
   int rc;
-#ifndef SDT_SYM_NO_CHECKS
   if (!q || !qd || !qdd || !pos || !vel || !acc) {
     rc = SDT_ERR_NULL;
     goto fail;
@@ -541,7 +629,6 @@ int sdt_point_pilot_head(const double *q, const double *qd, const double *qdd, d
     rc = SDT_ERR_NOT_FINITE;
     goto fail;
   }
-#endif
   arg[0] = q;
   arg[1] = qd;
   arg[2] = qdd;
@@ -558,6 +645,20 @@ fail:
   Fill_nan(vel, 3);
   Fill_nan(acc, 3);
   return rc;
+}
+
+int sdt_point_pilot_head_unchecked(const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc) {
+  const double *arg[3];
+  double *res[3];
+  int iw[1];
+  double w[7];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = pos;
+  res[1] = vel;
+  res[2] = acc;
+  return sdt_cs_point_pilot_head(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
 int sdt_point_pilot_head_batch(int count, const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc) {

@@ -29,9 +29,12 @@
  * results, it and every later sample hold NaN.  count = 0 does nothing and
  * returns SDT_OK; a negative count writes nothing.
  *
- * Compiling with -DSDT_SYM_NO_CHECKS removes the checks above (and with them
- * every code but 0); benchmarks/c_checks.py uses it to measure what they cost.
- * It is not a supported configuration. */
+ * <function>_unchecked: the same computation with no check at all, for a caller that
+ * guarantees non-NULL pointers and finite inputs; forward dynamics then does not report
+ * a mass matrix that is not positive definite.  Returns SDT_OK, or
+ * SDT_ERR_INTERNAL.  The results are the same to the bit; the checks cost a few
+ * per cent of a call, most (about 10 %) in forward dynamics on small models
+ * (benchmarks/c_checks_results.md). */
 
 #define SDT_DOF 4
 #define SDT_POINT_PILOT_HEAD 0
@@ -43,46 +46,57 @@ extern "C" {
 /* Joint torques of eq. (1), tau = D(q) qdd + sum_ij h_ijk qd_i qd_j + g(q) [N m]. */
 int sdt_inverse_dynamics(const double *q, const double *qd, const double *qdd, double *tau);
 int sdt_inverse_dynamics_batch(int count, const double *q, const double *qd, const double *qdd, double *tau);
+int sdt_inverse_dynamics_unchecked(const double *q, const double *qd, const double *qdd, double *tau);
 
 /* Inertia matrix D(q), d_jk, row-major n x n [kg m^2, kg m, kg]. */
 int sdt_mass_matrix(const double *q, double *M);
 int sdt_mass_matrix_batch(int count, const double *q, double *M);
+int sdt_mass_matrix_unchecked(const double *q, double *M);
 
 /* Coriolis/centrifugal coefficients h_ijk(q), row-major (i, j, k) [kg m^2, kg m, kg]. */
 int sdt_coriolis_coefficients(const double *q, double *h);
 int sdt_coriolis_coefficients_batch(int count, const double *q, double *h);
+int sdt_coriolis_coefficients_unchecked(const double *q, double *h);
 
 /* Velocity torques sum_ij h_ijk qd_i qd_j [N m]. */
 int sdt_velocity_terms(const double *q, const double *qd, double *h);
 int sdt_velocity_terms_batch(int count, const double *q, const double *qd, double *h);
+int sdt_velocity_terms_unchecked(const double *q, const double *qd, double *h);
 
 /* Gravity torques g_k(q) [N m]. */
 int sdt_gravity_torques(const double *q, double *g);
 int sdt_gravity_torques_batch(int count, const double *q, double *g);
+int sdt_gravity_torques_unchecked(const double *q, double *g);
 
 /* Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) by L D L^T [rad/s^2 or m/s^2]. */
 int sdt_forward_dynamics(const double *q, const double *qd, const double *tau, double *qdd);
 int sdt_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau, double *qdd);
+int sdt_forward_dynamics_unchecked(const double *q, const double *qd, const double *tau, double *qdd);
 
 /* Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2 or m/s^2]. */
 int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *tau_m, double *qdd);
 int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau_m, double *qdd);
+int sdt_motor_forward_dynamics_unchecked(const double *q, const double *qd, const double *tau_m, double *qdd);
 
 /* Inertia matrix D(q), row-major, and bias torques h + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs. */
 int sdt_drive_terms(const double *q, const double *qd, double *M, double *bias);
 int sdt_drive_terms_batch(int count, const double *q, const double *qd, double *M, double *bias);
+int sdt_drive_terms_unchecked(const double *q, const double *qd, double *M, double *bias);
 
 /* Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]. */
 int sdt_load_torque(const double *q, const double *qd, const double *qdd, double *tl);
 int sdt_load_torque_batch(int count, const double *q, const double *qd, const double *qdd, double *tl);
+int sdt_load_torque_unchecked(const double *q, const double *qd, const double *qdd, double *tl);
 
 /* Effective inertia of eq. (4), motor side: J_m,k + d_kk / r_k^2 [kg m^2]. */
 int sdt_effective_inertia(const double *q, double *jeff);
 int sdt_effective_inertia_batch(int count, const double *q, double *jeff);
+int sdt_effective_inertia_unchecked(const double *q, double *jeff);
 
 /* Position [m], velocity [m/s] and acceleration [m/s^2] of point 'pilot_head' in the base frame. */
 int sdt_point_pilot_head(const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc);
 int sdt_point_pilot_head_batch(int count, const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc);
+int sdt_point_pilot_head_unchecked(const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc);
 
 #ifdef __cplusplus
 }

@@ -156,14 +156,14 @@ def check_identifiers(model: RobotModel) -> None:
 
     Point names become parts of function names (``<model>_point_<p>``, its
     ``_batch`` twin, CasADi's ``<model>_cs_point_<p>_work`` and so on), so two
-    points such as ``a`` and ``a_batch`` would declare one function twice.  The
+    points such as ``a`` and ``a_batch`` (or ``a_unchecked``) would declare one function twice.  The
     file-scope helpers of the templates start with a capital letter and cannot
     meet any of these lower-case names.  Raises :class:`ModelError` naming both.
     """
     seen: dict[str, str] = {}
     problems = []
     for key in function_keys(model):
-        names = [f"{model.name}_{key}", f"{model.name}_{key}_batch"]
+        names = [f"{model.name}_{key}", f"{model.name}_{key}_batch", f"{model.name}_{key}_unchecked"]
         names += [f"{model.name}_cs_{key}{suffix}" for suffix in CASADI_SUFFIXES]
         for ident in names:
             if ident in seen and seen[ident] != key:
