@@ -32,9 +32,8 @@
  * <function>_unchecked: the same computation with no check at all, for a caller that
  * guarantees non-NULL pointers and finite inputs; forward dynamics then does not report
  * a mass matrix that is not positive definite.  Returns SDT_OK, or
- * SDT_ERR_INTERNAL.  The results are the same to the bit; the checks cost a few
- * per cent of a call, most (about 10 %) in forward dynamics on small models
- * (benchmarks/c_checks_results.md). */
+ * SDT_ERR_INTERNAL.  The results are the same to the bit; the checks cost about
+ * 8 % of a call at 4 DoF and 1 to 2 % at 7 DoF (benchmarks/c_checks_results.md). */
 
 #define SDT_DOF 4
 #define SDT_POINT_PILOT_HEAD 0
