@@ -351,13 +351,13 @@ int main(void) {
 """
 
 
-@pytest.fixture(scope="module", params=[33, 40])
+@pytest.fixture(scope="module", params=[31, 32])   # 32: the reader's MAX_JOINTS, where a 32-bit mask overflowed
 def big_chain(request, tmp_path_factory):
     n = request.param
     name = f"chain{n}"
     gen = tmp_path_factory.mktemp(name) / name
     # prismatic joints with quarter-turn twists and three revolute joints at the tip: the
-    # dynamics stay small enough to generate and compile in a test at 40 joints
+    # dynamics stay small enough to generate and compile in a test at 32 joints
     chain = chain_model(n, 7, "standard", prismatic=tuple(range(n - 3)), quarter=True)
     write_output(render(dataclasses.replace(chain, name=name), closed_form="never"), gen)
     tmp = gen.parent
@@ -374,7 +374,7 @@ def big_chain(request, tmp_path_factory):
 def test_controller_step_reports_saturation_at_any_joint_count(big_chain):
     n, exe = big_chain
     rng = np.random.default_rng(n)
-    hit = sorted({0, 30, 31, 32, n - 1} | set(rng.choice(n, 6).tolist()))   # bits past an int's 31
+    hit = sorted({0, 29, 30, n - 1} | set(rng.choice(n, 6).tolist()))   # up to the 32nd joint: bit 31 and past
     err = np.where(np.isin(np.arange(n), hit), rng.choice([-1.0, 1.0], n) * 10.0, 1e-3)
     rated = np.full(n, 5.0)
     rated[1] = 0.0                                     # <= 0: never clipped

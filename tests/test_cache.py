@@ -362,7 +362,7 @@ def test_sdt_gen_with_an_unusable_cache_exits_3_with_one_line(tmp_path, case):
     assert proc.returncode == 3, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and expect in lines[0] and "Traceback" not in proc.stderr, proc.stderr
-    assert (tmp_path / "out" / "manifest.json").is_file()      # the generated code itself was written
+    assert not (tmp_path / "out").exists()      # the build runs before the output is put in place: nothing written
 
 
 # -- which folder a name loads ------------------------------------------------------

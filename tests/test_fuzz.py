@@ -357,7 +357,7 @@ _TYPICAL = MOTIONS["typical.toml"].decode()
 _HEAD = _TYPICAL.split("[[joint]]", 1)[0]
 #: name -> (file text or a special path, extra arguments, a fragment the one line must hold)
 CLI_CASES = {
-    "dev_zero": ("/dev/zero", ["--no-compile"], "a device; only a regular file is read"),
+    "dev_zero": ("/dev/zero", ["--no-compile"], "regular file"),   # refused by the CLI before the reader
     "folder": ("<folder>", ["--no-compile"], "a folder; only a regular file is read"),
     "huge_int": (MODELS["planar_2r.toml"].decode().replace("a = 1.2", "a = " + "9" * 400), ["--no-compile"],
                  "a is an integer of 400 digits; at most 1e+06 m in magnitude"),
@@ -406,4 +406,6 @@ def test_cli_refuses_hostile_input_in_one_line(cli_results, case):
     assert code == 2, stderr
     assert "Traceback" not in stderr
     assert len(lines) == 1, stderr
-    assert lines[0].startswith(f"{path}: ") and CLI_CASES[case][2] in lines[0], lines[0]
+    # the reader names the file first; the CLI's own check of an input path names the option too
+    assert lines[0].startswith((f"{path}: ", f"sdt-gen: --model {path}: ")), lines[0]
+    assert CLI_CASES[case][2] in lines[0], lines[0]
