@@ -10,6 +10,8 @@
     sdt-gen calibrate [--write]                               fit the SDT's masses to Table 1
     sdt-gen sil [--motion typical] [--feedforward] [--csv F]  controller + plant in C (software in the loop)
     sdt-gen export --urdf FILE [--model ...] [--force]        the model as URDF (+ FILE's side file)
+    sdt-gen sweep STUDY --out DIR [--workers N|--scheduler ADDR]   a parameter study (docs/study-format.md)
+    sdt-gen report --study DIR [--out DIR]                    its distributions, worst cases, sensitivities
 
 ``--model robot.urdf`` reads a URDF, with ``--base LINK``, ``--tip LINK`` and
 ``--actuators FILE`` (the side file) wherever ``--model`` is accepted.
@@ -113,6 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     _motion_arg(p)
     p.add_argument("--out", type=Path, default=Path("report"), help="output folder (default: report/)")
+    p.add_argument("--study", type=Path, default=None, metavar="DIR",
+                   help="report on the sweep in DIR instead: study.md and PNGs in --out")
     p = sub.add_parser("calibrate", help="fit the SDT's masses and inertias to Table 1's J_eff,max")
     _common(p)
     _motion_arg(p)
@@ -122,6 +126,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--urdf", type=Path, required=True, metavar="FILE",
                    help="the URDF to write; its side file is FILE's name with .actuators.toml for .urdf")
     p.add_argument("--force", action="store_true", help="overwrite files that sdt-gen export did not write")
+    p = sub.add_parser("sweep", help="run a parameter study of the closed loop (docs/study-format.md)")
+    p.add_argument("study", metavar="STUDY", help="study file (TOML) or the name of a bundled study")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="results folder: parts/ as they arrive, then results.parquet; rerun to resume")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: every core)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="a running Dask scheduler, tcp://host:port")
+    p.add_argument("--serial", action="store_true", help="run in this process, without Dask")
+    p.add_argument("--csv", action="store_true", help="also write results.csv")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     return parser
 
 
@@ -488,9 +501,49 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .codegen.build import BuildError
+    from .study import StudyError, load_study
+    from .sweep import SweepError, run_sweep
+
+    log = _log(args.quiet)
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        print("sdt-gen: --workers must be between 1 and 1024", file=sys.stderr)
+        return EXIT_INPUT
+    if args.scheduler is not None and (args.workers is not None or args.serial):
+        print("sdt-gen: --scheduler runs on that cluster's workers; drop --workers and --serial", file=sys.stderr)
+        return EXIT_INPUT
+    try:
+        study = load_study(args.study)
+        s = run_sweep(study, args.out, workers=args.workers, scheduler=args.scheduler, serial=args.serial,
+                      write_csv=args.csv, quiet=args.quiet, log=log)
+    except StudyError as exc:
+        for line in exc.problems:
+            print(line, file=sys.stderr)
+        return EXIT_INPUT
+    except SweepError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return exc.code
+    except BuildError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_BUILD
+    except KeyboardInterrupt:
+        print("sdt-gen: interrupted; the parts written are kept: rerun the same command to finish", file=sys.stderr)
+        return 130
+    rate = f", {s.rate:.1f} samples/s on {s.workers} worker{'s' * (s.workers != 1)}" if s.computed else ""
+    print(f"{study.name}: {s.total} samples, {s.computed} computed in {s.seconds:.1f} s{rate}; "
+          f"{s.table or 'not finished'}")
+    return 0
+
+
 def cmd_report(args) -> int:
     from .runtime.engine import SimulationError
     from .runtime.report import write_report
+
+    if args.study is not None:
+        from .runtime.study_report import study_report_cli
+
+        return study_report_cli(args)
 
     model = load(args)
     try:
@@ -550,7 +603,7 @@ def cmd_export(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    commands = {"generate", "check", "trajectory", "tune", "calibrate", "sil", "simulate", "report", "export"}
+    commands = {"generate", "check", "trajectory", "tune", "calibrate", "sil", "simulate", "report", "export", "sweep"}
     if "--check" in argv:                                  # `sdt-gen --check [opts]`
         argv.remove("--check")
         argv = ["check"] + argv
@@ -561,7 +614,7 @@ def main(argv: list[str] | None = None) -> int:
 
     handlers = {"generate": cmd_generate, "check": cmd_check, "trajectory": cmd_trajectory, "tune": cmd_tune,
                 "calibrate": cmd_calibrate, "sil": cmd_sil, "simulate": cmd_simulate, "report": cmd_report,
-                "export": cmd_export}
+                "export": cmd_export, "sweep": cmd_sweep}
     try:
         return handlers[args.command](args)
     except (ModelError, MotionError) as exc:

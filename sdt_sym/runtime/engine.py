@@ -159,6 +159,21 @@ class Engine:
         #: this model's plant, for another model's engine (``SimOptions.plant_engine``)
         self.plant_function = ctypes.cast(getattr(self._lib, f"{name}_motor_forward_dynamics"), PLANT_FN)
 
+    @classmethod
+    def from_library(cls, library: Path, name: str, joint_names: tuple[str, ...]) -> Engine:
+        """The engine of an already built ``lib<name>_sim.so`` (a copy shipped to a worker
+        that has neither the generated sources nor a compiler)."""
+        self = cls.__new__(cls)
+        self.name, self.n, self.joint_names = name, len(joint_names), tuple(joint_names)
+        self.library = Path(library)
+        self._lib = ctypes.CDLL(str(self.library))
+        self._Config, self._Options = _structs(self.n)
+        self._default = self._Config.in_dll(self._lib, f"{name}_default_config")
+        self._fn = getattr(self._lib, f"{name}_simulate")
+        self._fn.restype = ctypes.c_int
+        self.plant_function = ctypes.cast(getattr(self._lib, f"{name}_motor_forward_dynamics"), PLANT_FN)
+        return self
+
     def run(self, traj, kp, kd, feedforward: int, options: SimOptions, state=None, chunk: int | None = None,
             progress=None) -> EngineRun:
         """Simulate the closed loop over a sampled reference (``t, q, qd, qdd``).

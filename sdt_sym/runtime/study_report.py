@@ -1,0 +1,232 @@
+"""``sdt-gen report --study DIR``: what a parameter study found, as Markdown and PNG.
+
+From a finished sweep folder (:mod:`sdt_sym.sweep`): the distributions of the
+per-joint maximum error and torque margin (quantiles, histograms), the worst
+samples with their parameters, and a sensitivity ranking of the parameters by
+Spearman's rank correlation with the maximum error and with the least torque
+margin (over the samples that did not diverge; ties take their average rank).
+"""
+from __future__ import annotations
+
+import io
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["rankdata", "sensitivity", "spearman", "study_report_cli", "write_study_report"]
+
+QUANTILES = (0.0, 0.05, 0.5, 0.95, 0.99, 1.0)
+WORST = 10
+
+
+def rankdata(x) -> np.ndarray:
+    """Ranks 1..n of ``x``, ties given the average of the ranks they span."""
+    x = np.asarray(x)
+    _, inv, counts = np.unique(x, return_inverse=True, return_counts=True)
+    return (np.cumsum(counts) - (counts - 1) / 2.0)[inv.ravel()]
+
+
+def spearman(x, y) -> float:
+    """Spearman's rank correlation (Pearson's on the ranks); NaN where one side is constant."""
+    rx, ry = rankdata(x), rankdata(y)
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    den = math.sqrt(float(np.sum(rx * rx) * np.sum(ry * ry)))
+    return float(np.sum(rx * ry) / den) if den > 0 else math.nan
+
+
+def parameter_columns(table: dict) -> list[str]:
+    """The study's parameters: the columns between ``sample`` and ``max_error``."""
+    names = list(table)
+    return names[names.index("sample") + 1:names.index("max_error")]
+
+
+def joint_names(table: dict) -> list[str]:
+    return [c.split(".", 1)[1] for c in table if c.startswith("max_error.")]
+
+
+def sensitivity(table: dict) -> list[dict]:
+    """Per numeric parameter: rho with max_error and with the least torque margin, by |rho|."""
+    ok = ~np.asarray(table["diverged"], dtype=bool)
+    joints = joint_names(table)
+    margin = np.min(np.vstack([table[f"torque_margin.{j}"] for j in joints]), axis=0)
+    rows = []
+    for p in parameter_columns(table):
+        v = table[p]
+        if v.dtype == object:
+            continue
+        rows.append({"parameter": p, "rho_error": spearman(v[ok], table["max_error"][ok]) if ok.sum() > 2 else math.nan,
+                     "rho_margin": spearman(v[ok], margin[ok]) if ok.sum() > 2 else math.nan})
+    return sorted(rows, key=lambda r: -abs(r["rho_error"]) if math.isfinite(r["rho_error"]) else 0.0)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (str, np.str_)) or (isinstance(v, object) and not isinstance(v, (int, float, np.number))):
+        return str(v)
+    v = float(v)
+    if not math.isfinite(v):
+        return str(v)
+    return f"{v:.4g}"
+
+
+def _figure(rows: int, cols: int, height: float = 2.3):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(rows, cols, figsize=(9, height * rows), squeeze=False)
+    return plt, fig, axes
+
+
+def _png(plt, fig) -> bytes:
+    buf = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _histograms(table: dict, prefix: str, scale: float, unit: str, title: str) -> bytes:
+    ok = ~np.asarray(table["diverged"], dtype=bool)
+    joints = joint_names(table)
+    cols = 2
+    plt, fig, axes = _figure(math.ceil(len(joints) / cols), cols)
+    for k, j in enumerate(joints):
+        ax = axes[k // cols, k % cols]
+        v = scale * table[f"{prefix}.{j}"][ok]
+        v = v[np.isfinite(v)]
+        ax.hist(v, bins=min(60, max(5, int(math.sqrt(max(1, len(v)))))), color="tab:blue", alpha=0.8)
+        for q, ls in ((0.5, "-"), (0.95, "--"), (0.99, ":")):
+            if len(v):
+                ax.axvline(np.quantile(v, q), color="k", ls=ls, lw=0.9, label=f"{int(100 * q)} %")
+        ax.set_title(j, fontsize=9)
+        ax.set_xlabel(unit, fontsize=8)
+        ax.grid(True, alpha=0.3)
+    for k in range(len(joints), axes.size):
+        axes[k // cols, k % cols].axis("off")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    return _png(plt, fig)
+
+
+def _sensitivity_plot(rows: list[dict]) -> bytes:
+    plt, fig, axes = _figure(1, 1, height=max(2.4, 0.3 * len(rows) + 1))
+    ax = axes[0, 0]
+    names = [r["parameter"] for r in rows][::-1]
+    ax.barh(np.arange(len(names)) + 0.2, [r["rho_error"] for r in rows][::-1], 0.4, label="max error")
+    ax.barh(np.arange(len(names)) - 0.2, [r["rho_margin"] for r in rows][::-1], 0.4, label="least torque margin")
+    ax.set_yticks(np.arange(len(names)), names, fontsize=8)
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_xlim(-1, 1)
+    ax.set_xlabel("Spearman rank correlation")
+    ax.grid(True, axis="x", alpha=0.3)
+    ax.legend(fontsize=8)
+    return _png(plt, fig)
+
+
+def report_text(table: dict, meta: dict, study_text: str) -> str:
+    joints = joint_names(table)
+    params = parameter_columns(table)
+    n = len(table["sample"])
+    div = np.asarray(table["diverged"], dtype=bool)
+    ok = ~div
+    sat = np.asarray(table["saturated_periods"]) > 0
+    lines = [f"# Parameter study: {meta.get('study', '?')}", "",
+             f"{n} samples; {int(div.sum())} diverged; {int(sat.sum())} saturated for at least one period. "
+             f"Engine time {float(np.sum(table['engine_seconds'])):.1f} s in all "
+             f"({1e3 * float(np.median(table['engine_seconds'])):.1f} ms median a sample).", ""]
+    qh = " | ".join(f"{int(100 * q)} %" if 0 < q < 1 else ("min" if q == 0 else "max") for q in QUANTILES)
+    lines += ["## Maximum tracking error per joint [mrad]", "",
+              "Over the samples that did not diverge.", "", f"| joint | {qh} |", "|---" * (len(QUANTILES) + 1) + "|"]
+    for j in joints:
+        v = table[f"max_error.{j}"][ok]
+        cells = " | ".join(f"{1e3 * np.quantile(v, q):.4g}" for q in QUANTILES) if len(v) else " | ".join(
+            "-" for _ in QUANTILES)
+        lines.append(f"| {j} | {cells} |")
+    lines += ["", "![max error](study_max_error.png)", "",
+              "## Torque margin per joint (1 - max |tau_m| / rated torque)", "", f"| joint | {qh} |",
+              "|---" * (len(QUANTILES) + 1) + "|"]
+    for j in joints:
+        v = table[f"torque_margin.{j}"][ok]
+        v = v[np.isfinite(v)]
+        cells = " | ".join(f"{np.quantile(v, q):.4g}" for q in QUANTILES) if len(v) else " | ".join(
+            "-" for _ in QUANTILES)
+        lines.append(f"| {j} | {cells} |")
+    lines += ["", "![torque margin](study_torque_margin.png)", "",
+              f"## The {min(WORST, n)} worst samples", "",
+              "By maximum error over the joints (diverged samples first).", "",
+              "| sample | max error [mrad] | worst joint | saturated periods | " + " | ".join(params) + " |",
+              "|---" * (4 + len(params)) + "|"]
+    key = np.where(div, np.inf, table["max_error"])
+    order = np.lexsort((table["sample"], -key))[:WORST]
+    for i in order:
+        per = [table[f"max_error.{j}"][i] for j in joints]
+        worst = joints[int(np.argmax(per))] if not div[i] else "diverged"
+        err = "diverged" if div[i] else f"{1e3 * table['max_error'][i]:.4g}"
+        lines.append(f"| {int(table['sample'][i])} | {err} | {worst} | {int(table['saturated_periods'][i])} | "
+                     + " | ".join(_fmt(table[p][i]) for p in params) + " |")
+    if div.any():
+        first = int(np.nonzero(div)[0][0])
+        lines += ["", f"Sample {int(table['sample'][first])}: {table['failure'][first]}"]
+    rows = sensitivity(table)
+    lines += ["", "## Sensitivity", "",
+              "Spearman's rank correlation of each parameter with the maximum error and with the least torque "
+              "margin over the joints, over the samples that did not diverge; ranked by |rho| with the error.", "",
+              "| rank | parameter | rho (max error) | rho (least torque margin) |", "|---|---|---|---|"]
+    for k, r in enumerate(rows, 1):
+        lines.append(f"| {k} | {r['parameter']} | {r['rho_error']:+.3f} | {r['rho_margin']:+.3f} |")
+    for p in params:
+        if table[p].dtype == object:
+            lines += ["", f"Median max error [mrad] by {p}: " + ", ".join(
+                f"{c}: {1e3 * np.median(table['max_error'][ok & (table[p] == c)]):.4g}"
+                for c in sorted(set(table[p][ok])))]
+    lines += ["", "![sensitivity](study_sensitivity.png)", "", "## Study file", "", "```toml", study_text.rstrip(),
+              "```", ""]
+    return "\n".join(lines)
+
+
+def write_study_report(study_dir: Path, out: Path, log=lambda msg: None) -> list[Path]:
+    from ..sweep import SweepError, read_table
+    from .report_io import atomic_write
+
+    study_dir = Path(study_dir)
+    meta_path = study_dir / "sweep.json"
+    if not meta_path.is_file():
+        raise SweepError(f"{study_dir}: no sweep.json; not a folder written by `sdt-gen sweep`")
+    try:
+        meta = json.loads(meta_path.read_text())
+        study_text = (study_dir / "study.toml").read_text()
+    except (OSError, ValueError) as exc:
+        raise SweepError(f"{study_dir}: unreadable sweep record ({exc})") from None
+    table = read_table(study_dir)
+    need = {"sample", "max_error", "diverged", "saturated_periods", "engine_seconds", "failure"}
+    if not need <= set(table) or len(table["sample"]) != meta.get("samples"):
+        raise SweepError(f"{study_dir}: the results table is not whole; rerun `sdt-gen sweep` on it")
+    files = {"study.md": report_text(table, meta, study_text),
+             "study_max_error.png": _histograms(table, "max_error", 1e3, "max |e| [mrad]",
+                                                "Maximum tracking error per joint"),
+             "study_torque_margin.png": _histograms(table, "torque_margin", 1.0, "1 - max |tau_m| / rated",
+                                                    "Torque margin per joint"),
+             "study_sensitivity.png": _sensitivity_plot(sensitivity(table))}
+    out = Path(out)
+    paths = [atomic_write(out / fn, data) for fn, data in files.items()]
+    log(f"wrote {len(paths)} files to {out}")
+    return paths
+
+
+def study_report_cli(args) -> int:
+    from ..sweep import SweepError
+
+    try:
+        paths = write_study_report(args.study, args.out,
+                                   log=(lambda m: None) if args.quiet else (lambda m: print(f"sdt-gen: {m}",
+                                                                                            file=sys.stderr)))
+    except SweepError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return exc.code
+    for p in paths:
+        print(p)
+    return 0

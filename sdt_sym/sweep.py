@@ -1,0 +1,609 @@
+"""``sdt-gen sweep``: run a study's samples on the compiled engine, locally or on a Dask cluster.
+
+The client reads the study (:mod:`sdt_sym.study`), samples the references, tunes
+the gains per scenario, builds the engine and the parametric plant
+(:mod:`sdt_sym.runtime.sweep_plant`) once, and ships their bytes with the
+references to every worker in one object (:class:`Context`).  Samples go out in
+batches of ``batch`` (one Dask task each, a bounded number in flight); each
+batch's summary comes back to the client, which writes it as one part file
+``parts/part-NNNNNN.parquet`` (written beside its name, then renamed).  A run
+started again on the same folder reads which parts are whole and computes only the
+others; when all are there, ``results.parquet`` (and ``results.csv`` on request)
+holds the whole table in sample order.
+
+Per sample: the study's parameters, ``max_error`` (rad, the largest over the
+joints), per joint ``max_error.<j>``, ``rms_error.<j>`` and ``torque_margin.<j>``
+(1 - max |tau_m| / rated torque), ``saturated_periods``, ``diverged``, ``failure``
+(the engine's one line, empty when the run finished) and ``engine_seconds``.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .study import CONTROLLERS, Study
+
+__all__ = ["Batch", "Context", "SweepError", "batches_of", "prepare", "run_batch", "run_sweep", "read_table"]
+
+#: format of the folder (sweep.json); a folder of another format is refused
+FORMAT = 1
+PART_GLOB = "part-*.parquet"
+
+
+class SweepError(RuntimeError):
+    """A sweep could not start or finish; one line.  ``code``: the exit code."""
+
+    def __init__(self, message: str, code: int = 2):
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass
+class Context:
+    """What every worker needs, shipped once: the compiled libraries' bytes, the
+    references and nominal gains per scenario, and the fixed plant options."""
+
+    name: str
+    joint_names: tuple[str, ...]
+    rated_torque: np.ndarray
+    libraries: dict[str, tuple[str, bytes]]          # kind: (file name, bytes)
+    references: dict[str, tuple[np.ndarray, ...]]    # scenario: (t, q, qd, qdd)
+    gains: dict[str, tuple[np.ndarray, np.ndarray]]  # scenario: (kp, kd)
+    substeps: int = 1
+    saturation: bool = True
+    key: str = ""                                    # hash of the libraries
+
+    def __post_init__(self):
+        h = hashlib.sha256()
+        for kind in sorted(self.libraries):
+            fn, data = self.libraries[kind]
+            h.update(kind.encode() + fn.encode() + data)
+        self.key = h.hexdigest()[:20]
+
+
+@dataclass
+class Batch:
+    """One task: samples ``start .. start + len - 1`` with their engine inputs resolved."""
+
+    index: int
+    samples: np.ndarray             # (B,) int64
+    body: np.ndarray                # (B, 10 n) plant parameters
+    kp: np.ndarray                  # (B, n)
+    kd: np.ndarray                  # (B, n)
+    feedforward: np.ndarray         # (B,) 0, 1, 2
+    amplitude: np.ndarray           # (B,)
+    omega_d: np.ndarray             # (B,)
+    counts: np.ndarray              # (B,)
+    scenario: list[str] = field(default_factory=list)
+
+
+# ----------------------------------------------------------------------------- client side: inputs
+@dataclass
+class Prepared:
+    study: Study
+    model: object
+    context: Context
+    disturbance: dict[str, tuple[float, float]]      # scenario: (A, omega_d) of the scenario
+
+
+def prepare(study: Study, log=lambda msg: None) -> Prepared:
+    """Load the study's model and motion, tune per scenario, build the libraries once."""
+    from .model import load_model
+    from .runtime.engine import engine_for
+    from .runtime.loader import dynamics_for
+    from .runtime.sweep_plant import build_plant_library
+    from .runtime.trajectory import SCENARIOS, load_motion, sample
+    from .runtime.tuning import tune
+
+    model = load_model(study.model)
+    if model.lowest_natural_frequency is None:
+        raise SweepError(f"{model.source}: [structure] lowest_natural_frequency is needed for the gains")
+    program = load_motion(study.motion, model.joint_names)
+    dyn = dynamics_for(model)
+    t0 = time.perf_counter()
+    engine = engine_for(dyn)
+    plant = build_plant_library(model)
+    log(f"engine {engine.library.name} and parametric plant {plant.name} ready in {time.perf_counter() - t0:.1f} s")
+    names = [study.scenario]
+    for p in study.parameters:
+        if p.name == "scenario":
+            names = list(p.values)
+    refs, gains, dist = {}, {}, {}
+    for sc in names:
+        traj = sample(program, model.joint_names, sc)
+        rows = tune(dyn.effective_inertia(traj.q), traj.t, model.joint_names, model.lowest_natural_frequency)
+        refs[sc] = tuple(np.ascontiguousarray(a, dtype=float) for a in (traj.t, traj.q, traj.qd, traj.qdd))
+        gains[sc] = (np.array([r.kp for r in rows]), np.array([r.kd for r in rows]))
+        dist[sc] = (SCENARIOS[sc].A, SCENARIOS[sc].omega_d)
+    rated = np.array([j.actuator.rated_torque or math.nan for j in model.joints], dtype=float)
+    ctx = Context(model.name, model.joint_names, rated,
+                  {"engine": (engine.library.name, engine.library.read_bytes()),
+                   "plant": (plant.name, plant.read_bytes())},
+                  refs, gains, study.substeps, study.saturation)
+    return Prepared(study, model, ctx, dist)
+
+
+def batches_of(study: Study) -> list[range]:
+    return [range(s, min(s + study.batch, study.total)) for s in range(0, study.total, study.batch)]
+
+
+def parameter_values(study: Study, indices) -> dict[str, np.ndarray]:
+    return study.values(np.asarray(indices, dtype=np.int64))
+
+
+def make_batch(prep: Prepared, index: int, samples: range) -> Batch:
+    """Resolve samples' parameters into engine inputs (the plant's body parameters,
+    gains, feedforward, disturbance, encoder)."""
+    from .runtime.sweep_plant import body_parameters, perturbed_model
+
+    study, model, ctx = prep.study, prep.model, prep.context
+    idx = np.arange(samples.start, samples.stop, dtype=np.int64)
+    vals = parameter_values(study, idx)
+    B, n = len(idx), model.n
+    joints = model.joint_names
+    body = np.empty((B, 10 * n))
+    kp, kd = np.empty((B, n)), np.empty((B, n))
+    ff, amp, wd, counts = np.empty(B, dtype=np.intc), np.empty(B), np.empty(B), np.empty(B)
+    scen = []
+    for r in range(B):
+        v = {k: a[r] for k, a in vals.items()}
+        mass = {j: float(v.get("mass", 1.0)) * float(v.get(f"mass.{j}", 1.0)) for j in joints}
+        inertia = {j: float(v.get("inertia", 1.0)) * float(v.get(f"inertia.{j}", 1.0)) for j in joints}
+        pm = float(v.get("payload.mass", 0.0))
+        pos = tuple(float(v.get(f"payload.{a}", 0.0)) for a in "xyz")
+        body[r] = body_parameters(perturbed_model(model, mass, inertia, study.payload_link, pm, pos))
+        sc = str(v.get("scenario", study.scenario))
+        scen.append(sc)
+        k0, d0 = ctx.gains[sc]
+        kp[r] = k0 * float(v.get("kp_scale", 1.0)) * np.array([float(v.get(f"kp_scale.{j}", 1.0)) for j in joints])
+        kd[r] = d0 * float(v.get("kd_scale", 1.0)) * np.array([float(v.get(f"kd_scale.{j}", 1.0)) for j in joints])
+        ff[r] = CONTROLLERS[str(v.get("controller", study.mode))]
+        a0, w0 = prep.disturbance[sc]
+        amp[r] = float(v.get("A", a0 if study.amplitude is None else study.amplitude))
+        wd[r] = float(v.get("omega_d", w0 if study.omega_d is None else study.omega_d))
+        counts[r] = float(v.get("encoder_counts", study.encoder_counts))
+    return Batch(index, idx, body, kp, kd, ff, amp, wd, counts, scen)
+
+
+# ----------------------------------------------------------------------------- worker side
+_LOADED: dict[str, tuple] = {}
+
+
+def _library_file(key: str, fn: str, data: bytes) -> Path:
+    """The shipped library as a file on this machine, content-addressed in the cache."""
+    from .codegen.build import cache_root
+
+    path = cache_root() / f"sweep-libs-{key}" / fn
+    if not (path.is_file() and path.stat().st_size == len(data)):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{fn}.{os.getpid()}.tmp")
+        tmp.write_bytes(data)
+        tmp.replace(path)
+    return path
+
+
+def _load(ctx: Context):
+    if ctx.key not in _LOADED:
+        from .runtime.engine import Engine
+        from .runtime.sweep_plant import ParametricPlant
+
+        eng = Engine.from_library(_library_file(ctx.key, *ctx.libraries["engine"]), ctx.name, ctx.joint_names)
+        plant = ParametricPlant(_library_file(ctx.key, *ctx.libraries["plant"]), ctx.name, ctx.joint_names)
+        _LOADED[ctx.key] = (eng, plant)
+    return _LOADED[ctx.key]
+
+
+@dataclass(frozen=True)
+class _Ref:
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+
+def run_batch(ctx: Context, batch: Batch) -> dict[str, np.ndarray]:
+    """Run a batch's samples; their summaries as columns (numpy arrays, and a list for
+    ``failure``).  Runs on a worker; one parameter set at a time per process."""
+    from .runtime.engine import SimOptions, SimulationError
+
+    eng, plant = _load(ctx)
+    B, n = len(batch.samples), len(ctx.joint_names)
+    maxe, rms, margin = np.full((B, n), np.nan), np.full((B, n), np.nan), np.full((B, n), np.nan)
+    sat, div, secs = np.zeros(B, dtype=np.int64), np.zeros(B, dtype=bool), np.zeros(B)
+    failure = [""] * B
+    refs = {sc: _Ref(*arrs) for sc, arrs in ctx.references.items()}
+    for r in range(B):
+        plant.set_parameters(batch.body[r])
+        opt = SimOptions("nonlinear", False, ctx.substeps, True, None, float(batch.amplitude[r]),
+                         float(batch.omega_d[r]), 1.0, ctx.saturation, float(batch.counts[r]), plant_engine=plant)
+        t0 = time.perf_counter()
+        try:
+            run = eng.run(refs[batch.scenario[r]], batch.kp[r], batch.kd[r], int(batch.feedforward[r]), opt)
+        except SimulationError as exc:
+            div[r], failure[r] = True, str(exc)
+            maxe[r] = rms[r] = np.inf
+        else:
+            maxe[r], rms[r] = run.max_abs_error, run.rms_error
+            margin[r] = 1.0 - np.max(np.abs(run.tau_motor), axis=0) / ctx.rated_torque
+            sat[r] = int(np.count_nonzero(run.saturation))
+        secs[r] = time.perf_counter() - t0
+    return {"maxe": maxe, "rms": rms, "margin": margin, "sat": sat, "diverged": div, "failure": failure,
+            "seconds": secs}
+
+
+# ----------------------------------------------------------------------------- the table
+def table_columns(prep: Prepared, batch_samples: np.ndarray, res: dict) -> dict[str, list | np.ndarray]:
+    """The part's columns: sample, the study's parameters, then the summary."""
+    study, joints = prep.study, prep.model.joint_names
+    cols: dict[str, list | np.ndarray] = {"sample": np.asarray(batch_samples, dtype=np.int64)}
+    vals = parameter_values(study, batch_samples)
+    for p in study.parameters:
+        v = vals[p.name]
+        cols[p.name] = [str(x) for x in v] if p.categorical else np.asarray(v, dtype=float)
+    maxe = res["maxe"]
+    cols["max_error"] = np.max(maxe, axis=1)
+    for k, j in enumerate(joints):
+        cols[f"max_error.{j}"] = maxe[:, k]
+    for k, j in enumerate(joints):
+        cols[f"rms_error.{j}"] = res["rms"][:, k]
+    for k, j in enumerate(joints):
+        cols[f"torque_margin.{j}"] = res["margin"][:, k]
+    cols["saturated_periods"] = res["sat"]
+    cols["diverged"] = res["diverged"]
+    cols["failure"] = list(res["failure"])
+    cols["engine_seconds"] = res["seconds"]
+    return cols
+
+
+def _have_arrow() -> bool:
+    try:
+        import pyarrow  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class PartStore:
+    """The part files of a sweep folder: Parquet, or CSV where pyarrow is missing."""
+
+    def __init__(self, out: Path, fmt: str):
+        self.out, self.fmt = Path(out), fmt
+        self.dir = self.out / "parts"
+
+    def path(self, index: int) -> Path:
+        return self.dir / f"part-{index:06d}.{self.fmt}"
+
+    def write(self, index: int, cols: dict) -> Path:
+        self.dir.mkdir(parents=True, exist_ok=True)
+        final = self.path(index)
+        tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+        try:
+            if self.fmt == "parquet":
+                import pyarrow as pa
+                import pyarrow.parquet as pq
+
+                pq.write_table(pa.table({k: (list(v) if isinstance(v, list) else v) for k, v in cols.items()}), tmp)
+            else:
+                tmp.write_text(_csv_text(cols))
+            with open(tmp, "rb") as fh:
+                os.fsync(fh.fileno())
+            os.replace(tmp, final)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return final
+
+    def read(self, index: int) -> dict[str, np.ndarray] | None:
+        """A part's columns, or None when it is missing or not whole."""
+        p = self.path(index)
+        if not p.is_file():
+            return None
+        try:
+            if self.fmt == "parquet":
+                import pyarrow.parquet as pq
+
+                t = pq.read_table(p)
+                return {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
+            return _read_csv(p.read_text())
+        except Exception:           # a torn or foreign file: computed again
+            return None
+
+
+def _csv_text(cols: dict) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    names = list(cols)
+    w.writerow(names)
+    n = len(cols["sample"])
+    for i in range(n):
+        row = []
+        for k in names:
+            v = cols[k][i]
+            if isinstance(v, (bool, np.bool_)):
+                row.append("true" if v else "false")
+            elif isinstance(v, (float, np.floating)):
+                row.append(repr(float(v)))
+            else:
+                row.append(str(v))
+        w.writerow(row)
+    return buf.getvalue()
+
+
+def _read_csv(text: str) -> dict[str, np.ndarray]:
+    rows = list(csv.reader(io.StringIO(text)))
+    names, body = rows[0], rows[1:]
+    out = {}
+    for c, name in enumerate(names):
+        col = [r[c] for r in body]
+        if name in ("sample", "saturated_periods"):
+            out[name] = np.array([int(x) for x in col], dtype=np.int64)
+        elif name == "diverged":
+            out[name] = np.array([x == "true" for x in col])
+        else:
+            try:
+                out[name] = np.array([float(x) for x in col])
+            except ValueError:
+                out[name] = np.array(col, dtype=object)
+    return out
+
+
+def read_table(out: Path) -> dict[str, np.ndarray]:
+    """A finished sweep folder's table (results.parquet or results.csv), by column."""
+    out = Path(out)
+    if (out / "results.parquet").is_file() and _have_arrow():
+        import pyarrow.parquet as pq
+
+        t = pq.read_table(out / "results.parquet")
+        return {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
+    if (out / "results.csv").is_file():
+        return _read_csv((out / "results.csv").read_text())
+    raise SweepError(f"{out}: no results.parquet or results.csv; run `sdt-gen sweep STUDY --out {out}` to finish it")
+
+
+# ----------------------------------------------------------------------------- the folder
+def _open_folder(out: Path, study: Study, fmt: str) -> None:
+    """Claim ``out`` for this study, or check that it already holds this study's run."""
+    meta = out / "sweep.json"
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"{out}: exists and is not a folder")
+    if meta.is_file():
+        try:
+            doc = json.loads(meta.read_text())
+        except (OSError, ValueError):
+            raise SweepError(f"{out}/sweep.json: not a sweep record; give another --out") from None
+        want = {"format": FORMAT, "study_sha256": study.sha256, "samples": study.total, "batch": study.batch,
+                "parts": fmt}
+        got = {k: doc.get(k) for k in want}
+        if got != want:
+            what = ", ".join(k for k in want if got[k] != want[k])
+            raise SweepError(f"{out}: holds a sweep of another study or setup ({what} differ, from "
+                             f"{doc.get('study', '?')}); give another --out")
+        return
+    if out.is_dir() and any(out.iterdir()):
+        raise SweepError(f"{out}: exists, is not empty and holds no sweep; give a new or empty folder")
+    from .runtime.report_io import atomic_write
+
+    atomic_write(out / "study.toml", study.text)
+    atomic_write(meta, json.dumps({"format": FORMAT, "study": study.source, "study_sha256": study.sha256,
+                                   "samples": study.total, "batch": study.batch, "parts": fmt}, indent=2) + "\n")
+
+
+def _finish(out: Path, store: PartStore, n_batches: int, write_csv: bool) -> Path:
+    cols: dict[str, list] = {}
+    for b in range(n_batches):
+        part = store.read(b)
+        for k, v in part.items():
+            cols.setdefault(k, []).append(v)
+    table = {k: np.concatenate(v) for k, v in cols.items()}
+    from .runtime.report_io import atomic_write
+
+    written = None
+    if store.fmt == "parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        buf = pa.BufferOutputStream()
+        pq.write_table(pa.table({k: (v.tolist() if v.dtype == object else v) for k, v in table.items()}), buf)
+        written = atomic_write(out / "results.parquet", buf.getvalue().to_pybytes())
+    if write_csv or store.fmt == "csv":
+        written = atomic_write(out / "results.csv", _csv_text(table))
+    return written
+
+
+class _Progress:
+    """A one-line progress bar on a terminal; a line per tenth elsewhere; nothing with -q."""
+
+    def __init__(self, total: int, done: int, quiet: bool, stream=None):
+        self.stream = stream or sys.stderr
+        self.total, self.done, self.start_done = total, done, done
+        self.quiet = quiet
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.t0 = time.perf_counter()
+        self.next_line = done + max(1, total // 10)
+
+    def add(self, k: int) -> None:
+        self.done += k
+        if self.quiet:
+            return
+        dt = time.perf_counter() - self.t0
+        rate = (self.done - self.start_done) / dt if dt > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else math.inf
+        frac = self.done / self.total
+        text = (f"{self.done}/{self.total} samples ({100 * frac:.0f} %), {rate:.1f}/s, "
+                f"{'ETA ' + _hms(eta) if math.isfinite(eta) else ''}")
+        if self.tty:
+            bar = "#" * int(30 * frac)
+            self.stream.write(f"\rsweep: [{bar:30s}] {text}   ")
+            self.stream.flush()
+        elif self.done >= self.next_line or self.done == self.total:
+            self.stream.write(f"sdt-gen: {text}\n")
+            self.stream.flush()
+            self.next_line = self.done + max(1, self.total // 10)
+
+    def close(self) -> None:
+        if self.tty and not self.quiet:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _hms(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 3600}h{s // 60 % 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+@dataclass
+class SweepSummary:
+    out: Path
+    table: Path | None
+    total: int
+    computed: int
+    seconds: float
+    workers: int
+    engine_seconds: float
+
+    @property
+    def rate(self) -> float:
+        return self.computed / self.seconds if self.seconds > 0 else math.nan
+
+
+def dask_available() -> bool:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def run_sweep(study: Study, out: Path, workers: int | None = None, scheduler: str | None = None,
+              serial: bool = False, write_csv: bool = False, quiet: bool = False, log=lambda msg: None,
+              stop_after: int | None = None) -> SweepSummary:
+    """Run the study's missing samples into ``out``; see the module's doc.
+
+    ``workers``: local worker processes (default: every core); ``scheduler``: the
+    address of a running Dask scheduler instead; ``serial``: in this process.
+    ``stop_after``: stop after that many parts are written (for tests of resuming).
+    """
+    out = Path(out)
+    fmt = "parquet" if _have_arrow() else "csv"
+    if fmt == "csv":
+        log("pyarrow is not installed: the parts and the table are CSV (pip install 'sdt-sym[sweep]' for Parquet)")
+    if not serial and not dask_available():
+        if scheduler:
+            raise SweepError("--scheduler needs Dask (pip install 'sdt-sym[sweep]')")
+        log("Dask is not installed: running the samples serially in this process "
+            "(pip install 'sdt-sym[sweep]' for all cores)")
+        serial = True
+    prep = prepare(study, log)            # loads, tunes and builds before anything is written
+    _open_folder(out, study, fmt)
+    store = PartStore(out, fmt)
+    ranges = batches_of(study)
+    todo = [b for b, r in enumerate(ranges) if not _part_whole(store, b, r)]
+    done = sum(len(ranges[b]) for b in range(len(ranges)) if b not in set(todo))
+    if done:
+        log(f"{out}: {len(ranges) - len(todo)} of {len(ranges)} parts already written ({done} samples); "
+            f"computing the other {study.total - done}")
+    bar = _Progress(study.total, done, quiet)
+    t0 = time.perf_counter()
+    engine_seconds = 0.0
+    written = computed = 0
+    nworkers = 1
+
+    def write(b: int, res: dict) -> None:
+        nonlocal engine_seconds, written, computed
+        store.write(b, table_columns(prep, np.arange(ranges[b].start, ranges[b].stop), res))
+        engine_seconds += float(np.sum(res["seconds"]))
+        written += 1
+        computed += len(ranges[b])
+        bar.add(len(ranges[b]))
+
+    try:
+        if serial or not todo:
+            for b in todo:
+                if stop_after is not None and written >= stop_after:
+                    break
+                write(b, run_batch(prep.context, make_batch(prep, b, ranges[b])))
+        else:
+            nworkers = _run_dask(prep, ranges, todo, write, workers, scheduler, log,
+                                 lambda: stop_after is not None and written >= stop_after)
+    finally:
+        bar.close()
+    seconds = time.perf_counter() - t0
+    table = None
+    if all(_part_whole(store, b, r) for b, r in enumerate(ranges)):
+        table = _finish(out, store, len(ranges), write_csv)
+    return SweepSummary(out, table, study.total, computed, seconds, nworkers, engine_seconds)
+
+
+def _part_whole(store: PartStore, b: int, r: range) -> bool:
+    part = store.read(b)
+    return part is not None and "sample" in part and np.array_equal(part["sample"], np.arange(r.start, r.stop))
+
+
+def _run_dask(prep: Prepared, ranges, todo, write, workers, scheduler, log, stop) -> int:
+    import logging
+
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    else:
+        n = workers or os.cpu_count() or 1
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address="127.0.0.1:0", scheduler_port=0,
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+    try:
+        nworkers = len(client.scheduler_info()["workers"]) or 1
+        log(f"{'scheduler ' + scheduler if scheduler else 'local cluster'}: {nworkers} workers")
+        ctx = client.scatter(prep.context, broadcast=True, hash=False)
+        pending = list(todo)
+        window = max(2, 3 * nworkers)
+        tag = prep.study.sha256[:10]
+
+        def submit(b):
+            return client.submit(run_batch, ctx, make_batch(prep, b, ranges[b]), key=f"sdt-sweep-{tag}-{b}",
+                                 retries=3, pure=False)
+
+        futures = {}
+        ac = as_completed()
+        while pending and len(futures) < window:
+            b = pending.pop(0)
+            f = submit(b)
+            futures[f.key] = b
+            ac.add(f)
+        for fut in ac:
+            b = futures.pop(fut.key)
+            try:
+                res = fut.result()
+            except Exception as exc:               # retried by Dask; still failing
+                raise SweepError(f"samples {ranges[b].start}-{ranges[b].stop - 1} failed on the cluster: "
+                                 f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}", code=3) from None
+            write(b, res)
+            fut.release()
+            if stop():
+                break
+            if pending:
+                nb = pending.pop(0)
+                f = submit(nb)
+                futures[f.key] = nb
+                ac.add(f)
+        return nworkers
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
