@@ -372,8 +372,9 @@ def read_table(out: Path) -> dict[str, np.ndarray]:
 
 
 # ----------------------------------------------------------------------------- the folder
-def _open_folder(out: Path, study: Study, fmt: str) -> None:
-    """Claim ``out`` for this study, or check that it already holds this study's run."""
+def _check_folder(out: Path, study: Study, fmt: str) -> bool:
+    """Whether ``out`` already holds this study's run (True), is free for it (False), or
+    belongs to something else (:class:`SweepError`); reads only."""
     meta = out / "sweep.json"
     if out.exists() and not out.is_dir():
         raise SweepError(f"{out}: exists and is not a folder")
@@ -384,19 +385,25 @@ def _open_folder(out: Path, study: Study, fmt: str) -> None:
             raise SweepError(f"{out}/sweep.json: not a sweep record; give another --out") from None
         want = {"format": FORMAT, "study_sha256": study.sha256, "samples": study.total, "batch": study.batch,
                 "parts": fmt}
-        got = {k: doc.get(k) for k in want}
+        got = {k: doc.get(k) if isinstance(doc, dict) else None for k in want}
         if got != want:
             what = ", ".join(k for k in want if got[k] != want[k])
-            raise SweepError(f"{out}: holds a sweep of another study or setup ({what} differ, from "
-                             f"{doc.get('study', '?')}); give another --out")
-        return
+            raise SweepError(f"{out}: holds a sweep of another study or setup ({what} differ"
+                             + (f", from {doc.get('study')}" if isinstance(doc, dict) and doc.get("study") else "")
+                             + "); give another --out")
+        return True
     if out.is_dir() and any(out.iterdir()):
         raise SweepError(f"{out}: exists, is not empty and holds no sweep; give a new or empty folder")
+    return False
+
+
+def _claim_folder(out: Path, study: Study, fmt: str) -> None:
     from .runtime.report_io import atomic_write
 
     atomic_write(out / "study.toml", study.text)
-    atomic_write(meta, json.dumps({"format": FORMAT, "study": study.source, "study_sha256": study.sha256,
-                                   "samples": study.total, "batch": study.batch, "parts": fmt}, indent=2) + "\n")
+    atomic_write(out / "sweep.json", json.dumps({"format": FORMAT, "study": study.source,
+                                                 "study_sha256": study.sha256, "samples": study.total,
+                                                 "batch": study.batch, "parts": fmt}, indent=2) + "\n")
 
 
 def _finish(out: Path, store: PartStore, n_batches: int, write_csv: bool) -> Path:
@@ -504,12 +511,16 @@ def run_sweep(study: Study, out: Path, workers: int | None = None, scheduler: st
         log("Dask is not installed: running the samples serially in this process "
             "(pip install 'sdt-sym[sweep]' for all cores)")
         serial = True
-    prep = prepare(study, log)            # loads, tunes and builds before anything is written
-    _open_folder(out, study, fmt)
+    ours = _check_folder(out, study, fmt)
     store = PartStore(out, fmt)
     ranges = batches_of(study)
-    todo = [b for b, r in enumerate(ranges) if not _part_whole(store, b, r)]
-    done = sum(len(ranges[b]) for b in range(len(ranges)) if b not in set(todo))
+    todo = [b for b, r in enumerate(ranges) if not (ours and _part_whole(store, b, r))]
+    done = study.total - sum(len(ranges[b]) for b in todo)
+    prep = None
+    if todo:
+        prep = prepare(study, log)        # loads, tunes and builds before anything is written
+        if not ours:
+            _claim_folder(out, study, fmt)
     if done:
         log(f"{out}: {len(ranges) - len(todo)} of {len(ranges)} parts already written ({done} samples); "
             f"computing the other {study.total - done}")
@@ -541,7 +552,9 @@ def run_sweep(study: Study, out: Path, workers: int | None = None, scheduler: st
     seconds = time.perf_counter() - t0
     table = None
     if all(_part_whole(store, b, r) for b, r in enumerate(ranges)):
-        table = _finish(out, store, len(ranges), write_csv)
+        table = out / ("results.parquet" if fmt == "parquet" else "results.csv")
+        if todo or not table.is_file() or (write_csv and not (out / "results.csv").is_file()):
+            table = _finish(out, store, len(ranges), write_csv)
     return SweepSummary(out, table, study.total, computed, seconds, nworkers, engine_seconds)
 
 
