@@ -513,6 +513,12 @@ def cmd_sweep(args) -> int:
     if args.scheduler is not None and (args.workers is not None or args.serial):
         print("sdt-gen: --scheduler runs on that cluster's workers; drop --workers and --serial", file=sys.stderr)
         return EXIT_INPUT
+    import signal
+
+    def stop(signum, frame):           # `kill` as Ctrl-C: the cluster is shut down, the parts kept
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
     try:
         study = load_study(args.study)
         s = run_sweep(study, args.out, workers=args.workers, scheduler=args.scheduler, serial=args.serial,

@@ -21,6 +21,7 @@ import difflib
 import hashlib
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from statistics import NormalDist
@@ -197,13 +198,16 @@ class Study:
         return out
 
 
+@lru_cache(maxsize=2)
 def latin_hypercube(n: int, d: int, seed: int) -> np.ndarray:
     """n points in [0, 1)^d, exactly one in each of the n strata of every axis
-    (McKay, Beckman and Conover 1979), from a PCG64 stream seeded with ``(seed, n, d)``."""
+    (McKay, Beckman and Conover 1979), from a PCG64 stream seeded with ``(seed, n, d)``;
+    read-only (cached: a study draws its batches from the same design)."""
     rng = np.random.Generator(np.random.PCG64([seed, n, d, 0x1a7]))
     out = np.empty((n, d))
     for c in range(d):
         out[:, c] = (rng.permutation(n) + rng.random(n)) / n
+    out.flags.writeable = False
     return out
 
 

@@ -94,6 +94,7 @@ class Prepared:
     model: object
     context: Context
     disturbance: dict[str, tuple[float, float]]      # scenario: (A, omega_d) of the scenario
+    posts: list = field(default_factory=list)        # the links' placements (sweep_plant.link_placements)
 
 
 def prepare(study: Study, log=lambda msg: None) -> Prepared:
@@ -130,7 +131,9 @@ def prepare(study: Study, log=lambda msg: None) -> Prepared:
                   {"engine": (engine.library.name, engine.library.read_bytes()),
                    "plant": (plant.name, plant.read_bytes())},
                   refs, gains, study.substeps, study.saturation)
-    return Prepared(study, model, ctx, dist)
+    from .runtime.sweep_plant import link_placements
+
+    return Prepared(study, model, ctx, dist, link_placements(model))
 
 
 def batches_of(study: Study) -> list[range]:
@@ -141,14 +144,14 @@ def parameter_values(study: Study, indices) -> dict[str, np.ndarray]:
     return study.values(np.asarray(indices, dtype=np.int64))
 
 
-def make_batch(prep: Prepared, index: int, samples: range) -> Batch:
+def make_batch(prep: Prepared, index: int, samples: range, vals: dict | None = None) -> Batch:
     """Resolve samples' parameters into engine inputs (the plant's body parameters,
     gains, feedforward, disturbance, encoder)."""
     from .runtime.sweep_plant import body_parameters, perturbed_model
 
     study, model, ctx = prep.study, prep.model, prep.context
     idx = np.arange(samples.start, samples.stop, dtype=np.int64)
-    vals = parameter_values(study, idx)
+    vals = parameter_values(study, idx) if vals is None else vals
     B, n = len(idx), model.n
     joints = model.joint_names
     body = np.empty((B, 10 * n))
@@ -161,7 +164,7 @@ def make_batch(prep: Prepared, index: int, samples: range) -> Batch:
         inertia = {j: float(v.get("inertia", 1.0)) * float(v.get(f"inertia.{j}", 1.0)) for j in joints}
         pm = float(v.get("payload.mass", 0.0))
         pos = tuple(float(v.get(f"payload.{a}", 0.0)) for a in "xyz")
-        body[r] = body_parameters(perturbed_model(model, mass, inertia, study.payload_link, pm, pos))
+        body[r] = body_parameters(perturbed_model(model, mass, inertia, study.payload_link, pm, pos), prep.posts)
         sc = str(v.get("scenario", study.scenario))
         scen.append(sc)
         k0, d0 = ctx.gains[sc]
@@ -478,6 +481,7 @@ class SweepSummary:
     seconds: float
     workers: int
     engine_seconds: float
+    startup: float = 0.0             # of ``seconds``: starting or reaching the cluster, shipping the context
 
     @property
     def rate(self) -> float:
@@ -528,7 +532,7 @@ def run_sweep(study: Study, out: Path, workers: int | None = None, scheduler: st
     t0 = time.perf_counter()
     engine_seconds = 0.0
     written = computed = 0
-    nworkers = 1
+    nworkers, startup = 1, 0.0
 
     def write(b: int, res: dict) -> None:
         nonlocal engine_seconds, written, computed
@@ -545,8 +549,8 @@ def run_sweep(study: Study, out: Path, workers: int | None = None, scheduler: st
                     break
                 write(b, run_batch(prep.context, make_batch(prep, b, ranges[b])))
         else:
-            nworkers = _run_dask(prep, ranges, todo, write, workers, scheduler, log,
-                                 lambda: stop_after is not None and written >= stop_after)
+            nworkers, startup = _run_dask(prep, ranges, todo, write, workers, scheduler, log,
+                                          lambda: stop_after is not None and written >= stop_after)
     finally:
         bar.close()
     seconds = time.perf_counter() - t0
@@ -555,7 +559,7 @@ def run_sweep(study: Study, out: Path, workers: int | None = None, scheduler: st
         table = out / ("results.parquet" if fmt == "parquet" else "results.csv")
         if todo or not table.is_file() or (write_csv and not (out / "results.csv").is_file()):
             table = _finish(out, store, len(ranges), write_csv)
-    return SweepSummary(out, table, study.total, computed, seconds, nworkers, engine_seconds)
+    return SweepSummary(out, table, study.total, computed, seconds, nworkers, engine_seconds, startup)
 
 
 def _part_whole(store: PartStore, b: int, r: range) -> bool:
@@ -563,12 +567,14 @@ def _part_whole(store: PartStore, b: int, r: range) -> bool:
     return part is not None and "sample" in part and np.array_equal(part["sample"], np.arange(r.start, r.stop))
 
 
-def _run_dask(prep: Prepared, ranges, todo, write, workers, scheduler, log, stop) -> int:
+def _run_dask(prep: Prepared, ranges, todo, write, workers, scheduler, log, stop) -> tuple[int, float]:
+    """Run batches ``todo`` on Dask; the number of workers and the seconds to start."""
     import logging
 
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
+    t0 = time.perf_counter()
     if scheduler:
         try:
             client = Client(scheduler, timeout="10s")
@@ -584,6 +590,7 @@ def _run_dask(prep: Prepared, ranges, todo, write, workers, scheduler, log, stop
         nworkers = len(client.scheduler_info()["workers"]) or 1
         log(f"{'scheduler ' + scheduler if scheduler else 'local cluster'}: {nworkers} workers")
         ctx = client.scatter(prep.context, broadcast=True, hash=False)
+        startup = time.perf_counter() - t0
         pending = list(todo)
         window = max(2, 3 * nworkers)
         tag = prep.study.sha256[:10]
@@ -615,7 +622,7 @@ def _run_dask(prep: Prepared, ranges, todo, write, workers, scheduler, log, stop
                 f = submit(nb)
                 futures[f.key] = nb
                 ac.add(f)
-        return nworkers
+        return nworkers, startup
     finally:
         client.close()
         if cluster is not None:

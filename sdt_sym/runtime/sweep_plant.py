@@ -33,12 +33,21 @@ __all__ = ["PARAMS_PER_LINK", "ParametricPlant", "body_parameters", "build_plant
 PARAMS_PER_LINK = 10
 
 
-def body_parameters(model: RobotModel) -> np.ndarray:
-    """The plant's parameter vector (``PARAMS_PER_LINK`` per link) of a model's links."""
+def link_placements(model: RobotModel) -> list:
+    """Each link frame's placement in its joint frame (what :func:`body_parameters` needs
+    of the kinematics; the same for every mass property, so computed once a study)."""
     from ..codegen.trace import Trace
 
+    return Trace(model).post
+
+
+def body_parameters(model: RobotModel, posts=None) -> np.ndarray:
+    """The plant's parameter vector (``PARAMS_PER_LINK`` per link) of a model's links;
+    ``posts``: its :func:`link_placements`, if known."""
+    from ..codegen.trace import bodies
+
     out = []
-    for b in Trace(model).bodies:
+    for b in bodies(model, posts if posts is not None else link_placements(model)):
         I = b.I
         out.extend([b.m, *b.h, I[0][0], I[1][1], I[2][2], I[0][1], I[0][2], I[1][2]])
     return np.array(out, dtype=float)

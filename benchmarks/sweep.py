@@ -1,0 +1,107 @@
+"""Throughput of `sdt-gen sweep`: one process against a LocalCluster, and the sweep's overhead.
+
+    python -m benchmarks.sweep [--samples 48] [--batch 6]   # writes benchmarks/sweep_results.md
+
+The study is the bundled ``sdt_robustness`` (SDT, typical motion, CTC on the
+nonlinear plant, 16 random parameters) cut to ``--samples`` draws.  Measured in one run:
+
+* the engine alone: ``Engine.run`` on the parametric plant for the same samples'
+  inputs, in a plain loop (the compiled loop's own time, as ``EngineRun.seconds``);
+* the sweep in this process (``--serial``): wall time a sample, from the first batch
+  to the table (the study's loading, tuning and build excluded, as they are once a study);
+* the sweep on a LocalCluster of 2 worker processes: samples a second, with and
+  without the cluster's start-up (starting the processes, shipping the context).
+
+Overhead = sweep wall time a sample / engine time a sample - 1.  Speed-up = the
+2-worker throughput / the serial one.  Medians of ``--repeats`` runs each.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from sdt_sym.runtime.report_io import atomic_write
+from sdt_sym.study import load_study, resolve_study_path
+from sdt_sym.sweep import _load, _Ref, batches_of, make_batch, prepare, run_sweep
+
+from .harness import machine
+
+HERE = Path(__file__).resolve().parent
+
+
+def engine_alone(prep, study) -> list[float]:
+    """``EngineRun.seconds`` of every sample, the engine called directly."""
+    from sdt_sym.runtime.engine import SimOptions
+
+    eng, plant = _load(prep.context)
+    out = []
+    for b, r in enumerate(batches_of(study)):
+        batch = make_batch(prep, b, r)
+        for i in range(len(batch.samples)):
+            plant.set_parameters(batch.body[i])
+            opt = SimOptions("nonlinear", False, 1, True, None, float(batch.amplitude[i]), float(batch.omega_d[i]),
+                             1.0, True, float(batch.counts[i]), plant_engine=plant)
+            ref = _Ref(*prep.context.references[batch.scenario[i]])
+            out.append(eng.run(ref, batch.kp[i], batch.kd[i], int(batch.feedforward[i]), opt).seconds)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=48)
+    ap.add_argument("--batch", type=int, default=6)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args(argv)
+    path, _ = resolve_study_path("sdt_robustness")
+    text = path.read_text().replace("samples = 10000", f"samples = {args.samples}").replace(
+        "batch = 25", f"batch = {args.batch}")
+    tmp = Path(tempfile.mkdtemp(prefix="sweep-bench-"))
+    try:
+        (tmp / "study.toml").write_text(text)
+        study = load_study(tmp / "study.toml")
+        prep = prepare(study)
+        engine, serial, local, local_steady = [], [], [], []
+        for k in range(args.repeats):
+            per = engine_alone(prep, study)
+            engine.append(sum(per) / len(per))
+            s = run_sweep(study, tmp / f"serial-{k}", serial=True, quiet=True)
+            serial.append(s.seconds / s.computed)
+            d = run_sweep(study, tmp / f"local-{k}", workers=2, quiet=True)
+            local.append(d.computed / d.seconds)
+            local_steady.append(d.computed / (d.seconds - d.startup))
+            print(f"repeat {k}: engine {1e3 * engine[-1]:.1f} ms, serial sweep {1e3 * serial[-1]:.1f} ms a sample, "
+                  f"2 workers {local[-1]:.2f}/s ({local_steady[-1]:.2f}/s after start-up {d.startup:.1f} s)",
+                  flush=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    e, s1 = statistics.median(engine), statistics.median(serial)
+    r1, r2, r2s = 1 / s1, statistics.median(local), statistics.median(local_steady)
+    overhead = s1 / e - 1
+    lines = ["# Parameter sweeps", "", f"Machine: {machine()}", "",
+             f"Study `sdt_robustness` cut to {args.samples} samples in batches of {args.batch} (SDT, typical "
+             f"motion of 62.9 s at 1 ms, CTC on the nonlinear plant, 16 random parameters); medians of "
+             f"{args.repeats} runs. Command: `python -m benchmarks.sweep --samples {args.samples} --batch {args.batch}`.",
+             "", "| | per sample [ms] | samples/s | against |", "|---|---|---|---|",
+             f"| engine alone (`Engine.run`, parametric plant) | {1e3 * e:.1f} | {1 / e:.2f} | |",
+             f"| sweep, one process (`--serial`) | {1e3 * s1:.1f} | {r1:.2f} | overhead {100 * overhead:+.1f} % "
+             f"(goal <= 10 %) |",
+             f"| sweep, LocalCluster of 2 workers, with start-up | {1e3 / r2:.1f} | {r2:.2f} | x{r2 / r1:.2f} one "
+             f"process |",
+             f"| sweep, LocalCluster of 2 workers, after start-up | {1e3 / r2s:.1f} | {r2s:.2f} | x{r2s / r1:.2f} one "
+             f"process (goal >= 1.8) |", "",
+             "The overhead is what the sweep adds to the compiled loop a sample: resolving the parameters into "
+             "the plant's inertial parameters and gains, the summary, the part files. The start-up (worker "
+             "processes importing the package, the context with the references and libraries shipped to each) "
+             "is paid once a run. The machine is shared, so the 2-worker figure also measures what else was "
+             "running on the second core.", ""]
+    atomic_write(HERE / "sweep_results.md", "\n".join(lines))
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
