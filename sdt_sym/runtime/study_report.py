@@ -104,6 +104,8 @@ def _histograms(table: dict, prefix: str, scale: float, unit: str, title: str) -
                 ax.axvline(np.quantile(v, q), color="k", ls=ls, lw=0.9, label=f"{int(100 * q)} %")
         ax.set_title(j, fontsize=9)
         ax.set_xlabel(unit, fontsize=8)
+        if k % cols == 0:
+            ax.set_ylabel("samples", fontsize=8)
         ax.grid(True, alpha=0.3)
     for k in range(len(joints), axes.size):
         axes[k // cols, k % cols].axis("off")
