@@ -515,6 +515,8 @@ def run_sweep(study: Study, out: Path, workers: int | None = None, scheduler: st
         log("Dask is not installed: running the samples serially in this process "
             "(pip install 'sdt-sym[sweep]' for all cores)")
         serial = True
+    if scheduler and not serial:
+        _check_scheduler(scheduler)       # before anything is built or written
     ours = _check_folder(out, study, fmt)
     store = PartStore(out, fmt)
     ranges = batches_of(study)
@@ -567,6 +569,21 @@ def _part_whole(store: PartStore, b: int, r: range) -> bool:
     return part is not None and "sample" in part and np.array_equal(part["sample"], np.arange(r.start, r.stop))
 
 
+def _check_scheduler(address: str) -> None:
+    """A reachable ``tcp://HOST:PORT`` (or ``HOST:PORT``), else :class:`SweepError`."""
+    import re
+    import socket
+
+    m = re.fullmatch(r"(?:tcp://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})", address)
+    if not m or not 0 < int(m.group(2)) < 65536:
+        raise SweepError(f"--scheduler {address[:80]!r}: not an address of the form tcp://HOST:PORT")
+    host = m.group(1).strip("[]")
+    try:
+        socket.create_connection((host, int(m.group(2))), timeout=10).close()
+    except OSError as exc:
+        raise SweepError(f"cannot reach the Dask scheduler at {address}: {exc.strerror or exc}") from None
+
+
 def _run_dask(prep: Prepared, ranges, todo, write, workers, scheduler, log, stop) -> tuple[int, float]:
     """Run batches ``todo`` on Dask; the number of workers and the seconds to start."""
     import logging
@@ -578,7 +595,7 @@ def _run_dask(prep: Prepared, ranges, todo, write, workers, scheduler, log, stop
     if scheduler:
         try:
             client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     else:
         n = workers or os.cpu_count() or 1

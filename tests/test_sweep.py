@@ -360,3 +360,14 @@ def test_study_report_ranks_the_encoder_first(tmp_path, serial, serial_dir, caps
         assert (tmp_path / "rep" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["report", "--study", str(tmp_path / "nothing"), "--out", str(tmp_path / "r2"), "-q"]) == 2
     assert "not a folder written by `sdt-gen sweep`" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("address,fragment", [("tcp://127.0.0.1:1", "cannot reach the Dask scheduler at"),
+                                              ("no address", "not an address of the form tcp://HOST:PORT")])
+def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(tmp_path, capsys, address, fragment):
+    pytest.importorskip("distributed")
+    out = tmp_path / "out"
+    assert main(["sweep", str(write_study(tmp_path / "s.toml")), "--out", str(out), "--scheduler", address]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
