@@ -361,6 +361,29 @@ def _read_csv(text: str) -> dict[str, np.ndarray]:
     return out
 
 
+def read_parts(out: Path) -> dict[str, np.ndarray]:
+    """The samples of a sweep folder's whole parts so far (a sweep running or stopped), by column."""
+    out = Path(out)
+    try:
+        meta = json.loads((out / "sweep.json").read_text())
+        total, batch, fmt = int(meta["samples"]), int(meta["batch"]), str(meta["parts"])
+    except (OSError, ValueError, KeyError, TypeError):
+        raise SweepError(f"{out}: no readable sweep.json; not a folder written by `sdt-gen sweep`") from None
+    if fmt not in ("parquet", "csv") or batch <= 0 or total <= 0:
+        raise SweepError(f"{out}/sweep.json: not a sweep record")
+    store = PartStore(out, fmt)
+    cols: dict[str, list] = {}
+    for b, start in enumerate(range(0, total, batch)):
+        part = store.read(b)
+        if part is None or not np.array_equal(part.get("sample"), np.arange(start, min(start + batch, total))):
+            continue
+        for k, v in part.items():
+            cols.setdefault(k, []).append(v)
+    if not cols:
+        raise SweepError(f"{out}: no part written yet")
+    return {k: np.concatenate(v) for k, v in cols.items()}
+
+
 def read_table(out: Path) -> dict[str, np.ndarray]:
     """A finished sweep folder's table (results.parquet or results.csv), by column."""
     out = Path(out)

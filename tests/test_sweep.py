@@ -293,6 +293,9 @@ def test_sweep_killed_halfway_resumes_only_the_missing_samples_and_survives_a_de
     kept = {p.name: p.stat().st_mtime_ns for p in (out / "parts").glob("part-*.parquet")}
     assert 3 <= len(kept) < 12, kept
     assert not (out / "results.parquet").exists()
+    # the report reads the parts written so far
+    assert main(["report", "--study", str(out), "--out", str(tmp_path / "partial"), "-q"]) == 0
+    assert "of the study's 12 samples (the sweep is not finished)" in (tmp_path / "partial" / "study.md").read_text()
     # 2: started again; one of its worker processes killed (by its id) as soon as it has written a part
     proc = _sweep_process(study, out)
     try:

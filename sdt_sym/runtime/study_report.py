@@ -133,11 +133,13 @@ def report_text(table: dict, meta: dict, study_text: str) -> str:
     joints = joint_names(table)
     params = parameter_columns(table)
     n = len(table["sample"])
+    total = meta.get("samples", n)
     div = np.asarray(table["diverged"], dtype=bool)
     ok = ~div
     sat = np.asarray(table["saturated_periods"]) > 0
     lines = [f"# Parameter study: {meta.get('study', '?')}", "",
-             f"{n} samples; {int(div.sum())} diverged; {int(sat.sum())} saturated for at least one period. "
+             (f"{n} samples" if n == total else f"{n} of the study's {total} samples (the sweep is not finished)")
+             + f"; {int(div.sum())} diverged; {int(sat.sum())} saturated for at least one period. "
              f"Engine time {float(np.sum(table['engine_seconds'])):.1f} s in all "
              f"({1e3 * float(np.median(table['engine_seconds'])):.1f} ms median a sample).", ""]
     qh = " | ".join(f"{int(100 * q)} %" if 0 < q < 1 else ("min" if q == 0 else "max") for q in QUANTILES)
@@ -191,7 +193,7 @@ def report_text(table: dict, meta: dict, study_text: str) -> str:
 
 
 def write_study_report(study_dir: Path, out: Path, log=lambda msg: None) -> list[Path]:
-    from ..sweep import SweepError, read_table
+    from ..sweep import SweepError, read_parts, read_table
     from .report_io import atomic_write
 
     study_dir = Path(study_dir)
@@ -203,10 +205,14 @@ def write_study_report(study_dir: Path, out: Path, log=lambda msg: None) -> list
         study_text = (study_dir / "study.toml").read_text()
     except (OSError, ValueError) as exc:
         raise SweepError(f"{study_dir}: unreadable sweep record ({exc})") from None
-    table = read_table(study_dir)
+    finished = (study_dir / "results.parquet").is_file() or (study_dir / "results.csv").is_file()
+    table = read_table(study_dir) if finished else read_parts(study_dir)
     need = {"sample", "max_error", "diverged", "saturated_periods", "engine_seconds", "failure"}
-    if not need <= set(table) or len(table["sample"]) != meta.get("samples"):
+    if not need <= set(table) or (finished and len(table["sample"]) != meta.get("samples")):
         raise SweepError(f"{study_dir}: the results table is not whole; rerun `sdt-gen sweep` on it")
+    if not finished:
+        log(f"{study_dir}: not finished; reporting the {len(table['sample'])} of {meta.get('samples')} samples "
+            "written so far")
     files = {"study.md": report_text(table, meta, study_text),
              "study_max_error.png": _histograms(table, "max_error", 1e3, "max |e| [mrad]",
                                                 "Maximum tracking error per joint"),
