@@ -25,6 +25,7 @@ import json
 import math
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -180,6 +181,9 @@ def make_batch(prep: Prepared, index: int, samples: range, vals: dict | None = N
 
 # ----------------------------------------------------------------------------- worker side
 _LOADED: dict[str, tuple] = {}
+#: the parametric plant holds one parameter set per process: a worker with several
+#: threads runs one sample at a time (start workers with --nthreads 1, one per core)
+_PLANT_LOCK = threading.Lock()
 
 
 def _library_file(key: str, fn: str, data: bytes) -> Path:
@@ -217,6 +221,11 @@ class _Ref:
 def run_batch(ctx: Context, batch: Batch) -> dict[str, np.ndarray]:
     """Run a batch's samples; their summaries as columns (numpy arrays, and a list for
     ``failure``).  Runs on a worker; one parameter set at a time per process."""
+    with _PLANT_LOCK:
+        return _run_batch(ctx, batch)
+
+
+def _run_batch(ctx: Context, batch: Batch) -> dict[str, np.ndarray]:
     from .runtime.engine import SimOptions, SimulationError
 
     eng, plant = _load(ctx)
