@@ -16,7 +16,7 @@ import pytest
 
 from sdt_sym.cli import main
 from sdt_sym.model import load_model
-from sdt_sym.study import StudyError, latin_hypercube, load_study
+from sdt_sym.study import latin_hypercube, load_study
 from sdt_sym.sweep import read_table, run_sweep
 
 pytestmark = pytest.mark.cc
