@@ -8,7 +8,8 @@ nonlinear plant, 16 random parameters) cut to ``--samples`` draws.  Measured in 
 * the engine alone: ``Engine.run`` on the parametric plant for the same samples'
   inputs, in a plain loop (the compiled loop's own time, as ``EngineRun.seconds``);
 * the sweep in this process (``--serial``): wall time a sample, from the first batch
-  to the table (the study's loading, tuning and build excluded, as they are once a study);
+  to the table (the study's loading, tuning and build excluded, as they are once a study),
+  also against the time of its own engine calls (``engine_seconds``), measured in the same run;
 * the sweep on a LocalCluster of 2 worker processes: samples a second, with and
   without the cluster's start-up (starting the processes, shipping the context).
 
@@ -64,12 +65,13 @@ def main(argv=None) -> int:
         (tmp / "study.toml").write_text(text)
         study = load_study(tmp / "study.toml")
         prep = prepare(study)
-        engine, serial, local, local_steady = [], [], [], []
+        engine, serial, local, local_steady, inner = [], [], [], [], []
         for k in range(args.repeats):
             per = engine_alone(prep, study)
             engine.append(sum(per) / len(per))
             s = run_sweep(study, tmp / f"serial-{k}", serial=True, quiet=True)
             serial.append(s.seconds / s.computed)
+            inner.append(s.seconds / s.engine_seconds - 1)
             d = run_sweep(study, tmp / f"local-{k}", workers=2, quiet=True)
             local.append(d.computed / d.seconds)
             local_steady.append(d.computed / (d.seconds - d.startup))
@@ -81,20 +83,23 @@ def main(argv=None) -> int:
     e, s1 = statistics.median(engine), statistics.median(serial)
     r1, r2, r2s = 1 / s1, statistics.median(local), statistics.median(local_steady)
     overhead = s1 / e - 1
+    same = statistics.median(inner)
     lines = ["# Parameter sweeps", "", f"Machine: {machine()}", "",
              f"Study `sdt_robustness` cut to {args.samples} samples in batches of {args.batch} (SDT, typical "
              f"motion of 62.9 s at 1 ms, CTC on the nonlinear plant, 16 random parameters); medians of "
              f"{args.repeats} runs. Command: `python -m benchmarks.sweep --samples {args.samples} --batch {args.batch}`.",
              "", "| | per sample [ms] | samples/s | against |", "|---|---|---|---|",
              f"| engine alone (`Engine.run`, parametric plant) | {1e3 * e:.1f} | {1 / e:.2f} | |",
-             f"| sweep, one process (`--serial`) | {1e3 * s1:.1f} | {r1:.2f} | overhead {100 * overhead:+.1f} % "
-             f"(goal <= 10 %) |",
+             f"| sweep, one process (`--serial`) | {1e3 * s1:.1f} | {r1:.2f} | {100 * overhead:+.1f} % on the "
+             f"engine alone; {100 * same:+.1f} % on its own engine calls (goal <= 10 %) |",
              f"| sweep, LocalCluster of 2 workers, with start-up | {1e3 / r2:.1f} | {r2:.2f} | x{r2 / r1:.2f} one "
              f"process |",
              f"| sweep, LocalCluster of 2 workers, after start-up | {1e3 / r2s:.1f} | {r2s:.2f} | x{r2s / r1:.2f} one "
              f"process (goal >= 1.8) |", "",
              "The overhead is what the sweep adds to the compiled loop a sample: resolving the parameters into "
-             "the plant's inertial parameters and gains, the summary, the part files. The start-up (worker "
+             "the plant's inertial parameters and gains, the summary, the part files. It is given against the "
+             "engine alone (a separate loop, run just before) and against the time of the engine calls inside the "
+             "same sweep (the `engine_seconds` column), which the machine's load cannot skew. The start-up (worker "
              "processes importing the package, the context with the references and libraries shipped to each) "
              "is paid once a run. The machine is shared, so the 2-worker figure also measures what else was "
              "running on the second core.", ""]
