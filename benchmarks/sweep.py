@@ -1,6 +1,6 @@
 """Throughput of `sdt-gen sweep`: one process against a LocalCluster, and the sweep's overhead.
 
-    python -m benchmarks.sweep [--samples 48] [--batch 6]   # writes benchmarks/sweep_results.md
+    python -m benchmarks.sweep [--samples 96] [--batch 8]   # writes benchmarks/sweep_results.md
 
 The study is the bundled ``sdt_robustness`` (SDT, typical motion, CTC on the
 nonlinear plant, 16 random parameters) cut to ``--samples`` draws.  Measured in one run:
@@ -11,7 +11,8 @@ nonlinear plant, 16 random parameters) cut to ``--samples`` draws.  Measured in 
   to the table (the study's loading, tuning and build excluded, as they are once a study),
   also against the time of its own engine calls (``engine_seconds``), measured in the same run;
 * the sweep on a LocalCluster of 2 worker processes: samples a second, with and
-  without the cluster's start-up (starting the processes, shipping the context).
+  without the cluster's start-up (starting the processes, shipping the context, each
+  worker's first import of the package and load of the libraries).
 
 Overhead = sweep wall time a sample / engine time a sample - 1.  Speed-up = the
 2-worker throughput / the serial one.  Medians of ``--repeats`` runs each.
@@ -53,8 +54,8 @@ def engine_alone(prep, study) -> list[float]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--samples", type=int, default=48)
-    ap.add_argument("--batch", type=int, default=6)
+    ap.add_argument("--samples", type=int, default=96)
+    ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
     path, _ = resolve_study_path("sdt_robustness")

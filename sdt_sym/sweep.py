@@ -210,6 +210,11 @@ def _load(ctx: Context):
     return _LOADED[ctx.key]
 
 
+def _warm(ctx: Context) -> int:
+    _load(ctx)
+    return os.getpid()
+
+
 @dataclass(frozen=True)
 class _Ref:
     t: np.ndarray
@@ -623,7 +628,7 @@ def _run_dask(prep: Prepared, ranges, todo, write, workers, scheduler, log, stop
     """Run batches ``todo`` on Dask; the number of workers and the seconds to start."""
     import logging
 
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, LocalCluster, as_completed, wait
 
     cluster = None
     t0 = time.perf_counter()
@@ -642,10 +647,14 @@ def _run_dask(prep: Prepared, ranges, todo, write, workers, scheduler, log, stop
         nworkers = len(client.scheduler_info()["workers"]) or 1
         log(f"{'scheduler ' + scheduler if scheduler else 'local cluster'}: {nworkers} workers")
         ctx = client.scatter(prep.context, broadcast=True, hash=False)
+        tag = prep.study.sha256[:10]
+        # every worker imports the package and loads the libraries once, before the first batch
+        warm = [client.submit(_warm, ctx, key=f"sdt-sweep-warm-{tag}-{i}", workers=[addr], allow_other_workers=True,
+                              pure=False) for i, addr in enumerate(client.scheduler_info()["workers"])]
+        wait(warm, timeout=300)
         startup = time.perf_counter() - t0
         pending = list(todo)
         window = max(2, 3 * nworkers)
-        tag = prep.study.sha256[:10]
 
         def submit(b):
             return client.submit(run_batch, ctx, make_batch(prep, b, ranges[b]), key=f"sdt-sweep-{tag}-{b}",
