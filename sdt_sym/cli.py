@@ -10,6 +10,8 @@
     sdt-gen calibrate [--target J=V ...|--targets F] [--write] fit link masses to J_eff,max (SDT: Table 1)
     sdt-gen sil [--motion typical] [--feedforward] [--csv F]  controller + plant in C (software in the loop)
     sdt-gen export --urdf FILE [--model ...] [--force]        the model as URDF (+ FILE's side file)
+    sdt-gen sweep STUDY --out DIR [--workers N|--scheduler ADDR]   a parameter study (docs/study-format.md)
+    sdt-gen report --study DIR [--out DIR]                    its distributions, worst cases, sensitivities
 
 ``--model robot.urdf`` reads a URDF, with ``--base LINK``, ``--tip LINK`` and
 ``--actuators FILE`` (the side file) wherever ``--model`` is accepted.
@@ -52,7 +54,7 @@ from pathlib import Path
 from .model import ModelError, bundled_models, load_model
 
 EXIT_STALE, EXIT_INPUT, EXIT_BUILD, EXIT_INTERNAL = 1, 2, 3, 4
-COMMANDS = ("generate", "check", "trajectory", "tune", "sil", "simulate", "report", "calibrate", "export")
+COMMANDS = ("generate", "check", "trajectory", "tune", "sil", "simulate", "report", "calibrate", "export", "sweep")
 #: Set to 1 to get the traceback with an error.
 DEBUG_ENV = "SDT_SYM_DEBUG"
 SUBSTEPS = (1, 1000)              # RK4 steps per interpolation period
@@ -373,6 +375,8 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(it records them in {RESULT_RECORD})")
     p.add_argument("--force", action="store_true",
                    help="overwrite files in --out that sdt-gen did not write, or that changed since")
+    p.add_argument("--study", type=Path, default=None, metavar="DIR",
+                   help="report on the sweep in DIR instead: study.md and PNGs in --out")
     p = sub.add_parser("calibrate", help="fit the link masses and inertias to target J_eff,max (the SDT: Table 1)")
     _common(p)
     _motion_arg(p)
@@ -387,6 +391,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--urdf", type=output_file(".urdf"), required=True, metavar="FILE",
                    help="the URDF to write; its side file is FILE's name with .actuators.toml for .urdf")
     p.add_argument("--force", action="store_true", help="overwrite files that sdt-gen export did not write")
+    p = sub.add_parser("sweep", help="run a parameter study of the closed loop (docs/study-format.md)")
+    p.add_argument("study", metavar="STUDY", help="study file (TOML) or the name of a bundled study")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="results folder: parts/ as they arrive, then results.parquet; rerun to resume")
+    p.add_argument("--workers", type=int_in(1, 1024), default=None, help="local worker processes (default: every core)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="a running Dask scheduler, tcp://host:port")
+    p.add_argument("--serial", action="store_true", help="run in this process, without Dask")
+    p.add_argument("--csv", action="store_true", help="also write results.csv")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     parser.subcommands = dict(sub.choices)
     return parser
 
@@ -818,9 +831,55 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .codegen.build import BuildError
+    from .study import StudyError, load_study
+    from .sweep import SweepError, run_sweep
+
+    log = _log(args.quiet)
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        print("sdt-gen: --workers must be between 1 and 1024", file=sys.stderr)
+        return EXIT_INPUT
+    if args.scheduler is not None and (args.workers is not None or args.serial):
+        print("sdt-gen: --scheduler runs on that cluster's workers; drop --workers and --serial", file=sys.stderr)
+        return EXIT_INPUT
+    import signal
+
+    def stop(signum, frame):           # `kill` as Ctrl-C: the cluster is shut down, the parts kept
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        study = load_study(args.study)
+        s = run_sweep(study, args.out, workers=args.workers, scheduler=args.scheduler, serial=args.serial,
+                      write_csv=args.csv, quiet=args.quiet, log=log)
+    except StudyError as exc:
+        for line in exc.problems:
+            print(line, file=sys.stderr)
+        return EXIT_INPUT
+    except SweepError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return exc.code
+    except BuildError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return EXIT_BUILD
+    except KeyboardInterrupt:
+        print("sdt-gen: interrupted; the parts written are kept: rerun the same command to finish", file=sys.stderr)
+        return 130
+    rate = f", {s.rate:.1f} samples/s on {s.workers} worker{'s' * (s.workers != 1)}" if s.computed else ""
+    print(f"{study.name}: {s.total} samples, {s.computed} computed in {s.seconds:.1f} s{rate}; "
+          f"{s.table or 'not finished'}")
+    return 0
+
+
 def cmd_report(args) -> int:
     from .runtime.engine import SimulationError
     from .runtime.report import write_report
+
+    if args.study is not None:
+        from .runtime.study_report import study_report_cli
+
+        return study_report_cli(args)
 
     require_compiler("report")
     model = load(args)
@@ -1014,7 +1073,7 @@ def main(argv: list[str] | None = None) -> int:
     debug = os.environ.get(DEBUG_ENV, "").strip() not in ("", "0")
     handlers = {"generate": cmd_generate, "check": cmd_check, "trajectory": cmd_trajectory, "tune": cmd_tune,
                 "calibrate": cmd_calibrate, "sil": cmd_sil, "simulate": cmd_simulate, "report": cmd_report,
-                "export": cmd_export}
+                "export": cmd_export, "sweep": cmd_sweep}
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:
