@@ -192,9 +192,9 @@ def report_text(table: dict, meta: dict, study_text: str) -> str:
     return "\n".join(lines)
 
 
-def write_study_report(study_dir: Path, out: Path, log=lambda msg: None) -> list[Path]:
+def write_study_report(study_dir: Path, out: Path, log=lambda msg: None, force: bool = False) -> list[Path]:
     from ..sweep import SweepError, read_parts, read_table
-    from .report_io import atomic_write
+    from .report_io import write_result_folder
 
     study_dir = Path(study_dir)
     meta_path = study_dir / "sweep.json"
@@ -220,21 +220,26 @@ def write_study_report(study_dir: Path, out: Path, log=lambda msg: None) -> list
                                                     "Torque margin per joint"),
              "study_sensitivity.png": _sensitivity_plot(sensitivity(table))}
     out = Path(out)
-    paths = [atomic_write(out / fn, data) for fn, data in files.items()]
+    # the rule of `report --out`: a new folder or one sdt-gen wrote results into; others' files need --force
+    paths = write_result_folder(out, files, force=force, command="sdt-gen report")
     log(f"wrote {len(paths)} files to {out}")
     return paths
 
 
 def study_report_cli(args) -> int:
     from ..sweep import SweepError
+    from .report_io import FolderError
 
     try:
-        paths = write_study_report(args.study, args.out,
+        paths = write_study_report(args.study, args.out, force=getattr(args, "force", False),
                                    log=(lambda m: None) if args.quiet else (lambda m: print(f"sdt-gen: {m}",
                                                                                             file=sys.stderr)))
     except SweepError as exc:
         print(f"sdt-gen: {exc}", file=sys.stderr)
         return exc.code
+    except FolderError as exc:
+        print(f"sdt-gen: {exc}", file=sys.stderr)
+        return 2
     for p in paths:
         print(p)
     return 0
