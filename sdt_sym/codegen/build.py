@@ -366,6 +366,13 @@ def compile_cached(name: str, kind: str, sources: list[Path], headers: list[Path
                    lambda out: compile_c(list(sources), out, flags=flags, shared=shared))
 
 
+# Read once, at import: CPython 3.11's sysconfig fills its table on first use without a
+# lock, so threads asking at once can see it empty (EXT_SUFFIX None), and a thread would
+# then build under another key and file name.
+_EXT_SUFFIX = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+_PY_INCLUDE = sysconfig.get_paths()["include"]
+
+
 def build_extension(gen_dir: Path, name: str) -> Path:
     """Build (or find in the cache) the Python extension of a generated model.
 
@@ -376,8 +383,7 @@ def build_extension(gen_dir: Path, name: str) -> Path:
     gen_dir = Path(gen_dir).resolve()          # the compiler runs in a temporary folder
     names = [f"{name}_casadi.c", f"{name}_casadi_cold.c", f"{name}_dynamics.c", f"{name}_pyext.c",
              f"{name}_dynamics.h"]
-    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
-    include = sysconfig.get_paths()["include"]
+    suffix, include = _EXT_SUFFIX, _PY_INCLUDE
     h = hashlib.sha256()
     for part in [_compiler_id(cc), " ".join(C_FLAGS + COLD_FLAGS + EXT_FLAGS), suffix, include]:
         h.update(part.encode() + b"\0")
