@@ -374,3 +374,17 @@ def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(tmp_path, capsy
     err = capsys.readouterr().err
     assert fragment in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_sweep_on_a_running_scheduler_gives_the_serial_table(tmp_path, serial):
+    """`--scheduler ADDRESS`: a Dask cluster started apart from the sweep (its own scheduler and two
+    worker processes on loopback) runs the study; the table is the serial run's, sample by sample."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  scheduler_port=0, dashboard_address=None) as cluster:
+        out = tmp_path / "out"
+        assert main(["sweep", str(write_study(tmp_path / "s.toml")), "--out", str(out), "--scheduler",
+                     cluster.scheduler_address, "-q"]) == 0
+        assert_same_table(read_table(out), serial)
+        with distributed.Client(cluster) as client:              # the cluster's workers ran it, and survive it
+            assert len(client.scheduler_info()["workers"]) == 2
