@@ -52,6 +52,28 @@ def engine_alone(prep, study) -> list[float]:
     return out
 
 
+def _engine_wall(prep, study, processes: int) -> float:
+    """Wall time of ``processes`` forked processes, each running :func:`engine_alone` over every sample
+    at once: no Dask, no sweep, the plain ceiling of what running on ``processes`` cores can give."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    start = ctx.Barrier(processes + 1)
+
+    def work():
+        start.wait()
+        engine_alone(prep, study)
+
+    procs = [ctx.Process(target=work) for _ in range(processes)]
+    for p in procs:
+        p.start()
+    start.wait()
+    t0 = time.perf_counter()
+    for p in procs:
+        p.join()
+    return time.perf_counter() - t0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=96)
@@ -66,10 +88,11 @@ def main(argv=None) -> int:
         (tmp / "study.toml").write_text(text)
         study = load_study(tmp / "study.toml")
         prep = prepare(study)
-        engine, serial, local, local_steady, inner = [], [], [], [], []
+        engine, serial, local, local_steady, inner, plain = [], [], [], [], [], []
         for k in range(args.repeats):
             per = engine_alone(prep, study)
             engine.append(sum(per) / len(per))
+            plain.append(2 * _engine_wall(prep, study, 1) / _engine_wall(prep, study, 2))
             s = run_sweep(study, tmp / f"serial-{k}", serial=True, quiet=True)
             serial.append(s.seconds / s.computed)
             inner.append(s.seconds / s.engine_seconds - 1)
@@ -85,6 +108,7 @@ def main(argv=None) -> int:
     r1, r2, r2s = 1 / s1, statistics.median(local), statistics.median(local_steady)
     overhead = s1 / e - 1
     same = statistics.median(inner)
+    ceiling = statistics.median(plain)
     lines = ["# Parameter sweeps", "", f"Machine: {machine()}", "",
              f"Study `sdt_robustness` cut to {args.samples} samples in batches of {args.batch} (SDT, typical "
              f"motion of 62.9 s at 1 ms, CTC on the nonlinear plant, 16 random parameters); medians of "
@@ -96,7 +120,9 @@ def main(argv=None) -> int:
              f"| sweep, LocalCluster of 2 workers, with start-up | {1e3 / r2:.1f} | {r2:.2f} | x{r2 / r1:.2f} one "
              f"process |",
              f"| sweep, LocalCluster of 2 workers, after start-up | {1e3 / r2s:.1f} | {r2s:.2f} | x{r2s / r1:.2f} one "
-             f"process (goal >= 1.8) |", "",
+             f"process (goal >= 1.8) |",
+             f"| two processes running the engine alone, no Dask (the machine's ceiling) | | | x{ceiling:.2f} one "
+             f"process; the 2-worker sweep reaches {100 * r2s / r1 / ceiling:.0f} % of it |", "",
              "The overhead is what the sweep adds to the compiled loop a sample: resolving the parameters into "
              "the plant's inertial parameters and gains, the summary, the part files. It is given against the "
              "engine alone (a separate loop, run just before) and against the time of the engine calls inside the "

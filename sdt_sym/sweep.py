@@ -638,10 +638,15 @@ def _run_dask(prep: Prepared, ranges, todo, write, workers, scheduler, log, stop
         except (OSError, TimeoutError, ValueError) as exc:
             raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     else:
+        import dask
+
         n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address="127.0.0.1:0", scheduler_port=0,
-                               silence_logs=logging.ERROR)
+        # Dask's workers start with MALLOC_TRIM_THRESHOLD_=65536, so glibc may hand the engine's
+        # megabyte-sized result arrays back to the system after a sample and the next sample
+        # fault them in again; a trim threshold above those arrays keeps them.
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": 1 << 28}):
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address=None, scheduler_port=0, silence_logs=logging.ERROR)
         client = Client(cluster)
     try:
         nworkers = len(client.scheduler_info()["workers"]) or 1
