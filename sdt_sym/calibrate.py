@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import ModelError, RobotModel, load_model, parse_model, parse_toml
+from .model import ModelError, RobotModel, load_model, parse_model, parse_toml, read_limited
 from .runtime.trajectory import load_motion, sample
 from .runtime.tuning import PAPER_TABLE1
 
@@ -153,9 +153,11 @@ def read_targets(joint_names, pairs=(), file: str | Path | None = None) -> dict[
             if path.stat().st_size > MAX_TARGETS_BYTES:
                 raise CalibrationError(f"{file}: larger than {MAX_TARGETS_BYTES} bytes; a targets file holds "
                                        f"one number per joint")
-            raw = path.read_bytes()
+            raw = read_limited(path, str(file), "targets file", MAX_TARGETS_BYTES)   # bounded, never blocks
         except OSError as exc:
             raise CalibrationError(f"{file}: cannot read the file ({exc.strerror or exc})") from None
+        except ModelError as exc:
+            raise CalibrationError(exc.problems[0]) from None
         try:
             data = parse_toml(raw, str(file))
         except ModelError as exc:

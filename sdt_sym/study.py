@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .model import ModelError, check_name, parse_toml
+from .model import ModelError, check_name, parse_toml, read_limited
 
 __all__ = ["CONTROLLERS", "MAX_SAMPLES", "Parameter", "Study", "StudyError", "bundled_studies", "load_study",
            "parameter_names", "parse_study"]
@@ -527,13 +527,8 @@ def load_study(value: str | Path, joint_names_of=None) -> Study:
     if path.is_dir():
         raise StudyError([f"{display}: is a folder, not a study file"])
     try:
-        with open(path, "rb") as fh:
-            raw = fh.read(MAX_FILE + 1)
-    except OSError as exc:
-        raise StudyError([f"{display}: cannot read the file ({exc.strerror or exc})"]) from None
-    if len(raw) > MAX_FILE:
-        raise StudyError([f"{display}: larger than {MAX_FILE // 1024} KiB; a study file is a few lines of TOML"])
-    try:
+        # the model reader's bounded read: a FIFO or a device is refused, not waited on
+        raw = read_limited(path, display, "study file", MAX_FILE)
         data = parse_toml(raw, display)
     except ModelError as exc:
         raise StudyError(exc.problems) from None

@@ -388,3 +388,16 @@ def test_sweep_on_a_running_scheduler_gives_the_serial_table(tmp_path, serial):
         assert_same_table(read_table(out), serial)
         with distributed.Client(cluster) as client:              # the cluster's workers ran it, and survive it
             assert len(client.scheduler_info()["workers"]) == 2
+
+
+def test_a_fifo_as_study_file_is_refused_unread(tmp_path):
+    """A pipe with no writer would block a plain read forever: one line, exit 2, nothing written."""
+    fifo = tmp_path / "study.toml"
+    os.mkfifo(fifo)
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, "-m", "sdt_sym", "sweep", str(fifo), "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, env=env, cwd=tmp_path, timeout=60)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert "FIFO" in lines[0] and str(fifo) in lines[0]
+    assert not (tmp_path / "out").exists()
