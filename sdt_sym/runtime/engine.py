@@ -153,8 +153,19 @@ class Engine:
     """The compiled closed loop of one generated model."""
 
     def __init__(self, gen_dir: Path, name: str, joint_names: tuple[str, ...]):
+        self._bind(build_engine(gen_dir, name), name, joint_names)
+
+    @classmethod
+    def from_library(cls, library: Path, name: str, joint_names: tuple[str, ...]) -> Engine:
+        """The engine of an already built ``lib<name>_sim.so`` (a copy shipped to a worker
+        that has neither the generated sources nor a compiler)."""
+        self = cls.__new__(cls)
+        self._bind(Path(library), name, joint_names)
+        return self
+
+    def _bind(self, library: Path, name: str, joint_names: tuple[str, ...]) -> None:
         self.name, self.n, self.joint_names = name, len(joint_names), tuple(joint_names)
-        self.library = build_engine(gen_dir, name)
+        self.library = library
         self._lib = ctypes.CDLL(str(self.library))
         self._Config, self._Options = _structs(self.n)
         self._default = self._Config.in_dll(self._lib, f"{name}_default_config")
@@ -162,21 +173,6 @@ class Engine:
         self._fn.restype = ctypes.c_int
         #: this model's plant, for another model's engine (``SimOptions.plant_engine``)
         self.plant_function = ctypes.cast(getattr(self._lib, f"{name}_motor_forward_dynamics"), PLANT_FN)
-
-    @classmethod
-    def from_library(cls, library: Path, name: str, joint_names: tuple[str, ...]) -> Engine:
-        """The engine of an already built ``lib<name>_sim.so`` (a copy shipped to a worker
-        that has neither the generated sources nor a compiler)."""
-        self = cls.__new__(cls)
-        self.name, self.n, self.joint_names = name, len(joint_names), tuple(joint_names)
-        self.library = Path(library)
-        self._lib = ctypes.CDLL(str(self.library))
-        self._Config, self._Options = _structs(self.n)
-        self._default = self._Config.in_dll(self._lib, f"{name}_default_config")
-        self._fn = getattr(self._lib, f"{name}_simulate")
-        self._fn.restype = ctypes.c_int
-        self.plant_function = ctypes.cast(getattr(self._lib, f"{name}_motor_forward_dynamics"), PLANT_FN)
-        return self
 
     def run(self, traj, kp, kd, feedforward: int, options: SimOptions, state=None, chunk: int | None = None,
             progress=None) -> EngineRun:
