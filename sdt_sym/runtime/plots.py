@@ -6,13 +6,13 @@ import io
 __all__ = ["plot_errors", "plot_structural", "plot_tracking", "plot_trajectory"]
 
 
-def _figure(rows: int, cols: int = 1, height: float = 2.4):
+def _figure(rows: int, cols: int = 1, height: float = 2.4, sharex: bool = True):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(rows, cols, figsize=(9, height * rows), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(9, height * rows), sharex=sharex, squeeze=False)
     return plt, fig, axes
 
 

@@ -8,13 +8,14 @@ margin (over the samples that did not diverge; ties take their average rank).
 """
 from __future__ import annotations
 
-import io
 import json
 import math
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from .plots import _figure, _png
 
 __all__ = ["rankdata", "sensitivity", "spearman", "study_report_cli", "write_study_report"]
 
@@ -71,29 +72,11 @@ def _fmt(v) -> str:
     return f"{v:.4g}"
 
 
-def _figure(rows: int, cols: int, height: float = 2.3):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(rows, cols, figsize=(9, height * rows), squeeze=False)
-    return plt, fig, axes
-
-
-def _png(plt, fig) -> bytes:
-    buf = io.BytesIO()
-    fig.tight_layout()
-    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    return buf.getvalue()
-
-
 def _histograms(table: dict, prefix: str, scale: float, unit: str, title: str) -> bytes:
     ok = ~np.asarray(table["diverged"], dtype=bool)
     joints = joint_names(table)
     cols = 2
-    plt, fig, axes = _figure(math.ceil(len(joints) / cols), cols)
+    plt, fig, axes = _figure(math.ceil(len(joints) / cols), cols, height=2.3, sharex=False)
     for k, j in enumerate(joints):
         ax = axes[k // cols, k % cols]
         v = scale * table[f"{prefix}.{j}"][ok]
@@ -115,7 +98,7 @@ def _histograms(table: dict, prefix: str, scale: float, unit: str, title: str) -
 
 
 def _sensitivity_plot(rows: list[dict]) -> bytes:
-    plt, fig, axes = _figure(1, 1, height=max(2.4, 0.3 * len(rows) + 1))
+    plt, fig, axes = _figure(1, 1, height=max(2.4, 0.3 * len(rows) + 1), sharex=False)
     ax = axes[0, 0]
     names = [r["parameter"] for r in rows][::-1]
     ax.barh(np.arange(len(names)) + 0.2, [r["rho_error"] for r in rows][::-1], 0.4, label="max error")
