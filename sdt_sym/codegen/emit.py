@@ -357,11 +357,8 @@ _SHA256 = re.compile(r"[0-9a-f]{64}")
 
 def file_sha256(path: Path) -> str:
     """sha256 of a file, read in blocks (bounded memory whatever its size)."""
-    h = hashlib.sha256()
     with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def read_manifest(folder: Path) -> dict:
