@@ -22,7 +22,8 @@ import numpy as np
 
 from sdt_sym import load_model
 from sdt_sym.references import numpy_rnea, pinocchio_model, rtb_robot
-from sdt_sym.runtime.loader import _CasadiFallback, dynamics_for, load_dynamics
+from sdt_sym.control.generated import dynamics_for
+from sdt_sym.runtime.loader import CasadiFunctions, load_dynamics
 
 from .harness import fmt_t, machine, ratio, states, time_batch, time_c_and_cpp, time_python
 
@@ -53,7 +54,7 @@ def bench_model(name: str, repeats: int) -> dict:
         r["py"]["rtb.rne"] = time_python(lambda q, qd, qdd: robot.rne(q, qd, qdd), args3, repeats)
     except (ImportError, ValueError):
         r["py"]["rtb.rne"] = None
-    f = _CasadiFallback(dyn.directory, dyn.manifest).functions["inverse_dynamics"]
+    f = CasadiFunctions(dyn.directory, dyn.manifest).functions["inverse_dynamics"]
     r["py"]["casadi_vm.inverse_dynamics"] = time_python(lambda q, qd, qdd: f(q, qd, qdd), args3, repeats)
     r["py"]["ours.inverse_dynamics"] = time_python(dyn.inverse_dynamics, args3, repeats)
     r["py"]["ours.mass_matrix"] = time_python(dyn.mass_matrix, args1, repeats)
@@ -86,7 +87,7 @@ import json, resource, sys, time
 from pathlib import Path
 from sdt_sym import derive, load_model
 from sdt_sym.codegen.emit import render, write_output
-from sdt_sym.codegen.build import build_extension
+from sdt_sym.runtime.build import build_extension
 m = load_model(sys.argv[1])
 t0 = time.perf_counter(); d = derive(m); t1 = time.perf_counter()
 files = render(m); write_output(files, Path(sys.argv[2])); t2 = time.perf_counter()
@@ -218,7 +219,7 @@ def main(argv=None) -> int:
     scaling = [] if args.no_scaling else bench_scaling(5 if args.quick else args.max_dof, repeats)
     text = report(results, scaling, e2e, cmd.strip())
     print(text)
-    from sdt_sym.runtime.report_io import atomic_write
+    from sdt_sym.files import atomic_write
 
     atomic_write(args.out, text)
     print(f"wrote {args.out}", file=sys.stderr)

@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from sdt_sym import load_dynamics, load_model
-from sdt_sym.codegen.build import C_FLAGS, compile_c, dynamics_sources
+from sdt_sym.runtime.build import C_FLAGS, compile_c, dynamics_sources
 from sdt_sym.codegen.emit import render, write_output
-from sdt_sym.runtime.report_io import atomic_write
+from sdt_sym.files import atomic_write
 
 from .__main__ import machine
 from .chains import generic_chain_toml

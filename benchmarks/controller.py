@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from sdt_sym import load_dynamics, load_model
-from sdt_sym.codegen.build import compiler
-from sdt_sym.runtime.report_io import atomic_write
-from sdt_sym.runtime.trajectory import load_motion, sample
-from sdt_sym.runtime.tuning import tune
+from sdt_sym.runtime.build import compiler
+from sdt_sym.files import atomic_write
+from sdt_sym.model.motion import load_motion, sample
+from sdt_sym.control.tuning import tune
 
 from .__main__ import machine
 from .harness import _c_array

@@ -287,7 +287,7 @@ def main(argv=None) -> int:
     entries += [{"label": Path(u["file"]).stem + (f"_{u['tip']}" if u["tip"] else ""), **u} for u in args.urdf]
     date = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
     commit = sdt_sym_commit()
-    from sdt_sym.runtime.report_io import atomic_write
+    from sdt_sym.files import atomic_write
 
     results = []
     with tempfile.TemporaryDirectory(prefix="sdt-generic-") as tmp:

@@ -19,10 +19,10 @@ from pathlib import Path
 
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.runtime.engine import SimOptions, engine_for
-from sdt_sym.runtime.report_io import atomic_write
-from sdt_sym.runtime.simulate import ControllerConfig, simulate_nonlinear_reference
-from sdt_sym.runtime.trajectory import load_motion, sample
-from sdt_sym.runtime.tuning import tune
+from sdt_sym.files import atomic_write
+from sdt_sym.control.simulate import ControllerConfig, simulate_nonlinear_reference
+from sdt_sym.model.motion import load_motion, sample
+from sdt_sym.control.tuning import tune
 
 from .__main__ import machine
 

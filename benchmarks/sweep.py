@@ -26,9 +26,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from sdt_sym.runtime.report_io import atomic_write
-from sdt_sym.study import load_study, resolve_study_path
-from sdt_sym.sweep import _load, _Ref, batches_of, make_batch, prepare, run_sweep
+from sdt_sym.files import atomic_write
+from sdt_sym.model.study import load_study, resolve_study_path
+from sdt_sym.control.sweep import _load, _Ref, batches_of, make_batch, prepare, run_sweep
 
 from .harness import machine
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from sdt_sym.model import RobotModel
+from sdt_sym.model.robot import RobotModel
 from sdt_sym.references import link_transforms
 
 from .harness import build_c_timer, is_prismatic

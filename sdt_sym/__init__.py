@@ -6,21 +6,22 @@ Model files (TOML, Denavit-Hartenberg) -> :func:`load_model` -> :func:`derive`
 """
 from __future__ import annotations
 
-from .model import ModelError, RobotModel, bundled_models, load_model
+from sdt_sym.version import __version__  # noqa: F401  (the package version)
+
+from sdt_sym.model.robot import ModelError, RobotModel, bundled_models, load_model
 
 __all__ = ["ModelError", "RobotModel", "bundled_models", "derive", "load_model", "load_dynamics"]
-__version__ = "0.1.0"
 
 
 def derive(model, symbolic_inertia: bool = False, closed_form: bool | str = "auto"):
-    """Symbolic dynamics of a model; see :func:`sdt_sym.dynamics.derive`."""
-    from .dynamics import derive as _derive
+    """Symbolic dynamics of a model; see :func:`sdt_sym.symbolic.dynamics.derive`."""
+    from sdt_sym.symbolic.dynamics import derive as _derive
 
     return _derive(model, symbolic_inertia=symbolic_inertia, closed_form=closed_form)
 
 
 def load_dynamics(name_or_dir, **kwargs):
     """Compiled dynamics of a generated model; see :func:`sdt_sym.runtime.loader.load_dynamics`."""
-    from .runtime.loader import load_dynamics as _load
+    from sdt_sym.runtime.loader import load_dynamics as _load
 
     return _load(name_or_dir, **kwargs)

@@ -51,7 +51,7 @@ import warnings
 import time
 from pathlib import Path
 
-from .model import ModelError, bundled_models, load_model
+from sdt_sym.model.robot import ModelError, bundled_models, load_model
 
 EXIT_STALE, EXIT_INPUT, EXIT_BUILD, EXIT_INTERNAL = 1, 2, 3, 4
 COMMANDS = ("generate", "check", "trajectory", "tune", "sil", "simulate", "report", "calibrate", "export", "sweep")
@@ -287,7 +287,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def _motion_options(p: argparse.ArgumentParser) -> None:
-    from .runtime.trajectory import SCENARIOS
+    from sdt_sym.model.motion import SCENARIOS
 
     _motion_arg(p)
     p.add_argument("--scenario", default="nominal", choices=list(SCENARIOS))
@@ -298,7 +298,7 @@ def _motion_arg(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .runtime.trajectory import SCENARIOS
+    from sdt_sym.model.motion import SCENARIOS
 
     parser = _Parser(prog="sdt-gen", description="Symbolic dynamics code generator for serial manipulators.",
                      epilog="Exit codes: 0 ok, 1 stale (check), 2 bad input, 3 build failure, 4 internal error. "
@@ -342,7 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--substeps", type=int_in(*SUBSTEPS), default=1,
                    help="RK4 steps per interpolation period, 1 to 1000 (default 1)")
     p.add_argument("--csv", type=output_file(), help="write t, e_<joint>, tau_<joint>, saturation per period")
-    from .runtime.report_io import RECORD as RESULT_RECORD
+    from sdt_sym.files import RECORD as RESULT_RECORD
 
     p = sub.add_parser("simulate", help="closed loop, PD against computed torque (the paper's Figs. 5-9)")
     _common(p)
@@ -424,9 +424,10 @@ def _log(quiet: bool):
 
 
 def cmd_generate(args) -> int:
-    from .codegen.build import BuildError, build_extension, compiler
-    from .codegen.emit import OutputError, check_replaceable, render, shown, write_output
-    from .model import resolve_model_path
+    from sdt_sym.runtime.build import BuildError, build_extension, compiler
+    from sdt_sym.codegen.emit import OutputError, check_replaceable, render, write_output
+    from sdt_sym.files import shown
+    from sdt_sym.model.robot import resolve_model_path
 
     log = _log(args.quiet)
     t0 = time.perf_counter()
@@ -471,7 +472,7 @@ def cmd_generate(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from .codegen.emit import check_output
+    from sdt_sym.codegen.emit import check_output
 
     model = load(args)
     out = args.out or Path("generated") / model.name
@@ -487,7 +488,7 @@ def cmd_check(args) -> int:
 
 def require_compiler(command: str) -> None:
     """Raise BuildError (exit 3) at once when there is no working C compiler: ``command`` runs compiled C."""
-    from .codegen.build import BuildError, _compiler_id, compiler
+    from sdt_sym.runtime.build import BuildError, _compiler_id, compiler
 
     cc = compiler()
     if cc is None:
@@ -497,7 +498,7 @@ def require_compiler(command: str) -> None:
 
 def _load_program(args, model):
     """The motion program of ``--motion`` for the model's joints, warning when written for another model."""
-    from .runtime.trajectory import load_motion
+    from sdt_sym.model.motion import load_motion
 
     limits = {j.name: j.q_limits for j in model.joints}
     prog = load_motion(args.motion, model.joint_names, limits)
@@ -508,7 +509,7 @@ def _load_program(args, model):
 
 
 def _load_motion(args, model):
-    from .runtime.trajectory import sample
+    from sdt_sym.model.motion import sample
 
     prog = _load_program(args, model)
     return prog, sample(prog, model.joint_names, args.scenario)
@@ -517,9 +518,9 @@ def _load_motion(args, model):
 def cmd_trajectory(args) -> int:
     import numpy as np
 
-    from .runtime.loader import dynamics_for
-    from .runtime.report_io import atomic_write
-    from .runtime.trajectory import check_limits
+    from sdt_sym.control.generated import dynamics_for
+    from sdt_sym.files import atomic_write
+    from sdt_sym.control.feasibility import check_limits
 
     log = _log(args.quiet)
     model = load(args)
@@ -546,44 +547,19 @@ def cmd_trajectory(args) -> int:
         atomic_write(args.csv, "\n".join(lines) + "\n")
         log(f"wrote {args.csv}")
     if args.plot:
-        from .runtime.plots import plot_trajectory
+        from sdt_sym.report.plots import plot_trajectory
 
         atomic_write(args.plot, plot_trajectory(traj))
         log(f"wrote {args.plot}")
     return 0
 
 
-def tuning_result(model, traj, dyn, rule: str, worst_case: bool) -> dict:
-    """The tuning of a motion as the JSON document `sdt-gen tune --json` writes."""
-    from .runtime.tuning import PAPER_TABLE1, tune, worst_case_inertia
-
-    if model.lowest_natural_frequency is None:
-        raise ValueError(f"{model.source}: [structure] lowest_natural_frequency is needed for tuning")
-    omega_r = model.lowest_natural_frequency
-    jeff = dyn.effective_inertia(traj.q)
-    rows = tune(jeff, traj.t, model.joint_names, omega_r, rule)
-    doc = {"model": model.name, "motion": traj.motion, "scenario": traj.scenario.name, "rule": rule,
-           "omega_r": omega_r, "joints": []}
-    whole = worst_case_inertia(dyn, [j.q_limits for j in model.joints]) if worst_case else None
-    for k, r in enumerate(rows):
-        d = {"name": r.name, "jeff_max": r.jeff_max, "jeff_min": r.jeff_min, "variation": r.variation,
-             "kp": r.kp, "kd": r.kd, "omega_n_max": r.omega_n_max, "zeta_min": r.zeta_min,
-             "omega_n_at_jeff_max": r.omega_n_at_jmax, "t_jeff_max": r.t_jmax, "t_jeff_min": r.t_jmin}
-        if model.name == "sdt" and k < len(PAPER_TABLE1):
-            d["paper"] = dict(PAPER_TABLE1[k], variation=PAPER_TABLE1[k]["variation"] / 100)
-        if whole:
-            jmax, jmin, qmax, qmin = whole[k]
-            d["whole_range"] = {"jeff_max": jmax, "jeff_min": jmin, "variation": (jmax - jmin) / jmax,
-                                "q_at_max": list(qmax), "q_at_min": list(qmin)}
-        doc["joints"].append(d)
-    return doc
-
-
 def cmd_tune(args) -> int:
     import json
 
-    from .runtime.loader import dynamics_for
-    from .runtime.report_io import atomic_write
+    from sdt_sym.control.generated import dynamics_for
+    from sdt_sym.control.tuning import tuning_result
+    from sdt_sym.files import atomic_write
 
     log = _log(args.quiet)
     model = load(args)
@@ -636,11 +612,11 @@ def cmd_sil(args) -> int:
 
     import numpy as np
 
-    from .codegen.build import C_FLAGS, BuildError, compile_cached, dynamics_sources
-    from .runtime.loader import dynamics_for
-    from .runtime.report_io import atomic_write
-    from .runtime.simulate import sil_stdin
-    from .runtime.tuning import tune
+    from sdt_sym.runtime.build import C_FLAGS, BuildError, compile_cached, dynamics_sources
+    from sdt_sym.control.generated import dynamics_for
+    from sdt_sym.files import atomic_write
+    from sdt_sym.control.simulate import sil_stdin
+    from sdt_sym.control.tuning import tune
 
     log = _log(args.quiet)
     require_compiler("sil")
@@ -699,45 +675,15 @@ def _progress(quiet: bool):
     return show
 
 
-def scenario_files(res) -> dict[str, bytes | str]:
-    """The CSV (10 significant digits) and the plots of one scenario, by file name."""
-    import io
-
-    import numpy as np
-
-    from .runtime.plots import plot_errors, plot_tracking
-
-    names = res.traj.joint_names
-    keys = list(res.runs)
-    first = res.runs[keys[0]]
-    cols, header = [first.t, first.q_ref], ["t"] + [f"q_ref_{n}" for n in names]
-    for key in keys:
-        run = res.runs[key]
-        cols += [run.error, run.tau_motor, run.saturation[:, None]]
-        header += [f"e_{key}_{n}" for n in names] + [f"tau_{key}_{n}" for n in names] + [f"sat_{key}"]
-    buf = io.StringIO()
-    np.savetxt(buf, np.column_stack(cols), fmt="%.10g", delimiter=",", header=",".join(header), comments="")
-    files = {f"{res.name}.csv": buf.getvalue()}
-    files[f"{res.name}_tracking.png"] = plot_tracking(res, "pd")
-    title = (f"Errors, PD (blue) and CTC (red), A = {res.A:g}, omega_D = {res.omega_d:g} rad/s, "
-             f"{res.plant} plant, scenario '{res.name}'")
-    files[f"{res.name}_errors_pd_ctc.png"] = plot_errors(res, [("pd", "PD", "tab:blue"), ("ctc", "CTC", "tab:red")],
-                                                         title)
-    if "pd_jmin" in res.runs:
-        files[f"{res.name}_errors_jmax_jmin.png"] = plot_errors(
-            res, [("pd", "J_eff,max", "tab:blue"), ("pd_jmin", "J_eff,min", "tab:red")],
-            f"Errors with PD, LTI plant at J_eff,max (blue) and J_eff,min (red), scenario '{res.name}'")
-    return files
-
-
 def cmd_simulate(args) -> int:
     import json
 
-    from .runtime.closedloop import RUN_LABELS, check_scenarios, run_scenario, summary, torque_exceedances
-    from .runtime.engine import SimulationError
-    from .runtime.loader import dynamics_for
-    from .runtime.report_io import FolderError, atomic_write, check_result_folder, write_result_folder
-    from .runtime.trajectory import SCENARIOS
+    from sdt_sym.control.closedloop import RUN_LABELS, check_scenarios, run_scenario, summary, torque_exceedances
+    from sdt_sym.runtime.engine import SimulationError
+    from sdt_sym.control.generated import dynamics_for
+    from sdt_sym.files import FolderError, atomic_write, check_result_folder, write_result_folder
+    from sdt_sym.report.plots import scenario_files
+    from sdt_sym.model.motion import SCENARIOS
 
     log = _log(args.quiet)
     if args.substeps < 1:
@@ -832,9 +778,9 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .codegen.build import BuildError
-    from .study import StudyError, load_study
-    from .sweep import SweepError, run_sweep
+    from sdt_sym.runtime.build import BuildError
+    from sdt_sym.model.study import StudyError, load_study
+    from sdt_sym.control.sweep import SweepError, run_sweep
 
     log = _log(args.quiet)
     if args.workers is not None and not 1 <= args.workers <= 1024:
@@ -873,11 +819,11 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .runtime.engine import SimulationError
-    from .runtime.report import write_report
+    from sdt_sym.runtime.engine import SimulationError
+    from sdt_sym.report.document import write_report
 
     if args.study is not None:
-        from .runtime.study_report import study_report_cli
+        from sdt_sym.report.study import study_report_cli
 
         return study_report_cli(args)
 
@@ -897,9 +843,9 @@ def cmd_report(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from .calibrate import CalibrationError, calibrate, read_targets, write_calibrated
-    from .model import resolve_model_path
-    from .runtime.report_io import atomic_write
+    from sdt_sym.paper.calibrate import CalibrationError, calibrate, read_targets, write_calibrated
+    from sdt_sym.model.robot import resolve_model_path
+    from sdt_sym.files import atomic_write
 
     model = load(args)
     if args.write and model.convention == "urdf":
@@ -928,8 +874,8 @@ def cmd_calibrate(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .runtime.report_io import atomic_write
-    from .urdf import export_side_file, export_urdf, side_file_path, written_by_sdt_gen
+    from sdt_sym.files import atomic_write
+    from sdt_sym.model.urdf import export_side_file, export_urdf, side_file_path, written_by_sdt_gen
 
     log = _log(args.quiet)
     model = load(args)
@@ -992,7 +938,7 @@ def check_outputs(args) -> str | None:
               if isinstance(v := getattr(args, attr, None), str) and Path(v).is_file()]
     outputs = [(f"--{attr}", v) for attr in ("csv", "plot", "json", "urdf") if (v := getattr(args, attr, None))]
     if getattr(args, "urdf", None):
-        from .urdf import side_file_path
+        from sdt_sym.model.urdf import side_file_path
 
         outputs.append(("--urdf's side file", side_file_path(args.urdf)))
     for k, (opt, path) in enumerate(outputs):
@@ -1017,13 +963,13 @@ def _error_class(module: str, name: str):
 
 def describe_error(exc: BaseException) -> tuple[int, list[str]]:
     """The exit code and the stderr lines for an exception that ended a command."""
-    from_file = (ModelError, _error_class("sdt_sym.runtime.trajectory", "MotionError"))
+    from_file = (ModelError, _error_class("sdt_sym.model.motion", "MotionError"))
     bad_state = tuple(c for c in (_error_class("sdt_sym.codegen.emit", "OutputError"),
                                   _error_class("sdt_sym.runtime.loader", "GeneratedCodeError"),
                                   _error_class("sdt_sym.runtime.engine", "SimulationError")) if c)
     if isinstance(exc, from_file) and getattr(exc, "problems", None):
         return EXIT_INPUT, [_one_line(p) for p in exc.problems]
-    if isinstance(exc, _error_class("sdt_sym.codegen.build", "BuildError")):
+    if isinstance(exc, _error_class("sdt_sym.runtime.build", "BuildError")):
         return EXIT_BUILD, [f"sdt-gen: {_one_line(exc)}"]
     if isinstance(exc, bad_state):
         return EXIT_INPUT, [f"sdt-gen: {_one_line(exc)}"]

@@ -12,75 +12,13 @@ Neither uses SymPy's derivation: only the model's numbers and the DH definitions
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
-from .model import RobotModel
+from sdt_sym.model.frames import dh_link_transforms, link_transforms, rz as _rz, transform as _T
+from sdt_sym.model.robot import RobotModel
 
 __all__ = ["dh_link_transforms", "link_transforms", "numpy_rnea", "pinocchio_model", "rtb_robot"]
-
-
-def _rx(t: float) -> np.ndarray:
-    c, s = math.cos(t), math.sin(t)
-    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def _ry(t: float) -> np.ndarray:
-    c, s = math.cos(t), math.sin(t)
-    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
-
-
-def _rz(t: float) -> np.ndarray:
-    c, s = math.cos(t), math.sin(t)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-
-
-def _T(R: np.ndarray, p) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, p
-    return T
-
-
-def dh_link_transforms(model: RobotModel) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per joint, the fixed 4x4 ``(pre, post)`` around ``Rz(q_i)`` or ``Tz(q_i)`` (numeric),
-    from the DH parameters themselves.
-
-    standard: ``A_i = Rz(q+offset) Tz(d) Tx(a) Rx(alpha)``, pre = I;
-    modified: ``A_i = Rx(alpha) Tx(a) Rz(q+offset) Tz(d)``, post = I
-    (for a prismatic joint ``offset`` holds its fixed theta and q adds to d).
-    """
-    out = []
-    for j in model.joints:
-        tz = _T(np.eye(3), [0, 0, j.d])
-        tx = _T(np.eye(3), [j.a, 0, 0])
-        rx = _T(_rx(j.alpha.value), [0, 0, 0])
-        rz = _T(_rz(j.offset.value), [0, 0, 0])
-        if model.convention == "standard":
-            out.append((np.eye(4), rz @ tz @ tx @ rx))
-        else:
-            out.append((rx @ tx @ rz @ tz, np.eye(4)))
-    return out
-
-
-def _ops_matrix(ops) -> np.ndarray:
-    T = np.eye(4)
-    for kind, v in ops:
-        if kind[0] == "t":
-            p = [0.0, 0.0, 0.0]
-            p["xyz".index(kind[1])] = float(v)
-            T = T @ _T(np.eye(3), p)
-        else:
-            T = T @ _T({"x": _rx, "y": _ry, "z": _rz}[kind[1]](v.value), [0, 0, 0])
-    return T
-
-
-def link_transforms(model: RobotModel) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``(pre, post)`` per joint: from the DH parameters for a model file, from the
-    joints' placements for a URDF (whose origins are already such transforms)."""
-    if model.convention in ("standard", "modified"):
-        return dh_link_transforms(model)
-    return [(_ops_matrix(j.pre), _ops_matrix(j.post)) for j in model.joints]
 
 
 def pinocchio_model(model: RobotModel):

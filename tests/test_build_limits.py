@@ -1,4 +1,4 @@
-"""The compiler runs within a time and memory bound (sdt_sym/codegen/build.py: build_limits)."""
+"""The compiler runs within a time and memory bound (sdt_sym/runtime/build.py: build_limits)."""
 from __future__ import annotations
 
 import os
@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from sdt_sym.codegen import build
-from sdt_sym.codegen.build import BuildError, build_limits, compile_c
+from sdt_sym.runtime import build
+from sdt_sym.runtime.build import BuildError, build_limits, compile_c
 
 
 def _fake_cc(tmp_path, body: str):

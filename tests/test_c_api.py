@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from sdt_sym import load_dynamics, load_model
-from sdt_sym.codegen.build import C_FLAGS, COLD_FLAGS, compile_c, compiler
+from sdt_sym.runtime.build import C_FLAGS, COLD_FLAGS, compile_c, compiler
 from sdt_sym.codegen.emit import render, write_output
 from test_generic import chain_model
 

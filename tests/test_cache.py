@@ -31,8 +31,8 @@ from pathlib import Path
 import pytest
 
 import sdt_sym
-from sdt_sym.codegen import build
-from sdt_sym.codegen.build import BuildError, CacheError, build_lock, cache_root, compiler, verified
+from sdt_sym.runtime import build
+from sdt_sym.runtime.build import BuildError, CacheError, build_lock, cache_root, compiler, verified
 from sdt_sym.runtime import loader
 from sdt_sym.runtime.loader import GeneratedCodeError, find_generated
 
@@ -46,7 +46,7 @@ VICTIM = r"""
 import json, sys
 import numpy as np
 from sdt_sym import load_dynamics
-from sdt_sym.runtime.closedloop import _Reference
+from sdt_sym.control.closedloop import _Reference
 from sdt_sym.runtime.engine import SimOptions, engine_for
 
 dyn = load_dynamics(sys.argv[1], backend="c")
@@ -163,7 +163,7 @@ THREADS = r"""
 import json, sys, threading
 from pathlib import Path
 from sdt_sym import load_dynamics
-from sdt_sym.codegen.build import build_extension
+from sdt_sym.runtime.build import build_extension
 from sdt_sym.runtime.engine import build_engine, engine_for
 
 gen = Path(sys.argv[1])
@@ -213,7 +213,7 @@ def test_four_threads_on_a_cold_cache_share_one_build(cc_wrapper, tmp_path):
 PROCESS = r"""
 import sys
 from pathlib import Path
-from sdt_sym.codegen.build import build_extension
+from sdt_sym.runtime.build import build_extension
 from sdt_sym.runtime.engine import build_engine
 gen = Path(sys.argv[1])
 print(build_extension(gen, "sdt"), build_engine(gen, "sdt"))
@@ -426,7 +426,7 @@ def test_the_checkout_comes_first_and_a_path_is_a_path(tmp_path, monkeypatch):
 def test_runtime_never_imports_sympy_for_a_generated_folder(warm, cc_wrapper, tmp_path):
     cache0, _ = warm
     shutil.copytree(cache0, tmp_path / "cache")
-    code = ("import sys, sdt_sym\nfrom sdt_sym.runtime.loader import dynamics_for\n"
+    code = ("import sys, sdt_sym\nfrom sdt_sym.control.generated import dynamics_for\n"
             "d = dynamics_for(sdt_sym.load_model('sdt')); d.mass_matrix([0, 0, 0, 0])\n"
             "print(d.backend, 'sympy' in sys.modules)")
     proc = run_python(code, env=child_env(tmp_path / "cache", cc_wrapper, tmp_path / "cc.log"))
@@ -471,7 +471,7 @@ def test_clutter_in_a_cache_entry_is_cleared_on_rebuild(warm, cc_wrapper, tmp_pa
 FIFOS = r"""
 import os, sys
 from pathlib import Path
-from sdt_sym.codegen.build import verified
+from sdt_sym.runtime.build import verified
 from sdt_sym.runtime.loader import GeneratedCodeError, load_dynamics
 d = Path(sys.argv[1])
 (d / "lib.so").write_bytes(b"x")

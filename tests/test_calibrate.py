@@ -19,8 +19,8 @@ import sympy as sp
 
 from conftest import run_cli
 from sdt_sym import derive, load_model
-from sdt_sym.calibrate import Calibration, CalibrationError, calibrate, read_targets, write_calibrated
-from sdt_sym.runtime.trajectory import load_motion, sample
+from sdt_sym.paper.calibrate import Calibration, CalibrationError, calibrate, read_targets, write_calibrated
+from sdt_sym.model.motion import load_motion, sample
 
 # Three links of one chain, each written in another valid TOML form; comments everywhere.
 MIXED = '''\
@@ -231,8 +231,8 @@ def test_invalid_result_is_not_written(files):
 
 def test_sdt_default_is_table1_and_the_bundled_file_is_its_fixed_point():
     """Re-running the SDT's fit on the bundled file changes no byte of it."""
-    from sdt_sym.model import resolve_model_path
-    from sdt_sym.runtime.tuning import PAPER_TABLE1
+    from sdt_sym.model.robot import resolve_model_path
+    from sdt_sym.control.tuning import PAPER_TABLE1
 
     path, _ = resolve_model_path("sdt")
     cal = calibrate(load_model("sdt"))
@@ -246,7 +246,7 @@ def test_sdt_with_inertia_sub_tables_gets_every_value(tmp_path):
     """The SDT written with `[joint.link.inertia]` sub-tables and wrong mass properties:
     `calibrate --write` (Table 1 by default) puts back every mass and moment of the
     bundled file, not only the masses, and keeps its comments."""
-    from sdt_sym.model import resolve_model_path
+    from sdt_sym.model.robot import resolve_model_path
 
     path, _ = resolve_model_path("sdt")
     text = path.read_text()

@@ -11,7 +11,7 @@ import pytest
 from conftest import run_cli
 from sdt_sym.codegen import emit
 from sdt_sym.codegen.emit import OutputError, render, write_output
-from sdt_sym.model import ModelError
+from sdt_sym.model.robot import ModelError
 
 BAD = Path(__file__).parent / "bad_models"
 
@@ -320,7 +320,7 @@ def test_expected_failures_are_one_line_each(monkeypatch, capsys, tmp_path, exc,
 
 
 def test_build_and_simulation_errors_have_their_codes(monkeypatch, capsys, tmp_path):
-    from sdt_sym.codegen.build import BuildError
+    from sdt_sym.runtime.build import BuildError
     from sdt_sym.runtime.engine import SimulationError
     from sdt_sym.runtime.loader import GeneratedCodeError
 
@@ -380,7 +380,7 @@ def test_trajectory_csv_through_a_link_keeps_the_link(tmp_path):
 
 
 def test_atomic_write_keeps_links_modes_and_refuses_folders(tmp_path):
-    from sdt_sym.runtime.report_io import atomic_write
+    from sdt_sym.files import atomic_write
 
     real = tmp_path / "real.csv"
     real.write_text("old")
@@ -399,7 +399,7 @@ def test_atomic_write_keeps_links_modes_and_refuses_folders(tmp_path):
 def test_atomic_write_to_a_pipe_writes_in_place_and_never_waits_for_a_reader(tmp_path):
     import errno
 
-    from sdt_sym.runtime.report_io import atomic_write
+    from sdt_sym.files import atomic_write
 
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)

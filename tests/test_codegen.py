@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from sdt_sym import load_dynamics, load_model
-from sdt_sym.codegen import build
-from sdt_sym.codegen.build import C_FLAGS, compile_c, compiler, dynamics_sources
+from sdt_sym.runtime import build
+from sdt_sym.runtime.build import C_FLAGS, compile_c, compiler, dynamics_sources
 from sdt_sym.codegen.emit import check_output, render, write_output
 from sdt_sym.references import dh_link_transforms, pinocchio_model
 from conftest import MODELS, assert_rel, numeric, states

@@ -1,7 +1,7 @@
 """The generated real-time controller core and its software-in-the-loop program.
 
 * the C step (through ctypes) against the law written again in numpy
-  (:mod:`sdt_sym.runtime.simulate`), with and without feedforward;
+  (:mod:`sdt_sym.control.simulate`), with and without feedforward;
 * saturation at the rated torques: the count of clipped joints and the byte per
   joint, against the reference's bit mask; bad input;
 * the SIL program (controller + generated plant + RK4 in C) against the Python
@@ -18,10 +18,10 @@ import pytest
 
 from conftest import run_cli
 from sdt_sym import load_dynamics, load_model
-from sdt_sym.codegen.build import C_FLAGS, compile_c, compiler, dynamics_sources
-from sdt_sym.runtime.simulate import ControllerConfig, controller_step, sil_stdin, simulate_nonlinear_reference
-from sdt_sym.runtime.trajectory import load_motion, sample
-from sdt_sym.runtime.tuning import tune
+from sdt_sym.runtime.build import C_FLAGS, compile_c, compiler, dynamics_sources
+from sdt_sym.control.simulate import ControllerConfig, controller_step, sil_stdin, simulate_nonlinear_reference
+from sdt_sym.model.motion import load_motion, sample
+from sdt_sym.control.tuning import tune
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 GEN = Path(__file__).resolve().parents[1] / "generated" / "sdt"

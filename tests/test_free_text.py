@@ -18,7 +18,7 @@ import pytest
 from conftest import run_cli
 from sdt_sym import ModelError, load_model
 from sdt_sym.codegen.emit import c_comment, html_comment, markdown_text, render
-from sdt_sym.model import MAX_NAME, MAX_TITLE
+from sdt_sym.model.robot import MAX_NAME, MAX_TITLE
 
 PLANAR = (Path(__file__).parents[1] / "sdt_sym" / "models" / "planar_2r.toml").read_text()
 ORIGINAL_TITLE = 'title = "Planar 2R arm, uniform links (textbook closed forms)"'

@@ -41,8 +41,8 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from sdt_sym import ModelError, load_model
-from sdt_sym.model import (MAX_ANGLE, MAX_INERTIA, MAX_JOINTS, MAX_LENGTH, MAX_MASS, MAX_RATE)
-from sdt_sym.runtime.trajectory import MAX_JOINT_SAMPLES, MotionError, load_motion, sample
+from sdt_sym.model.robot import (MAX_ANGLE, MAX_INERTIA, MAX_JOINTS, MAX_LENGTH, MAX_MASS, MAX_RATE)
+from sdt_sym.model.motion import MAX_JOINT_SAMPLES, MotionError, load_motion, sample
 
 MODELS = {p.name: p.read_bytes() for p in sorted((resources.files("sdt_sym") / "models").iterdir())
           if p.name.endswith(".toml")}

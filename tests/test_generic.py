@@ -25,8 +25,8 @@ from conftest import assert_rel, run_cli
 from sdt_sym import ModelError, load_model
 from sdt_sym.codegen.casadi_export import build_functions
 from sdt_sym.codegen.emit import render, write_output
-from sdt_sym.dynamics import closed_forms
-from sdt_sym.model import parse_model
+from sdt_sym.symbolic.dynamics import closed_forms
+from sdt_sym.model.robot import parse_model
 from sdt_sym.references import link_transforms, numpy_rnea, pinocchio_model
 
 needs_cc = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="needs a C compiler")

@@ -17,8 +17,8 @@ import pytest
 import sympy as sp
 
 from sdt_sym import derive, load_model
-from sdt_sym.dynamics import trig_normal_form
-from sdt_sym.kinematics import exact, forward_kinematics
+from sdt_sym.symbolic.dynamics import trig_normal_form
+from sdt_sym.symbolic.kinematics import exact, forward_kinematics
 from conftest import MODELS, derived, numeric, states
 
 # exact identities on the 7-DoF arm are thorough but slow; the others cover the same code

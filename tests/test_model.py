@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from sdt_sym import ModelError, bundled_models, load_model
-from sdt_sym.model import Angle, parse_angle
+from sdt_sym.model.robot import Angle, parse_angle
 
 BAD = sorted((Path(__file__).parent / "bad_models").glob("*.toml"))
 
@@ -110,7 +110,7 @@ def test_missing_file():
 import os  # noqa: E402
 import tomllib  # noqa: E402
 
-from sdt_sym.model import (MAX_ANGLE, MAX_FILE_BYTES, MAX_JOINTS, mass_matrix_problems,  # noqa: E402
+from sdt_sym.model.robot import (MAX_ANGLE, MAX_FILE_BYTES, MAX_JOINTS, mass_matrix_problems,  # noqa: E402
                            numeric_mass_matrix, parse_model)
 
 PLANAR = (Path(__file__).parents[1] / "sdt_sym" / "models" / "planar_2r.toml").read_text()

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import pytest
 
-from sdt_sym.codegen.build import compiler
+from sdt_sym.runtime.build import compiler
 from sdt_sym.codegen.emit import OutputError, check_replaceable, render, write_output
-from sdt_sym.model import resolve_model_path
-from sdt_sym.runtime.report_io import RECORD, FolderError, check_result_folder, write_result_folder
+from sdt_sym.model.robot import resolve_model_path
+from sdt_sym.files import RECORD, FolderError, check_result_folder, write_result_folder
 
 
 def sdt_gen(*args, cwd, **env):
@@ -265,7 +265,7 @@ def test_generated_source_that_fails_to_compile_leaves_the_old_output(generated,
     doc["files"]["planar_2r_dynamics.c"] = hashlib.sha256(files["planar_2r_dynamics.c"]).hexdigest()
     files["manifest.json"] = json.dumps(doc).encode()
     before = tree(generated)
-    from sdt_sym.codegen.build import BuildError, build_extension
+    from sdt_sym.runtime.build import BuildError, build_extension
 
     with pytest.raises(BuildError, match="error"):
         write_output(files, generated, build=lambda tmp: build_extension(tmp, "planar_2r"))
@@ -275,7 +275,7 @@ def test_generated_source_that_fails_to_compile_leaves_the_old_output(generated,
 
 @needs_cc
 def test_compiling_in_the_temporary_folder_gives_the_cached_library(tmp_path):
-    from sdt_sym.codegen.build import build_extension
+    from sdt_sym.runtime.build import build_extension
 
     seen = []
     out = tmp_path / "g"

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from sdt_sym.kinematics import exact
+from sdt_sym.symbolic.kinematics import exact
 from conftest import derived
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from conftest import run_cli
-from sdt_sym.codegen.build import compiler
-from sdt_sym.runtime.tuning import PAPER_TABLE1
+from sdt_sym.runtime.build import compiler
+from sdt_sym.control.tuning import PAPER_TABLE1
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 
@@ -73,7 +73,7 @@ def test_report_needs_omega_r(tmp_path):
 @pytest.fixture(scope="module")
 def sdt_runs():
     from sdt_sym import load_dynamics, load_model
-    from sdt_sym.runtime.trajectory import load_motion
+    from sdt_sym.model.motion import load_motion
 
     m = load_model("sdt")
     return m, load_dynamics("sdt"), load_motion("typical", m.joint_names)
@@ -82,7 +82,7 @@ def sdt_runs():
 def test_report_names_the_torque_the_lti_runs_ask_beyond_the_ratings(report, sdt_runs):
     """The acc_x50 paragraph states every joint whose simulated peak motor torque passes
     its rating, with both numbers, and no joint within its rating."""
-    from sdt_sym.runtime.closedloop import run_scenario
+    from sdt_sym.control.closedloop import run_scenario
 
     out, md, html, data = report
     m, dyn, prog = sdt_runs
@@ -99,7 +99,7 @@ def test_report_names_the_torque_the_lti_runs_ask_beyond_the_ratings(report, sdt
 def test_report_verdict_on_the_heavier_plant_follows_the_simulation(report, sdt_runs):
     """Mass scale 1.1 on vel_x20: whether the report calls the error bounded by the motor
     ratings or says the loop does not hold the motion depends on the simulated settling."""
-    from sdt_sym.runtime.closedloop import run_scenario
+    from sdt_sym.control.closedloop import run_scenario
 
     out, md, html, data = report
     m, dyn, prog = sdt_runs

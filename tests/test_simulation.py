@@ -20,13 +20,13 @@ import pytest
 
 from conftest import run_cli
 from sdt_sym import load_dynamics, load_model
-from sdt_sym.codegen.build import compiler
-from sdt_sym.runtime.closedloop import _Reference, run_scenarios, structural_study, summary
+from sdt_sym.runtime.build import compiler
+from sdt_sym.control.closedloop import _Reference, run_scenarios, structural_study, summary
 from sdt_sym.runtime.engine import SimOptions, SimulationError, engine_for
-from sdt_sym.runtime.report import findings
-from sdt_sym.runtime.simulate import ControllerConfig, controller_step, simulate_nonlinear_reference
-from sdt_sym.runtime.trajectory import load_motion, sample
-from sdt_sym.runtime.tuning import tune
+from sdt_sym.report.document import findings
+from sdt_sym.control.simulate import ControllerConfig, controller_step, simulate_nonlinear_reference
+from sdt_sym.model.motion import load_motion, sample
+from sdt_sym.control.tuning import tune
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 N = 4
@@ -382,9 +382,9 @@ def test_payload_model_matches_pinocchio_and_the_parallel_axis_theorem_ref(setup
     """with_payload against first principles (inertia about the link origin is additive)
     and its generated dynamics against Pinocchio built from the same numbers."""
     pin = pytest.importorskip("pinocchio")
-    from sdt_sym.model import with_payload
+    from sdt_sym.model.robot import with_payload
     from sdt_sym.references import pinocchio_model
-    from sdt_sym.runtime.loader import dynamics_for
+    from sdt_sym.control.generated import dynamics_for
 
     m = setup[0]
     p = np.array([0.05, 0.1, -0.02])
@@ -412,8 +412,8 @@ def test_payload_model_matches_pinocchio_and_the_parallel_axis_theorem_ref(setup
 
 
 def test_engine_with_another_models_plant_against_slow_reference_ref(engine, setup):
-    from sdt_sym.model import with_payload
-    from sdt_sym.runtime.loader import dynamics_for
+    from sdt_sym.model.robot import with_payload
+    from sdt_sym.control.generated import dynamics_for
 
     m, dyn, prog, traj, rows = setup
     pdyn = dynamics_for(with_payload(m, "pitch", 25.0, (0.0, 0.1, 0.0)))
@@ -515,7 +515,7 @@ def test_hold_continues_the_run_from_its_final_state(engine, setup):
     """The hold after a motion is the same closed loop run on: a motion cut in two and
     run as motion + hold from the first part's state gives the uncut run's errors."""
     m, dyn, prog, traj, rows = setup
-    from sdt_sym.runtime.closedloop import _Reference, check_run
+    from sdt_sym.control.closedloop import _Reference, check_run
 
     kp, kd = [r.kp for r in rows], [r.kd for r in rows]
     opt = SimOptions("nonlinear", False, 1, True, None, 0.0, 0.0, 1.0, True)

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from sdt_sym.cli import main
-from sdt_sym.model import load_model
-from sdt_sym.study import latin_hypercube, load_study
-from sdt_sym.sweep import read_table, run_sweep
+from sdt_sym.model.robot import load_model
+from sdt_sym.model.study import latin_hypercube, load_study
+from sdt_sym.control.sweep import read_table, run_sweep
 
 pytestmark = pytest.mark.cc
 ROOT = Path(__file__).resolve().parents[1]
@@ -199,7 +199,7 @@ def test_parametric_plant_against_pinocchio_ref():
     against Pinocchio's CRBA and RNEA of the same perturbed chain, rotors reflected."""
     pin = pytest.importorskip("pinocchio")
     from sdt_sym.references import pinocchio_model
-    from sdt_sym.runtime.sweep_plant import ParametricPlant, body_parameters, build_plant_library, perturbed_model
+    from sdt_sym.control.sweep_plant import ParametricPlant, body_parameters, build_plant_library, perturbed_model
 
     m = load_model("sdt")
     plant = ParametricPlant(build_plant_library(m), m.name, m.joint_names)
@@ -227,9 +227,9 @@ def test_parametric_plant_against_pinocchio_ref():
 def test_nominal_sample_matches_sdt_gen_simulate(tmp_path):
     """A sample at the nominal parameters against the nonlinear CTC run of
     `sdt-gen simulate --plant nonlinear` (the generated plant, closedloop.run_scenario)."""
-    from sdt_sym.runtime.closedloop import run_scenario
-    from sdt_sym.runtime.loader import dynamics_for
-    from sdt_sym.runtime.trajectory import load_motion
+    from sdt_sym.control.closedloop import run_scenario
+    from sdt_sym.control.generated import dynamics_for
+    from sdt_sym.model.motion import load_motion
 
     text = STUDY.replace("samples = 6\nseed = 11\n", "").split("[[parameter]]")[0] + (
         '[[parameter]]\nname = "mass"\ndistribution = "grid"\nvalues = [1.0, 1.1]\n'
@@ -321,7 +321,7 @@ def test_sweep_killed_halfway_resumes_only_the_missing_samples_and_survives_a_de
 
 
 def test_without_dask_the_sweep_runs_serially_and_says_so(tmp_path, monkeypatch, capsys, serial):
-    import sdt_sym.sweep as sweep
+    import sdt_sym.control.sweep as sweep
 
     monkeypatch.setattr(sweep, "dask_available", lambda: False)
     text = STUDY.replace("samples = 6", "samples = 1")
@@ -335,7 +335,7 @@ def test_without_dask_the_sweep_runs_serially_and_says_so(tmp_path, monkeypatch,
 # ----------------------------------------------------------------------------- the report
 def test_spearman_against_scipy_ref():
     stats = pytest.importorskip("scipy.stats")
-    from sdt_sym.runtime.study_report import spearman
+    from sdt_sym.report.study import spearman
 
     rng = np.random.default_rng(2)
     x = rng.integers(0, 5, 300).astype(float)                  # many ties
@@ -346,7 +346,7 @@ def test_spearman_against_scipy_ref():
 
 def test_study_report_ranks_the_encoder_first(tmp_path, serial, serial_dir, capsys):
     """The report's ranking, worst samples and figures from the serial run's table."""
-    from sdt_sym.runtime.study_report import sensitivity
+    from sdt_sym.report.study import sensitivity
 
     rows = sensitivity(serial)
     assert [abs(r["rho_error"]) for r in rows] == sorted((abs(r["rho_error"]) for r in rows), reverse=True)

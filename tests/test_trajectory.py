@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from sdt_sym import load_model
-from sdt_sym.runtime.trajectory import (MotionError, SCENARIOS, check_limits, load_motion, parse_motion, sample,
-                                        scurve_pieces, trapezoid_pieces)
+from sdt_sym.control.feasibility import check_limits
+from sdt_sym.model.motion import (MotionError, SCENARIOS, load_motion, parse_motion, sample, scurve_pieces,
+                                  trapezoid_pieces)
 
 SDT = load_model("sdt")
 NAMES = SDT.joint_names
@@ -139,7 +140,7 @@ def test_unknown_bundled_motion():
 # ----------------------------------------------------------------------------- bounded input
 from pathlib import Path  # noqa: E402
 
-from sdt_sym.runtime.trajectory import MAX_JOINT_SAMPLES, MAX_SEGMENTS  # noqa: E402
+from sdt_sym.model.motion import MAX_JOINT_SAMPLES, MAX_SEGMENTS  # noqa: E402
 
 TYPICAL = (Path(__file__).parents[1] / "sdt_sym" / "motions" / "typical.toml").read_text()
 HEAD = TYPICAL.split("[[joint]]", 1)[0]

@@ -11,8 +11,8 @@ import pytest
 
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.references import pinocchio_model
-from sdt_sym.runtime.trajectory import load_motion, sample
-from sdt_sym.runtime.tuning import PAPER_TABLE1, closed_loop_check, gains, tune, worst_case_inertia
+from sdt_sym.model.motion import load_motion, sample
+from sdt_sym.control.tuning import PAPER_TABLE1, closed_loop_check, gains, tune, worst_case_inertia
 
 OMEGA_R = 65.99      # rad/s, the paper, Section 4 (10.5028 Hz)
 
@@ -100,7 +100,7 @@ def test_sdt_matches_table1_jeff_max_within_one_percent(sdt_typical):
 
 
 def test_calibration_is_reproducible_and_plausible():
-    from sdt_sym.calibrate import calibrate
+    from sdt_sym.paper.calibrate import calibrate
 
     m = load_model("sdt")
     cal = calibrate(m)

@@ -1,4 +1,4 @@
-"""URDF input and export (sdt_sym/urdf.py) against Pinocchio's own URDF reader.
+"""URDF input and export (sdt_sym/model/urdf.py) against Pinocchio's own URDF reader.
 
 Real URDFs come from the example-robot-data package (UR5, Panda); small fixtures
 in tests/urdf/ cover a fixed joint with rotated inertials, a prismatic joint, axes
@@ -16,7 +16,7 @@ import pytest
 from sdt_sym import ModelError, bundled_models, load_dynamics, load_model
 from sdt_sym.cli import main as cli_main
 from sdt_sym.references import numpy_rnea, pinocchio_model
-from sdt_sym.urdf import export_side_file, export_urdf, load_urdf, side_file_path
+from sdt_sym.model.urdf import export_side_file, export_urdf, load_urdf, side_file_path
 
 from conftest import run_cli
 
@@ -360,7 +360,7 @@ def test_export_command(tmp_path, capsys):
 
 
 def test_too_many_elements_and_deep_nesting_are_refused(tmp_path, monkeypatch):
-    import sdt_sym.urdf as su
+    import sdt_sym.model.urdf as su
 
     monkeypatch.setattr(su, "MAX_ELEMENTS", 5)
     with pytest.raises(ModelError, match="links and joints; at most 5 are read"):
@@ -373,7 +373,7 @@ def test_too_many_elements_and_deep_nesting_are_refused(tmp_path, monkeypatch):
 
 
 def test_export_of_an_oddly_named_file_is_xml(tmp_path):
-    from sdt_sym.model import resolve_model_path
+    from sdt_sym.model.robot import resolve_model_path
 
     src = tmp_path / "my--arm.toml"
     src.write_bytes(resolve_model_path("planar_2r")[0].read_bytes())

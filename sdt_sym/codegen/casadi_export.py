@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import casadi as ca
 import sympy as sp
 
-from ..dynamics import joint_symbols as _joint_symbols
-from ..model import RobotModel
+from sdt_sym.symbolic.dynamics import joint_symbols as _joint_symbols
+from sdt_sym.model.robot import RobotModel
 
 __all__ = ["API_FUNCTIONS", "FunctionSpec", "build_functions", "function_keys", "sympy_to_sx"]
 
@@ -146,7 +146,7 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
 
     Every function has a traced-recursion form (:mod:`sdt_sym.codegen.trace`:
     Newton-Euler, composite rigid bodies, ``L D L^T``).  Where ``closed`` holds the
-    exact closed forms ``(D, h, g)`` (:func:`sdt_sym.dynamics.closed_forms`), those
+    exact closed forms ``(D, h, g)`` (:func:`sdt_sym.symbolic.dynamics.closed_forms`), those
     are candidates too, and each function takes whichever form needs fewer
     instructions after common-subexpression elimination; the forms are returned
     by API name ("closed" or "recursive"; composed functions name their parts).
@@ -157,7 +157,7 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
     (D and h + g), load_torque (eq. 3, motor side), effective_inertia (eq. 4,
     motor side) and point_<name> kinematics.
     """
-    from .trace import Trace, christoffel, ldlt_solve
+    from sdt_sym.codegen.trace import Trace, christoffel, ldlt_solve
 
     n, name = model.n, model.name
     q, qd, qdd, tau = (ca.SX.sym(s, n) for s in ("q", "qd", "qdd", "tau"))

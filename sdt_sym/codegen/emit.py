@@ -23,11 +23,12 @@ import jinja2
 import sympy as sp
 from sympy.printing.latex import LatexPrinter
 
-from .. import __version__
-from ..dynamics import TERM_BUDGET, closed_forms, joint_symbols
-from ..kinematics import exact
-from ..model import ModelError, RobotModel, load_model
-from .casadi_export import FunctionSpec, build_functions, function_keys
+from sdt_sym.files import shown
+from sdt_sym.version import __version__
+from sdt_sym.symbolic.dynamics import TERM_BUDGET, closed_forms, joint_symbols
+from sdt_sym.symbolic.kinematics import exact
+from sdt_sym.model.robot import ModelError, RobotModel, load_model
+from sdt_sym.codegen.casadi_export import FunctionSpec, build_functions, function_keys
 
 __all__ = ["CheckResult", "render", "template_dir", "write_output", "check_output", "check_replaceable",
            "read_manifest", "OutputError"]
@@ -106,7 +107,7 @@ _CASADI_RELEASE = re.compile(r"^(void \w+_release\(int mem\)\s*\{)$", re.M)
 
 
 #: Functions emitted into ``<name>_casadi_cold.c``, compiled with
-#: :data:`sdt_sym.codegen.build.COLD_FLAGS`: n^3 outputs, not on a control path.
+#: :data:`sdt_sym.runtime.build.COLD_FLAGS`: n^3 outputs, not on a control path.
 COLD_FUNCTIONS = ("coriolis_coefficients",)
 
 
@@ -269,7 +270,7 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     """Every file of ``generated/<name>/`` as bytes, keyed by file name.
 
     ``closed_form``: ``"auto"`` expands the exact closed forms of D, h, g while
-    they stay compact (:data:`sdt_sym.dynamics.TERM_BUDGET`), ``"always"`` expands
+    they stay compact (:data:`sdt_sym.symbolic.dynamics.TERM_BUDGET`), ``"always"`` expands
     them however long it takes, ``"never"`` skips them; each generated function
     then takes the cheaper of its closed and recursive forms (recorded in the
     manifest).  ``log``, if given, is called with one progress line per stage.
@@ -391,11 +392,6 @@ def read_manifest(folder: Path) -> dict:
         raise OutputError(f"{shown(path)}: not a manifest written by sdt-gen ({why}); refusing to replace "
                           f"{shown(folder)}")
     return doc
-
-
-def shown(path) -> str:
-    """A path as one printable line for a message (control characters escaped)."""
-    return "".join(c if c.isprintable() else f"\\x{ord(c):02x}" for c in str(path))
 
 
 def _inside(path: Path, folder: Path) -> bool:

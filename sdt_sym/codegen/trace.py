@@ -7,7 +7,7 @@ recursive algorithms run once on CasADi SX symbols instead, with the model's
 numbers as constants: the result is the same function (to rounding) with the
 operation count of the recursion, built in a fraction of a second.
 
-Frames and conventions are those of :mod:`sdt_sym.kinematics`: joint i moves its
+Frames and conventions are those of :mod:`sdt_sym.symbolic.kinematics`: joint i moves its
 rotated frame J_i by ``Rz(q_i)`` (revolute) or ``Tz(q_i)`` (prismatic) after the
 fixed placement ``X_i`` from J_{i-1}; bodies carry ``(m, h = m c, I)`` about the
 J_i origin in J_i axes.  Exact multiples of pi/2 stay exact (0 and +/-1), so
@@ -29,9 +29,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from ..dynamics import newton_euler
-from ..model import Angle, RobotModel, joint_placements
-from ..vec3 import Rotation, add as _add, cross as _cross, dot as _dot, mtv as _mtv, mv as _mv, scale as _scale
+from sdt_sym.symbolic.dynamics import newton_euler
+from sdt_sym.model.robot import Angle, RobotModel, joint_placements
+from sdt_sym.symbolic.vec3 import Rotation, add as _add, cross as _cross, dot as _dot, mtv as _mtv, mv as _mv, scale as _scale
 
 __all__ = ["Trace", "christoffel", "ldlt_solve"]
 
@@ -200,7 +200,7 @@ class Trace:
     # ----------------------------------------------------------------- RNEA
     def rnea(self, q, qd, qdd, gravity=True, T=None):
         """Joint forces and torques of eq. (1) by one Newton-Euler pass
-        (:func:`sdt_sym.dynamics.newton_euler`, the sweeps the symbolic pass uses).
+        (:func:`sdt_sym.symbolic.dynamics.newton_euler`, the sweeps the symbolic pass uses).
 
         ``qd``, ``qdd`` may be None (zero).  ``T``: joint transforms if already
         traced (shared between functions of the same ``q``).

@@ -19,16 +19,31 @@ from pathlib import Path
 
 import numpy as np
 
-from ..codegen.build import C_FLAGS, BuildError, compile_cached, compiler, dynamics_sources
-from .simulate import SimulationResult
+from sdt_sym.runtime.build import C_FLAGS, BuildError, compile_cached, compiler, dynamics_sources
 
-__all__ = ["Engine", "SimOptions", "SimulationError", "engine_for"]
+__all__ = ["Engine", "SimOptions", "SimulationError", "SimulationResult", "engine_for"]
 
 PLANTS = {"lti": 0, "nonlinear": 1}
 
 
 class SimulationError(RuntimeError):
     """The engine refused its input or the closed loop diverged; one line, with the time."""
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    t: np.ndarray           # (K-1,) end of each period, s
+    error: np.ndarray       # (K-1, n) q_ref - q at the end of each period, rad
+    tau_motor: np.ndarray   # (K-1, n) torque held over each period, N m (motor side)
+    saturation: np.ndarray  # (K-1,) bit masks
+
+    @property
+    def max_abs_error(self) -> np.ndarray:
+        return np.max(np.abs(self.error), axis=0)
+
+    @property
+    def rms_error(self) -> np.ndarray:
+        return np.sqrt(np.mean(self.error**2, axis=0))
 
 
 @dataclass(frozen=True)
@@ -135,7 +150,7 @@ def _structs(n: int):
 
 def build_engine(gen_dir: Path, name: str) -> Path:
     """Build (or find in the cache) ``lib<name>_sim.so`` from the generated sources: a
-    file that matches its sha256 record (see :mod:`sdt_sym.codegen.build`)."""
+    file that matches its sha256 record (see :mod:`sdt_sym.runtime.build`)."""
     if compiler() is None:
         raise BuildError("no C compiler found (set CC or install gcc): the simulation engine is compiled C")
     gen_dir = Path(gen_dir).resolve()

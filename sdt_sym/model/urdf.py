@@ -1,7 +1,7 @@
 """URDF input and export: :func:`load_urdf` and :func:`export_urdf`.
 
 The mapping is specified in ``docs/model-format.md`` ("URDF").  A URDF joint with
-origin (xyz, rpy) and axis u becomes a :class:`~sdt_sym.model.Joint` with
+origin (xyz, rpy) and axis u becomes a :class:`~sdt_sym.model.robot.Joint` with
 
 * ``pre``: the origin's ``Tx Ty Tz Rz(yaw) Ry(pitch) Rx(roll)``, after the fixed
   joints between it and the previous moving joint, then a rotation taking z onto
@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .model import (GEAR_RANGE, MAX_ANGLE, MAX_FILE_BYTES, MAX_INERTIA, MAX_JOINTS, MAX_LENGTH, MAX_MASS,
+from sdt_sym.model.robot import (GEAR_RANGE, MAX_ANGLE, MAX_FILE_BYTES, MAX_INERTIA, MAX_JOINTS, MAX_LENGTH, MAX_MASS,
                     MAX_NAME, MAX_RATE, MAX_TORQUE, RESERVED_NAMES, Actuator, Angle, Joint, Link, ModelError, Point,
                     RobotModel, _eig_sym3, _read_joint, _Reader, _short, check_name, check_title,
                     mass_matrix_problems, parse_angle, parse_toml, read_limited)
@@ -169,7 +169,7 @@ def _unique(name: str, taken: set[str]) -> str:
 
 # ----------------------------------------------------------------------------- XML
 def _read_limited(path: Path, display: str, what: str, limit: int = MAX_BYTES) -> bytes:
-    """A regular file of at most ``limit`` bytes (:func:`sdt_sym.model.read_limited`)."""
+    """A regular file of at most ``limit`` bytes (:func:`sdt_sym.model.robot.read_limited`)."""
     return read_limited(path, display, what, limit)
 
 
@@ -466,7 +466,7 @@ def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
     ``base`` defaults to the root link; ``tip`` to the only leaf link, or, when every
     leaf's moving joints lie on one chain, the end of that chain.  ``actuators`` is
     the optional side file (docs/model-format.md, "URDF").  Raises
-    :class:`~sdt_sym.model.ModelError` with one line per problem; warns
+    :class:`~sdt_sym.model.robot.ModelError` with one line per problem; warns
     (``UserWarning``) about links locked off the chain and ignored friction.
     """
     path = Path(path)
@@ -769,7 +769,7 @@ def _nums(v) -> str:
 
 
 def _placements(model: RobotModel) -> list[tuple[_Frame, _Frame]]:
-    from .references import link_transforms
+    from sdt_sym.model.frames import link_transforms
 
     out = []
     for pre, post in link_transforms(model):

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model import RobotModel, with_payload
+from sdt_sym.model.robot import RobotModel, with_payload
 
 __all__ = ["PARAMS_PER_LINK", "ParametricPlant", "body_parameters", "build_plant_library", "perturbed_model"]
 
@@ -36,7 +36,7 @@ PARAMS_PER_LINK = 10
 def link_placements(model: RobotModel) -> list:
     """Each link frame's placement in its joint frame (what :func:`body_parameters` needs
     of the kinematics; the same for every mass property, so computed once a study)."""
-    from ..codegen.trace import Trace
+    from sdt_sym.codegen.trace import Trace
 
     return Trace(model).post
 
@@ -44,7 +44,7 @@ def link_placements(model: RobotModel) -> list:
 def body_parameters(model: RobotModel, posts=None) -> np.ndarray:
     """The plant's parameter vector (``PARAMS_PER_LINK`` per link) of a model's links;
     ``posts``: its :func:`link_placements`, if known."""
-    from ..codegen.trace import bodies
+    from sdt_sym.codegen.trace import bodies
 
     out = []
     for b in bodies(model, posts if posts is not None else link_placements(model)):
@@ -76,7 +76,7 @@ def perturbed_model(model: RobotModel, mass: dict[str, float], inertia: dict[str
 def _trace_function(model: RobotModel):
     import casadi as ca
 
-    from ..codegen.trace import Body, Trace, ldlt_solve
+    from sdt_sym.codegen.trace import Body, Trace, ldlt_solve
 
     n = model.n
     tr = Trace(model)
@@ -135,12 +135,12 @@ CASADI_SYMBOL_EXPORT int {name}_sweep_plant(const double *q, const double *qd, c
   return {name}_sweep_plant_cs(arg, res, {name}_sweep_iw, {name}_sweep_w, 0);
 }}
 """
-    return f"/* {model.name}: {model.n} links, {np_} inertial parameters (sdt_sym.runtime.sweep_plant) */\n" + body + shim
+    return f"/* {model.name}: {model.n} links, {np_} inertial parameters (sdt_sym.control.sweep_plant) */\n" + body + shim
 
 
 def build_plant_library(model: RobotModel) -> Path:
     """Compile (or find in the cache) ``lib<name>_sweep_plant.so`` for a model."""
-    from ..codegen.build import cache_root, compile_cached
+    from sdt_sym.runtime.build import cache_root, compile_cached
 
     src_text = plant_source(model)
     key = hashlib.sha256(src_text.encode()).hexdigest()[:20]
@@ -159,7 +159,7 @@ class ParametricPlant:
     """The compiled parametric plant; usable as ``SimOptions.plant_engine``."""
 
     def __init__(self, library: Path, name: str, joint_names: tuple[str, ...]):
-        from .engine import PLANT_FN
+        from sdt_sym.runtime.engine import PLANT_FN
 
         self.name, self.joint_names, self.n = name, tuple(joint_names), len(joint_names)
         self.library = Path(library)

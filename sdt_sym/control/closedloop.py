@@ -32,9 +32,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .engine import EngineRun, SimOptions, SimulationError, engine_for
-from .trajectory import SCENARIOS, MotionError, sample
-from .tuning import gains, tune
+from sdt_sym.runtime.engine import EngineRun, SimOptions, SimulationError, engine_for
+from sdt_sym.model.motion import SCENARIOS, MotionError, sample
+from sdt_sym.control.tuning import gains, tune
 
 __all__ = ["END_TOLERANCE", "HOLD_SECONDS", "RUN_LABELS", "RunCheck", "SATURATION_SHARE", "ScenarioResult",
            "check_run", "run_scenario", "run_scenarios", "summary", "structural_study", "torque_exceedances"]

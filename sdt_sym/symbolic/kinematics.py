@@ -9,7 +9,7 @@ Both Denavit-Hartenberg conventions and URDF reduce to the same chain.  For join
   in which the model gives the link's ``com``, ``inertia`` and points.
 
 ``pre`` and ``post`` are products of elementary translations and rotations
-(:class:`sdt_sym.model.Joint`); a URDF joint's axis is turned onto z by rotations
+(:class:`sdt_sym.model.robot.Joint`); a URDF joint's axis is turned onto z by rotations
 in ``pre`` and turned back in ``post``.
 
 standard (Spong, Corke)
@@ -32,7 +32,7 @@ from fractions import Fraction
 
 import sympy as sp
 
-from .model import Angle, Joint, RobotModel
+from sdt_sym.model.robot import Angle, Joint, RobotModel
 
 __all__ = ["Chain", "Placement", "Trig", "chain", "exact", "exact_angle", "forward_kinematics", "motion",
            "placement", "point_positions"]

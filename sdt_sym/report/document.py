@@ -3,7 +3,7 @@
 Every number in the report is computed in the run that writes it: Table 1 from the
 generated effective inertias, Figs. 5-9 from the compiled closed-loop engine, the
 findings from those simulated errors.  The paper's own values (Table 1, A, omega_D)
-come from :data:`~sdt_sym.runtime.tuning.PAPER_TABLE1` and the scenarios; its
+come from :data:`~sdt_sym.control.tuning.PAPER_TABLE1` and the scenarios; its
 figures carry no numbers, so their findings are compared in words, with ours in
 numbers.  The document is a list of blocks rendered twice: Markdown (plots as PNG
 files beside it) and HTML (plots embedded).
@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
-from ..model import with_payload
-from .closedloop import END_TOLERANCE, HOLD_SECONDS, RUN_LABELS, run_scenario, structural_study, torque_exceedances
-from .plots import plot_errors, plot_structural, plot_tracking, plot_trajectory
-from .report_io import check_result_folder, write_result_folder
-from .trajectory import SCENARIOS, load_motion, sample
+from sdt_sym.version import __version__
+from sdt_sym.model.robot import with_payload
+from sdt_sym.control.closedloop import END_TOLERANCE, HOLD_SECONDS, RUN_LABELS, run_scenario, structural_study, torque_exceedances
+from sdt_sym.report.plots import plot_errors, plot_structural, plot_tracking, plot_trajectory
+from sdt_sym.files import check_result_folder, write_result_folder
+from sdt_sym.model.motion import SCENARIOS, load_motion, sample
 
 __all__ = ["build_report", "findings", "write_report"]
 
@@ -102,8 +102,8 @@ def _not_holding(res, model, keys=("pd", "ctc", "ctc_full")) -> list[str]:
 
 def build_report(model, motion: str = "typical", log=None):
     """Run everything and return ``(blocks, figures, data)``."""
-    from ..cli import tuning_result
-    from .loader import dynamics_for
+    from sdt_sym.control.tuning import tuning_result
+    from sdt_sym.control.generated import dynamics_for
 
     say = log or (lambda msg: None)
     names = list(model.joint_names)
@@ -301,7 +301,7 @@ def build_report(model, motion: str = "typical", log=None):
     grav = payload * float(np.linalg.norm(model.gravity)) * float(np.hypot(offset[0], offset[1]))
     static = grav / (lti["nominal"].kp[-1] * model.joints[-1].actuator.gear_ratio)
     P(f"The plant carries {payload:g} kg more on `{last}`, {100 * np.hypot(offset[0], offset[1]):g} cm from its "
-      f"axis (`sdt_sym.model.with_payload`, a second generated model; `sdt-gen simulate --plant-model FILE` takes "
+      f"axis (`sdt_sym.model.robot.with_payload`, a second generated model; `sdt-gen simulate --plant-model FILE` takes "
       f"any model file with the same joints); the controller and its T^_L keep the nominal model. The payload's "
       f"gravity, up to {grav:.0f} N m on `{last}`, is a static load that no feedforward from the nominal model "
       f"removes: PD answers it with an error of about {1e3 * static:.3f} mrad (T / (K_P r)).")
@@ -430,10 +430,10 @@ def write_report(model, motion: str, out: Path, log=None, force: bool = False) -
     ``figures/*.png`` into ``out`` (each file whole; nothing is written before all is computed).
 
     ``out`` is a new folder or one ``sdt-gen`` wrote results into before: a file there
-    that it did not write (its record, :data:`sdt_sym.runtime.report_io.RECORD`) or that
+    that it did not write (its record, :data:`sdt_sym.files.RECORD`) or that
     changed since is overwritten only with ``force``; that is checked before the
     report is computed and again, for every file, before anything is written.
-    Raises :class:`sdt_sym.runtime.report_io.FolderError` (a ValueError) otherwise.
+    Raises :class:`sdt_sym.files.FolderError` (a ValueError) otherwise.
     """
     import json
 

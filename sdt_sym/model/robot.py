@@ -962,14 +962,14 @@ def load_model(path_or_name: str | Path, base: str | None = None, tip: str | Non
                actuators: str | Path | None = None) -> RobotModel:
     """Read and validate a model file, by path or by bundled name (``"sdt"``).
 
-    A path ending in ``.urdf`` is read by :func:`sdt_sym.urdf.load_urdf`, with the
+    A path ending in ``.urdf`` is read by :func:`sdt_sym.model.urdf.load_urdf`, with the
     chain from ``base`` to ``tip`` and the optional side file ``actuators``; those
     keywords are an error for a TOML model.  Raises :class:`ModelError` with one
     line per problem; nothing is evaluated as code and nothing is written.
     """
     path, display = resolve_model_path(path_or_name)
     if path.suffix.lower() == ".urdf":
-        from .urdf import load_urdf
+        from sdt_sym.model.urdf import load_urdf
 
         return load_urdf(display, base=base, tip=tip, actuators=actuators)
     given = [k for k, v in (("base", base), ("tip", tip), ("actuators", actuators)) if v is not None]

@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import io
 
-__all__ = ["plot_errors", "plot_structural", "plot_tracking", "plot_trajectory"]
+import numpy as np
+
+__all__ = ["plot_errors", "plot_structural", "plot_tracking", "plot_trajectory", "scenario_files"]
 
 
 def _figure(rows: int, cols: int = 1, height: float = 2.4, sharex: bool = True):
@@ -85,3 +87,28 @@ def plot_structural(study: list[dict], joint: int, joint_name: str) -> bytes:
     ax.legend(fontsize=8)
     ax.set_title("Step response with a structural mode at omega_r (PD on the drive side, LTI plant)")
     return _png(plt, fig)
+
+
+def scenario_files(res) -> dict[str, bytes | str]:
+    """The CSV (10 significant digits) and the plots of one scenario, by file name."""
+    names = res.traj.joint_names
+    keys = list(res.runs)
+    first = res.runs[keys[0]]
+    cols, header = [first.t, first.q_ref], ["t"] + [f"q_ref_{n}" for n in names]
+    for key in keys:
+        run = res.runs[key]
+        cols += [run.error, run.tau_motor, run.saturation[:, None]]
+        header += [f"e_{key}_{n}" for n in names] + [f"tau_{key}_{n}" for n in names] + [f"sat_{key}"]
+    buf = io.StringIO()
+    np.savetxt(buf, np.column_stack(cols), fmt="%.10g", delimiter=",", header=",".join(header), comments="")
+    files = {f"{res.name}.csv": buf.getvalue()}
+    files[f"{res.name}_tracking.png"] = plot_tracking(res, "pd")
+    title = (f"Errors, PD (blue) and CTC (red), A = {res.A:g}, omega_D = {res.omega_d:g} rad/s, "
+             f"{res.plant} plant, scenario '{res.name}'")
+    files[f"{res.name}_errors_pd_ctc.png"] = plot_errors(res, [("pd", "PD", "tab:blue"), ("ctc", "CTC", "tab:red")],
+                                                         title)
+    if "pd_jmin" in res.runs:
+        files[f"{res.name}_errors_jmax_jmin.png"] = plot_errors(
+            res, [("pd", "J_eff,max", "tab:blue"), ("pd_jmin", "J_eff,min", "tab:red")],
+            f"Errors with PD, LTI plant at J_eff,max (blue) and J_eff,min (red), scenario '{res.name}'")
+    return files

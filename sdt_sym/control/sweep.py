@@ -1,8 +1,8 @@
 """``sdt-gen sweep``: run a study's samples on the compiled engine, locally or on a Dask cluster.
 
-The client reads the study (:mod:`sdt_sym.study`), samples the references, tunes
+The client reads the study (:mod:`sdt_sym.model.study`), samples the references, tunes
 the gains per scenario, builds the engine and the parametric plant
-(:mod:`sdt_sym.runtime.sweep_plant`) once, and ships their bytes with the
+(:mod:`sdt_sym.control.sweep_plant`) once, and ships their bytes with the
 references to every worker in one object (:class:`Context`).  Samples go out in
 batches of ``batch`` (one Dask task each, a bounded number in flight); each
 batch's summary comes back to the client, which writes it as one part file
@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .study import CONTROLLERS, Study
+from sdt_sym.model.study import CONTROLLERS, Study
 
 __all__ = ["Batch", "Context", "SweepError", "batches_of", "prepare", "run_batch", "run_sweep", "read_table"]
 
@@ -100,12 +100,12 @@ class Prepared:
 
 def prepare(study: Study, log=lambda msg: None) -> Prepared:
     """Load the study's model and motion, tune per scenario, build the libraries once."""
-    from .model import load_model
-    from .runtime.engine import engine_for
-    from .runtime.loader import dynamics_for
-    from .runtime.sweep_plant import build_plant_library
-    from .runtime.trajectory import SCENARIOS, load_motion, sample
-    from .runtime.tuning import tune
+    from sdt_sym.model.robot import load_model
+    from sdt_sym.runtime.engine import engine_for
+    from sdt_sym.control.generated import dynamics_for
+    from sdt_sym.control.sweep_plant import build_plant_library
+    from sdt_sym.model.motion import SCENARIOS, load_motion, sample
+    from sdt_sym.control.tuning import tune
 
     model = load_model(study.model)
     if model.lowest_natural_frequency is None:
@@ -132,7 +132,7 @@ def prepare(study: Study, log=lambda msg: None) -> Prepared:
                   {"engine": (engine.library.name, engine.library.read_bytes()),
                    "plant": (plant.name, plant.read_bytes())},
                   refs, gains, study.substeps, study.saturation)
-    from .runtime.sweep_plant import link_placements
+    from sdt_sym.control.sweep_plant import link_placements
 
     return Prepared(study, model, ctx, dist, link_placements(model))
 
@@ -148,7 +148,7 @@ def parameter_values(study: Study, indices) -> dict[str, np.ndarray]:
 def make_batch(prep: Prepared, index: int, samples: range, vals: dict | None = None) -> Batch:
     """Resolve samples' parameters into engine inputs (the plant's body parameters,
     gains, feedforward, disturbance, encoder)."""
-    from .runtime.sweep_plant import body_parameters, perturbed_model
+    from sdt_sym.control.sweep_plant import body_parameters, perturbed_model
 
     study, model, ctx = prep.study, prep.model, prep.context
     idx = np.arange(samples.start, samples.stop, dtype=np.int64)
@@ -188,7 +188,7 @@ _PLANT_LOCK = threading.Lock()
 
 def _library_file(key: str, fn: str, data: bytes) -> Path:
     """The shipped library as a file on this machine, content-addressed in the cache."""
-    from .codegen.build import cache_root
+    from sdt_sym.runtime.build import cache_root
 
     path = cache_root() / f"sweep-libs-{key}" / fn
     if not (path.is_file() and path.stat().st_size == len(data)):
@@ -201,8 +201,8 @@ def _library_file(key: str, fn: str, data: bytes) -> Path:
 
 def _load(ctx: Context):
     if ctx.key not in _LOADED:
-        from .runtime.engine import Engine
-        from .runtime.sweep_plant import ParametricPlant
+        from sdt_sym.runtime.engine import Engine
+        from sdt_sym.control.sweep_plant import ParametricPlant
 
         eng = Engine.from_library(_library_file(ctx.key, *ctx.libraries["engine"]), ctx.name, ctx.joint_names)
         plant = ParametricPlant(_library_file(ctx.key, *ctx.libraries["plant"]), ctx.name, ctx.joint_names)
@@ -231,7 +231,7 @@ def run_batch(ctx: Context, batch: Batch) -> dict[str, np.ndarray]:
 
 
 def _run_batch(ctx: Context, batch: Batch) -> dict[str, np.ndarray]:
-    from .runtime.engine import SimOptions, SimulationError
+    from sdt_sym.runtime.engine import SimOptions, SimulationError
 
     eng, plant = _load(ctx)
     B, n = len(batch.samples), len(ctx.joint_names)
@@ -441,7 +441,7 @@ def _check_folder(out: Path, study: Study, fmt: str) -> bool:
 
 
 def _claim_folder(out: Path, study: Study, fmt: str) -> None:
-    from .runtime.report_io import atomic_write
+    from sdt_sym.files import atomic_write
 
     atomic_write(out / "study.toml", study.text)
     atomic_write(out / "sweep.json", json.dumps({"format": FORMAT, "study": study.source,
@@ -456,7 +456,7 @@ def _finish(out: Path, store: PartStore, n_batches: int, write_csv: bool) -> Pat
         for k, v in part.items():
             cols.setdefault(k, []).append(v)
     table = {k: np.concatenate(v) for k, v in cols.items()}
-    from .runtime.report_io import atomic_write
+    from sdt_sym.files import atomic_write
 
     written = None
     if store.fmt == "parquet":

@@ -36,9 +36,9 @@ import sympy as sp
 from sympy.polys.domains import QQ
 from sympy.polys.rings import ring
 
-from .kinematics import Chain, Placement, chain, exact, point_positions
-from .model import RobotModel
-from .vec3 import Rotation, add as _add, cross as _cross, mv as _mv, scale as _scale
+from sdt_sym.symbolic.kinematics import Chain, Placement, chain, exact, point_positions
+from sdt_sym.model.robot import RobotModel
+from sdt_sym.symbolic.vec3 import Rotation, add as _add, cross as _cross, mv as _mv, scale as _scale
 
 __all__ = ["ClosedFormTooLarge", "Dynamics", "TERM_BUDGET", "body_parameters", "closed_forms", "derive",
            "joint_symbols", "newton_euler", "rnea_pass", "trig_normal_form"]

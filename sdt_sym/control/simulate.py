@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sdt_sym.runtime.engine import SimulationResult
+
 __all__ = ["ControllerConfig", "SimulationResult", "controller_step", "sil_stdin", "simulate_nonlinear_reference"]
 
 
@@ -61,22 +63,6 @@ def controller_step(cfg: ControllerConfig, q_ref, qd_ref, qdd_ref, q, qd, load_t
     for k in np.nonzero(hi | lo)[0]:        # the C engine's mask: joints past the 30th share bit 30
         mask |= 1 << min(int(k), 30)
     return u, mask
-
-
-@dataclass(frozen=True)
-class SimulationResult:
-    t: np.ndarray           # (K-1,) end of each period, s
-    error: np.ndarray       # (K-1, n) q_ref - q at the end of each period, rad
-    tau_motor: np.ndarray   # (K-1, n) torque held over each period, N m (motor side)
-    saturation: np.ndarray  # (K-1,) bit masks
-
-    @property
-    def max_abs_error(self) -> np.ndarray:
-        return np.max(np.abs(self.error), axis=0)
-
-    @property
-    def rms_error(self) -> np.ndarray:
-        return np.sqrt(np.mean(self.error**2, axis=0))
 
 
 def simulate_nonlinear_reference(dyn, traj, cfg: ControllerConfig, substeps: int = 1) -> SimulationResult:

@@ -45,9 +45,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import ModelError, RobotModel, load_model, parse_model, parse_toml, read_limited
-from .runtime.trajectory import load_motion, sample
-from .runtime.tuning import PAPER_TABLE1
+from sdt_sym.model.robot import ModelError, RobotModel, load_model, parse_model, parse_toml, read_limited
+from sdt_sym.model.motion import load_motion, sample
+from sdt_sym.control.tuning import PAPER_TABLE1
 
 __all__ = ["Calibration", "CalibrationError", "NOMINAL_SDT", "calibrate", "read_targets", "sdt_defaults",
            "write_calibrated"]
@@ -191,7 +191,7 @@ def _linear_jeff(model: RobotModel, fitted: list[int]):
     (mass, xx, yy, zz) of each fitted link in order; every other number as in the model."""
     import casadi as ca
 
-    from .codegen.trace import Body, Trace, _shift
+    from sdt_sym.codegen.trace import Body, Trace, _shift
 
     tr = Trace(model)
     n = model.n

@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["JointTuning", "PAPER_TABLE1", "closed_loop_check", "gains", "tune", "worst_case_inertia"]
+__all__ = ["JointTuning", "PAPER_TABLE1", "closed_loop_check", "gains", "tune", "tuning_result", "worst_case_inertia"]
 
 #: Table 1 of the paper: J_eff,max [kg m^2], variation [%], K_P, K_D, for joints 1..4.
 PAPER_TABLE1 = (
@@ -125,9 +125,9 @@ def worst_case_inertia(dynamics, q_limits, samples: int = 200_000, seed: int = 1
     if polish:
         import casadi as ca
 
-        from .loader import _CasadiFallback
+        from sdt_sym.runtime.loader import CasadiFunctions
 
-        f = _CasadiFallback(dynamics.directory, dynamics.manifest).functions["effective_inertia"]
+        f = CasadiFunctions(dynamics.directory, dynamics.manifest).functions["effective_inertia"]
         x = ca.MX.sym("q", n)
         jx = f(x)
         lbx = [a if math.isfinite(a) else -1e19 for a, _ in q_limits]
@@ -149,3 +149,27 @@ def worst_case_inertia(dynamics, q_limits, samples: int = 200_000, seed: int = 1
         out.append((float(dynamics.effective_inertia(qmax)[k]), float(dynamics.effective_inertia(qmin)[k]),
                     qmax, qmin))
     return out
+
+
+def tuning_result(model, traj, dyn, rule: str, worst_case: bool) -> dict:
+    """The tuning of a motion as the JSON document `sdt-gen tune --json` writes."""
+    if model.lowest_natural_frequency is None:
+        raise ValueError(f"{model.source}: [structure] lowest_natural_frequency is needed for tuning")
+    omega_r = model.lowest_natural_frequency
+    jeff = dyn.effective_inertia(traj.q)
+    rows = tune(jeff, traj.t, model.joint_names, omega_r, rule)
+    doc = {"model": model.name, "motion": traj.motion, "scenario": traj.scenario.name, "rule": rule,
+           "omega_r": omega_r, "joints": []}
+    whole = worst_case_inertia(dyn, [j.q_limits for j in model.joints]) if worst_case else None
+    for k, r in enumerate(rows):
+        d = {"name": r.name, "jeff_max": r.jeff_max, "jeff_min": r.jeff_min, "variation": r.variation,
+             "kp": r.kp, "kd": r.kd, "omega_n_max": r.omega_n_max, "zeta_min": r.zeta_min,
+             "omega_n_at_jeff_max": r.omega_n_at_jmax, "t_jeff_max": r.t_jmax, "t_jeff_min": r.t_jmin}
+        if model.name == "sdt" and k < len(PAPER_TABLE1):
+            d["paper"] = dict(PAPER_TABLE1[k], variation=PAPER_TABLE1[k]["variation"] / 100)
+        if whole:
+            jmax, jmin, qmax, qmin = whole[k]
+            d["whole_range"] = {"jeff_max": jmax, "jeff_min": jmin, "variation": (jmax - jmin) / jmax,
+                                "q_at_max": list(qmax), "q_at_min": list(qmin)}
+        doc["joints"].append(d)
+    return doc

@@ -1,6 +1,6 @@
 """``sdt-gen report --study DIR``: what a parameter study found, as Markdown and PNG.
 
-From a finished sweep folder (:mod:`sdt_sym.sweep`): the distributions of the
+From a finished sweep folder (:mod:`sdt_sym.control.sweep`): the distributions of the
 per-joint maximum error and torque margin (quantiles, histograms), the worst
 samples with their parameters, and a sensitivity ranking of the parameters by
 Spearman's rank correlation with the maximum error and with the least torque
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import _figure, _png
+from sdt_sym.report.plots import _figure, _png
 
 __all__ = ["rankdata", "sensitivity", "spearman", "study_report_cli", "write_study_report"]
 
@@ -176,8 +176,8 @@ def report_text(table: dict, meta: dict, study_text: str) -> str:
 
 
 def write_study_report(study_dir: Path, out: Path, log=lambda msg: None, force: bool = False) -> list[Path]:
-    from ..sweep import SweepError, read_parts, read_table
-    from .report_io import write_result_folder
+    from sdt_sym.control.sweep import SweepError, read_parts, read_table
+    from sdt_sym.files import write_result_folder
 
     study_dir = Path(study_dir)
     meta_path = study_dir / "sweep.json"
@@ -210,8 +210,8 @@ def write_study_report(study_dir: Path, out: Path, log=lambda msg: None, force: 
 
 
 def study_report_cli(args) -> int:
-    from ..sweep import SweepError
-    from .report_io import FolderError
+    from sdt_sym.control.sweep import SweepError
+    from sdt_sym.files import FolderError
 
     try:
         paths = write_study_report(args.study, args.out, force=getattr(args, "force", False),

@@ -15,7 +15,9 @@ import stat
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_write", "FolderError", "RECORD", "check_result_folder", "read_record", "write_result_folder"]
+from sdt_sym.version import __version__
+
+__all__ = ["atomic_write", "shown", "FolderError", "RECORD", "check_result_folder", "read_record", "write_result_folder"]
 
 
 def atomic_write(path: str | Path, data: bytes | str) -> Path:
@@ -94,7 +96,8 @@ class FolderError(ValueError):
     """A result folder that cannot be written as asked (one line, names the file)."""
 
 
-def _shown(path) -> str:
+def shown(path) -> str:
+    """A path as one printable line for a message (control characters escaped)."""
     return "".join(c if c.isprintable() else f"\\x{ord(c):02x}" for c in str(path))
 
 
@@ -144,35 +147,35 @@ def check_result_folder(folder: str | Path, names, force: bool = False, command:
     """
     folder = Path(folder)
     if os.path.lexists(folder) and not folder.is_dir():
-        raise FolderError(f"{_shown(folder)}: exists and is not a folder")
+        raise FolderError(f"{shown(folder)}: exists and is not a folder")
     above = next((p for p in Path(os.path.abspath(folder)).parents if os.path.lexists(p)), None)
     if not folder.is_dir() and above is not None and not above.is_dir():
-        raise FolderError(f"{_shown(folder)}: cannot be made, {_shown(above)} is not a folder")
+        raise FolderError(f"{shown(folder)}: cannot be made, {shown(above)} is not a folder")
     record = read_record(folder) if folder.is_dir() else {}
     if record is None:
         if not force:
-            raise FolderError(f"{_shown(folder / RECORD)}: exists and is not the record {command} keeps of the "
+            raise FolderError(f"{shown(folder / RECORD)}: exists and is not the record {command} keeps of the "
                               "files it wrote; use --force to overwrite it")
         record = {}
     for name in list(names):
         if not _safe_name(name) or name == RECORD:
-            raise FolderError(f"{_shown(folder)}: refusing to write {_shown(name)!r}")
+            raise FolderError(f"{shown(folder)}: refusing to write {shown(name)!r}")
         parts = name.split("/")
         for k in range(1, len(parts)):
             sub = folder.joinpath(*parts[:k])
             if sub.is_symlink() or (os.path.lexists(sub) and not sub.is_dir()):
-                raise FolderError(f"{_shown(sub)}: is in the way of {_shown(folder / name)} (not a folder)")
+                raise FolderError(f"{shown(sub)}: is in the way of {shown(folder / name)} (not a folder)")
         path = folder / name
         if not os.path.lexists(path):
             continue
         if path.is_symlink() or not path.is_file():
-            raise FolderError(f"{_shown(path)}: exists and is not a regular file; move it away")
+            raise FolderError(f"{shown(path)}: exists and is not a regular file; move it away")
         if force:
             continue
         if name not in record:
-            raise FolderError(f"{_shown(path)}: exists and was not written by {command}; use --force to overwrite it")
+            raise FolderError(f"{shown(path)}: exists and was not written by {command}; use --force to overwrite it")
         if _sha256_file(path) != record[name]:
-            raise FolderError(f"{_shown(path)}: changed since {command} wrote it; use --force to overwrite it")
+            raise FolderError(f"{shown(path)}: changed since {command} wrote it; use --force to overwrite it")
     return record
 
 
@@ -182,8 +185,6 @@ def write_result_folder(folder: str | Path, files: dict[str, bytes | str], force
     :func:`check_result_folder`, checked for all of them before any is written, each
     file whole (:func:`atomic_write`); then the folder's record, which keeps the
     entries of earlier runs whose files are still as written.  Returns the paths."""
-    import sdt_sym
-
     folder = Path(folder)
     record = check_result_folder(folder, files, force, command)
     folder.mkdir(parents=True, exist_ok=True)
@@ -200,7 +201,7 @@ def write_result_folder(folder: str | Path, files: dict[str, bytes | str], force
         data = _as_bytes(data)
         paths.append(atomic_write(folder / name, data))
         kept[name] = hashlib.sha256(data).hexdigest()
-    doc = {"generator": f"sdt-sym {sdt_sym.__version__}", "files": dict(sorted(kept.items())),
+    doc = {"generator": f"sdt-sym {__version__}", "files": dict(sorted(kept.items())),
            "note": "files sdt-gen simulate and report wrote here; they overwrite these and no others"}
     atomic_write(folder / RECORD, json.dumps(doc, indent=2) + "\n")
     return paths

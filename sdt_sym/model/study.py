@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .model import ModelError, check_name, parse_toml, read_limited
+from sdt_sym.model.robot import ModelError, check_name, parse_toml, read_limited
 
 __all__ = ["CONTROLLERS", "MAX_SAMPLES", "Parameter", "Study", "StudyError", "bundled_studies", "load_study",
            "parameter_names", "parse_study"]
@@ -95,7 +95,7 @@ def parameter_names(joint_names) -> dict[str, Domain]:
     for j in joint_names:
         out[f"kp_scale.{j}"] = factor
         out[f"kd_scale.{j}"] = factor
-    from .runtime.trajectory import SCENARIOS
+    from sdt_sym.model.motion import SCENARIOS
 
     out.update({"A": Domain(-10.0, 10.0, False, doc="load-torque error amplitude"),
                 "omega_d": Domain(0.0, 1e5, False, "rad/s"),
@@ -398,7 +398,7 @@ def _resolve(value: str, base: Path, kind: str) -> str:
 def parse_study(data: dict, source: str, base: Path, joint_names_of=None, text: str = "") -> Study:
     """Check a parsed study document; ``joint_names_of(model)`` gives a model's joints
     (default: load it), for the names of per-joint parameters."""
-    from .runtime.trajectory import SCENARIOS
+    from sdt_sym.model.motion import SCENARIOS
 
     rd = _Reader(source)
     rd.keys(data, _TOP, "")
@@ -498,7 +498,7 @@ def parse_study(data: dict, source: str, base: Path, joint_names_of=None, text: 
 
 
 def _joint_names(model: str) -> tuple[str, ...]:
-    from .model import load_model
+    from sdt_sym.model.robot import load_model
 
     return load_model(model).joint_names
 

@@ -2,7 +2,7 @@
 
 One set of products serves every recursion of the project: SymPy expressions and
 polynomial-ring elements in the symbolic Newton-Euler pass
-(:mod:`sdt_sym.dynamics`), CasADi SX scalars and floats in the traced recursions
+(:mod:`sdt_sym.symbolic.dynamics`), CasADi SX scalars and floats in the traced recursions
 (:mod:`sdt_sym.codegen.trace`).  Multiplying by a literal 0 or 1 is left to the
 scalar type to simplify.
 """
