@@ -449,6 +449,11 @@ class _Reader:
     def err(self, where: str, msg: str) -> None:
         self.problems.append(f"{self.source}: {where + ': ' if where else ''}{msg}")
 
+    def raise_if_any(self) -> None:
+        """Raise the problems collected so far as one :class:`ModelError`."""
+        if self.problems:
+            raise ModelError(self.problems)
+
     def keys(self, table: Any, allowed: set[str], required: set[str], where: str, prefix: str = "") -> bool:
         if not isinstance(table, dict):
             self.err(where, f"{prefix.rstrip('.') or 'value'} must be a table")

@@ -459,6 +459,271 @@ def _read_side(path: Path, rd_urdf: _Reader, chain_names: dict[str, str]):
 
 
 # ----------------------------------------------------------------------------- load
+@dataclass
+class _Tree:
+    """A URDF's links and joints as a checked tree."""
+
+    links: dict
+    parent_joint: dict
+    children: dict
+    root: str
+
+    def path_to(self, link: str, top: str) -> list | None:
+        """Joints from ``top`` down to ``link``, or None if ``link`` is not below ``top``."""
+        out = []
+        while link != top:
+            j = self.parent_joint.get(link)
+            if j is None:
+                return None
+            out.append(j)
+            link = j.parent
+        return out[::-1]
+
+
+def _did_you_mean(word, choices) -> str:
+    near = difflib.get_close_matches(str(word), list(choices), n=1)
+    return f" (did you mean '{near[0]}'?)" if near else ""
+
+
+def _read_tree(robot, rd: _Reader) -> _Tree:
+    """The links and joints as one tree: unique names, known types and links, one parent per
+    link, inertias positive semi-definite, one root and no loop."""
+    links = {}
+    for ln in robot.links:
+        if ln.name in links:
+            rd.err(f"link '{_short(ln.name)}'", "duplicate link name")
+        links[ln.name] = ln
+    joints_by_name = {}
+    parent_joint: dict[str, object] = {}
+    children: dict[str, list] = {name: [] for name in links}
+    for j in robot.joints:
+        where = f"joint '{_short(j.name)}'"
+        if j.name in joints_by_name:
+            rd.err(where, "duplicate joint name")
+        joints_by_name[j.name] = j
+        if j.type not in _JOINT_TYPES:
+            rd.err(where, f"unknown type {_short(repr(j.type))}{_did_you_mean(j.type, _JOINT_TYPES)}")
+        ok = True
+        for role, ln in (("parent", j.parent), ("child", j.child)):
+            if ln not in links:
+                rd.err(where, f"{role} link {_short(repr(ln))} is not a link of this URDF{_did_you_mean(ln, links)}")
+                ok = False
+        if not ok:
+            continue
+        if j.child in parent_joint:
+            rd.err(where, f"link '{_short(j.child)}' is already the child of joint "
+                          f"'{_short(parent_joint[j.child].name)}' (a URDF is a tree)")
+            continue
+        parent_joint[j.child] = j
+        children[j.parent].append(j)
+    for ln, ine in ((ln, ln.inertial) for ln in robot.links):
+        if ine is not None and ine.mass is not None and float(ine.mass) < 0:
+            rd.err(f"link '{_short(ln.name)}'", f"<inertial><mass value> must be >= 0, not {float(ine.mass)}")
+        if ine is not None and ine.inertia is not None:
+            I = ine.inertia
+            t = ((I.ixx, I.ixy, I.ixz), (I.ixy, I.iyy, I.iyz), (I.ixz, I.iyz, I.izz))
+            scale = max(abs(x) for r in t for x in r) or 1.0
+            e = _eig_sym3(t)[0]
+            if e < -1e-12 * scale:
+                rd.err(f"link '{_short(ln.name)}'", f"<inertia> is not positive semi-definite "
+                                                    f"(smallest eigenvalue {e:.6g})")
+    rd.raise_if_any()
+    roots = [name for name in links if name not in parent_joint]
+    reach: set[str] = set()
+    stack = list(roots)
+    while stack:
+        ln = stack.pop()
+        reach.add(ln)
+        stack.extend(j.child for j in children[ln])
+    loop = [j.name for j in robot.joints if j.child not in reach]
+    if loop:
+        rd.err(f"joint '{_short(loop[0])}'", f"joints {', '.join(repr(_short(n)) for n in loop)} form a loop "
+                                             "(a URDF is a tree)")
+    if not roots:
+        rd.err("", "no root link: every link is the child of a joint")
+    elif len(roots) > 1:
+        rd.err(f"robot '{_short(robot.name)}'", f"{len(roots)} root links ({', '.join(map(_short, roots))}); "
+                                                "a URDF is one tree")
+    if not links:
+        rd.err(f"robot '{_short(str(robot.name))}'", "no links")
+    rd.raise_if_any()
+    return _Tree(links, parent_joint, children, roots[0])
+
+
+def _default_tip(tree: _Tree, base: str, robot, rd: _Reader) -> str:
+    """The only leaf below ``base``, or the end of the one chain that holds every leaf's moving joints."""
+    children = tree.children
+    last: dict[str, str | None] = {base: None}     # per link its nearest moving joint above
+    count = {base: 0}                               # and the moving joints above it
+    order, stack = [], [base]
+    while stack:
+        ln = stack.pop()
+        order.append(ln)
+        for j in children[ln]:
+            moves = j.type != "fixed"
+            last[j.child] = j.name if moves else last[ln]
+            count[j.child] = count[ln] + moves
+            stack.append(j.child)
+    leaves = [ln for ln in order if not children[ln]]
+    longest = max(leaves, key=lambda ln: count[ln])
+    on_longest = {j.name for j in tree.path_to(longest, base)}
+    if any(last[ln] is not None and last[ln] not in on_longest for ln in leaves):
+        leaves.sort(key=list(tree.links).index)
+        rd.err(f"robot '{_short(robot.name)}'", f"{len(leaves)} leaf links, choose the tip (--tip LINK, "
+                                                f"tip=): {', '.join(map(_short, leaves))}")
+        rd.raise_if_any()
+    return longest
+
+
+def _chain(tree: _Tree, base: str | None, tip: str | None, robot, rd: _Reader, display: str):
+    """``(base, tip, joints on the path, moving joints)`` of the chain to model."""
+    for role, ln in (("base", base), ("tip", tip)):
+        if ln is not None and ln not in tree.links:
+            rd.err("", f"{role} {_short(repr(ln))} is not a link of this URDF{_did_you_mean(ln, tree.links)}")
+    rd.raise_if_any()
+    base = base or tree.root
+    tip = tip if tip is not None else _default_tip(tree, base, robot, rd)
+    path_joints = tree.path_to(tip, base)
+    if path_joints is None:
+        raise ModelError([f"{display}: tip '{_short(tip)}' cannot be reached from base '{_short(base)}'"])
+    for j in path_joints:
+        if j.type in ("floating", "planar"):
+            rd.err(f"joint '{_short(j.name)}'", f"a {j.type} joint on the chain from '{_short(base)}' to "
+                                                f"'{_short(tip)}'; only revolute, continuous, prismatic and "
+                                                "fixed joints can be")
+        elif j.type in _MOVING and getattr(j, "mimic", None) is not None:
+            rd.err(f"joint '{_short(j.name)}'", "a mimic joint on the chain (coupled joints are not supported)")
+    moving = [j for j in path_joints if j.type in _MOVING]
+    if not moving and not rd.problems:
+        rd.err("", f"no revolute, continuous or prismatic joint between '{_short(base)}' and '{_short(tip)}'")
+    if len(moving) > MAX_JOINTS:
+        rd.err("", f"{len(moving)} moving joints between '{_short(base)}' and '{_short(tip)}'; at most "
+                   f"{MAX_JOINTS} are allowed (docs/model-format.md, \"Limits\")")
+    rd.raise_if_any()
+    return base, tip, path_joints, moving
+
+
+def _joint_names(moving, rd: _Reader) -> dict[str, str]:
+    """URDF joint name -> model joint name (made a valid, unique identifier)."""
+    taken: set[str] = set()
+    jnames: dict[str, str] = {}
+    for j in moving:
+        nm = check_name(j.name, lambda msg: None) or make_name(j.name, "joint")
+        if nm in taken:
+            rd.err(f"joint '{_short(j.name)}'", f"its name becomes '{nm}', as another joint's does")
+        taken.add(nm)
+        jnames[j.name] = nm
+    return jnames
+
+
+def _joint_placements(path_joints, rd: _Reader) -> tuple[list, list]:
+    """Per moving joint the fixed transforms before and after its motion about or along z:
+    the fixed joints since the previous one, its origin and the rotation taking its axis to z."""
+    fixed_ops: list = []                 # ops of the fixed joints since the last moving joint
+    pres, posts = [], []
+    for j in path_joints:
+        if j.type == "fixed":
+            fixed_ops.extend(_origin_ops(*_origin(j)))
+            continue
+        xyz, rpy = _origin(j)
+        axis = _vec(j.axis, (1.0, 0.0, 0.0))
+        norm = math.sqrt(sum(a * a for a in axis))
+        if norm == 0.0:
+            rd.err(f"joint '{_short(j.name)}'", "<axis xyz> must not be zero")
+            continue
+        align = _align([a / norm for a in axis])
+        pres.append(tuple(fixed_ops) + _origin_ops(xyz, rpy) + align)
+        posts.append(_inverse(align))
+        fixed_ops = []
+    rd.raise_if_any()
+    return pres, posts
+
+
+def _carried_bodies(tree: _Tree, moving, jnames, rd: _Reader, display: str):
+    """Per moving joint the one rigid body it carries (the links below it up to the next
+    moving joint, joints off the chain locked at q = 0), and the named points without mass.
+    Returns ``(links, points, locked link names, friction notes)``."""
+    chain_set = {j.name for j in moving}
+    link_data, points, locked, friction = [], [], [], []
+    point_names: set[str] = set()
+    for j in moving:
+        parts, frames = [], {j.child: (_Frame(), False)}
+        stack = [j.child]
+        while stack:
+            ln = stack.pop()
+            F, lk = frames[ln]
+            ine = _inertial(tree.links[ln])
+            if ine is not None:
+                parts.append(_body_in(F, ine))
+            elif ln != j.child and not lk:
+                pname = _unique(check_name(ln, lambda msg: None) or make_name(ln, "point"), point_names)
+                points.append(Point(pname, jnames[j.name], tuple(F.p)))
+            if lk:
+                locked.append(ln)
+            for c in tree.children[ln]:
+                if c.name in chain_set:
+                    continue
+                xyz, rpy = _origin(c)
+                frames[c.child] = (F * _origin_frame(xyz, rpy), lk or c.type != "fixed")
+                stack.append(c.child)
+        m, com, inertia, single = _lump(parts) if parts else (0.0, (0.0, 0.0, 0.0), ((0.0,) * 3,) * 3, True)
+        where = f"link '{_short(j.child)}'"
+        if m < 0:
+            rd.err(where, f"mass must be >= 0, not {m}")
+        physical = m > 0
+        if physical:
+            xx, yy, zz = inertia[0][0], inertia[1][1], inertia[2][2]
+            tol = 1e-12 * (max(abs(x) for r in inertia for x in r) or 1.0)
+            e = _eig_sym3(inertia)
+            if min(xx + yy - zz, yy + zz - xx, xx + zz - yy, e[0] + e[1] - e[2]) < -tol:
+                warnings.warn(f"{display}: {where}: the inertia violates the triangle inequality; "
+                              "kept as given (physical = false)", stacklevel=3)
+                physical = False
+        link_data.append(Link(mass=m, com=com, inertia=inertia, physical=physical))
+        dyn = getattr(j, "dynamics", None)
+        if dyn is not None and dyn.friction:
+            friction.append(f"{j.name} ({float(dyn.friction):g})")
+    rd.raise_if_any()
+    return link_data, points, locked, friction
+
+
+def _model_joint(j, name: str, pre, post, link: Link, reduction: float, side: dict | None, rd: _Reader) -> Joint:
+    """One model joint from a URDF joint: its limits, damping and transmission, then the
+    side file's entries, which win."""
+    kind = "prismatic" if j.type == "prismatic" else "revolute"
+    lim = getattr(j, "limit", None)
+    q_limits = (-math.inf, math.inf)
+    qd_max = None
+    effort = None
+    if lim is not None:
+        if j.type != "continuous" and lim.lower is not None and lim.upper is not None \
+                and float(lim.lower) < float(lim.upper):
+            q_limits = (float(lim.lower), float(lim.upper))
+        if lim.velocity is not None and float(lim.velocity) > 0:
+            qd_max = float(lim.velocity)
+        if lim.effort is not None and float(lim.effort) > 0:
+            effort = float(lim.effort)
+    dyn = getattr(j, "dynamics", None)
+    damping = float(dyn.damping) if dyn is not None and dyn.damping else 0.0
+    qdd_max = None
+    act_kw = {}
+    if side is not None:
+        sj, keys, akeys = side["joint"], side["keys"], side["actuator_keys"]
+        q_limits = sj.q_limits if "q_limits" in keys else q_limits
+        qd_max = sj.qd_max if "qd_max" in keys else qd_max
+        qdd_max = sj.qdd_max
+        act_kw = {key: getattr(sj.actuator, key) for key in akeys}
+    r = act_kw.get("gear_ratio", reduction)
+    act = Actuator(rotor_inertia=act_kw.get("rotor_inertia", 0.0), gear_ratio=r,
+                   rated_torque=act_kw.get("rated_torque", effort / abs(r) if effort else None),
+                   rated_speed=act_kw.get("rated_speed"),
+                   viscous_friction=act_kw.get("viscous_friction", damping / (r * r)))
+    if damping < 0:
+        rd.err(f"joint '{_short(j.name)}'", f"<dynamics damping> must be >= 0, not {damping}")
+    return Joint(name=name, a=0.0, alpha=Angle(), d=0.0, offset=Angle(), link=link, actuator=act,
+                 q_limits=q_limits, qd_max=qd_max, qdd_max=qdd_max, kind=kind, pre=pre, post=post)
+
+
 def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
               actuators: str | Path | None = None) -> RobotModel:
     """Read a URDF file as the serial chain from ``base`` to ``tip``.
@@ -480,211 +745,13 @@ def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
                           f"at most {MAX_ELEMENTS} are read"])
     _check_numbers(root, rd)
     reductions = _transmissions(root, rd)
-    if rd.problems:
-        raise ModelError(rd.problems)
+    rd.raise_if_any()
     robot = _parse_robot(root, display)
-
-    # ---- the tree
-    links = {}
-    for ln in robot.links:
-        if ln.name in links:
-            rd.err(f"link '{_short(ln.name)}'", "duplicate link name")
-        links[ln.name] = ln
-    joints_by_name = {}
-    parent_joint: dict[str, object] = {}
-    children: dict[str, list] = {name: [] for name in links}
-    for j in robot.joints:
-        where = f"joint '{_short(j.name)}'"
-        if j.name in joints_by_name:
-            rd.err(where, "duplicate joint name")
-        joints_by_name[j.name] = j
-        if j.type not in _JOINT_TYPES:
-            near = difflib.get_close_matches(str(j.type), _JOINT_TYPES, n=1)
-            hint = f" (did you mean '{near[0]}'?)" if near else ""
-            rd.err(where, f"unknown type {_short(repr(j.type))}{hint}")
-        ok = True
-        for role, ln in (("parent", j.parent), ("child", j.child)):
-            if ln not in links:
-                near = difflib.get_close_matches(str(ln), list(links), n=1)
-                hint = f" (did you mean '{near[0]}'?)" if near else ""
-                rd.err(where, f"{role} link {_short(repr(ln))} is not a link of this URDF{hint}")
-                ok = False
-        if not ok:
-            continue
-        if j.child in parent_joint:
-            rd.err(where, f"link '{_short(j.child)}' is already the child of joint "
-                          f"'{_short(parent_joint[j.child].name)}' (a URDF is a tree)")
-            continue
-        parent_joint[j.child] = j
-        children[j.parent].append(j)
-    for ln, ine in ((ln, ln.inertial) for ln in robot.links):
-        if ine is not None and ine.mass is not None and float(ine.mass) < 0:
-            rd.err(f"link '{_short(ln.name)}'", f"<inertial><mass value> must be >= 0, not {float(ine.mass)}")
-        if ine is not None and ine.inertia is not None:
-            I = ine.inertia
-            t = ((I.ixx, I.ixy, I.ixz), (I.ixy, I.iyy, I.iyz), (I.ixz, I.iyz, I.izz))
-            scale = max(abs(x) for r in t for x in r) or 1.0
-            e = _eig_sym3(t)[0]
-            if e < -1e-12 * scale:
-                rd.err(f"link '{_short(ln.name)}'", f"<inertia> is not positive semi-definite "
-                                                    f"(smallest eigenvalue {e:.6g})")
-    if rd.problems:
-        raise ModelError(rd.problems)
-    roots = [name for name in links if name not in parent_joint]
-    reach: set[str] = set()
-    stack = list(roots)
-    while stack:
-        ln = stack.pop()
-        reach.add(ln)
-        stack.extend(j.child for j in children[ln])
-    loop = [j.name for j in robot.joints if j.child not in reach]
-    if loop:
-        rd.err(f"joint '{_short(loop[0])}'", f"joints {', '.join(repr(_short(n)) for n in loop)} form a loop "
-                                             "(a URDF is a tree)")
-    if not roots:
-        rd.err("", "no root link: every link is the child of a joint")
-    elif len(roots) > 1:
-        rd.err(f"robot '{_short(robot.name)}'", f"{len(roots)} root links ({', '.join(map(_short, roots))}); "
-                                                "a URDF is one tree")
-    if not links:
-        rd.err(f"robot '{_short(str(robot.name))}'", "no links")
-    if rd.problems:
-        raise ModelError(rd.problems)
-    root_link = roots[0]
-
-    def path_to(link: str, top: str) -> list | None:
-        """Joints from ``top`` down to ``link``, or None if ``link`` is not below ``top``."""
-        out = []
-        while link != top:
-            j = parent_joint.get(link)
-            if j is None:
-                return None
-            out.append(j)
-            link = j.parent
-        return out[::-1]
-
-    for role, ln in (("base", base), ("tip", tip)):
-        if ln is not None and ln not in links:
-            near = difflib.get_close_matches(ln, list(links), n=1)
-            hint = f" (did you mean '{near[0]}'?)" if near else ""
-            rd.err("", f"{role} {_short(repr(ln))} is not a link of this URDF{hint}")
-    if rd.problems:
-        raise ModelError(rd.problems)
-    base = base or root_link
-    if tip is None:
-        # one pass below the base: per link its nearest moving joint above and their count
-        last: dict[str, str | None] = {base: None}
-        count = {base: 0}
-        order, stack = [], [base]
-        while stack:
-            ln = stack.pop()
-            order.append(ln)
-            for j in children[ln]:
-                moves = j.type != "fixed"
-                last[j.child] = j.name if moves else last[ln]
-                count[j.child] = count[ln] + moves
-                stack.append(j.child)
-        leaves = [ln for ln in order if not children[ln]]
-        longest = max(leaves, key=lambda ln: count[ln])
-        on_longest = {j.name for j in path_to(longest, base)}
-        if any(last[ln] is not None and last[ln] not in on_longest for ln in leaves):
-            leaves.sort(key=list(links).index)
-            rd.err(f"robot '{_short(robot.name)}'", f"{len(leaves)} leaf links, choose the tip (--tip LINK, "
-                                                    f"tip=): {', '.join(map(_short, leaves))}")
-            raise ModelError(rd.problems)
-        tip = longest
-    path_joints = path_to(tip, base)
-    if path_joints is None:
-        raise ModelError([f"{display}: tip '{_short(tip)}' cannot be reached from base '{_short(base)}'"])
-    for j in path_joints:
-        if j.type in ("floating", "planar"):
-            rd.err(f"joint '{_short(j.name)}'", f"a {j.type} joint on the chain from '{_short(base)}' to "
-                                                f"'{_short(tip)}'; only revolute, continuous, prismatic and "
-                                                "fixed joints can be")
-        elif j.type in _MOVING and getattr(j, "mimic", None) is not None:
-            rd.err(f"joint '{_short(j.name)}'", "a mimic joint on the chain (coupled joints are not supported)")
-    moving = [j for j in path_joints if j.type in _MOVING]
-    if not moving and not rd.problems:
-        rd.err("", f"no revolute, continuous or prismatic joint between '{_short(base)}' and '{_short(tip)}'")
-    if len(moving) > MAX_JOINTS:
-        rd.err("", f"{len(moving)} moving joints between '{_short(base)}' and '{_short(tip)}'; at most "
-                   f"{MAX_JOINTS} are allowed (docs/model-format.md, \"Limits\")")
-    if rd.problems:
-        raise ModelError(rd.problems)
-
-    # ---- names
-    taken: set[str] = set()
-    jnames: dict[str, str] = {}
-    for j in moving:
-        good = check_name(j.name, lambda msg: None)
-        nm = good or make_name(j.name, "joint")
-        if nm in taken:
-            rd.err(f"joint '{_short(j.name)}'", f"its name becomes '{nm}', as another joint's does")
-        taken.add(nm)
-        jnames[j.name] = nm
-
-    # ---- groups: the links each moving joint carries, at q = 0 off the chain
-    chain_set = {j.name for j in moving}
-    fixed_ops: list = []                 # ops of the fixed joints since the last moving joint
-    pres, posts, link_data, points, locked, friction = [], [], [], [], [], []
-    point_names: set[str] = set()
-    for j in path_joints:
-        if j.type == "fixed":
-            fixed_ops.extend(_origin_ops(*_origin(j)))
-            continue
-        xyz, rpy = _origin(j)
-        axis = _vec(j.axis, (1.0, 0.0, 0.0))
-        norm = math.sqrt(sum(a * a for a in axis))
-        if norm == 0.0:
-            rd.err(f"joint '{_short(j.name)}'", "<axis xyz> must not be zero")
-            continue
-        u = [a / norm for a in axis]
-        align = _align(u)
-        pres.append(tuple(fixed_ops) + _origin_ops(xyz, rpy) + align)
-        posts.append(_inverse(align))
-        fixed_ops = []
-    if rd.problems:
-        raise ModelError(rd.problems)
-
-    for k, j in enumerate(moving):
-        parts, frames = [], {j.child: (_Frame(), False)}
-        stack = [j.child]
-        while stack:
-            ln = stack.pop()
-            F, lk = frames[ln]
-            ine = _inertial(links[ln])
-            if ine is not None:
-                parts.append(_body_in(F, ine))
-            elif ln != j.child and not lk:
-                pname = _unique(check_name(ln, lambda msg: None) or make_name(ln, "point"), point_names)
-                points.append(Point(pname, jnames[j.name], tuple(F.p)))
-            if lk:
-                locked.append(ln)
-            for c in children[ln]:
-                if c.name in chain_set:
-                    continue
-                xyz, rpy = _origin(c)
-                frames[c.child] = (F * _origin_frame(xyz, rpy), lk or c.type != "fixed")
-                stack.append(c.child)
-        m, com, inertia, single = _lump(parts) if parts else (0.0, (0.0, 0.0, 0.0), ((0.0,) * 3,) * 3, True)
-        where = f"link '{_short(j.child)}'"
-        if m < 0:
-            rd.err(where, f"mass must be >= 0, not {m}")
-        physical = m > 0
-        if physical:
-            xx, yy, zz = inertia[0][0], inertia[1][1], inertia[2][2]
-            tol = 1e-12 * (max(abs(x) for r in inertia for x in r) or 1.0)
-            e = _eig_sym3(inertia)
-            if min(xx + yy - zz, yy + zz - xx, xx + zz - yy, e[0] + e[1] - e[2]) < -tol:
-                warnings.warn(f"{display}: {where}: the inertia violates the triangle inequality; "
-                              "kept as given (physical = false)", stacklevel=2)
-                physical = False
-        link_data.append(Link(mass=m, com=com, inertia=inertia, physical=physical))
-        dyn = getattr(j, "dynamics", None)
-        if dyn is not None and dyn.friction:
-            friction.append(f"{j.name} ({float(dyn.friction):g})")
-    if rd.problems:
-        raise ModelError(rd.problems)
+    tree = _read_tree(robot, rd)
+    base, tip, path_joints, moving = _chain(tree, base, tip, robot, rd, display)
+    jnames = _joint_names(moving, rd)
+    pres, posts = _joint_placements(path_joints, rd)
+    link_data, points, locked, friction = _carried_bodies(tree, moving, jnames, rd, display)
     # links off the chain below the base but before the first moving joint are part of the base
     if locked:
         warnings.warn(f"{display}: links off the chain from '{_short(base)}' to '{_short(tip)}' locked at "
@@ -693,63 +760,26 @@ def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
         warnings.warn(f"{display}: Coulomb friction (<dynamics friction>) ignored, the model has none: "
                       f"{', '.join(friction)}", stacklevel=2)
 
-    # ---- side file
     side_top, side_joints, side_raw = ({"points": []}, {}, b"")
     if actuators is not None:
         aliases = {**{j.name: jnames[j.name] for j in moving}, **{v: v for v in jnames.values()}}
         side_top, side_joints, side_raw = _read_side(Path(actuators), rd, aliases)
-
-    joints = []
-    for j, pre, post, link in zip(moving, pres, posts, link_data):
-        name = jnames[j.name]
-        kind = "prismatic" if j.type == "prismatic" else "revolute"
-        r = reductions.get(j.name, 1.0)
-        lim = getattr(j, "limit", None)
-        q_limits = (-math.inf, math.inf)
-        qd_max = None
-        effort = None
-        if lim is not None:
-            if j.type != "continuous" and lim.lower is not None and lim.upper is not None \
-                    and float(lim.lower) < float(lim.upper):
-                q_limits = (float(lim.lower), float(lim.upper))
-            if lim.velocity is not None and float(lim.velocity) > 0:
-                qd_max = float(lim.velocity)
-            if lim.effort is not None and float(lim.effort) > 0:
-                effort = float(lim.effort)
-        dyn = getattr(j, "dynamics", None)
-        damping = float(dyn.damping) if dyn is not None and dyn.damping else 0.0
-        qdd_max = None
-        side = side_joints.get(name)
-        act_kw = {}
-        if side is not None:
-            sj, keys, akeys = side["joint"], side["keys"], side["actuator_keys"]
-            q_limits = sj.q_limits if "q_limits" in keys else q_limits
-            qd_max = sj.qd_max if "qd_max" in keys else qd_max
-            qdd_max = sj.qdd_max
-            act_kw = {key: getattr(sj.actuator, key) for key in akeys}
-        r = act_kw.get("gear_ratio", r)
-        act = Actuator(rotor_inertia=act_kw.get("rotor_inertia", 0.0), gear_ratio=r,
-                       rated_torque=act_kw.get("rated_torque", effort / abs(r) if effort else None),
-                       rated_speed=act_kw.get("rated_speed"),
-                       viscous_friction=act_kw.get("viscous_friction", damping / (r * r)))
-        if damping < 0:
-            rd.err(f"joint '{_short(j.name)}'", f"<dynamics damping> must be >= 0, not {damping}")
-        joints.append(Joint(name=name, a=0.0, alpha=Angle(), d=0.0, offset=Angle(), link=link, actuator=act,
-                            q_limits=q_limits, qd_max=qd_max, qdd_max=qdd_max, kind=kind, pre=pre, post=post))
+    joints = [_model_joint(j, jnames[j.name], pre, post, link, reductions.get(j.name, 1.0),
+                           side_joints.get(jnames[j.name]), rd)
+              for j, pre, post, link in zip(moving, pres, posts, link_data)]
     all_points = {p.name: p for p in points}
     for p in side_top["points"]:
         all_points[p.name] = p                  # the side file wins
-    if rd.problems:
-        raise ModelError(rd.problems)
+    rd.raise_if_any()
 
     name = side_top.get("name") or make_name(str(robot.name or ""), "robot")
-    h = hashlib.sha256(raw)
-    h.update(f"\0base={base}\0tip={tip}\0side\0".encode())
-    h.update(side_raw)
+    digest = hashlib.sha256(raw)
+    digest.update(f"\0base={base}\0tip={tip}\0side\0".encode())
+    digest.update(side_raw)
     model = RobotModel(name=name, convention="urdf", gravity=tuple(side_top.get("gravity") or URDF_GRAVITY),
                        joints=tuple(joints), points=tuple(all_points.values()),
                        title=side_top.get("title", ""), lowest_natural_frequency=side_top.get("omega_r"),
-                       source=display, sha256=h.hexdigest())
+                       source=display, sha256=digest.hexdigest())
     problems = mass_matrix_problems(model)
     if problems:
         raise ModelError(problems)
