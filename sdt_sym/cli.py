@@ -51,7 +51,7 @@ import warnings
 import time
 from pathlib import Path
 
-from sdt_sym.model.robot import ModelError, bundled_models, load_model
+from sdt_sym.model.robot import InputError, bundled_models, load_model
 
 EXIT_STALE, EXIT_INPUT, EXIT_BUILD, EXIT_INTERNAL = 1, 2, 3, 4
 COMMANDS = ("generate", "check", "trajectory", "tune", "sil", "simulate", "report", "calibrate", "export", "sweep")
@@ -963,11 +963,10 @@ def _error_class(module: str, name: str):
 
 def describe_error(exc: BaseException) -> tuple[int, list[str]]:
     """The exit code and the stderr lines for an exception that ended a command."""
-    from_file = (ModelError, _error_class("sdt_sym.model.motion", "MotionError"))
     bad_state = tuple(c for c in (_error_class("sdt_sym.codegen.emit", "OutputError"),
                                   _error_class("sdt_sym.runtime.loader", "GeneratedCodeError"),
                                   _error_class("sdt_sym.runtime.engine", "SimulationError")) if c)
-    if isinstance(exc, from_file) and getattr(exc, "problems", None):
+    if isinstance(exc, InputError) and exc.problems:
         return EXIT_INPUT, [_one_line(p) for p in exc.problems]
     if isinstance(exc, _error_class("sdt_sym.runtime.build", "BuildError")):
         return EXIT_BUILD, [f"sdt-gen: {_one_line(exc)}"]

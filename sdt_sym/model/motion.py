@@ -41,18 +41,14 @@ from typing import Any
 
 import numpy as np
 
-from sdt_sym.model.robot import MAX_JOINTS, ModelError, _short, _show_number, check_title, parse_toml, read_limited
+from sdt_sym.model.robot import MAX_JOINTS, InputError, ModelError, Reader, _short, parse_toml, read_limited
 
 __all__ = ["MotionError", "MotionProgram", "Scenario", "SCENARIOS", "Segment", "Trajectory",
            "load_motion", "sample", "scurve_pieces", "trapezoid_pieces"]
 
 
-class MotionError(ValueError):
+class MotionError(InputError):
     """A motion file was rejected; one line per problem naming file, joint, segment and field."""
-
-    def __init__(self, problems: list[str]):
-        self.problems = list(problems)
-        super().__init__("\n".join(self.problems))
 
 
 @dataclass(frozen=True)
@@ -287,155 +283,112 @@ def _near(key: str, allowed) -> str:
     return f" (did you mean '{m[0]}'?)" if m else ""
 
 
+def _read_segment(rd: Reader, sw: str, ts: Any, profile: str, lim: tuple[float, float]) -> Segment | None:
+    """One ``[[joint.segment]]`` table, or None after its problems are recorded."""
+    if not isinstance(ts, dict):
+        rd.err(sw, "must be a table")
+        return None
+    for key in ts:
+        if key not in _SEG:
+            rd.err(sw, f"unknown key {_key(key)}{_near(key, _SEG)}")
+    for key in ("target", "qd_max", "qdd_max"):
+        if key not in ts:
+            rd.err(sw, f"missing key '{key}'")
+    target = rd.bounded(ts, "target", sw, limit=MAX_POSITION)
+    v = rd.bounded(ts, "qd_max", sw, positive=True, limit=RATE_RANGE[1], least=RATE_RANGE[0])
+    a = rd.bounded(ts, "qdd_max", sw, positive=True, limit=RATE_RANGE[1], least=RATE_RANGE[0])
+    jerk = rd.bounded(ts, "jerk_max", sw, positive=True, limit=JERK_RANGE[1], least=JERK_RANGE[0])
+    delay = rd.bounded(ts, "delay", sw, default=0.0, nonneg=True, limit=MAX_WAIT, unit=" s")
+    dwell = rd.bounded(ts, "dwell", sw, default=0.0, nonneg=True, limit=MAX_WAIT, unit=" s")
+    prof = ts.get("profile", profile)
+    if prof not in ("trapezoidal", "scurve"):
+        rd.err(sw, f"profile must be \"trapezoidal\" or \"scurve\", not {_short(repr(prof))}")
+        return None
+    if prof == "scurve" and "jerk_max" in ts and jerk is None:
+        return None
+    if prof == "scurve" and "jerk_max" not in ts:
+        rd.err(sw, "an S-curve segment needs jerk_max")
+        return None
+    if target is not None and not lim[0] <= target <= lim[1]:
+        rd.err(sw, f"target {target} is outside the joint's q_limits [{lim[0]}, {lim[1]}]")
+        return None
+    if None in (target, v, a, delay, dwell):
+        return None
+    return Segment(target, v, a, jerk, delay, dwell, prof)
+
+
+def _read_joint_program(rd: Reader, k: int, tj: Any, profile: str, joint_names, q_limits,
+                        seen: set[str]) -> JointProgram | None:
+    """One ``[[joint]]`` table with its segments, or None after its problems are recorded."""
+    if not isinstance(tj, dict):
+        rd.err(f"joint {k + 1}", "must be a table")
+        return None
+    jname = tj.get("name")
+    where = f"joint '{_short(jname)}'" if isinstance(jname, str) else f"joint {k + 1}"
+    for key in tj:
+        if key not in _JOINT:
+            rd.err(where, f"unknown key {_key(key)}{_near(key, _JOINT)}")
+    if not isinstance(jname, str):
+        rd.err(where, "missing key 'name'" if jname is None else f"name must be a string, not {type(jname).__name__}")
+        return None
+    if joint_names is not None and jname not in joint_names:
+        rd.err(where, f"not a joint of the model{_near(jname, joint_names)}")
+    if jname in seen:
+        rd.err(where, "listed twice")
+    seen.add(jname)
+    start = rd.bounded(tj, "start", where, default=0.0, limit=MAX_POSITION)
+    lim = (q_limits or {}).get(jname, (-math.inf, math.inf))
+    tss = tj.get("segment", [])
+    if not isinstance(tss, list):
+        rd.err(where, f"segment must be an array of [[joint.segment]] tables, not "
+                      f"{'one table' if isinstance(tss, dict) else type(tss).__name__}")
+        tss = []
+    elif len(tss) > MAX_SEGMENTS:
+        rd.err(where, f"{len(tss)} segments; at most {MAX_SEGMENTS} per joint")
+        tss = []
+    segs = [_read_segment(rd, f"{where} segment {s + 1}", ts, profile, lim) for s, ts in enumerate(tss)]
+    if start is not None and not lim[0] <= start <= lim[1]:
+        rd.err(where, f"start {start} is outside the joint's q_limits [{lim[0]}, {lim[1]}]")
+    return JointProgram(jname, start or 0.0, tuple(s for s in segs if s is not None))
+
+
 def parse_motion(data: dict, source: str, joint_names: tuple[str, ...] | None = None,
                  q_limits: dict[str, tuple[float, float]] | None = None) -> MotionProgram:
     """Validate a parsed motion document; raises :class:`MotionError`."""
-    errs: list[str] = []
-
-    def err(where: str, msg: str) -> None:
-        errs.append(f"{source}: {where + ': ' if where else ''}{msg}")
-
-    def num(table: dict, key: str, where: str, default: Any = None, positive: bool = False,
-            nonneg: bool = False, limit: float = MAX_POSITION, least: float = 0.0,
-            unit: str = "") -> float | None:
-        """The number at ``key``: finite, at most ``limit`` in magnitude, and at least
-        ``least`` when ``positive``."""
-        if key not in table:
-            return default
-        v = table[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            err(where, f"{key} must be a number, not {type(v).__name__}")
-            return None
-        if isinstance(v, int) and abs(v) > limit:         # before float(): an int may not fit one
-            err(where, f"{key} is {_show_number(v)}; at most {limit:g}{unit} in magnitude")
-            return None
-        v = float(v)
-        if not math.isfinite(v):
-            err(where, f"{key} must be finite, not {v}")
-            return None
-        if positive and v <= 0:
-            err(where, f"{key} must be > 0, not {v}")
-            return None
-        if nonneg and v < 0:
-            err(where, f"{key} must be >= 0, not {v}")
-            return None
-        if abs(v) > limit:
-            err(where, f"{key} is {v:g}; at most {limit:g}{unit} in magnitude")
-            return None
-        if positive and v < least:
-            err(where, f"{key} is {v:g}; at least {least:g}{unit}")
-            return None
-        return v
-
-    def text(table: dict, key: str, where: str, what: str) -> str | None:
-        v = table.get(key)
-        if v is None:
-            return None
-        if not isinstance(v, str):
-            err(where, f"{key} must be a string, not {type(v).__name__}")
-            return None
-        problems: list[str] = []
-        v = check_title(v, problems.append)
-        for msg in problems:
-            err(where, msg.replace("title", key, 1))
-        return None if problems else v
-
+    rd = Reader(source, MotionError)
     if not isinstance(data, dict):
         raise MotionError([f"{source}: not a table of keys"])
     for key in data:
         if key not in _TOP:
-            err("", f"unknown key {_key(key)}{_near(key, _TOP)}")
+            rd.err("", f"unknown key {_key(key)}{_near(key, _TOP)}")
     name = data.get("name")
     if name is None:
-        err("", "missing key 'name'")
+        rd.err("", "missing key 'name'")
     elif isinstance(name, str) and not name:
-        err("", "name must not be empty")
+        rd.err("", "name must not be empty")
         name = None
     else:
-        name = text(data, "name", "", "name")
-    title = text(data, "title", "", "title")
-    model = text(data, "model", "", "model")
-    period = num(data, "interpolation_period", "", 0.001, positive=True, limit=PERIOD_RANGE[1],
-                 least=PERIOD_RANGE[0], unit=" s")
+        name = rd.text(data, "name", "")
+    title = rd.text(data, "title", "")
+    model = rd.text(data, "model", "")
+    period = rd.bounded(data, "interpolation_period", "", default=0.001, positive=True, limit=PERIOD_RANGE[1],
+                        least=PERIOD_RANGE[0], unit=" s")
     profile = data.get("profile", "trapezoidal")
     if profile not in ("trapezoidal", "scurve"):
-        err("", f"profile must be \"trapezoidal\" or \"scurve\", not {_short(repr(profile))}")
+        rd.err("", f"profile must be \"trapezoidal\" or \"scurve\", not {_short(repr(profile))}")
         profile = "trapezoidal"
-    joints = []
     tjs = data.get("joint", [])
     if not isinstance(tjs, list) or not tjs:
-        err("", "at least one [[joint]] table is needed" if isinstance(tjs, list) or "joint" not in data
-            else "joint must be an array of [[joint]] tables")
+        rd.err("", "at least one [[joint]] table is needed" if isinstance(tjs, list) or "joint" not in data
+               else "joint must be an array of [[joint]] tables")
         tjs = []
     elif len(tjs) > MAX_JOINTS:
-        err("", f"{len(tjs)} [[joint]] tables; at most {MAX_JOINTS}, as many as a model has joints")
+        rd.err("", f"{len(tjs)} [[joint]] tables; at most {MAX_JOINTS}, as many as a model has joints")
         tjs = []
-    seen = set()
-    for k, tj in enumerate(tjs):
-        if not isinstance(tj, dict):
-            err(f"joint {k + 1}", "must be a table")
-            continue
-        jname = tj.get("name")
-        where = f"joint '{_short(jname)}'" if isinstance(jname, str) else f"joint {k + 1}"
-        for key in tj:
-            if key not in _JOINT:
-                err(where, f"unknown key {_key(key)}{_near(key, _JOINT)}")
-        if not isinstance(jname, str):
-            err(where, "missing key 'name'" if jname is None else f"name must be a string, not {type(jname).__name__}")
-            continue
-        if joint_names is not None and jname not in joint_names:
-            err(where, f"not a joint of the model{_near(jname, joint_names)}")
-        if jname in seen:
-            err(where, "listed twice")
-        seen.add(jname)
-        start = num(tj, "start", where, 0.0)
-        lim = (q_limits or {}).get(jname, (-math.inf, math.inf))
-        segs = []
-        tss = tj.get("segment", [])
-        if not isinstance(tss, list):
-            err(where, f"segment must be an array of [[joint.segment]] tables, not "
-                       f"{'one table' if isinstance(tss, dict) else type(tss).__name__}")
-            tss = []
-        elif len(tss) > MAX_SEGMENTS:
-            err(where, f"{len(tss)} segments; at most {MAX_SEGMENTS} per joint")
-            tss = []
-        for s, ts in enumerate(tss):
-            sw = f"{where} segment {s + 1}"
-            if not isinstance(ts, dict):
-                err(sw, "must be a table")
-                continue
-            for key in ts:
-                if key not in _SEG:
-                    err(sw, f"unknown key {_key(key)}{_near(key, _SEG)}")
-            for key in ("target", "qd_max", "qdd_max"):
-                if key not in ts:
-                    err(sw, f"missing key '{key}'")
-            target = num(ts, "target", sw)
-            v = num(ts, "qd_max", sw, positive=True, limit=RATE_RANGE[1], least=RATE_RANGE[0])
-            a = num(ts, "qdd_max", sw, positive=True, limit=RATE_RANGE[1], least=RATE_RANGE[0])
-            jerk = num(ts, "jerk_max", sw, positive=True, limit=JERK_RANGE[1], least=JERK_RANGE[0])
-            delay = num(ts, "delay", sw, 0.0, nonneg=True, limit=MAX_WAIT, unit=" s")
-            dwell = num(ts, "dwell", sw, 0.0, nonneg=True, limit=MAX_WAIT, unit=" s")
-            prof = ts.get("profile", profile)
-            if prof not in ("trapezoidal", "scurve"):
-                err(sw, f"profile must be \"trapezoidal\" or \"scurve\", not {_short(repr(prof))}")
-                continue
-            if prof == "scurve" and "jerk_max" in ts and jerk is None:
-                continue
-            if prof == "scurve" and "jerk_max" not in ts:
-                err(sw, "an S-curve segment needs jerk_max")
-                continue
-            if target is not None and not lim[0] <= target <= lim[1]:
-                err(sw, f"target {target} is outside the joint's q_limits [{lim[0]}, {lim[1]}]")
-                continue
-            if None in (target, v, a, delay, dwell):
-                continue
-            segs.append(Segment(target, v, a, jerk, delay, dwell, prof))
-        if start is not None and not lim[0] <= start <= lim[1]:
-            err(where, f"start {start} is outside the joint's q_limits [{lim[0]}, {lim[1]}]")
-        joints.append(JointProgram(jname, start or 0.0, tuple(segs)))
-    if errs:
-        raise MotionError(errs)
+    seen: set[str] = set()
+    joints = [_read_joint_program(rd, k, tj, profile, joint_names, q_limits, seen) for k, tj in enumerate(tjs)]
+    rd.raise_if_any()
+    joints = [jp for jp in joints if jp is not None]
     program = MotionProgram(name=name, joints=tuple(joints), model=model, title=title or "",
                             interpolation_period=period, source=source)
     # the nominal run is the longest: the bundled scenarios only raise the limits

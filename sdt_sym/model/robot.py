@@ -95,16 +95,21 @@ DIAGONAL_TOL = 1e-12
 PIVOT_TOL = 1e-10
 
 
-class ModelError(ValueError):
-    """A model file was rejected.
+class InputError(ValueError):
+    """An input file was rejected.
 
     ``problems`` holds one complete line per problem, each naming the file, the
-    joint (or key) and what is wrong; ``str(error)`` joins them with newlines.
+    place (joint, segment, key) and what is wrong; ``str(error)`` joins them with
+    newlines.  Model, motion and study files raise its subclasses.
     """
 
     def __init__(self, problems: list[str]):
         self.problems = list(problems)
         super().__init__("\n".join(self.problems))
+
+
+class ModelError(InputError):
+    """A model file (or a URDF, or its side file) was rejected."""
 
 
 # --------------------------------------------------------------------------- angles
@@ -439,12 +444,17 @@ _STRUCTURE = {"lowest_natural_frequency"}
 _POINT = {"name", "link", "position"}
 
 
-class _Reader:
-    """Collects one line per problem, each prefixed with the file and the place."""
+class Reader:
+    """Collects one line per problem, each prefixed with the file and the place, and
+    reads checked values out of a parsed TOML table (model, motion and cabin files).
 
-    def __init__(self, source: str):
+    ``error``: the :class:`InputError` subclass that :meth:`raise_if_any` raises.
+    """
+
+    def __init__(self, source: str, error: type[InputError] | None = None):
         self.source = source
         self.problems: list[str] = []
+        self.error = error or ModelError
 
     def err(self, where: str, msg: str) -> None:
         self.problems.append(f"{self.source}: {where + ': ' if where else ''}{msg}")
@@ -452,7 +462,7 @@ class _Reader:
     def raise_if_any(self) -> None:
         """Raise the problems collected so far as one :class:`ModelError`."""
         if self.problems:
-            raise ModelError(self.problems)
+            raise self.error(self.problems)
 
     def keys(self, table: Any, allowed: set[str], required: set[str], where: str, prefix: str = "") -> bool:
         if not isinstance(table, dict):
@@ -495,6 +505,40 @@ class _Reader:
         if key not in table:
             return default
         return self._checked(table[key], where, label, finite, limit, f" {unit}" if unit else "")
+
+    def bounded(self, table: dict, key: str, where: str, *, default: Any = None, positive: bool = False,
+                nonneg: bool = False, limit: float = MAX_LENGTH, least: float = 0.0, unit: str = "") -> float | None:
+        """The finite number at ``key``, at most ``limit`` in magnitude, ``> 0`` (and at
+        least ``least``) when ``positive``, ``>= 0`` when ``nonneg``; ``unit`` as in " s"."""
+        if key not in table:
+            return default
+        v = self._checked(table[key], where, key, True, limit, unit)
+        if v is None:
+            return None
+        if positive and v <= 0:
+            self.err(where, f"{key} must be > 0, not {v}")
+            return None
+        if nonneg and v < 0:
+            self.err(where, f"{key} must be >= 0, not {v}")
+            return None
+        if positive and v < least:
+            self.err(where, f"{key} is {v:g}; at least {least:g}{unit}")
+            return None
+        return v
+
+    def text(self, table: dict, key: str, where: str) -> str | None:
+        """A one-line printable string at ``key`` (a title's rules), or None."""
+        v = table.get(key)
+        if v is None:
+            return None
+        if not isinstance(v, str):
+            self.err(where, f"{key} must be a string, not {type(v).__name__}")
+            return None
+        problems: list[str] = []
+        v = check_title(v, problems.append)
+        for msg in problems:
+            self.err(where, msg.replace("title", key, 1))
+        return None if problems else v
 
     def vector(self, table: dict, key: str, where: str, label: str, size: int,
                finite: bool = True, limit: float = MAX_LENGTH, unit: str = "m") -> tuple[float, ...] | None:
@@ -597,7 +641,7 @@ def _eig_sym3(m: tuple[tuple[float, ...], ...]) -> list[float]:
     return sorted([e1, 3.0 * q - e1 - e3, e3])
 
 
-def _check_inertia(rd: _Reader, where: str, inertia: tuple[tuple[float, ...], ...], physical: bool) -> None:
+def _check_inertia(rd: Reader, where: str, inertia: tuple[tuple[float, ...], ...], physical: bool) -> None:
     scale = max(abs(x) for row in inertia for x in row) or 1.0
     tol = 1e-12 * scale
     eig = _eig_sym3(inertia)
@@ -617,7 +661,7 @@ def _check_inertia(rd: _Reader, where: str, inertia: tuple[tuple[float, ...], ..
         rd.err(where, "link.inertia violates the triangle inequality (principal moments)")
 
 
-def _read_joint(rd: _Reader, k: int, tj: Any, convention: str) -> Joint | None:
+def _read_joint(rd: Reader, k: int, tj: Any, convention: str) -> Joint | None:
     label = tj.get("name") if isinstance(tj, dict) and isinstance(tj.get("name"), str) else None
     where = f"joint '{_short(label)}'" if label else f"joint {k + 1}"
     if not rd.keys(tj, _JOINT, {"name", "a", "alpha", "d", "link"}, where):
@@ -714,7 +758,7 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
 
     Raises :class:`ModelError` listing every problem found, one line each.
     """
-    rd = _Reader(source)
+    rd = Reader(source)
     rd.keys(data, _TOP, {"name", "convention", "gravity", "joint"}, "")
     name = rd.name(data, "name", "", "model name")
     title = data.get("title", "")

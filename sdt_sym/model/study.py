@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from sdt_sym.model.robot import ModelError, check_name, parse_toml, read_limited
+from sdt_sym.model.robot import InputError, ModelError, check_name, parse_toml, read_limited
 
 __all__ = ["CONTROLLERS", "MAX_SAMPLES", "Parameter", "Study", "StudyError", "bundled_studies", "load_study",
            "parameter_names", "parse_study"]
@@ -54,12 +54,8 @@ _PLANT = {"kind", "substeps", "saturation", "encoder_counts", "amplitude", "omeg
 _PARAM = {"name", "distribution", "low", "high", "mean", "std", "values", "count"}
 
 
-class StudyError(ValueError):
+class StudyError(InputError):
     """A study file was rejected; one line per problem naming the file and the field."""
-
-    def __init__(self, problems: list[str]):
-        self.problems = list(problems)
-        super().__init__("\n".join(self.problems))
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,7 @@ from xml.etree import ElementTree as ET
 
 from sdt_sym.model.robot import (GEAR_RANGE, MAX_ANGLE, MAX_FILE_BYTES, MAX_INERTIA, MAX_JOINTS, MAX_LENGTH, MAX_MASS,
                     MAX_NAME, MAX_RATE, MAX_TORQUE, RESERVED_NAMES, Actuator, Angle, Joint, Link, ModelError, Point,
-                    RobotModel, _eig_sym3, _read_joint, _Reader, _short, check_name, check_title,
+                    RobotModel, _eig_sym3, _read_joint, Reader, _short, check_name, check_title,
                     mass_matrix_problems, parse_angle, parse_toml, read_limited)
 
 __all__ = ["MAX_BYTES", "MAX_ELEMENTS", "SIDE_SUFFIX", "export_side_file", "export_urdf", "load_urdf", "side_file_path",
@@ -212,7 +212,7 @@ _BOUND = {"xyz": MAX_LENGTH, "rpy": MAX_ANGLE, "value": MAX_MASS,
           "damping": MAX_TORQUE, "friction": MAX_TORQUE}
 
 
-def _check_numbers(root: ET.Element, rd: _Reader) -> None:
+def _check_numbers(root: ET.Element, rd: Reader) -> None:
     """Every number the dynamics use is a finite number, else one line naming the element."""
     for kind in ("link", "joint"):
         for k, el in enumerate(root.findall(kind)):
@@ -241,7 +241,7 @@ def _check_numbers(root: ET.Element, rd: _Reader) -> None:
                             rd.err(where, f"{label} is out of range; at most {_BOUND[attr]:g} in magnitude")
 
 
-def _transmissions(root: ET.Element, rd: _Reader) -> dict[str, float]:
+def _transmissions(root: ET.Element, rd: Reader) -> dict[str, float]:
     """Joint name -> mechanicalReduction of every ``<transmission>`` (new or old style)."""
     out: dict[str, float] = {}
     for k, t in enumerate(root.findall("transmission")):
@@ -379,12 +379,12 @@ def _body_in(frame: _Frame, inertial) -> tuple:
 
 
 # ----------------------------------------------------------------------------- side file
-def _read_side(path: Path, rd_urdf: _Reader, chain_names: dict[str, str]):
+def _read_side(path: Path, rd_urdf: Reader, chain_names: dict[str, str]):
     """The side file's values: top level and per model joint name."""
     display = str(path)
     raw = _read_limited(path, display, "side file", MAX_FILE_BYTES)
     data = parse_toml(raw, display)
-    rd = _Reader(display)
+    rd = Reader(display)
     rd.keys(data, _SIDE_TOP, set(), "")
     top: dict = {}
     if "name" in data:
@@ -485,7 +485,7 @@ def _did_you_mean(word, choices) -> str:
     return f" (did you mean '{near[0]}'?)" if near else ""
 
 
-def _read_tree(robot, rd: _Reader) -> _Tree:
+def _read_tree(robot, rd: Reader) -> _Tree:
     """The links and joints as one tree: unique names, known types and links, one parent per
     link, inertias positive semi-definite, one root and no loop."""
     links = {}
@@ -550,7 +550,7 @@ def _read_tree(robot, rd: _Reader) -> _Tree:
     return _Tree(links, parent_joint, children, roots[0])
 
 
-def _default_tip(tree: _Tree, base: str, robot, rd: _Reader) -> str:
+def _default_tip(tree: _Tree, base: str, robot, rd: Reader) -> str:
     """The only leaf below ``base``, or the end of the one chain that holds every leaf's moving joints."""
     children = tree.children
     last: dict[str, str | None] = {base: None}     # per link its nearest moving joint above
@@ -575,7 +575,7 @@ def _default_tip(tree: _Tree, base: str, robot, rd: _Reader) -> str:
     return longest
 
 
-def _chain(tree: _Tree, base: str | None, tip: str | None, robot, rd: _Reader, display: str):
+def _chain(tree: _Tree, base: str | None, tip: str | None, robot, rd: Reader, display: str):
     """``(base, tip, joints on the path, moving joints)`` of the chain to model."""
     for role, ln in (("base", base), ("tip", tip)):
         if ln is not None and ln not in tree.links:
@@ -603,7 +603,7 @@ def _chain(tree: _Tree, base: str | None, tip: str | None, robot, rd: _Reader, d
     return base, tip, path_joints, moving
 
 
-def _joint_names(moving, rd: _Reader) -> dict[str, str]:
+def _joint_names(moving, rd: Reader) -> dict[str, str]:
     """URDF joint name -> model joint name (made a valid, unique identifier)."""
     taken: set[str] = set()
     jnames: dict[str, str] = {}
@@ -616,7 +616,7 @@ def _joint_names(moving, rd: _Reader) -> dict[str, str]:
     return jnames
 
 
-def _joint_placements(path_joints, rd: _Reader) -> tuple[list, list]:
+def _joint_placements(path_joints, rd: Reader) -> tuple[list, list]:
     """Per moving joint the fixed transforms before and after its motion about or along z:
     the fixed joints since the previous one, its origin and the rotation taking its axis to z."""
     fixed_ops: list = []                 # ops of the fixed joints since the last moving joint
@@ -639,7 +639,7 @@ def _joint_placements(path_joints, rd: _Reader) -> tuple[list, list]:
     return pres, posts
 
 
-def _carried_bodies(tree: _Tree, moving, jnames, rd: _Reader, display: str):
+def _carried_bodies(tree: _Tree, moving, jnames, rd: Reader, display: str):
     """Per moving joint the one rigid body it carries (the links below it up to the next
     moving joint, joints off the chain locked at q = 0), and the named points without mass.
     Returns ``(links, points, locked link names, friction notes)``."""
@@ -687,7 +687,7 @@ def _carried_bodies(tree: _Tree, moving, jnames, rd: _Reader, display: str):
     return link_data, points, locked, friction
 
 
-def _model_joint(j, name: str, pre, post, link: Link, reduction: float, side: dict | None, rd: _Reader) -> Joint:
+def _model_joint(j, name: str, pre, post, link: Link, reduction: float, side: dict | None, rd: Reader) -> Joint:
     """One model joint from a URDF joint: its limits, damping and transmission, then the
     side file's entries, which win."""
     kind = "prismatic" if j.type == "prismatic" else "revolute"
@@ -738,7 +738,7 @@ def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
     display = str(path)
     raw = _read_limited(path, display, "URDF")
     root = _safe_tree(raw, display)
-    rd = _Reader(display)
+    rd = Reader(display)
     count = sum(1 for el in root if el.tag in ("link", "joint"))
     if count > MAX_ELEMENTS:
         raise ModelError([f"{display}: robot '{_short(str(root.get('name')))}': {count} links and joints; "
