@@ -60,7 +60,6 @@ DEBUG_ENV = "SDT_SYM_DEBUG"
 SUBSTEPS = (1, 1000)              # RK4 steps per interpolation period
 MASS_SCALE_MAX = 100.0
 ENCODER_COUNTS_MAX = 2.0 ** 32    # counts per motor revolution of a 32-bit encoder
-INPUT_MAX_BYTES = 32 * 1024 * 1024   # model, motion and side files, as the URDF reader
 
 
 def _shown(text: str, limit: int = 80) -> str:
@@ -898,27 +897,30 @@ def cmd_export(args) -> int:
     return 0
 
 
-def input_file_problem(path: Path) -> str | None:
-    """Why the input file ``path`` is not read (None if it may be): a device or a pipe (which could block
-    or never end) or a file over :data:`INPUT_MAX_BYTES`.  A missing file or a folder is left to the reader."""
+def input_file_problem(path: Path, what: str, limit: int) -> str | None:
+    """Why the input file ``path`` is not read, in its reader's words (None if it may be, or if it is
+    missing: the reader says so)."""
+    from sdt_sym.files import unreadable
+
     try:
-        st = os.stat(path)
-    except OSError:
+        return unreadable(os.stat(path), what, limit)
+    except (OSError, ValueError):
         return None
-    if stat.S_ISDIR(st.st_mode):
-        return None
-    if not stat.S_ISREG(st.st_mode):
-        return "is not a regular file (a device or a pipe is not read)"
-    if st.st_size > INPUT_MAX_BYTES:
-        return f"is {st.st_size} bytes; at most {INPUT_MAX_BYTES} are read"
-    return None
 
 
 def check_inputs(args) -> str | None:
     """Why an input file of ``args`` is not read, with the option that names it (None if all may be)."""
-    for attr in ("model", "plant_model", "motion", "actuators"):
+    from sdt_sym.model.robot import MAX_FILE_BYTES
+    from sdt_sym.model.urdf import MAX_BYTES as URDF_BYTES
+
+    for attr, what in (("model", "model file"), ("plant_model", "model file"), ("motion", "motion file"),
+                       ("actuators", "side file")):
         value = getattr(args, attr, None)
-        if isinstance(value, str) and value and (problem := input_file_problem(Path(value))):
+        if not (isinstance(value, str) and value):
+            continue
+        urdf = attr in ("model", "plant_model") and value.lower().endswith(".urdf")
+        problem = input_file_problem(Path(value), "URDF" if urdf else what, URDF_BYTES if urdf else MAX_FILE_BYTES)
+        if problem:
             return f"--{attr.replace('_', '-')} {_shown(value)}: {problem}"
     return None
 

@@ -17,7 +17,22 @@ from pathlib import Path
 
 from sdt_sym.version import __version__
 
-__all__ = ["atomic_write", "shown", "FolderError", "RECORD", "check_result_folder", "read_record", "write_result_folder"]
+__all__ = ["atomic_write", "shown", "unreadable", "FolderError", "RECORD", "check_result_folder", "read_record", "write_result_folder"]
+
+
+def unreadable(st: os.stat_result, what: str, limit: int) -> str | None:
+    """Why a file with status ``st`` is not read as a ``what`` (None if it may be): not a
+    regular file (a folder, a FIFO that could block, a device that never ends) or over
+    ``limit`` bytes.  The readers check the open descriptor with it; the CLI the path,
+    before any work."""
+    if not stat.S_ISREG(st.st_mode):
+        kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode)
+                else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else "a socket"
+                if stat.S_ISSOCK(st.st_mode) else "not a regular file")
+        return f"the {what} is {kind}; only a regular file is read"
+    if st.st_size > limit:
+        return f"the {what} is {st.st_size} bytes; at most {limit} are read"
+    return None
 
 
 def atomic_write(path: str | Path, data: bytes | str) -> Path:

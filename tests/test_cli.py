@@ -164,22 +164,38 @@ def test_output_that_is_an_input_file_is_refused(tmp_path):
 @pytest.mark.parametrize("option", ["--model", "--motion", "--actuators"])
 @pytest.mark.parametrize("kind", ["fifo", "device", "huge"])
 def test_input_that_is_a_pipe_a_device_or_huge_is_refused_unread(tmp_path, option, kind):
+    from sdt_sym.model.robot import MAX_FILE_BYTES
+
+    what = {"--model": "model file", "--motion": "motion file", "--actuators": "side file"}[option]
     if kind == "fifo":                 # reading would wait for a writer for ever
         path = tmp_path / "in.toml"
         os.mkfifo(path)
-        message = "is not a regular file (a device or a pipe is not read)"
+        message = f"the {what} is a FIFO; only a regular file is read"
     elif kind == "device":             # /dev/zero would never end; /dev/null stands in for it harmlessly
         path = Path(os.devnull)
-        message = "is not a regular file (a device or a pipe is not read)"
+        message = f"the {what} is a device; only a regular file is read"
     else:
         path = tmp_path / "in.toml"
         with path.open("wb") as fh:
-            fh.truncate(33 * 1024 * 1024)                  # sparse: nothing is read
-        message = f"is {33 * 1024 * 1024} bytes; at most 33554432 are read"
+            fh.truncate(MAX_FILE_BYTES + 1)                  # sparse: nothing is read
+        message = f"the {what} is {MAX_FILE_BYTES + 1} bytes; at most {MAX_FILE_BYTES} are read"
     command = ["trajectory"] if option == "--motion" else ["generate", "--no-compile"]
     proc = subprocess.run([sys.executable, "-m", "sdt_sym", *command, option, str(path)], capture_output=True,
                           text=True, cwd=tmp_path, timeout=120, env=dict(os.environ, PYTHONWARNINGS="ignore"))
     assert one_line(proc, 2) == f"sdt-gen: {option} {path}: {message}"
+
+
+def test_the_cli_refuses_an_input_in_its_readers_words(tmp_path):
+    """The CLI's check before any work and the reader's own give the same reason."""
+    from sdt_sym.model.robot import MAX_FILE_BYTES, ModelError, load_model
+
+    path = tmp_path / "big.toml"
+    with path.open("wb") as fh:
+        fh.truncate(MAX_FILE_BYTES + 1)
+    with pytest.raises(ModelError) as exc:
+        load_model(path)
+    cli = one_line(sdt_gen("generate", "--no-compile", "--model", str(path), cwd=tmp_path), 2)
+    assert cli.split(": ", 2)[2] == exc.value.problems[0].split(": ", 1)[1]
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")

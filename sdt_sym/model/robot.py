@@ -1038,7 +1038,8 @@ def read_limited(path: str | Path, display: str, what: str = "file", limit: int 
     bytes are read, so a file that grows while it is read cannot exhaust memory.
     """
     import os
-    import stat
+
+    from sdt_sym.files import unreadable
 
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
     try:
@@ -1048,14 +1049,9 @@ def read_limited(path: str | Path, display: str, what: str = "file", limit: int 
     except ValueError as exc:                        # a NUL in the path
         raise ModelError([f"{display}: cannot read the file ({exc})"]) from None
     try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode)
-                    else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else "a socket"
-                    if stat.S_ISSOCK(st.st_mode) else "not a regular file")
-            raise ModelError([f"{display}: the {what} is {kind}; only a regular file is read"])
-        if st.st_size > limit:
-            raise ModelError([f"{display}: the {what} is {st.st_size} bytes; at most {limit} are read"])
+        problem = unreadable(os.fstat(fd), what, limit)
+        if problem:
+            raise ModelError([f"{display}: {problem}"])
         chunks, total = [], 0
         while total <= limit:
             chunk = os.read(fd, min(1 << 16, limit + 1 - total))
