@@ -661,6 +661,64 @@ def _check_inertia(rd: Reader, where: str, inertia: tuple[tuple[float, ...], ...
         rd.err(where, "link.inertia violates the triangle inequality (principal moments)")
 
 
+def _read_link(rd: Reader, where: str, tl: Any) -> Link | None:
+    """A joint's ``link`` table: mass, centre of mass and inertia about it, checked."""
+    if tl is None or not rd.keys(tl, _LINK, {"mass", "com", "inertia"}, where, "link."):
+        return None
+    physical = tl.get("physical", True)
+    if not isinstance(physical, bool):
+        rd.err(where, f"link.physical must be true or false, not {physical!r}")
+        physical = True
+    mass = rd.number(tl, "mass", where, "link.mass", limit=MAX_MASS, unit="kg")
+    if mass is not None:
+        if physical and mass <= 0:
+            rd.err(where, f"link.mass must be > 0, not {mass}")
+        elif not physical and mass < 0:
+            rd.err(where, f"link.mass must be >= 0, not {mass}")
+    com = rd.vector(tl, "com", where, "link.com", 3, limit=MAX_LENGTH, unit="m")
+    inertia = None
+    ti = tl.get("inertia")
+    if ti is not None and rd.keys(ti, _INERTIA, {"xx", "yy", "zz"}, where, "link.inertia."):
+        vals = {key: rd.number(ti, key, where, f"link.inertia.{key}", default=0.0, limit=MAX_INERTIA,
+                               unit="kg m^2") for key in sorted(_INERTIA)}
+        # a missing moment is reported as missing, not also as a broken tensor
+        if all(v is not None for v in vals.values()) and {"xx", "yy", "zz"} <= set(ti):
+            inertia = ((vals["xx"], vals["xy"], vals["xz"]),
+                       (vals["xy"], vals["yy"], vals["yz"]),
+                       (vals["xz"], vals["yz"], vals["zz"]))
+            _check_inertia(rd, where, inertia, physical)
+    if mass is None or com is None or inertia is None:
+        return None
+    return Link(mass=mass, com=com, inertia=inertia, physical=physical)
+
+
+def _read_actuator(rd: Reader, where: str, ta: Any) -> Actuator:
+    """A joint's ``actuator`` table (defaults: a direct drive without rotor); problems recorded."""
+    if ta is None or not rd.keys(ta, _ACTUATOR, set(), where, "actuator."):
+        return Actuator()
+    jm = rd.number(ta, "rotor_inertia", where, "actuator.rotor_inertia", default=0.0, limit=MAX_INERTIA,
+                   unit="kg m^2")
+    r = rd.number(ta, "gear_ratio", where, "actuator.gear_ratio", default=1.0, limit=GEAR_RANGE[1])
+    tr = rd.number(ta, "rated_torque", where, "actuator.rated_torque", limit=MAX_TORQUE, unit="N m")
+    wr = rd.number(ta, "rated_speed", where, "actuator.rated_speed", limit=MAX_RATE, unit="rad/s")
+    b = rd.number(ta, "viscous_friction", where, "actuator.viscous_friction", default=0.0, limit=MAX_TORQUE)
+    if jm is not None and jm < 0:
+        rd.err(where, f"actuator.rotor_inertia must be >= 0, not {jm}")
+    if r is not None and r == 0:
+        rd.err(where, "actuator.gear_ratio must not be 0")
+    elif r is not None and abs(r) < GEAR_RANGE[0]:
+        rd.err(where, f"actuator.gear_ratio is {r:g}; at least {GEAR_RANGE[0]:g} in magnitude")
+        r = None
+    for key, val in (("rated_torque", tr), ("rated_speed", wr)):
+        if val is not None and val <= 0:
+            rd.err(where, f"actuator.{key} must be > 0, not {val}")
+    if b is not None and b < 0:
+        rd.err(where, f"actuator.viscous_friction must be >= 0, not {b}")
+    if None in (jm, r, b):
+        return Actuator()
+    return Actuator(rotor_inertia=jm, gear_ratio=r, rated_torque=tr, rated_speed=wr, viscous_friction=b)
+
+
 def _read_joint(rd: Reader, k: int, tj: Any, convention: str) -> Joint | None:
     label = tj.get("name") if isinstance(tj, dict) and isinstance(tj.get("name"), str) else None
     where = f"joint '{_short(label)}'" if label else f"joint {k + 1}"
@@ -693,64 +751,49 @@ def _read_joint(rd: Reader, k: int, tj: Any, convention: str) -> Joint | None:
     if q_limits is not None and not q_limits[0] < q_limits[1]:
         rd.err(where, f"q_limits must be [lower, upper] with lower < upper, not {list(q_limits)}")
 
-    link = None
-    tl = tj.get("link")
-    if tl is not None and rd.keys(tl, _LINK, {"mass", "com", "inertia"}, where, "link."):
-        physical = tl.get("physical", True)
-        if not isinstance(physical, bool):
-            rd.err(where, f"link.physical must be true or false, not {physical!r}")
-            physical = True
-        mass = rd.number(tl, "mass", where, "link.mass", limit=MAX_MASS, unit="kg")
-        if mass is not None:
-            if physical and mass <= 0:
-                rd.err(where, f"link.mass must be > 0, not {mass}")
-            elif not physical and mass < 0:
-                rd.err(where, f"link.mass must be >= 0, not {mass}")
-        com = rd.vector(tl, "com", where, "link.com", 3, limit=MAX_LENGTH, unit="m")
-        inertia = None
-        ti = tl.get("inertia")
-        if ti is not None and rd.keys(ti, _INERTIA, {"xx", "yy", "zz"}, where, "link.inertia."):
-            vals = {key: rd.number(ti, key, where, f"link.inertia.{key}", default=0.0, limit=MAX_INERTIA,
-                                   unit="kg m^2") for key in sorted(_INERTIA)}
-            # a missing moment is reported as missing, not also as a broken tensor
-            if all(v is not None for v in vals.values()) and {"xx", "yy", "zz"} <= set(ti):
-                inertia = ((vals["xx"], vals["xy"], vals["xz"]),
-                           (vals["xy"], vals["yy"], vals["yz"]),
-                           (vals["xz"], vals["yz"], vals["zz"]))
-                _check_inertia(rd, where, inertia, physical)
-        if mass is not None and com is not None and inertia is not None:
-            link = Link(mass=mass, com=com, inertia=inertia, physical=physical)
-
-    actuator = Actuator()
-    ta = tj.get("actuator")
-    if ta is not None and rd.keys(ta, _ACTUATOR, set(), where, "actuator."):
-        jm = rd.number(ta, "rotor_inertia", where, "actuator.rotor_inertia", default=0.0, limit=MAX_INERTIA,
-                       unit="kg m^2")
-        r = rd.number(ta, "gear_ratio", where, "actuator.gear_ratio", default=1.0, limit=GEAR_RANGE[1])
-        tr = rd.number(ta, "rated_torque", where, "actuator.rated_torque", limit=MAX_TORQUE, unit="N m")
-        wr = rd.number(ta, "rated_speed", where, "actuator.rated_speed", limit=MAX_RATE, unit="rad/s")
-        b = rd.number(ta, "viscous_friction", where, "actuator.viscous_friction", default=0.0, limit=MAX_TORQUE)
-        if jm is not None and jm < 0:
-            rd.err(where, f"actuator.rotor_inertia must be >= 0, not {jm}")
-        if r is not None and r == 0:
-            rd.err(where, "actuator.gear_ratio must not be 0")
-        elif r is not None and abs(r) < GEAR_RANGE[0]:
-            rd.err(where, f"actuator.gear_ratio is {r:g}; at least {GEAR_RANGE[0]:g} in magnitude")
-            r = None
-        for key, val in (("rated_torque", tr), ("rated_speed", wr)):
-            if val is not None and val <= 0:
-                rd.err(where, f"actuator.{key} must be > 0, not {val}")
-        if b is not None and b < 0:
-            rd.err(where, f"actuator.viscous_friction must be >= 0, not {b}")
-        if None not in (jm, r, b):
-            actuator = Actuator(rotor_inertia=jm, gear_ratio=r, rated_torque=tr, rated_speed=wr,
-                                viscous_friction=b)
+    link = _read_link(rd, where, tj.get("link"))
+    actuator = _read_actuator(rd, where, tj.get("actuator"))
     if len(rd.problems) > before or link is None or None in (name, kind, a, d, alpha, offset):
         return None
     pre, post = dh_placement(convention, a, alpha, d, offset)
     return Joint(name=name, a=a, alpha=alpha, d=d, offset=offset, link=link, actuator=actuator,
                  q_limits=q_limits or (-math.inf, math.inf), qd_max=qd_max, qdd_max=qdd_max,
                  kind=kind, pre=pre, post=post)
+
+
+def _read_points(rd: Reader, tps: Any, joint_names: list) -> list[Point]:
+    """The ``[[point]]`` tables: named points fixed in a link."""
+    points: list[Point] = []
+    if not isinstance(tps, list):
+        rd.err("point", "point must be an array of [[point]] tables")
+        return points
+    if len(tps) > MAX_POINTS:
+        rd.err("point", f"{len(tps)} points; at most {MAX_POINTS} are allowed")
+        return points
+    seen_points: set[str] = set()
+    for k, tp in enumerate(tps):
+        label = tp.get("name") if isinstance(tp, dict) and isinstance(tp.get("name"), str) else None
+        where = f"point '{_short(label)}'" if label else f"point {k + 1}"
+        if not rd.keys(tp, _POINT, _POINT, where):
+            continue
+        pname = rd.name(tp, "name", where, "name")
+        plink = tp.get("link")
+        pos = rd.vector(tp, "position", where, "position", 3, limit=MAX_LENGTH, unit="m")
+        if pname is not None:
+            if pname in seen_points:
+                rd.err(where, f"duplicate point name '{_short(pname)}'")
+            seen_points.add(pname)
+        if not isinstance(plink, str):
+            rd.err(where, "link must be the name of a joint")
+            plink = None
+        elif plink not in joint_names:
+            near = difflib.get_close_matches(plink, [n for n in joint_names if isinstance(n, str)], n=1)
+            hint = f" (did you mean '{near[0]}'?)" if near else ""
+            rd.err(where, f"link '{_short(plink)}' is not a joint of this model{hint}")
+            plink = None
+        if pname and plink and pos:
+            points.append(Point(name=pname, link=plink, position=pos))
+    return points
 
 
 def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotModel:
@@ -800,39 +843,8 @@ def parse_model(data: dict, source: str = "<model>", sha256: str = "") -> RobotM
         if omega_r is not None and omega_r <= 0:
             rd.err("structure", f"structure.lowest_natural_frequency must be > 0, not {omega_r}")
 
-    points: list[Point] = []
-    tps = data.get("point", [])
-    if not isinstance(tps, list):
-        rd.err("point", "point must be an array of [[point]] tables")
-        tps = []
-    elif len(tps) > MAX_POINTS:
-        rd.err("point", f"{len(tps)} points; at most {MAX_POINTS} are allowed")
-        tps = []
     joint_names = [tj.get("name") for tj in tjs if isinstance(tj, dict)] if isinstance(tjs, list) else []
-    seen_points: set[str] = set()
-    for k, tp in enumerate(tps):
-        label = tp.get("name") if isinstance(tp, dict) and isinstance(tp.get("name"), str) else None
-        where = f"point '{_short(label)}'" if label else f"point {k + 1}"
-        if not rd.keys(tp, _POINT, _POINT, where):
-            continue
-        pname = rd.name(tp, "name", where, "name")
-        plink = tp.get("link")
-        pos = rd.vector(tp, "position", where, "position", 3, limit=MAX_LENGTH, unit="m")
-        if pname is not None:
-            if pname in seen_points:
-                rd.err(where, f"duplicate point name '{_short(pname)}'")
-            seen_points.add(pname)
-        if not isinstance(plink, str):
-            rd.err(where, "link must be the name of a joint")
-            plink = None
-        elif plink not in joint_names:
-            near = difflib.get_close_matches(plink, [n for n in joint_names if isinstance(n, str)], n=1)
-            hint = f" (did you mean '{near[0]}'?)" if near else ""
-            rd.err(where, f"link '{_short(plink)}' is not a joint of this model{hint}")
-            plink = None
-        if pname and plink and pos:
-            points.append(Point(name=pname, link=plink, position=pos))
-
+    points = _read_points(rd, data.get("point", []), joint_names)
     if rd.problems:
         raise ModelError(rd.problems)
     model = RobotModel(name=name, convention=convention, gravity=gravity, joints=tuple(joints),
