@@ -304,64 +304,80 @@ def _read_parameter(rd: _Reader, k: int, t: Any, domains: dict[str, Domain]) -> 
     if dom.categories and dist in ("uniform", "normal"):
         rd.err("", f"{where}: names ({', '.join(dom.categories)}) take a grid or choice distribution, not {dist}")
         return None
+    read = {"uniform": _uniform, "normal": _normal}.get(dist)
+    if read is None:
+        read = _listed if "values" in t else _grid_range
+    return read(rd, where, name, dist, t, dom)
+
+
+def _uniform(rd: _Reader, where: str, name: str, dist: str, t: dict, dom: Domain) -> Parameter | None:
     n_before = len(rd.problems)
-    num = lambda key, **kw: rd.number(t, key, where, **kw)      # noqa: E731
-    if dist == "uniform":
-        lo, hi = num("low"), num("high")
-        if lo is None or hi is None:
-            return None
-        if not lo < hi:
-            rd.err("", f"{where}: empty range: low = {lo:g} must be below high = {hi:g}")
-        elif not (dom.contains(lo) and dom.contains(hi)):
-            rd.err("", f"{where}: [{lo:g}, {hi:g}] leaves the parameter's range {dom.text()}")
-        return None if len(rd.problems) > n_before else Parameter(name, dist, float(lo), float(hi))
-    if dist == "normal":
-        mean, std = num("mean"), num("std")
-        if mean is None or std is None:
-            return None
-        if not std > 0:
-            rd.err("", f"{where}.std = {std:g} must be > 0")
-            return None
-        lo = num("low", default=mean - NORMAL_SPAN * std)
-        hi = num("high", default=mean + NORMAL_SPAN * std)
-        if lo is None or hi is None:
-            return None
-        lo, hi = max(lo, mean - NORMAL_SPAN * std), min(hi, mean + NORMAL_SPAN * std)
-        if not lo < hi:
-            rd.err("", f"{where}: empty range: the truncation [low, high] = [{lo:g}, {hi:g}] holds no value")
-        elif not (dom.contains(lo) and dom.contains(hi)):
-            rd.err("", f"{where}: draws reach [{lo:g}, {hi:g}] (mean +/- {NORMAL_SPAN:g} std, or low/high), "
-                       f"outside the parameter's range {dom.text()}; give low and high inside it")
-        return None if len(rd.problems) > n_before else Parameter(name, dist, float(lo), float(hi), float(mean),
-                                                                   float(std))
-    # grid or choice: explicit values, or (grid) low, high, count
-    if "values" in t:
-        if dist == "grid" and ({"low", "high", "count"} & set(t)):
-            rd.err("", f"{where}: give either values or low, high and count")
-            return None
-        vals = t["values"]
-        if not isinstance(vals, list) or not vals:
-            rd.err("", f"{where}.values: empty range: must be a non-empty array")
-            return None
-        if len(vals) > MAX_VALUES:
-            rd.err("", f"{where}.values: {len(vals)} values; at most {MAX_VALUES} are allowed")
-            return None
-        out = []
-        for i, v in enumerate(vals):
-            if dom.categories:
-                if not isinstance(v, str) or v not in dom.categories:
-                    rd.err("", f"{where}.values[{i}] = {v!r} is not one of {', '.join(dom.categories)}")
-                    continue
-            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                rd.err("", f"{where}.values[{i}] must be a finite number, not {v!r}")
+    lo, hi = rd.number(t, "low", where), rd.number(t, "high", where)
+    if lo is None or hi is None:
+        return None
+    if not lo < hi:
+        rd.err("", f"{where}: empty range: low = {lo:g} must be below high = {hi:g}")
+    elif not (dom.contains(lo) and dom.contains(hi)):
+        rd.err("", f"{where}: [{lo:g}, {hi:g}] leaves the parameter's range {dom.text()}")
+    return None if len(rd.problems) > n_before else Parameter(name, dist, float(lo), float(hi))
+
+
+def _normal(rd: _Reader, where: str, name: str, dist: str, t: dict, dom: Domain) -> Parameter | None:
+    """A normal distribution truncated to [low, high] and to mean +/- NORMAL_SPAN std."""
+    n_before = len(rd.problems)
+    mean, std = rd.number(t, "mean", where), rd.number(t, "std", where)
+    if mean is None or std is None:
+        return None
+    if not std > 0:
+        rd.err("", f"{where}.std = {std:g} must be > 0")
+        return None
+    lo = rd.number(t, "low", where, default=mean - NORMAL_SPAN * std)
+    hi = rd.number(t, "high", where, default=mean + NORMAL_SPAN * std)
+    if lo is None or hi is None:
+        return None
+    lo, hi = max(lo, mean - NORMAL_SPAN * std), min(hi, mean + NORMAL_SPAN * std)
+    if not lo < hi:
+        rd.err("", f"{where}: empty range: the truncation [low, high] = [{lo:g}, {hi:g}] holds no value")
+    elif not (dom.contains(lo) and dom.contains(hi)):
+        rd.err("", f"{where}: draws reach [{lo:g}, {hi:g}] (mean +/- {NORMAL_SPAN:g} std, or low/high), "
+                   f"outside the parameter's range {dom.text()}; give low and high inside it")
+    return None if len(rd.problems) > n_before else Parameter(name, dist, float(lo), float(hi), float(mean),
+                                                               float(std))
+
+
+def _listed(rd: _Reader, where: str, name: str, dist: str, t: dict, dom: Domain) -> Parameter | None:
+    """A grid or a choice of explicit values."""
+    n_before = len(rd.problems)
+    if dist == "grid" and ({"low", "high", "count"} & set(t)):
+        rd.err("", f"{where}: give either values or low, high and count")
+        return None
+    vals = t["values"]
+    if not isinstance(vals, list) or not vals:
+        rd.err("", f"{where}.values: empty range: must be a non-empty array")
+        return None
+    if len(vals) > MAX_VALUES:
+        rd.err("", f"{where}.values: {len(vals)} values; at most {MAX_VALUES} are allowed")
+        return None
+    out = []
+    for i, v in enumerate(vals):
+        if dom.categories:
+            if not isinstance(v, str) or v not in dom.categories:
+                rd.err("", f"{where}.values[{i}] = {v!r} is not one of {', '.join(dom.categories)}")
                 continue
-            elif not dom.contains(v):
-                rd.err("", f"{where}.values[{i}] = {v:g} is outside the parameter's range {dom.text()}")
-                continue
-            out.append(v if dom.categories else float(v))
-        if len(set(out)) != len(out) and len(rd.problems) == n_before:
-            rd.err("", f"{where}.values: a value is given twice")
-        return None if len(rd.problems) > n_before else Parameter(name, dist, values=tuple(out))
+        elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            rd.err("", f"{where}.values[{i}] must be a finite number, not {v!r}")
+            continue
+        elif not dom.contains(v):
+            rd.err("", f"{where}.values[{i}] = {v:g} is outside the parameter's range {dom.text()}")
+            continue
+        out.append(v if dom.categories else float(v))
+    if len(set(out)) != len(out) and len(rd.problems) == n_before:
+        rd.err("", f"{where}.values: a value is given twice")
+    return None if len(rd.problems) > n_before else Parameter(name, dist, values=tuple(out))
+
+
+def _grid_range(rd: _Reader, where: str, name: str, dist: str, t: dict, dom: Domain) -> Parameter | None:
+    """A grid of ``count`` values evenly from low to high (a choice needs its values)."""
     if dist == "choice" or dom.categories:
         rd.err("", f"{where}.values: missing")
         return None
@@ -370,7 +386,8 @@ def _read_parameter(rd: _Reader, k: int, t: Any, domains: dict[str, Domain]) -> 
             rd.err("", f"{where}.{key}: missing (a grid needs values, or low, high and count)")
     if {"low", "high", "count"} - set(t):
         return None
-    lo, hi, count = num("low"), num("high"), num("count", integer=True, low=1, high=MAX_VALUES)
+    lo, hi = rd.number(t, "low", where), rd.number(t, "high", where)
+    count = rd.number(t, "count", where, integer=True, low=1, high=MAX_VALUES)
     if lo is None or hi is None or count is None:
         return None
     if not (lo < hi or (lo == hi and count == 1)):
@@ -391,11 +408,59 @@ def _resolve(value: str, base: Path, kind: str) -> str:
     return value
 
 
+def _read_controller(rd: _Reader, ctl: Any) -> tuple[str, str]:
+    """``[controller]``: the feedforward mode and the scenario."""
+    from sdt_sym.model.motion import SCENARIOS
+
+    if not rd.keys(ctl, _CONTROLLER, "controller"):
+        return "ctc", "nominal"
+    return (rd.string(ctl, "mode", "controller", default="ctc", choices=tuple(CONTROLLERS)),
+            rd.string(ctl, "scenario", "controller", default="nominal", choices=tuple(SCENARIOS)))
+
+
+def _read_plant(rd: _Reader, pl: Any) -> tuple:
+    """``[plant]``: ``(substeps, saturation, encoder counts, amplitude, omega_d, payload link)``."""
+    if not rd.keys(pl, _PLANT, "plant"):
+        return 1, True, 0.0, None, None, None
+    kind = rd.string(pl, "kind", "plant", default="nonlinear", choices=("nonlinear", "lti"))
+    if kind == "lti":
+        rd.err("", "plant.kind = 'lti': studies vary the nonlinear plant (its masses, payload and encoders); "
+                   "use kind = 'nonlinear'")
+    substeps = rd.number(pl, "substeps", "plant", default=1, integer=True, low=1, high=100)
+    if "saturation" in pl and not isinstance(pl["saturation"], bool):
+        rd.err("", f"plant.saturation must be true or false, not {_type(pl['saturation'])}")
+    return (substeps, bool(pl.get("saturation", True)),
+            rd.number(pl, "encoder_counts", "plant", default=0.0, low=0, high=1e9),
+            rd.number(pl, "amplitude", "plant", low=-10, high=10),
+            rd.number(pl, "omega_d", "plant", low=0, high=1e5),
+            rd.string(pl, "payload_link", "plant"))
+
+
+def _read_parameters(rd: _Reader, raw: Any, domains: dict[str, Domain]) -> list[Parameter]:
+    """The ``[[parameter]]`` tables, each name once."""
+    if not isinstance(raw, list):
+        rd.err("", "parameter must be an array of tables ([[parameter]])")
+        return []
+    if len(raw) > MAX_PARAMETERS:
+        rd.err("", f"parameter: {len(raw)} parameters; at most {MAX_PARAMETERS} are allowed")
+        return []
+    params: list[Parameter] = []
+    seen: set[str] = set()
+    for k, t in enumerate(raw):
+        p = _read_parameter(rd, k, t, domains)
+        if p is None:
+            continue
+        if p.name in seen:
+            rd.err("", f"parameter '{p.name}': given twice")
+            continue
+        seen.add(p.name)
+        params.append(p)
+    return params
+
+
 def parse_study(data: dict, source: str, base: Path, joint_names_of=None, text: str = "") -> Study:
     """Check a parsed study document; ``joint_names_of(model)`` gives a model's joints
     (default: load it), for the names of per-joint parameters."""
-    from sdt_sym.model.motion import SCENARIOS
-
     rd = _Reader(source)
     rd.keys(data, _TOP, "")
     name = rd.string(data, "name", "")
@@ -412,25 +477,9 @@ def parse_study(data: dict, source: str, base: Path, joint_names_of=None, text: 
     sampling = rd.string(data, "sampling", "", default="random", choices=SAMPLING)
     batch = rd.number(data, "batch", "", default=25, integer=True, low=1, high=MAX_BATCH)
     ctl = data.get("controller", {})
-    mode, scenario = "ctc", "nominal"
-    if rd.keys(ctl, _CONTROLLER, "controller"):
-        mode = rd.string(ctl, "mode", "controller", default="ctc", choices=tuple(CONTROLLERS))
-        scenario = rd.string(ctl, "scenario", "controller", default="nominal", choices=tuple(SCENARIOS))
+    mode, scenario = _read_controller(rd, ctl)
     pl = data.get("plant", {})
-    substeps, saturation, counts, amp, wd, plink = 1, True, 0.0, None, None, None
-    if rd.keys(pl, _PLANT, "plant"):
-        kind = rd.string(pl, "kind", "plant", default="nonlinear", choices=("nonlinear", "lti"))
-        if kind == "lti":
-            rd.err("", "plant.kind = 'lti': studies vary the nonlinear plant (its masses, payload and encoders); "
-                       "use kind = 'nonlinear'")
-        substeps = rd.number(pl, "substeps", "plant", default=1, integer=True, low=1, high=100)
-        if "saturation" in pl and not isinstance(pl["saturation"], bool):
-            rd.err("", f"plant.saturation must be true or false, not {_type(pl['saturation'])}")
-        saturation = bool(pl.get("saturation", True))
-        counts = rd.number(pl, "encoder_counts", "plant", default=0.0, low=0, high=1e9)
-        amp = rd.number(pl, "amplitude", "plant", low=-10, high=10)
-        wd = rd.number(pl, "omega_d", "plant", low=0, high=1e5)
-        plink = rd.string(pl, "payload_link", "plant")
+    substeps, saturation, counts, amp, wd, plink = _read_plant(rd, pl)
     if model is None or motion is None:
         raise StudyError(rd.problems)
     model_ref = _resolve(model, base, "model")
@@ -443,25 +492,8 @@ def parse_study(data: dict, source: str, base: Path, joint_names_of=None, text: 
         near = difflib.get_close_matches(plink, joints, n=1)
         rd.err("", f"plant.payload_link = {_short(plink)!r} is not a joint of {model}; joints are {', '.join(joints)}"
                + (f" (did you mean '{near[0]}'?)" if near else ""))
-    domains = parameter_names(joints)
-    params: list[Parameter] = []
-    raw = data.get("parameter", [])
-    if not isinstance(raw, list):
-        rd.err("", "parameter must be an array of tables ([[parameter]])")
-        raw = []
-    if len(raw) > MAX_PARAMETERS:
-        rd.err("", f"parameter: {len(raw)} parameters; at most {MAX_PARAMETERS} are allowed")
-        raw = []
-    seen = set()
-    for k, t in enumerate(raw):
-        p = _read_parameter(rd, k, t, domains) if joints else None
-        if p is None:
-            continue
-        if p.name in seen:
-            rd.err("", f"parameter '{p.name}': given twice")
-            continue
-        seen.add(p.name)
-        params.append(p)
+    params = _read_parameters(rd, data.get("parameter", []), parameter_names(joints)) if joints else []
+    seen = {p.name for p in params}
     fixed = {"A": "amplitude", "omega_d": "omega_d", "encoder_counts": "encoder_counts"}
     for p in params:
         if p.name in fixed and fixed[p.name] in pl:
