@@ -560,19 +560,19 @@ def cmd_tune(args) -> int:
     from sdt_sym.control.generated import dynamics_for
     from sdt_sym.control.tuning import tuning_result
     from sdt_sym.files import atomic_write
+    from sdt_sym.paper.report import tune_header, with_table1
 
     log = _log(args.quiet)
     model = load(args)
     _, traj = _load_motion(args, model)
     dyn = dynamics_for(model)
     try:
-        doc = tuning_result(model, traj, dyn, args.rule, not args.no_worst_case)
+        doc = with_table1(tuning_result(model, traj, dyn, args.rule, not args.no_worst_case), model)
     except ValueError as exc:
         print(f"sdt-gen: {exc}", file=sys.stderr)
         return EXIT_INPUT
     wr = doc["omega_r"]
-    print(f"Table 1 for {model.name}, motion {traj.motion}, scenario {traj.scenario.name}; omega_r = {wr:g} rad/s; "
-          f"gains by eqs. (7), (8) ({args.rule} rule); paper's values in brackets")
+    print(tune_header(model, traj, doc, args.rule))
     print(f"{'k':2s} {'joint':10s} {'J_eff,max':>22s} {'variation [%]':>18s} {'actuator TF':>16s} "
           f"{'K_P':>20s} {'K_D':>20s}")
     for k, j in enumerate(doc["joints"], 1):
@@ -583,7 +583,8 @@ def cmd_tune(args) -> int:
               f"{'1/(' + format(j['jeff_max'], '.5g') + ' s^2)':>16s} "
               f"{j['kp']:9.3g}{br(p and p['kp'], '.3g'):>11s} {j['kd']:9.4g}{br(p and p['kd'], '.4g'):>11s}")
     print()
-    print("Closed loop (6) with python-control: at J_eff,max and J_eff,min")
+    print("Closed loop W(s) = (K_P + K_D s) / (J_eff s^2 + K_D s + K_P) with python-control: at J_eff,max and "
+          "J_eff,min")
     for j in doc["joints"]:
         ok_z = j["zeta_min"] >= 1 - 1e-9
         ok_w = j["omega_n_max"] <= wr / 2 * (1 + 1e-9)
@@ -591,8 +592,8 @@ def cmd_tune(args) -> int:
               f"{j['omega_n_at_jeff_max']:.3f} at J_max, {j['omega_n_max']:.3f} at J_min rad/s "
               f"({'<=' if ok_w else '>'} omega_r/2 = {wr / 2:.3f})")
     if any(j["omega_n_max"] > wr / 2 * (1 + 1e-9) for j in doc["joints"]):
-        print("  note: with eq. (8) omega_n = omega_r/2 holds at J_eff,max only; `--rule everywhere` takes K_P "
-              "from J_eff,min")
+        print("  note: with K_P from J_eff,max, omega_n = omega_r/2 holds at J_eff,max only; `--rule everywhere` "
+              "takes K_P from J_eff,min")
     if "whole_range" in doc["joints"][0]:
         print()
         print("Over the whole joint range (dense sampling + IPOPT), beside the motion's:")
@@ -820,7 +821,7 @@ def cmd_sweep(args) -> int:
 
 def cmd_report(args) -> int:
     from sdt_sym.runtime.engine import SimulationError
-    from sdt_sym.report.document import write_report
+    from sdt_sym.paper.report import write_report
 
     if args.study is not None:
         from sdt_sym.report.study import study_report_cli

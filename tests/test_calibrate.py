@@ -232,7 +232,7 @@ def test_invalid_result_is_not_written(files):
 def test_sdt_default_is_table1_and_the_bundled_file_is_its_fixed_point():
     """Re-running the SDT's fit on the bundled file changes no byte of it."""
     from sdt_sym.model.robot import resolve_model_path
-    from sdt_sym.control.tuning import PAPER_TABLE1
+    from sdt_sym.paper.data import TABLE1 as PAPER_TABLE1
 
     path, _ = resolve_model_path("sdt")
     cal = calibrate(load_model("sdt"))

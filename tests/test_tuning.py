@@ -12,7 +12,8 @@ import pytest
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.references import pinocchio_model
 from sdt_sym.model.motion import load_motion, sample
-from sdt_sym.control.tuning import PAPER_TABLE1, closed_loop_check, gains, tune, worst_case_inertia
+from sdt_sym.control.tuning import closed_loop_check, gains, tune, worst_case_inertia
+from sdt_sym.paper.data import TABLE1 as PAPER_TABLE1
 
 OMEGA_R = 65.99      # rad/s, the paper, Section 4 (10.5028 Hz)
 

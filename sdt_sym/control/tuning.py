@@ -24,16 +24,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["JointTuning", "PAPER_TABLE1", "closed_loop_check", "gains", "tune", "tuning_result", "worst_case_inertia"]
-
-#: Table 1 of the paper: J_eff,max [kg m^2], variation [%], K_P, K_D, for joints 1..4.
-PAPER_TABLE1 = (
-    {"jeff_max": 3.62, "variation": 43.56, "kp": 3.95e3, "kd": 239.4},
-    {"jeff_max": 2704.8, "variation": 18.51, "kp": 2.94e6, "kd": 1.79e5},
-    {"jeff_max": 796.35, "variation": 7.3, "kp": 8.67e5, "kd": 5.3e4},
-    {"jeff_max": 251.56, "variation": 26.12, "kp": 2.74e5, "kd": 1.66e4},
-)
-
+__all__ = ["JointTuning", "closed_loop_check", "gains", "tune", "tuning_result", "worst_case_inertia"]
 
 def gains(jeff_max: float, omega_r: float, jeff_for_kp: float | None = None) -> tuple[float, float]:
     """``(K_P, K_D)`` from eqs. (8) and (7); K_P from ``jeff_for_kp`` if given."""
@@ -152,7 +143,9 @@ def worst_case_inertia(dynamics, q_limits, samples: int = 200_000, seed: int = 1
 
 
 def tuning_result(model, traj, dyn, rule: str, worst_case: bool) -> dict:
-    """The tuning of a motion as the JSON document `sdt-gen tune --json` writes."""
+    """The tuning of a motion as the JSON document `sdt-gen tune --json` writes: what was
+    computed for this model, nothing else (:mod:`sdt_sym.paper.report` adds the paper's
+    Table 1 beside it for the paper's machine)."""
     if model.lowest_natural_frequency is None:
         raise ValueError(f"{model.source}: [structure] lowest_natural_frequency is needed for tuning")
     omega_r = model.lowest_natural_frequency
@@ -165,8 +158,6 @@ def tuning_result(model, traj, dyn, rule: str, worst_case: bool) -> dict:
         d = {"name": r.name, "jeff_max": r.jeff_max, "jeff_min": r.jeff_min, "variation": r.variation,
              "kp": r.kp, "kd": r.kd, "omega_n_max": r.omega_n_max, "zeta_min": r.zeta_min,
              "omega_n_at_jeff_max": r.omega_n_at_jmax, "t_jeff_max": r.t_jmax, "t_jeff_min": r.t_jmin}
-        if model.name == "sdt" and k < len(PAPER_TABLE1):
-            d["paper"] = dict(PAPER_TABLE1[k], variation=PAPER_TABLE1[k]["variation"] / 100)
         if whole:
             jmax, jmin, qmax, qmin = whole[k]
             d["whole_range"] = {"jeff_max": jmax, "jeff_min": jmin, "variation": (jmax - jmin) / jmax,

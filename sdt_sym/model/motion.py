@@ -57,7 +57,7 @@ class MotionError(ValueError):
 
 @dataclass(frozen=True)
 class Scenario:
-    """A named variant of a motion: limit scales and the disturbance of the paper's runs."""
+    """A named variant of a motion: limit scales and the load-torque disturbance of its runs."""
 
     name: str
     velocity_scale: float = 1.0
@@ -67,11 +67,13 @@ class Scenario:
     description: str = ""
 
 
-#: The paper's three runs (Figs. 7, 8 and 9), with its A and omega_D.
+#: The bundled scenarios: the motion as programmed, its velocity limits x20, its acceleration
+#: limits x50.  A and omega_D are those of the SDT paper's runs, where their sources are
+#: recorded (:data:`sdt_sym.paper.data.RUNS`; tests/test_report.py checks the two agree).
 SCENARIOS = {
-    "nominal": Scenario("nominal", 1.0, 1.0, 0.05, 100.0, "the typical motion (paper Fig. 7)"),
-    "vel_x20": Scenario("vel_x20", 20.0, 1.0, 0.125, 100.0, "velocity limits x20 (paper Fig. 8)"),
-    "acc_x50": Scenario("acc_x50", 1.0, 50.0, 0.125, 100.0, "acceleration limits x50 (paper Fig. 9)"),
+    "nominal": Scenario("nominal", 1.0, 1.0, 0.05, 100.0, "the motion as programmed"),
+    "vel_x20": Scenario("vel_x20", 20.0, 1.0, 0.125, 100.0, "velocity limits x20"),
+    "acc_x50": Scenario("acc_x50", 1.0, 50.0, 0.125, 100.0, "acceleration limits x50"),
 }
 
 

@@ -3,8 +3,10 @@
 The SDT paper does not publish its CAD mass properties, only the effective
 inertias they produce along its typical motion (Table 1).  This procedure picks
 mass properties that reproduce given J_eff,max along a motion, as close to a
-nominal design as possible.  For the bundled ``sdt`` model the targets default to
-Table 1 and the nominal design to :data:`NOMINAL_SDT`; for any other model the
+nominal design as possible.  For the paper's machine (the bundled ``sdt``, or any model with its
+joints, actuators and omega_r: :func:`sdt_sym.paper.data.is_paper_machine`) the
+targets default to Table 1 and the nominal design to
+:data:`sdt_sym.paper.data.NOMINAL_SDT`; for any other model the
 user gives the targets (:func:`read_targets`, ``sdt-gen calibrate --target`` or
 ``--targets FILE``) and the nominal design is the model file's current values.
 
@@ -47,7 +49,7 @@ import numpy as np
 
 from sdt_sym.model.robot import ModelError, RobotModel, load_model, parse_model, parse_toml, read_limited
 from sdt_sym.model.motion import load_motion, sample
-from sdt_sym.control.tuning import PAPER_TABLE1
+from sdt_sym.paper.data import NOMINAL_SDT, TABLE1, is_paper_machine
 
 __all__ = ["Calibration", "CalibrationError", "NOMINAL_SDT", "calibrate", "read_targets", "sdt_defaults",
            "write_calibrated"]
@@ -55,17 +57,6 @@ __all__ = ["Calibration", "CalibrationError", "NOMINAL_SDT", "calibrate", "read_
 _NAMES = ("mass", "xx", "yy", "zz")
 _AXIS = {"xx": 0, "yy": 1, "zz": 2}
 
-#: The nominal SDT design the fit stays close to: masses [kg] and principal
-#: moments about the COM [kg m^2] in each link's frame.  An arm with counterweight
-#: of about 3 t and 3 m radius; a yaw ring, a roll ring and a cabin with seat,
-#: displays and pilot, of the size the paper's torque motors (2380 and 1350 N m)
-#: are chosen for.  The fit changes these; the file records the result.
-NOMINAL_SDT = {
-    "planetary": {"mass": 3000.0, "xx": 600.0, "yy": 5200.0, "zz": 5500.0},
-    "yaw": {"mass": 700.0, "xx": 700.0, "yy": 1300.0, "zz": 700.0},
-    "roll": {"mass": 450.0, "xx": 350.0, "yy": 500.0, "zz": 300.0},
-    "pitch": {"mass": 420.0, "xx": 220.0, "yy": 190.0, "zz": 250.0},
-}
 #: A real body has thickness: I_a + I_b - I_c = 2 int c^2 dm > 0.  Keep it at least
 #: this fraction of the moments' sum, so rounding cannot break the inequality.
 TRIANGLE_MARGIN = 0.01
@@ -114,10 +105,11 @@ class Calibration:
 
 
 def sdt_defaults(model: RobotModel) -> tuple[dict[str, float], dict[str, dict[str, float]]] | None:
-    """Table 1's targets and the nominal design when ``model`` is the SDT (its name and joints), else None."""
-    if model.name != "sdt" or tuple(model.joint_names) != tuple(NOMINAL_SDT):
+    """Table 1's targets and the nominal design when ``model`` is the paper's machine
+    (:func:`sdt_sym.paper.data.is_paper_machine`: its joints, actuators and omega_r), else None."""
+    if not is_paper_machine(model):
         return None
-    return ({n: row["jeff_max"] for n, row in zip(model.joint_names, PAPER_TABLE1)}, NOMINAL_SDT)
+    return ({n: row["jeff_max"] for n, row in zip(model.joint_names, TABLE1)}, NOMINAL_SDT)
 
 
 def _target_value(value, where: str) -> float:
@@ -274,7 +266,7 @@ def calibrate(model: RobotModel | str = "sdt", motion: str = "typical", max_iter
     p0 = np.array([nominal[model.joints[i].name][x] for i in fitted for x in _NAMES], dtype=float)
     tk = [k for k, name in enumerate(model.joint_names) if name in targets]
     target = np.array([targets[model.joint_names[k]] for k in tk])
-    var_target = {k: PAPER_TABLE1[k]["variation"] / 100 for k in (1, 2) if k < n} if paper else {}
+    var_target = {k: TABLE1[k]["variation"] / 100 for k in (1, 2) if k < n} if paper else {}
 
     m = len(fitted)
     x = ca.SX.sym("x", 4 * m)                            # p = p0 * x (scaled)
@@ -334,7 +326,7 @@ def calibrate(model: RobotModel | str = "sdt", motion: str = "typical", max_iter
     return Calibration(params=params, nominal={k: dict(nominal[k]) for k in params},
                        jeff_max=list(Jfull.max(axis=0)), jeff_min=list(Jfull.min(axis=0)),
                        targets=dict(targets), iterations=it, joint_names=tuple(model.joint_names),
-                       paper_variation=[row["variation"] for row in PAPER_TABLE1[:n]] if paper else None)
+                       paper_variation=[row["variation"] for row in TABLE1[:n]] if paper else None)
 
 
 def _set_number(container, key: str, value: float, where: str) -> None:
