@@ -156,3 +156,28 @@ def test_cli_broken_motion_exits_2(tmp_path):
     assert run.returncode == 2 and "Traceback" not in run.stderr
     assert run.stderr.strip() == f"{bad}: joint 'yaw' segment 1: qd_max must be > 0, not -1.0"
     assert out.read_text() == "old"
+
+
+def test_tuning_result_is_what_was_computed_and_table1_stands_beside_it_for_the_paper_machine(sdt_typical):
+    """tuning_result holds the computed tuning only; the paper layer adds Table 1's row to
+    each joint of the paper's machine and nothing to a machine with other drives."""
+    import dataclasses
+
+    from sdt_sym.control.tuning import tuning_result
+    from sdt_sym.paper.report import tune_header, with_table1
+
+    m, dyn, traj = sdt_typical
+    doc = tuning_result(m, traj, dyn, "paper", worst_case=False)
+    rows = tune(dyn.effective_inertia(traj.q), traj.t, m.joint_names, m.lowest_natural_frequency)
+    assert [(j["name"], j["kp"], j["kd"]) for j in doc["joints"]] == [(r.name, r.kp, r.kd) for r in rows]
+    assert all("paper" not in j for j in doc["joints"])
+    paper = with_table1(doc, m)
+    for j, row in zip(paper["joints"], PAPER_TABLE1):
+        assert j["paper"] == {**row, "variation": row["variation"] / 100}
+    assert all("paper" not in j for j in doc["joints"])               # the computed document is not changed
+    assert tune_header(m, traj, paper, "paper").startswith("Table 1 for sdt,")
+    geared = dataclasses.replace(m, joints=tuple(dataclasses.replace(j, actuator=dataclasses.replace(
+        j.actuator, gear_ratio=2 * j.actuator.gear_ratio)) for j in m.joints))
+    assert with_table1(doc, geared) is doc
+    header = tune_header(geared, traj, doc, "everywhere")
+    assert "paper" not in header.lower() and "Table 1" not in header and "at J_eff,min" in header
