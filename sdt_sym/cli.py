@@ -6,7 +6,7 @@
     sdt-gen trajectory [--motion typical] [--scenario nominal] [--csv F] [--plot F.png]
     sdt-gen tune [--motion typical] [--scenario nominal] [--json F] [--rule paper|everywhere]
     sdt-gen simulate [--scenario ...] [--plant lti|nonlinear] [--out DIR] [--json F]   Figs. 5-9
-    sdt-gen report [--out DIR]                                Markdown + HTML report of the paper's results
+    sdt-gen report [--out DIR]                                Markdown + HTML report (the SDT: beside the paper's)
     sdt-gen calibrate [--target J=V ...|--targets F] [--write] fit link masses to J_eff,max (SDT: Table 1)
     sdt-gen sil [--motion typical] [--feedforward] [--csv F]  controller + plant in C (software in the loop)
     sdt-gen export --urdf FILE [--model ...] [--force]        the model as URDF (+ FILE's side file)
@@ -328,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", type=output_file(), help="write t, q_<joint>, qd_<joint>, qdd_<joint> (SI units)")
     p.add_argument("--plot", type=output_file(".png"), help="write the q, qd, qdd plot (PNG, a .png file)")
     p.add_argument("--strict", action="store_true", help="exit 2 when a limit or rating is exceeded")
-    p = sub.add_parser("tune", help="effective inertias and PD gains (the paper's Table 1)")
+    p = sub.add_parser("tune", help="effective inertias and PD gains (the SDT: beside the paper's Table 1)")
     _common(p)
     _motion_options(p)
     p.add_argument("--rule", default="paper", choices=["paper", "everywhere"],
@@ -367,7 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true",
                    help="overwrite files in --out that sdt-gen did not write, or that changed since")
     p.add_argument("--json", type=output_file(), help="write the summary as JSON")
-    p = sub.add_parser("report", help="Markdown and HTML report: Table 1, Figs. 2 and 5-9, and past the paper")
+    p = sub.add_parser("report", help="Markdown and HTML report of the tuning and the closed-loop runs "
+                                      "(the SDT: beside the paper's results)")
     _common(p)
     _motion_arg(p)
     p.add_argument("--out", type=output_folder, default="report",
