@@ -201,7 +201,7 @@ def test_compiled_functions_against_symbolic_and_pinocchio_ref(name, gen_root):
         assert_rel(dyn.forward_dynamics(q, qd, tau), pin.aba(pm, data, q, qd, tau), rel=1e-8, what="aba")
         Md, bias = dyn.drive_terms(q, qd)
         assert_rel(Md, M, what="drive terms M")
-        assert_rel(bias, pin.nonLinearEffects(pm, data, q, qd), what="drive terms h + g", floor=np.max(np.abs(tau)))
+        assert_rel(bias, pin.nonLinearEffects(pm, data, q, qd), what="drive terms tau_v + g", floor=np.max(np.abs(tau)))
         # eqs. (3), (4) from Pinocchio's numbers
         assert_rel(batch["tl"][s], (tau - np.diag(M) * qdd) / r, what="load torque", floor=np.max(np.abs(tau)))
         assert_rel(batch["jeff"][s], jm + np.diag(M) / r**2, what="effective inertia")

@@ -182,7 +182,7 @@ def test_compiled_generic_chains_against_pinocchio_ref(n, convention, prismatic,
     # generic geometry: the closed forms are not expanded, every function is the recursion
     assert manifest["closed_form"] == {"mode": "auto", "expanded": False}
     assert {f["form"] for f in manifest["functions"].values()} <= {
-        "recursive", "ldlt(recursive D, recursive h + g)", "recursive D, recursive h + g",
+        "recursive", "ldlt(recursive D, recursive tau_v + g)", "recursive D, recursive tau_v + g",
         "recursive tau, recursive D", "recursive D"}
     assert time.perf_counter() - t0 < 120          # a bound against a hang, not a benchmark
     write_output(files, tmp_path / "gen")

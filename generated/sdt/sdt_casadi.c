@@ -414,7 +414,7 @@ int sdt_cs_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
   return 0;
 }
 
-/* sdt_cs_velocity_terms:(q[4],qd[4])->(h[4]) */
+/* sdt_cs_velocity_terms:(q[4],qd[4])->(tau_v[4]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -569,7 +569,7 @@ const char* sdt_cs_velocity_terms_name_in(casadi_int i) {
 
 const char* sdt_cs_velocity_terms_name_out(casadi_int i) {
   switch (i) {
-    case 0: return "h";
+    case 0: return "tau_v";
     default: return 0;
   }
 }

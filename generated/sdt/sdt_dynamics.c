@@ -208,13 +208,13 @@ int sdt_coriolis_coefficients_batch(int count, const double *q, double *h) {
   return rc;
 }
 
-int sdt_velocity_terms(const double *q, const double *qd, double *h) {
+int sdt_velocity_terms(const double *q, const double *qd, double *tau_v) {
   const double *arg[2];
   double *res[1];
   int iw[1];
   double w[18];
   int rc;
-  if (!q || !qd || !h) {
+  if (!q || !qd || !tau_v) {
     rc = SDT_ERR_NULL;
     goto fail;
   }
@@ -224,42 +224,42 @@ int sdt_velocity_terms(const double *q, const double *qd, double *h) {
   }
   arg[0] = q;
   arg[1] = qd;
-  res[0] = h;
+  res[0] = tau_v;
   if (sdt_cs_velocity_terms(arg, res, iw, w, 0) != 0) {
     rc = SDT_ERR_INTERNAL;
     goto fail;
   }
   return SDT_OK;
 fail:
-  Fill_nan(h, 4);
+  Fill_nan(tau_v, 4);
   return rc;
 }
 
-int sdt_velocity_terms_unchecked(const double *q, const double *qd, double *h) {
+int sdt_velocity_terms_unchecked(const double *q, const double *qd, double *tau_v) {
   const double *arg[2];
   double *res[1];
   int iw[1];
   double w[18];
   arg[0] = q;
   arg[1] = qd;
-  res[0] = h;
+  res[0] = tau_v;
   return sdt_cs_velocity_terms(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
-int sdt_velocity_terms_batch(int count, const double *q, const double *qd, double *h) {
+int sdt_velocity_terms_batch(int count, const double *q, const double *qd, double *tau_v) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
-  if (!q || !qd || !h) {
+  if (!q || !qd || !tau_v) {
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
     for (s = 0; s < count; ++s) {
-      rc = sdt_velocity_terms(q + (long)s * 4, qd + (long)s * 4, h + (long)s * 4);
+      rc = sdt_velocity_terms(q + (long)s * 4, qd + (long)s * 4, tau_v + (long)s * 4);
       if (rc != SDT_OK) break;
     }
     if (rc == SDT_OK) return rc;
   }
-  if (h) Fill_nan(h + (long)s * 4, (long)(count - s) * 4);
+  if (tau_v) Fill_nan(tau_v + (long)s * 4, (long)(count - s) * 4);
   return rc;
 }
 

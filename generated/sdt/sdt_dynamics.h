@@ -57,27 +57,27 @@ int sdt_coriolis_coefficients(const double *q, double *h);
 int sdt_coriolis_coefficients_batch(int count, const double *q, double *h);
 int sdt_coriolis_coefficients_unchecked(const double *q, double *h);
 
-/* Velocity torques sum_ij h_ijk qd_i qd_j [N m]. */
-int sdt_velocity_terms(const double *q, const double *qd, double *h);
-int sdt_velocity_terms_batch(int count, const double *q, const double *qd, double *h);
-int sdt_velocity_terms_unchecked(const double *q, const double *qd, double *h);
+/* Velocity torques tau_v = sum_ij h_ijk qd_i qd_j [N m]. */
+int sdt_velocity_terms(const double *q, const double *qd, double *tau_v);
+int sdt_velocity_terms_batch(int count, const double *q, const double *qd, double *tau_v);
+int sdt_velocity_terms_unchecked(const double *q, const double *qd, double *tau_v);
 
 /* Gravity torques g_k(q) [N m]. */
 int sdt_gravity_torques(const double *q, double *g);
 int sdt_gravity_torques_batch(int count, const double *q, double *g);
 int sdt_gravity_torques_unchecked(const double *q, double *g);
 
-/* Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) by L D L^T [rad/s^2 or m/s^2]. */
+/* Joint accelerations from eq. (1): qdd = D^-1 (tau - tau_v - g) by L D L^T [rad/s^2 or m/s^2]. */
 int sdt_forward_dynamics(const double *q, const double *qd, const double *tau, double *qdd);
 int sdt_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau, double *qdd);
 int sdt_forward_dynamics_unchecked(const double *q, const double *qd, const double *tau, double *qdd);
 
-/* Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2 or m/s^2]. */
+/* Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: (D + diag(J_m r^2)) qdd + tau_v + g + diag(B r^2) qd = r tau_m [rad/s^2 or m/s^2]. */
 int sdt_motor_forward_dynamics(const double *q, const double *qd, const double *tau_m, double *qdd);
 int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau_m, double *qdd);
 int sdt_motor_forward_dynamics_unchecked(const double *q, const double *qd, const double *tau_m, double *qdd);
 
-/* Inertia matrix D(q), row-major, and bias torques h + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs. */
+/* Inertia matrix D(q), row-major, and bias torques tau_v + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs. */
 int sdt_drive_terms(const double *q, const double *qd, double *M, double *bias);
 int sdt_drive_terms_batch(int count, const double *q, const double *qd, double *M, double *bias);
 int sdt_drive_terms_unchecked(const double *q, const double *qd, double *M, double *bias);

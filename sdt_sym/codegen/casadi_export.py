@@ -152,10 +152,13 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
     by API name ("closed" or "recursive"; composed functions name their parts).
 
     inverse_dynamics (eq. 1), mass_matrix (d_jk), coriolis_coefficients (h_ijk),
-    velocity_terms (sum h qd qd), gravity_torques (g_k), forward_dynamics (eq. 1
-    solved for qdd), motor_forward_dynamics (rotors reflected), drive_terms
-    (D and h + g), load_torque (eq. 3, motor side), effective_inertia (eq. 4,
-    motor side) and point_<name> kinematics.
+    velocity_terms (tau_v = sum_ij h_ijk qd_i qd_j), gravity_torques (g_k),
+    forward_dynamics (eq. 1 solved for qdd), motor_forward_dynamics (rotors
+    reflected), drive_terms (D and the bias tau_v + g), load_torque (eq. 3, motor
+    side), effective_inertia (eq. 4, motor side) and point_<name> kinematics.
+
+    Keys of the candidate forms: ``M`` (D), ``h`` (h_ijk), ``tau_v`` (velocity
+    terms), ``g``, ``bias`` (tau_v + g) and ``tau``.
     """
     from sdt_sym.codegen.trace import Trace, christoffel, ldlt_solve
 
@@ -166,7 +169,7 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
     rec = {
         "M": _vec(x for row in tr.crba(q, T=T) for x in row),
         "g": _vec(tr.rnea(q, None, None, T=T)),
-        "vel": _vec(tr.rnea(q, qd, None, gravity=False, T=T)),
+        "tau_v": _vec(tr.rnea(q, qd, None, gravity=False, T=T)),
         "bias": _vec(tr.rnea(q, qd, None, T=T)),
         "tau": _vec(tr.rnea(q, qd, qdd, T=T)),
     }
@@ -185,11 +188,11 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
               "g": conv(gc),
               "h": conv(hc[i, j, k] for i in range(n) for j in range(n) for k in range(n))}
         hk = [ca.reshape(cl["h"][k::n], n, n) for k in range(n)]     # (i, j) of each k, symmetric
-        cl["vel"] = _vec(ca.mtimes(qd.T, ca.mtimes(hk[k], qd)) for k in range(n))
-        cl["bias"] = cl["vel"] + cl["g"]
+        cl["tau_v"] = _vec(ca.mtimes(qd.T, ca.mtimes(hk[k], qd)) for k in range(n))
+        cl["bias"] = cl["tau_v"] + cl["g"]
         Mc = ca.reshape(cl["M"], n, n)
         cl["tau"] = ca.mtimes(Mc, qdd) + cl["bias"]
-        ins = {"M": [q], "g": [q], "h": [q], "vel": [q, qd], "bias": [q, qd], "tau": [q, qd, qdd]}
+        ins = {"M": [q], "g": [q], "h": [q], "tau_v": [q, qd], "bias": [q, qd], "tau": [q, qd, qdd]}
         for key in cl:
             if _instructions(ins[key], cl[key]) < _instructions(ins[key], rec[key]):
                 chosen[key] = cl[key]
@@ -204,7 +207,7 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
     jm = [j.actuator.rotor_inertia for j in model.joints]
     bm = [j.actuator.viscous_friction for j in model.joints]
     # The drive train's plant: eq. (1) with the rotors reflected, driven by motor torques.
-    # (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m
+    # (D + diag(J_m r^2)) qdd + tau_v + g + diag(B r^2) qd = r tau_m
     taum = ca.SX.sym("tau_m", n)
     Mp = [[Mrows[i][k] + (jm[i] * r[i] ** 2 if i == k else 0.0) for k in range(n)] for i in range(n)]
     qdd_motor, piv_motor = ldlt_solve(Mp, [r[k] * taum[k] - bm[k] * r[k] ** 2 * qd[k] - bias[k] for k in range(n)],
@@ -222,17 +225,17 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
             "Inertia matrix D(q), d_jk, row-major n x n [kg m^2, kg m, kg]."),
         _fn(name, "coriolis_coefficients", [("q", q)], [("h", chosen["h"], (n, n, n))],
             "Coriolis/centrifugal coefficients h_ijk(q), row-major (i, j, k) [kg m^2, kg m, kg]."),
-        _fn(name, "velocity_terms", [("q", q), ("qd", qd)], [("h", chosen["vel"], (n,))],
-            f"Velocity torques sum_ij h_ijk qd_i qd_j [{unit}]."),
+        _fn(name, "velocity_terms", [("q", q), ("qd", qd)], [("tau_v", chosen["tau_v"], (n,))],
+            f"Velocity torques tau_v = sum_ij h_ijk qd_i qd_j [{unit}]."),
         _fn(name, "gravity_torques", [("q", q)], [("g", chosen["g"], (n,))], f"Gravity torques g_k(q) [{unit}]."),
         _fn(name, "forward_dynamics", [("q", q), ("qd", qd), ("tau", tau)], [("qdd", qdd_fd, (n,))],
-            "Joint accelerations from eq. (1): qdd = D^-1 (tau - h - g) by L D L^T [rad/s^2 or m/s^2].",
+            "Joint accelerations from eq. (1): qdd = D^-1 (tau - tau_v - g) by L D L^T [rad/s^2 or m/s^2].",
             pivots=piv_fd),
         _fn(name, "motor_forward_dynamics", [("q", q), ("qd", qd), ("tau_m", taum)], [("qdd", qdd_motor, (n,))],
             "Joint accelerations of the drive train driven by motor torques tau_m [N m], rotors reflected: "
-            "(D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd = r tau_m [rad/s^2 or m/s^2].", pivots=piv_motor),
+            "(D + diag(J_m r^2)) qdd + tau_v + g + diag(B r^2) qd = r tau_m [rad/s^2 or m/s^2].", pivots=piv_motor),
         _fn(name, "drive_terms", [("q", q), ("qd", qd)], [("M", M, (n, n)), ("bias", bias, (n,))],
-            f"Inertia matrix D(q), row-major, and bias torques h + g [{unit}], sharing one evaluation "
+            f"Inertia matrix D(q), row-major, and bias torques tau_v + g [{unit}], sharing one evaluation "
             "of the trigonometry: the terms a simulation's own solver needs."),
         _fn(name, "load_torque", [("q", q), ("qd", qd), ("qdd", qdd)], [("tl", tl, (n,))],
             "Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]."),
@@ -241,10 +244,10 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
     ]
     forms_out = {
         "inverse_dynamics": form["tau"], "mass_matrix": form["M"], "coriolis_coefficients": form["h"],
-        "velocity_terms": form["vel"], "gravity_torques": form["g"],
-        "forward_dynamics": f"ldlt({form['M']} D, {form['bias']} h + g)",
-        "motor_forward_dynamics": f"ldlt({form['M']} D, {form['bias']} h + g)",
-        "drive_terms": f"{form['M']} D, {form['bias']} h + g",
+        "velocity_terms": form["tau_v"], "gravity_torques": form["g"],
+        "forward_dynamics": f"ldlt({form['M']} D, {form['bias']} tau_v + g)",
+        "motor_forward_dynamics": f"ldlt({form['M']} D, {form['bias']} tau_v + g)",
+        "drive_terms": f"{form['M']} D, {form['bias']} tau_v + g",
         "load_torque": f"{form['tau']} tau, {form['M']} D", "effective_inertia": f"{form['M']} D",
     }
     frames = tr.frames(q, T=T)

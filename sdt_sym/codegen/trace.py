@@ -9,8 +9,8 @@ operation count of the recursion, built in a fraction of a second.
 
 Frames and conventions are those of :mod:`sdt_sym.symbolic.kinematics`: joint i moves its
 rotated frame J_i by ``Rz(q_i)`` (revolute) or ``Tz(q_i)`` (prismatic) after the
-fixed placement ``X_i`` from J_{i-1}; bodies carry ``(m, h = m c, I)`` about the
-J_i origin in J_i axes.  Exact multiples of pi/2 stay exact (0 and +/-1), so
+fixed placement ``X_i`` from J_{i-1}; bodies carry ``(m, mc = m c, I)`` (mass, first
+moment of mass, inertia) about the J_i origin in J_i axes.  Exact multiples of pi/2 stay exact (0 and +/-1), so
 CasADi drops the terms they cancel.
 
 * inverse dynamics: recursive Newton-Euler (Luh, Walker and Paul 1980; Craig
@@ -73,20 +73,20 @@ class Body:
     """Inertial parameters about the J_i origin in J_i axes (numbers)."""
 
     m: float
-    h: list[float]
+    mc: list[float]          # first moment of mass m c
     I: list[list[float]]
 
 
-def _shift(m, h, I, R, p):
-    """Parameters ``(m, h, I)`` given in a frame F moved into frame P with
+def _shift(m, mc, I, R, p):
+    """Parameters ``(m, mc, I)`` given in a frame F moved into frame P with
     ``x_P = R x_F + p`` (parallel-axis theorem between two points)."""
-    hp = _mv(R, h)
+    mc_r = _mv(R, mc)
     RI = [[sum(R[r][k] * I[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
     RIRt = [[sum(RI[r][k] * R[c][k] for k in range(3)) for c in range(3)] for r in range(3)]
-    hd = 2 * _dot(hp, p) + m * _dot(p, p)
-    I2 = [[RIRt[r][c] + (hd if r == c else 0) - (hp[r] * p[c] + p[r] * hp[c] + m * p[r] * p[c])
+    on_diagonal = 2 * _dot(mc_r, p) + m * _dot(p, p)
+    I2 = [[RIRt[r][c] + (on_diagonal if r == c else 0) - (mc_r[r] * p[c] + p[r] * mc_r[c] + m * p[r] * p[c])
            for c in range(3)] for r in range(3)]
-    return m, [hp[r] + m * p[r] for r in range(3)], I2
+    return m, [mc_r[r] + m * p[r] for r in range(3)], I2
 
 
 def bodies(model: RobotModel, posts) -> list[Body]:
@@ -95,11 +95,10 @@ def bodies(model: RobotModel, posts) -> list[Body]:
         m = j.link.mass
         c = list(j.link.com)
         Ic = [list(r) for r in j.link.inertia]
-        h = [m * x for x in c]
+        mc = [m * x for x in c]
         cc = _dot(c, c)
         I_L = [[Ic[r][k] + m * ((cc if r == k else 0.0) - c[r] * c[k]) for k in range(3)] for r in range(3)]
-        mm, hh, II = _shift(m, h, I_L, R, p)
-        out.append(Body(mm, hh, II))
+        out.append(Body(*_shift(m, mc, I_L, R, p)))
     return out
 
 
@@ -206,7 +205,7 @@ class Trace:
         traced (shared between functions of the same ``q``).
         """
         T = T or self.joint_transforms(q)
-        return newton_euler(T, self.kinds, [(b.m, b.h, b.I) for b in self.bodies],
+        return newton_euler(T, self.kinds, [(b.m, b.mc, b.I) for b in self.bodies],
                             None if qd is None else [qd[i] for i in range(self.n)],
                             None if qdd is None else [qdd[i] for i in range(self.n)],
                             self.gravity if gravity else [0, 0, 0], 0)
@@ -223,20 +222,20 @@ class Trace:
         comp = [None] * n
         for i in reversed(range(n)):
             b = self.bodies[i]
-            m, h, I = b.m, list(b.h), [list(r) for r in b.I]
-            if i + 1 < n:
+            m, mc, I = b.m, list(b.mc), [list(r) for r in b.I]
+            if i + 1 < n:               # add the composite body of the links beyond, moved into J_i
                 R, p = T[i + 1]
-                mc, hc, Ic = _shift(*comp[i + 1], R.R, p)
-                m, h, I = m + mc, _add(h, hc), [[I[r][c] + Ic[r][c] for c in range(3)] for r in range(3)]
-            comp[i] = (m, h, I)
+                m_out, mc_out, I_out = _shift(*comp[i + 1], R.R, p)
+                m, mc, I = m + m_out, _add(mc, mc_out), [[I[r][c] + I_out[r][c] for c in range(3)] for r in range(3)]
+            comp[i] = (m, mc, I)
         M = [[None] * n for _ in range(n)]
         ez = [0, 0, 1]
         for j in range(n):
-            m, h, I = comp[j]
+            m, mc, I = comp[j]
             if self.kinds[j] == "revolute":       # force of a unit rotation rate about z
-                f, nn = _cross(ez, h), [I[0][2], I[1][2], I[2][2]]
+                f, nn = _cross(ez, mc), [I[0][2], I[1][2], I[2][2]]
             else:                                 # of a unit translation along z
-                f, nn = [0, 0, m], _cross(h, ez)
+                f, nn = [0, 0, m], _cross(mc, ez)
             for i in range(j, -1, -1):
                 M[i][j] = M[j][i] = nn[2] if self.kinds[i] == "revolute" else f[2]
                 if i > 0:
@@ -266,36 +265,38 @@ class Trace:
 def ldlt_solve(M, b, pivots: bool = False):
     """Solve ``M x = b`` for symmetric positive definite ``M`` by ``L D L^T``.
 
-    .. math::  D_j = M_{jj} - \\sum_{k<j} L_{jk}^2 D_k, \\quad
-               L_{ij} = (M_{ij} - \\sum_{k<j} L_{ik} L_{jk} D_k) / D_j
+    The factorisation's diagonal is called ``piv`` here (D is the inertia matrix):
 
-    With ``pivots`` it returns ``(x, [D_1 .. D_n])``: ``M`` is positive definite
-    exactly when every pivot ``D_j`` is positive, which is what the generated C
-    checks (the pivots are computed for the solve anyway).
+    .. math::  piv_j = M_{jj} - \\sum_{k<j} L_{jk}^2 piv_k, \\quad
+               L_{ij} = (M_{ij} - \\sum_{k<j} L_{ik} L_{jk} piv_k) / piv_j
+
+    With ``pivots`` it returns ``(x, [piv_1 .. piv_n])``: ``M`` is positive definite
+    exactly when every pivot is positive, which is what the generated C checks
+    (the pivots are computed for the solve anyway).
     """
     n = len(b)
     L = [[None] * n for _ in range(n)]
-    D = [None] * n
+    piv = [None] * n
     for j in range(n):
         d = M[j][j]
         for k in range(j):
-            d = d - L[j][k] * L[j][k] * D[k]
-        D[j] = d
+            d = d - L[j][k] * L[j][k] * piv[k]
+        piv[j] = d
         inv = 1 / d
         for i in range(j + 1, n):
             v = M[i][j]
             for k in range(j):
-                v = v - L[i][k] * L[j][k] * D[k]
+                v = v - L[i][k] * L[j][k] * piv[k]
             L[i][j] = v * inv
     y = list(b)
     for i in range(n):
         for k in range(i):
             y[i] = y[i] - L[i][k] * y[k]
-    x = [y[i] / D[i] for i in range(n)]
+    x = [y[i] / piv[i] for i in range(n)]
     for i in reversed(range(n)):
         for k in range(i + 1, n):
             x[i] = x[i] - L[k][i] * x[k]
-    return (x, D) if pivots else x
+    return (x, piv) if pivots else x
 
 
 def christoffel(M: ca.SX, q: ca.SX, n: int) -> ca.SX:

@@ -33,7 +33,7 @@ def check_limits(traj: Trajectory, model, dynamics) -> list[Violation]:
     motor speed ``|r qd|`` and torque against the actuator ratings.
 
     The motor torque needed is eq. (2) without friction,
-    ``tau_m = J_m r qdd + tau / r`` = ``J_eff qdd_m + T_L``, with tau from the
+    ``tau_m = J_m r qdd + tau / r`` = ``J_eff qdd_m + T^_L`` (eq. 3), with tau from the
     inverse dynamics of the generated model.
     """
     out = []

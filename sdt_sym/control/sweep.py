@@ -65,11 +65,11 @@ class Context:
     key: str = ""                                    # hash of the libraries
 
     def __post_init__(self):
-        h = hashlib.sha256()
+        digest = hashlib.sha256()
         for kind in sorted(self.libraries):
             fn, data = self.libraries[kind]
-            h.update(kind.encode() + fn.encode() + data)
-        self.key = h.hexdigest()[:20]
+            digest.update(kind.encode() + fn.encode() + data)
+        self.key = digest.hexdigest()[:20]
 
 
 @dataclass

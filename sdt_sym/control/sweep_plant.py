@@ -3,12 +3,12 @@
 The generated plant (``<name>_motor_forward_dynamics``) has the model's masses and
 inertias compiled in; a study that varies them per sample would have to generate
 and compile a model per sample.  Eq. (1) is linear in the ten inertial parameters
-of each body, ``(m, h = m c, I)`` about the joint frame's origin, so the same
-recursions (:mod:`sdt_sym.codegen.trace`: composite rigid bodies for D, Newton-Euler
-for h + g, ``L D L^T``) traced with those parameters as CasADi symbols give one
-function for every sample::
+of each body, ``(m, mc = m c, I)`` (mass, first moment of mass, inertia) about the
+joint frame's origin, so the same recursions (:mod:`sdt_sym.codegen.trace`: composite
+rigid bodies for D, Newton-Euler for the bias tau_v + g, ``L D L^T``) traced with those
+parameters as CasADi symbols give one function for every sample::
 
-    (D(q; p) + diag(J_m r^2)) qdd + h(q, qd; p) + g(q; p) + diag(B r^2) qd = r tau_m
+    (D(q; p) + diag(J_m r^2)) qdd + tau_v(q, qd; p) + g(q; p) + diag(B r^2) qd = r tau_m
 
 It is emitted as C, compiled once into the cache beside a two-function shim in
 the form of ``<name>_plant_fn`` (``<name>_sim.h``), with the parameters in a static
@@ -29,7 +29,8 @@ from sdt_sym.model.robot import RobotModel, with_payload
 
 __all__ = ["PARAMS_PER_LINK", "ParametricPlant", "body_parameters", "build_plant_library", "perturbed_model"]
 
-#: m, h_x, h_y, h_z, I_xx, I_yy, I_zz, I_xy, I_xz, I_yz (about the joint frame's origin, its axes)
+#: m, mc_x, mc_y, mc_z (the first moment of mass), I_xx, I_yy, I_zz, I_xy, I_xz, I_yz
+#: (about the joint frame's origin, in its axes)
 PARAMS_PER_LINK = 10
 
 
@@ -49,7 +50,7 @@ def body_parameters(model: RobotModel, posts=None) -> np.ndarray:
     out = []
     for b in bodies(model, posts if posts is not None else link_placements(model)):
         I = b.I
-        out.extend([b.m, *b.h, I[0][0], I[1][1], I[2][2], I[0][1], I[0][2], I[1][2]])
+        out.extend([b.m, *b.mc, I[0][0], I[1][1], I[2][2], I[0][1], I[0][2], I[1][2]])
     return np.array(out, dtype=float)
 
 

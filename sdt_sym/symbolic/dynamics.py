@@ -13,11 +13,12 @@ joint-frame origin, so that it is linear in them (Atkeson, An and Hollerbach 198
 
 .. math::
 
-    F_i = m_i \\dot v_i + \\dot\\omega_i \\times h_i + \\omega_i \\times (\\omega_i \\times h_i),
+    F_i = m_i \\dot v_i + \\dot\\omega_i \\times mc_i + \\omega_i \\times (\\omega_i \\times mc_i),
     \\qquad
-    N_i = I_i \\dot\\omega_i + \\omega_i \\times I_i \\omega_i + h_i \\times \\dot v_i
+    N_i = I_i \\dot\\omega_i + \\omega_i \\times I_i \\omega_i + mc_i \\times \\dot v_i
 
-with ``h_i = m_i c_i`` the first moment of mass.  The coefficients come from the
+with ``mc_i = m_i c_i`` the first moment of mass (``c_i`` the centre of mass; the
+letter h is left to the paper's ``h_ijk``).  The coefficients come from the
 same pass with unit inputs (Walker and Orin 1982, method 1), which gives short
 expressions directly:
 
@@ -50,24 +51,24 @@ class Body:
     """Inertial parameters in the rotated joint frame J_i, about its origin."""
 
     m: sp.Expr
-    h: sp.Matrix          # first moment m c, 3x1
+    mc: sp.Matrix         # first moment of mass m c, 3x1
     I: sp.Matrix          # inertia tensor about the origin of J_i, 3x3
 
 
-def _to_joint_frame(I_L: sp.Matrix, m: sp.Expr, h_L: sp.Matrix, post: Placement) -> Body:
+def _to_joint_frame(I_L: sp.Matrix, m: sp.Expr, mc_L: sp.Matrix, post: Placement) -> Body:
     """Move parameters given about the L_i origin in L_i axes to J_i.
 
-    With ``R, p = post`` (``x_J = R x_L + p``), ``h' = R h_L`` is the first moment
-    about the L origin in J axes; about the J origin it is ``h_J = h' + m p`` and
+    With ``R, p = post`` (``x_J = R x_L + p``), ``mc' = R mc_L`` is the first moment
+    about the L origin in J axes; about the J origin it is ``mc_J = mc' + m p`` and
 
-    .. math::  I_J = R I_L R^T + (2 h'\\cdot p + m |p|^2) 1 - (h' p^T + p h'^T + m p p^T)
+    .. math::  I_J = R I_L R^T + (2 mc'\\cdot p + m |p|^2) 1 - (mc' p^T + p mc'^T + m p p^T)
 
-    which is linear in ``(m, h_L, I_L)`` (parallel-axis theorem between two points).
+    which is linear in ``(m, mc_L, I_L)`` (parallel-axis theorem between two points).
     """
     R, p = post.R, post.p
-    hp = R * h_L
-    I_J = R * I_L * R.T + (2 * hp.dot(p) + m * p.dot(p)) * sp.eye(3) - (hp * p.T + p * hp.T + m * p * p.T)
-    return Body(m=m, h=hp + m * p, I=I_J.applyfunc(sp.expand))
+    mc_r = R * mc_L
+    I_J = R * I_L * R.T + (2 * mc_r.dot(p) + m * p.dot(p)) * sp.eye(3) - (mc_r * p.T + p * mc_r.T + m * p * p.T)
+    return Body(m=m, mc=mc_r + m * p, I=I_J.applyfunc(sp.expand))
 
 
 def body_parameters(model: RobotModel, ch: Chain, symbolic_inertia: bool = False
@@ -85,15 +86,15 @@ def body_parameters(model: RobotModel, ch: Chain, symbolic_inertia: bool = False
                            f"Ixx_{j.name} Iyy_{j.name} Izz_{j.name} Ixy_{j.name} Ixz_{j.name} Iyz_{j.name}",
                            real=True)
             params.extend(s)
-            m, h_L = s[0], sp.Matrix(s[1:4])
+            m, mc_L = s[0], sp.Matrix(s[1:4])
             I_L = sp.Matrix([[s[4], s[7], s[8]], [s[7], s[5], s[9]], [s[8], s[9], s[6]]])
         else:
             m = exact(j.link.mass)
             c = sp.Matrix([exact(x) for x in j.link.com])
             I_c = sp.Matrix(3, 3, lambda r, k: exact(j.link.inertia[r][k]))
-            h_L = m * c
+            mc_L = m * c
             I_L = I_c + m * (c.dot(c) * sp.eye(3) - c * c.T)      # parallel axis, COM -> L origin
-        bodies.append(_to_joint_frame(I_L, m, h_L, post))
+        bodies.append(_to_joint_frame(I_L, m, mc_L, post))
     return bodies, params
 
 
@@ -117,9 +118,9 @@ def rnea_pass(Rx, px, motions, bodies, qd, qdd, gravity, zero, tidy=None):
 
     ``Rx[i]``, ``px[i]``: the fixed placement X_i as nested lists; ``motions[i]``:
     ``("revolute", cos q_i, sin q_i)`` or ``("prismatic", q_i)``; ``bodies``:
-    ``(m, h, I)`` per link in J_i; ``qd``, ``qdd``: joint rates (symbols or
-    numbers; zeros prune the work); ``tidy``: applied to each link's quantities to
-    keep them small (optional).
+    ``(m, mc, I)`` per link in J_i (mass, first moment of mass, inertia about the
+    origin); ``qd``, ``qdd``: joint rates (symbols or numbers; zeros prune the
+    work); ``tidy``: applied to each link's quantities to keep them small (optional).
     """
     t = tidy or (lambda v: v)
     T = []
@@ -172,9 +173,9 @@ def newton_euler(T, kinds, bodies, qd, qdd, gravity, zero, tidy=None):
             if _given(qdd[i]):
                 vd = [vd[0], vd[1], vd[2] + qdd[i]]
         vd, w, wd = t(vd), t(w), t(wd)
-        m, h, I = bodies[i]
-        F.append(t(_add(_scale(m, vd), _cross(wd, h), _cross(w, _cross(w, h)))))
-        N.append(t(_add(_mv(I, wd), _cross(w, _mv(I, w)), _cross(h, vd))))
+        m, mc, I = bodies[i]
+        F.append(t(_add(_scale(m, vd), _cross(wd, mc), _cross(w, _cross(w, mc)))))
+        N.append(t(_add(_mv(I, wd), _cross(w, _mv(I, w)), _cross(mc, vd))))
     tau = [zero] * n
     f = nn = None
     for i in reversed(range(n)):
@@ -342,7 +343,7 @@ def derive(model: RobotModel, symbolic_inertia: bool = False, closed_form: bool 
     t1 = time.perf_counter()
     Rx = [X.R.tolist() for X in ch.X]
     px = [list(X.p) for X in ch.X]
-    sb = [(b.m, list(b.h), b.I.tolist()) for b in bodies]
+    sb = [(b.m, list(b.mc), b.I.tolist()) for b in bodies]
     motions = [("revolute", sp.cos(x), sp.sin(x)) if k == "revolute" else ("prismatic", x)
                for k, x in zip(ch.kinds, q)]
     tau_raw = rnea_pass(Rx, px, motions, sb, list(qd), list(qdd), grav, sp.Integer(0))
@@ -409,15 +410,15 @@ def _closed_forms(model, ch, bodies, params, grav, q, timings, t0, budget):
     consts = [x for pair in ch.trig.pairs for x in pair]
     ring_syms = joint_syms + consts + list(params)
     Rg, *gens = ring(ring_syms, QQ)
-    pairs, motions, g = [], [], 0
+    pairs, motions, at = [], [], 0          # at: the joint's first generator
     for k in kinds:
         if k == "revolute":
-            pairs.append((g, g + 1))
-            motions.append(("revolute", gens[g], gens[g + 1]))
-            g += 2
+            pairs.append((at, at + 1))
+            motions.append(("revolute", gens[at], gens[at + 1]))
+            at += 2
         else:
-            motions.append(("prismatic", gens[g]))
-            g += 1
+            motions.append(("prismatic", gens[at]))
+            at += 1
     m0 = len(joint_syms)
     pairs += [(m0 + 2 * k, m0 + 2 * k + 1) for k in range(len(ch.trig.pairs))]
     def to_ring(e):          # the fixed parts hold no joint variable
@@ -425,7 +426,7 @@ def _closed_forms(model, ch, bodies, params, grav, q, timings, t0, budget):
 
     rRx = [[[to_ring(x) for x in row] for row in M] for M in Rx]
     rpx = [[to_ring(x) for x in v] for v in px]
-    rb = [(to_ring(b.m), [to_ring(x) for x in b.h], [[to_ring(x) for x in row] for row in b.I.tolist()])
+    rb = [(to_ring(b.m), [to_ring(x) for x in b.mc], [[to_ring(x) for x in row] for row in b.I.tolist()])
           for b in bodies]
     rgrav = [to_ring(x) for x in grav]
     rzero = [Rg.zero] * 3
