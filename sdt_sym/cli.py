@@ -4,6 +4,7 @@
     sdt-gen check [--model ...] [--out DIR]                   exit 1 and a diff when stale
     sdt-gen --check                                           the same
     sdt-gen trajectory [--motion typical] [--scenario nominal] [--csv F] [--plot F.png]
+    sdt-gen trajectory --cabin coordinated_turn [--csv F] [--plot F.png]   a cabin program (docs/cabin-format.md)
     sdt-gen tune [--motion typical] [--scenario nominal] [--json F] [--rule paper|everywhere]
     sdt-gen simulate [--scenario ...] [--plant lti|nonlinear] [--out DIR] [--json F]   Figs. 5-9
     sdt-gen report [--out DIR]                                Markdown + HTML report of the paper's results
@@ -328,6 +329,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", type=output_file(), help="write t, q_<joint>, qd_<joint>, qdd_<joint> (SI units)")
     p.add_argument("--plot", type=output_file(".png"), help="write the q, qd, qdd plot (PNG, a .png file)")
     p.add_argument("--strict", action="store_true", help="exit 2 when a limit or rating is exceeded")
+    p.add_argument("--cabin", default=None, metavar="FILE_OR_NAME",
+                   help="plan a cabin program (attitude and G level, docs/cabin-format.md) instead of --motion")
     p = sub.add_parser("tune", help="effective inertias and PD gains (the paper's Table 1)")
     _common(p)
     _motion_options(p)
@@ -522,6 +525,8 @@ def cmd_trajectory(args) -> int:
     from sdt_sym.files import atomic_write
     from sdt_sym.control.feasibility import check_limits
 
+    if args.cabin is not None:
+        return _cabin_trajectory(args)
     log = _log(args.quiet)
     model = load(args)
     prog, traj = _load_motion(args, model)
@@ -545,6 +550,63 @@ def cmd_trajectory(args) -> int:
         data = np.column_stack([traj.t, traj.q, traj.qd, traj.qdd])
         lines = [header] + [",".join(map(repr, row)) for row in data.tolist()]   # shortest exact decimals
         atomic_write(args.csv, "\n".join(lines) + "\n")
+        log(f"wrote {args.csv}")
+    if args.plot:
+        from sdt_sym.report.plots import plot_trajectory
+
+        atomic_write(args.plot, plot_trajectory(traj))
+        log(f"wrote {args.plot}")
+    return 0
+
+
+def _cabin_trajectory(args) -> int:
+    """``trajectory --cabin``: plan a cabin program; a gimbal lock on the way is bad input (exit 2)."""
+    import numpy as np
+
+    from sdt_sym.control.cabin import LOCK_MARGIN, plan_cabin
+    from sdt_sym.control.feasibility import check_limits
+    from sdt_sym.control.generated import dynamics_for
+    from sdt_sym.files import atomic_write
+    from sdt_sym.model.cabin import CabinError, load_cabin_program
+
+    if args.motion != "typical" or args.scenario != "nominal":
+        print("sdt-gen: --cabin plans its own motion: drop --motion and --scenario", file=sys.stderr)
+        return EXIT_INPUT
+    log = _log(args.quiet)
+    model = load(args)
+    prog = load_cabin_program(args.cabin)
+    if prog.model and prog.model != model.name:
+        print(f"sdt-gen: warning: cabin program '{prog.name}' is written for model '{prog.model}', not "
+              f"'{model.name}'", file=sys.stderr)
+    traj = plan_cabin(model, prog)
+    if traj.gimbal_lock:
+        lines = []
+        for t, att in traj.gimbal_lock:
+            k, name = next(((i, n) for i, n, a, b, _ in traj.segments if a <= t < b), traj.segments[-1][:2])
+            where = f"segment {k + 1}" + ("" if name == f"segment {k + 1}" else f" '{name}'")
+            r, p, h = (math.degrees(x) for x in att)
+            lines.append(f"{prog.source}: {where}: roll, pitch: unreachable attitude at t = {t:.6g} s: roll {r:.6g}, "
+                         f"pitch {p:.6g}, heading {h:.6g} deg is within {math.degrees(LOCK_MARGIN):g} deg of gimbal "
+                         "lock (the pitch axis along the yaw axis)")
+        raise CabinError(lines)
+    seg_text = ", ".join(f"{name} {kind} {b - a:.3g} s" for _, name, a, b, kind in traj.segments)
+    log(f"{prog.name}: {traj.duration:.3f} s, {len(traj.t)} samples at {1000 * traj.period:g} ms; branch "
+        f"{traj.branch}; peak G {traj.g_level.max():.4g}; forward kinematics within {traj.fk_error:.2g}; {seg_text}")
+    print(f"{'joint':12s} {'q min':>9s} {'q max':>9s} {'|qd| max':>9s} {'|qdd| max':>10s}   [rad, rad/s, rad/s^2]")
+    for k, name in enumerate(model.joint_names):
+        print(f"{name:12s} {traj.q[:, k].min():9.4f} {traj.q[:, k].max():9.4f} {np.abs(traj.qd[:, k]).max():9.4f} "
+              f"{np.abs(traj.qdd[:, k]).max():10.4f}")
+    violations = check_limits(traj, model, dynamics_for(model))
+    for v in violations:
+        print(f"sdt-gen: {'error' if args.strict else 'warning'}: {prog.source}: {v}", file=sys.stderr)
+    if violations and args.strict:
+        return EXIT_INPUT
+    if args.csv:
+        names = model.joint_names
+        header = ",".join(["t"] + [f"{x}_{n}" for x in ("q", "qd", "qdd") for n in names]
+                          + ["roll", "pitch", "heading", "g_command", "g_level"])
+        data = np.column_stack([traj.t, traj.q, traj.qd, traj.qdd, traj.attitude, traj.g_command, traj.g_level])
+        atomic_write(args.csv, "\n".join([header] + [",".join(map(repr, row)) for row in data.tolist()]) + "\n")
         log(f"wrote {args.csv}")
     if args.plot:
         from sdt_sym.report.plots import plot_trajectory
@@ -916,7 +978,7 @@ def input_file_problem(path: Path) -> str | None:
 
 def check_inputs(args) -> str | None:
     """Why an input file of ``args`` is not read, with the option that names it (None if all may be)."""
-    for attr in ("model", "plant_model", "motion", "actuators"):
+    for attr in ("model", "plant_model", "motion", "actuators", "cabin"):
         value = getattr(args, attr, None)
         if isinstance(value, str) and value and (problem := input_file_problem(Path(value))):
             return f"--{attr.replace('_', '-')} {_shown(value)}: {problem}"
@@ -934,7 +996,7 @@ def _same_file(a: Path, b: Path) -> bool:
 
 def check_outputs(args) -> str | None:
     """Why the output files of ``args`` would overwrite an input file or each other (None if they do not)."""
-    inputs = [(f"--{attr.replace('_', '-')}", Path(v)) for attr in ("model", "plant_model", "motion", "actuators")
+    inputs = [(f"--{attr.replace('_', '-')}", Path(v)) for attr in ("model", "plant_model", "motion", "actuators", "cabin")
               if isinstance(v := getattr(args, attr, None), str) and Path(v).is_file()]
     outputs = [(f"--{attr}", v) for attr in ("csv", "plot", "json", "urdf") if (v := getattr(args, attr, None))]
     if getattr(args, "urdf", None):
