@@ -136,11 +136,16 @@ def _c(a, v):
 
 
 def _deriv(a):
-    return np.array([(k + 1) * a[k + 1] for k in range(len(a) - 1)])
+    k = np.arange(1, len(a)).reshape((-1,) + (1,) * (a.ndim - 1))
+    return a[1:] * k
 
 
 def _integral(d, c0):
-    return np.concatenate([np.asarray(c0)[None] * np.ones_like(d[:1]), [d[k - 1] / k for k in range(1, len(d) + 1)]])
+    out = np.zeros((len(d) + 1,) + np.broadcast_shapes(d.shape[1:], np.shape(c0)))
+    out[0] = c0
+    for k in range(1, len(d) + 1):
+        out[k] = d[k - 1] / k
+    return out
 
 
 def _atan2(y, x):
