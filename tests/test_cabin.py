@@ -196,6 +196,25 @@ def test_other_models_are_refused_in_one_line():
         assert len(exc.value.problems) == 1 and "yaw-roll-pitch gimbal" in exc.value.problems[0]
 
 
+@pytest.mark.parametrize("edit,why", [
+    (('name = "roll"\na = 0.0\nalpha = "pi/2"', 'name = "roll"\na = 0.0\nalpha = 0.0'),
+     "the gimbal axes (joints 2, 3, 4) are not each perpendicular to the next"),
+    (("position = [0.0, 0.0, 0.0]", "position = [0.0, 0.0, 0.4]"),
+     "pilot_head is not on the yaw axis (the head must be at the gimbal centre)"),          # along the pitch axis
+    (('gravity = [0.0, 0.0, -9.81]', 'gravity = [0.0, -9.81, 0.0]'),
+     "joint 1 does not turn about the vertical (its axis is not parallel to gravity)"),
+])
+def test_an_sdt_of_another_structure_is_refused(edit, why, tmp_path):
+    from importlib import resources
+
+    text = (resources.files("sdt_sym") / "models" / "sdt.toml").read_text()
+    assert edit[0] in text
+    (tmp_path / "sdt.toml").write_text(text.replace(edit[0], edit[1]))
+    with pytest.raises(CabinError) as exc:
+        plan_cabin(load_model(tmp_path / "sdt.toml"), program({"kind": "hold", "duration": 1}))
+    assert exc.value.problems == [f"sdt: not a planetary arm with a yaw-roll-pitch gimbal (the SDT's structure): {why}"]
+
+
 # ----------------------------------------------------------------------------- bad programs, via the CLI
 GOOD = 'name = "bad"\nmodel = "sdt"\n'
 # The numbers in the messages: 6.548 G = sqrt(1 + (4.6^2 3 / 9.81)^2) (qd_max and a of sdt.toml); a
