@@ -253,6 +253,9 @@ BAD = [
     ('interpolation_period = 1e-6\n[[segment]]\nkind = "hold"\nduration = 90000.0\n',
      ["bad.toml: interpolation_period: the program lasts 90000 s, 9e+10 samples at 1e-06 s for 4 joints; at most "
       "8e+06 joint samples are allowed: shorten the program or lengthen the period"]),
+    ('start = { g = 2.0 }\n[[segment]]\nkind = "coordinated"\nduration = 1.0\n',
+     ["bad.toml: start: roll: is 0 deg, but the coordinated segment 1 starts at -60 deg (set start's roll and "
+      "pitch to it, or start with a ramp)"]),
     ('branch = 3\nstart = { g = 1.0, rol = 2 }\n',
      ["bad.toml: branch must be 1 or 2, not 3", "bad.toml: start: unknown key 'rol' (did you mean 'roll'?)",
       "bad.toml: at least one [[segment]] table is needed"]),
@@ -278,6 +281,11 @@ def test_devices_and_unknown_names_are_refused(capsys):
     assert cli.main(["trajectory", "--cabin", "leans", "--model", "puma560", "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("sdt-gen: puma560: not a planetary arm") or "puma560: not a planetary arm" in err[-1]
+
+
+def test_cabin_replaces_motion_and_scenario(capsys):
+    assert cli.main(["trajectory", "--cabin", "leans", "--scenario", "vel_x20", "-q"]) == 2
+    assert capsys.readouterr().err.strip() == "sdt-gen: --cabin plans its own motion: drop --motion and --scenario"
 
 
 def test_cli_writes_the_joint_trajectory(tmp_path, capsys):

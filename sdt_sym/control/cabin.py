@@ -63,7 +63,7 @@ import numpy as np
 
 from sdt_sym.model.cabin import PROFILES, CabinError, CabinProgram
 from sdt_sym.model.frames import link_transforms, rz
-from sdt_sym.model.motion import MAX_JOINT_SAMPLES, SCENARIOS, Trajectory
+from sdt_sym.model.motion import MAX_JOINT_SAMPLES, Scenario, Trajectory
 from sdt_sym.model.robot import RobotModel, _short
 
 __all__ = ["CabinTrajectory", "GimbalChain", "gimbal_chain", "plan_cabin", "forward_attitude", "solve_gimbals"]
@@ -76,6 +76,8 @@ FK_TOLERANCE = 1e-9
 CHUNK = 100_000
 _ORDER = 3                 # Taylor order of the arm rate; attitude and joint angles are carried to 2
 _GL = np.polynomial.legendre.leggauss(4)
+#: The scenario a planned cabin program carries: no limit scaling, the nominal run's load-torque error.
+CABIN_SCENARIO = Scenario("cabin", 1.0, 1.0, 0.05, 100.0, "a cabin program as planned (nominal disturbance)")
 
 
 # ----------------------------------------------------------------------------- Taylor series
@@ -342,12 +344,12 @@ class _Seg:
 class CabinTrajectory(Trajectory):
     """A planned cabin program: the joint trajectory and what was commanded (module docstring)."""
 
-    segments: tuple[tuple[int, str, float, float, str], ...] = ()
+    segments: list[tuple[int, str, float, float, str]] = field(default_factory=list)
     attitude: np.ndarray = field(default=None)
     g_command: np.ndarray = field(default=None)
     g_level: np.ndarray = field(default=None)
     branch: int = 1
-    gimbal_lock: tuple[tuple[float, tuple[float, float, float]], ...] = ()
+    gimbal_lock: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)
     fk_error: float = 0.0
     radius: float = 0.0
 
@@ -471,9 +473,18 @@ def _plan_segments(chain: GimbalChain, program: CabinProgram, stretch) -> list[_
     return segs + [tail]
 
 
-def _continuity(chain: GimbalChain, segs: list[_Seg], src: str) -> None:
-    """Attitude, its rate and the arm rate continuous at every segment boundary."""
+def _continuity(chain: GimbalChain, segs: list[_Seg], src: str, start: tuple[float, float, float]) -> None:
+    """Attitude, its rate and the arm rate continuous at every segment boundary; a first
+    coordinated segment starting from the program's start attitude."""
     errs = []
+    first = segs[0]
+    if first.kind == "coordinated":
+        x = _attitude(chain, first, np.array([0.0]))
+        for name, v, want in zip(("roll", "pitch"), x, start):
+            if abs(v[0, 0] - want) > 1e-9:
+                errs.append(f"{src}: start: {name}: is {math.degrees(want):.6g} deg, but the coordinated "
+                            f"{_where(first.index, first.name)} starts at {math.degrees(v[0, 0]):.6g} deg "
+                            "(set start's roll and pitch to it, or start with a ramp)")
     for a, b in zip(segs[:-1], segs[1:]):
         te = np.array([b.t0])
         wa, wb = _omega(chain, a, te), _omega(chain, b, te)
@@ -508,7 +519,7 @@ def plan_cabin(model: RobotModel, program: CabinProgram, dynamics=None, stretch=
     chain = gimbal_chain(model)
     src = program.source or program.name
     segs = _plan_segments(chain, program, stretch)
-    _continuity(chain, segs, src)
+    _continuity(chain, segs, src, program.start_attitude)
     end = segs[-1].t0
     T = program.interpolation_period
     if not (end / T + 1) * model.n <= MAX_JOINT_SAMPLES:
@@ -572,7 +583,7 @@ def plan_cabin(model: RobotModel, program: CabinProgram, dynamics=None, stretch=
         raise CabinError(problems)
     listed = tuple((s.index, s.name, s.t0, s.t0 + s.T, s.kind) for s in segs[:-1])
     return CabinTrajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=model.joint_names, period=T, motion=program.name,
-                           scenario=SCENARIOS["nominal"],
+                           scenario=CABIN_SCENARIO,
                            segment_times=tuple(tuple((s[2], s[3]) for s in listed) for _ in range(model.n)),
-                           segments=listed, attitude=att, g_command=gc, g_level=gl, branch=program.branch,
-                           gimbal_lock=tuple(events), fk_error=err, radius=chain.radius)
+                           segments=list(listed), attitude=att, g_command=gc, g_level=gl, branch=program.branch,
+                           gimbal_lock=events, fk_error=err, radius=chain.radius)
