@@ -234,10 +234,9 @@ def gimbal_chain(model: RobotModel) -> GimbalChain:
         refuse("the gimbal axes (joints 2, 3, 4) are not each perpendicular to the next")
     if abs(w1 @ w3) > 1e-9:
         refuse("the gimbals are in lock at q = 0 (joint 4 parallel to joint 2)")
-    k = model.joint_index(head.link)
-    link = frames[k + 1] if k == 3 else None
-    if link is None:
+    if head.link != model.joints[-1].name:
         refuse(f"pilot_head is on link '{_short(head.link)}', not on the last link (the cabin)")
+    link = frames[4]
     p = (link @ np.append(np.asarray(head.position, dtype=float), 1.0))[:3]
     for w, o, name in ((w1, origins[1], "yaw"), (w2, origins[2], "roll"), (w3, origins[3], "pitch")):
         if np.linalg.norm(np.cross(p - o, w)) > 1e-9:
