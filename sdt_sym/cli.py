@@ -328,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", type=output_file(), help="write t, q_<joint>, qd_<joint>, qdd_<joint> (SI units)")
     p.add_argument("--plot", type=output_file(".png"), help="write the q, qd, qdd plot (PNG, a .png file)")
     p.add_argument("--strict", action="store_true", help="exit 2 when a limit or rating is exceeded")
+    _cue_options(p)
     p = sub.add_parser("tune", help="effective inertias and PD gains (the paper's Table 1)")
     _common(p)
     _motion_options(p)
@@ -526,6 +527,7 @@ def cmd_trajectory(args) -> int:
     model = load(args)
     prog, traj = _load_motion(args, model)
     dyn = dynamics_for(model)
+    traj = _stretch_and_cues(args, model, prog, traj, dyn, log)
     sc = traj.scenario
     log(f"{prog.name} / {sc.name} (velocity limits x{sc.velocity_scale:g}, acceleration limits "
         f"x{sc.acceleration_scale:g}, end points kept): {traj.duration:.3f} s, {len(traj.t)} samples "
@@ -552,6 +554,72 @@ def cmd_trajectory(args) -> int:
         atomic_write(args.plot, plot_trajectory(traj))
         log(f"wrote {args.plot}")
     return 0
+
+
+# ------------------------------------------------------------------ trajectory: pilot cues and time stretching
+def _cue_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--stretch", action="store_true",
+                   help="slow down the segments that exceed a joint limit or motor rating, each by its own "
+                        "time factor, until every one holds (exit 2 when a segment cannot be made feasible); "
+                        "prints the factors and the margins per joint")
+    p.add_argument("--cues-csv", type=output_file(), metavar="F",
+                   help="write the pilot cues at the head point, head frame: G-vector [g], G level, onset rate "
+                        "[g/s], angular velocity [rad/s] and acceleration [rad/s^2]")
+    p.add_argument("--cues-plot", type=output_file(".png"), metavar="F",
+                   help="plot the pilot cues with the perception thresholds, sub-threshold segments shaded (PNG)")
+
+
+def _stretch_and_cues(args, model, prog, traj, dyn, log):
+    """``--stretch``, ``--cues-csv``, ``--cues-plot`` of ``sdt-gen trajectory``: the motion, stretched when asked."""
+    if not (args.stretch or args.cues_csv or args.cues_plot):
+        return traj
+    import numpy as np
+
+    from sdt_sym.control.feasibility import check_limits, program_planner, stretch_until_feasible
+    from sdt_sym.files import atomic_write
+
+    plan = program_planner(prog, model.joint_names, traj.scenario)
+    if args.cues_csv or args.cues_plot:
+        from sdt_sym.control.cues import head_point
+
+        head_point(model)                     # no head point: one line before any work
+    if args.stretch:
+        res = stretch_until_feasible(plan, model, dyn, prog.source)
+        traj = res.traj
+        if res.stretch:
+            names = {i: name for i, name, *_ in traj.segments}
+            log(f"stretched {len(res.stretch)} segments ({res.plans} plans): " + ", ".join(
+                f"{names[i]} x{s:.4g}" for i, s in sorted(res.stretch.items())) + f"; now {traj.duration:.3f} s")
+        else:
+            log("every limit and rating holds: nothing stretched")
+        print(f"{'joint':12s} {'limit':12s} {'peak':>10s} {'rating':>10s} {'margin':>8s} {'t [s]':>9s}")
+        for m in res.margins:
+            print(f"{m.joint:12s} {m.kind:12s} {m.peak:10.4g} {m.limit:10.4g} {100 * m.ratio:7.1f}% {m.time:9.3f}")
+    else:
+        traj = plan({})
+        if args.strict and check_limits(traj, model, dyn):
+            return traj                       # the command reports the violations and writes nothing
+    if args.cues_csv or args.cues_plot:
+        from sdt_sym.control.cues import Thresholds, classify, cues_csv, pilot_cues
+
+        cues = pilot_cues(model, dyn, traj)
+        th = Thresholds()
+        seg_cues = classify(cues, traj.segments, th)
+        sub = [c.name for c in seg_cues if c.sub_threshold]
+        log(f"pilot cues at '{cues.point}': peak G {cues.g_level.max():.4g} g, peak onset "
+            f"{abs(cues.onset_rate).max():.4g} g/s, peak angular acceleration "
+            f"{np.degrees(np.linalg.norm(cues.angular_acceleration, axis=1).max()):.4g} deg/s^2; "
+            f"sub-threshold segments: {', '.join(sub) or 'none'}")
+        if args.cues_csv:
+            atomic_write(args.cues_csv, cues_csv(cues))
+            log(f"wrote {args.cues_csv}")
+        if args.cues_plot:
+            from sdt_sym.report.plots import plot_cues
+
+            atomic_write(args.cues_plot, plot_cues(cues, seg_cues, th, f"Pilot cues at '{cues.point}', motion "
+                                                                          f"'{prog.name}', scenario '{traj.scenario.name}'"))
+            log(f"wrote {args.cues_plot}")
+    return traj
 
 
 def cmd_tune(args) -> int:
@@ -936,7 +1004,8 @@ def check_outputs(args) -> str | None:
     """Why the output files of ``args`` would overwrite an input file or each other (None if they do not)."""
     inputs = [(f"--{attr.replace('_', '-')}", Path(v)) for attr in ("model", "plant_model", "motion", "actuators")
               if isinstance(v := getattr(args, attr, None), str) and Path(v).is_file()]
-    outputs = [(f"--{attr}", v) for attr in ("csv", "plot", "json", "urdf") if (v := getattr(args, attr, None))]
+    outputs = [(f"--{attr.replace('_', '-')}", v) for attr in ("csv", "plot", "json", "urdf", "cues_csv", "cues_plot")
+               if (v := getattr(args, attr, None))]
     if getattr(args, "urdf", None):
         from sdt_sym.model.urdf import side_file_path
 

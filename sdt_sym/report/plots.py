@@ -5,7 +5,7 @@ import io
 
 import numpy as np
 
-__all__ = ["plot_errors", "plot_structural", "plot_tracking", "plot_trajectory", "scenario_files"]
+__all__ = ["plot_cues", "plot_errors", "plot_structural", "plot_tracking", "plot_trajectory", "scenario_files"]
 
 
 def _figure(rows: int, cols: int = 1, height: float = 2.4, sharex: bool = True):
@@ -112,3 +112,40 @@ def scenario_files(res) -> dict[str, bytes | str]:
             res, [("pd", "J_eff,max", "tab:blue"), ("pd_jmin", "J_eff,min", "tab:red")],
             f"Errors with PD, LTI plant at J_eff,max (blue) and J_eff,min (red), scenario '{res.name}'")
     return files
+
+
+def plot_cues(cues, segment_cues, thresholds, title: str = "") -> bytes:
+    """Pilot cues over time, head frame: G-vector and G level, angular velocity and angular
+    acceleration with the perception thresholds drawn (dashed) and the segments where a sense
+    gets a sub-threshold stimulus shaded (canals on the rotation panels, otoliths on the G panel)."""
+    plt, fig, axes = _figure(3, height=2.6)
+    deg = 180 / np.pi
+    t = cues.t
+    ax = axes[0, 0]
+    for i, c in enumerate("xyz"):
+        ax.plot(t, cues.specific_force[:, i], lw=1.0, label=f"f_{c}")
+    ax.plot(t, cues.g_level, color="k", lw=1.4, label="|f| (G level)")
+    ax.set_ylabel("specific force [g]")
+    panels = [(axes[1, 0], cues.angular_velocity * deg, np.linalg.norm(cues.angular_velocity, axis=1) * deg,
+               thresholds.angular_velocity * deg, "angular velocity [deg/s]", "w"),
+              (axes[2, 0], cues.angular_acceleration * deg, np.linalg.norm(cues.angular_acceleration, axis=1) * deg,
+               thresholds.angular_acceleration * deg, "angular acceleration [deg/s^2]", "alpha")]
+    for ax, vec, norm, th, label, sym in panels:
+        for i, c in enumerate("xyz"):
+            ax.plot(t, vec[:, i], lw=1.0, label=f"{sym}_{c}")
+        ax.plot(t, norm, color="k", lw=1.4, label=f"|{sym}|")
+        ax.axhline(th, color="tab:red", ls="--", lw=1.0, label=f"threshold {th:.3g}")
+        ax.axhline(-th, color="tab:red", ls="--", lw=1.0)
+        ax.set_ylabel(label)
+    for row, sub, what in ((0, "force_sub", "otoliths"), (1, "rotation_sub", "canals"), (2, "rotation_sub", "canals")):
+        label = f"sub-threshold ({what})"
+        for sc in segment_cues:
+            if getattr(sc, sub):
+                axes[row, 0].axvspan(sc.t_start, sc.t_end, color="tab:green", alpha=0.12, lw=0, label=label)
+                label = None
+    for ax in axes[:, 0]:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right", ncol=3)
+    axes[0, 0].set_title(title or f"Pilot cues at '{cues.point}' (frame of link '{cues.link}')")
+    axes[-1, 0].set_xlabel("t [s]")
+    return _png(plt, fig)
