@@ -33,6 +33,8 @@ __all__ = ["Cues", "SegmentCue", "Thresholds", "classify", "cues_csv", "head_poi
 
 #: Standard gravity, m/s^2: the unit g of a model without gravity.
 STANDARD_GRAVITY = 9.80665
+#: Samples per block in :func:`pilot_cues` (about 10 MB of frames each).
+CHUNK = 50_000
 
 
 @dataclass(frozen=True)
@@ -164,15 +166,18 @@ def pilot_cues(model, dynamics, traj, point: str | None = None) -> Cues:
     pt = head_point(model, point)
     link = model.joint_index(pt.link)
     q, qd, qdd = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (traj.q, traj.qd, traj.qdd))
-    _, _, acc = dynamics.point(pt.name, q, qd, qdd)
-    R, w, wd = _link_frames(model, q, qd, qdd, link)
     gravity = np.asarray(model.gravity, dtype=float)
     g0 = float(np.linalg.norm(gravity)) or STANDARD_GRAVITY
-    Rt = np.swapaxes(R, 1, 2)
-    f = np.einsum("kij,kj->ki", Rt, np.asarray(acc) - gravity) / g0
-    return Cues(t=np.asarray(traj.t, dtype=float), specific_force=f,
-                angular_velocity=np.einsum("kij,kj->ki", Rt, w),
-                angular_acceleration=np.einsum("kij,kj->ki", Rt, wd), point=pt.name, link=pt.link)
+    f, w_h, wd_h = (np.empty((q.shape[0], 3)) for _ in range(3))
+    for a in range(0, q.shape[0], CHUNK):       # in chunks: the (K, 3, 3) rotations of a long run stay small
+        b = slice(a, a + CHUNK)
+        _, _, acc = dynamics.point(pt.name, q[b], qd[b], qdd[b])
+        R, w, wd = _link_frames(model, q[b], qd[b], qdd[b], link)
+        Rt = np.swapaxes(R, 1, 2)
+        f[b] = np.einsum("kij,kj->ki", Rt, np.asarray(acc) - gravity) / g0
+        w_h[b], wd_h[b] = np.einsum("kij,kj->ki", Rt, w), np.einsum("kij,kj->ki", Rt, wd)
+    return Cues(t=np.asarray(traj.t, dtype=float), specific_force=f, angular_velocity=w_h,
+                angular_acceleration=wd_h, point=pt.name, link=pt.link)
 
 
 def classify(cues: Cues, segments, thresholds: Thresholds | None = None) -> list[SegmentCue]:
