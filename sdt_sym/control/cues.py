@@ -145,19 +145,24 @@ def _link_frames(model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, last: in
     R = np.broadcast_to(np.eye(3), (K, 3, 3)).copy()
     w = np.zeros((K, 3))
     wd = np.zeros((K, 3))
+
+    def fixed(R, M):                 # R @ M for one constant 3x3 M (einsum: one pass, no BLAS threads)
+        return np.einsum("kij,jl->kil", R, M)
+
+    between = np.eye(3)              # the constant rotation from the last joint's Rz(q) to the next one's
     for i, (j, (pre, post)) in enumerate(zip(model.joints, link_transforms(model))):
         if i > last:
             break
-        R = R @ pre[:3, :3]
+        R = fixed(R, between @ pre[:3, :3])
         z = R[:, :, 2]
         if j.kind != "prismatic":
             wd = wd + qdd[:, i, None] * z + np.cross(w, qd[:, i, None] * z)
             w = w + qd[:, i, None] * z
-            c, s = np.cos(q[:, i]), np.sin(q[:, i])
-            Rz = np.zeros((K, 3, 3))
-            Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -s, s, c, 1.0
-            R = R @ Rz
-        R = R @ post[:3, :3]
+            c, s = np.cos(q[:, i])[:, None], np.sin(q[:, i])[:, None]
+            x, y = R[:, :, 0].copy(), R[:, :, 1].copy()          # R @ Rz(q): columns x, y turn by q
+            R[:, :, 0], R[:, :, 1] = c * x + s * y, c * y - s * x
+        between = post[:3, :3]
+    R = fixed(R, between)
     return R, w, wd
 
 

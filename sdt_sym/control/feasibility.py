@@ -133,8 +133,8 @@ def margins(traj, model, dynamics) -> list[Margin]:
     return out
 
 
-def _needed_factor(traj, model, series, mask: np.ndarray):
-    """The least time factor s >= 1 by which the samples ``mask`` must be slowed down (pure time
+def _needed_factor(traj, model, series, span: slice):
+    """The least time factor s >= 1 by which the samples in ``span`` (a slice) must be slowed down (pure time
     scaling) to meet every limit and rating, with the (joint, field) that needs it most; ``inf``
     with the field when the part time scaling leaves alone (the gravity torque) is over a rating."""
     limits = _limits(model)
@@ -146,8 +146,8 @@ def _needed_factor(traj, model, series, mask: np.ndarray):
             if limit is None:
                 continue
             if kind == "rated_torque":
-                static = series["tau_m_static"][mask, k]
-                dyn = series["tau_m"][mask, k] - static
+                static = series["tau_m_static"][span, k]
+                dyn = series["tau_m"][span, k] - static
                 if np.any(np.abs(static) > limit * tol):
                     i = int(np.argmax(np.abs(static)))
                     return math.inf, (j.name, kind, float(np.abs(static)[i]), float(limit))
@@ -161,8 +161,8 @@ def _needed_factor(traj, model, series, mask: np.ndarray):
                 need = np.abs(dyn[push]) / room[push]
                 s = math.sqrt(float(need.max())) if need.size else 0.0
             else:
-                x = np.abs({"qd_max": traj.qd[mask, k], "qdd_max": traj.qdd[mask, k],
-                            "rated_speed": series["speed"][mask, k]}[kind])
+                x = np.abs({"qd_max": traj.qd[span, k], "qdd_max": traj.qdd[span, k],
+                            "rated_speed": series["speed"][span, k]}[kind])
                 ratio = float(x.max()) / limit if x.size else 0.0
                 s = math.sqrt(ratio) if kind == "qdd_max" else ratio
             if s > worst[0]:
@@ -223,8 +223,8 @@ def stretch_until_feasible(plan, model, dynamics, source: str = "motion", max_fa
         tol = 1e-9 * max(1.0, float(t[-1]))
         changed = False
         for index, name, t0, t1, _kind in traj.segments:
-            inside = (t >= t0 - tol) & (t <= t1 + tol)
-            if not (inside & bad).any():
+            inside = slice(int(np.searchsorted(t, t0 - tol, "left")), int(np.searchsorted(t, t1 + tol, "right")))
+            if not bad[inside].any():
                 continue
             s, field = _needed_factor(traj, model, series, inside)
             where = f"{source}: segment {index + 1} '{name}'"
