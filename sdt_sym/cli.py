@@ -4,6 +4,7 @@
     sdt-gen check [--model ...] [--out DIR]                   exit 1 and a diff when stale
     sdt-gen --check                                           the same
     sdt-gen trajectory [--motion typical] [--scenario nominal] [--csv F] [--plot F.png]
+                       [--stretch] [--cues-csv F] [--cues-plot F.png]   margins, time stretching, pilot cues
     sdt-gen tune [--motion typical] [--scenario nominal] [--json F] [--rule paper|everywhere]
     sdt-gen simulate [--scenario ...] [--plant lti|nonlinear] [--out DIR] [--json F]   Figs. 5-9
     sdt-gen report [--out DIR]                                Markdown + HTML report of the paper's results
