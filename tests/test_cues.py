@@ -251,3 +251,44 @@ def test_cli_writes_the_cues_and_the_stretched_motion(tmp_path, dyn):
     # the cue files are output files like the others: checked before any work
     proc = run_cli(["trajectory", "--cues-csv", "c.csv", "--csv", "c.csv"], tmp_path)
     assert proc.returncode == 2 and "--cues-csv c.csv: is the --csv file too" in proc.stderr
+
+
+def test_cues_are_the_same_in_blocks(dyn, monkeypatch):
+    import sdt_sym.control.cues as cues_module
+
+    q, qd, qdd = states(4, 50, seed=3)
+    traj = SimpleNamespace(t=np.arange(50) * 1e-3, q=q, qd=qd, qdd=qdd)
+    whole = pilot_cues(SDT, dyn, traj)
+    monkeypatch.setattr(cues_module, "CHUNK", 7)
+    blocks = pilot_cues(SDT, dyn, traj)
+    for field in ("specific_force", "angular_velocity", "angular_acceleration"):
+        np.testing.assert_allclose(getattr(blocks, field), getattr(whole, field), rtol=0, atol=1e-15)
+
+
+def test_a_model_without_a_head_point_is_one_clear_line(tmp_path):
+    from dataclasses import replace
+
+    from sdt_sym.model.robot import Point
+
+    with pytest.raises(ValueError, match=r"^model 'sdt' has no point 'pilot_head' \(pilot cues need a \[\[point\]\]"):
+        head_point(replace(SDT, points=()))
+    two = replace(SDT, points=(Point("a", "pitch", (0, 0, 0)), Point("b", "roll", (0, 0, 0))))
+    with pytest.raises(ValueError, match="2 other points \\(a, b\\): name the head point"):
+        head_point(two)
+    assert head_point(two, "b").link == "roll"
+    with pytest.raises(ValueError, match="has no point 'c'; its points are a, b"):
+        head_point(two, "c")
+
+
+def test_stretching_is_bounded(dyn):
+    prog = parse_motion({"name": "brisk", "joint": [
+        {"name": "yaw", "segment": [{"target": 1.0, "qd_max": 1.0, "qdd_max": 2.0}]}]}, "brisk.toml", NAMES)
+    plan = program_planner(prog, NAMES)
+    with pytest.raises(FeasibilityError, match=r"^brisk.toml: segment 1 'yaw 1': joint 'yaw' qdd_max: needs the "
+                                               r"segment 1\.58\d* times slower, more than the 1\.2 allowed$"):
+        stretch_until_feasible(plan, SDT, dyn, "brisk.toml", max_factor=1.2)
+    with pytest.raises(FeasibilityError, match="still .* % of the rating after 0 rounds of stretching$"):
+        stretch_until_feasible(plan, SDT, dyn, "brisk.toml", max_rounds=0)
+    for bad in ({0: 0.5}, {0: float("nan")}, {3: 2.0}):
+        with pytest.raises(ValueError, match="brisk.toml: "):
+            plan(bad)

@@ -205,7 +205,7 @@ def stretch_until_feasible(plan, model, dynamics, source: str = "motion", max_fa
     factor a pure time scaling would need (speeds scale by 1/s, accelerations and the dynamic part
     of the torque by 1/s^2; the gravity torque does not shrink), multiplies that segment's factor by
     it, and plans again; at most ``max_rounds`` rounds.  Raises :class:`FeasibilityError`, one line
-    naming ``source``, the segment and the field, when a segment's gravity torque alone is over a
+    naming ``source``, the segment (its place in ``.segments``, from 1, and its name) and the field, when a segment's gravity torque alone is over a
     rating, when the factor would pass ``max_factor``, or when the rounds run out.
     """
     if not (math.isfinite(max_factor) and max_factor >= 1):
@@ -222,12 +222,12 @@ def stretch_until_feasible(plan, model, dynamics, source: str = "motion", max_fa
         t = np.asarray(traj.t)
         tol = 1e-9 * max(1.0, float(t[-1]))
         changed = False
-        for index, name, t0, t1, _kind in traj.segments:
+        for number, (index, name, t0, t1, _kind) in enumerate(traj.segments, 1):
             inside = slice(int(np.searchsorted(t, t0 - tol, "left")), int(np.searchsorted(t, t1 + tol, "right")))
             if not bad[inside].any():
                 continue
             s, field = _needed_factor(traj, model, series, inside)
-            where = f"{source}: segment {index + 1} '{name}'"
+            where = f"{source}: segment {number} '{name}'"
             if math.isinf(s):
                 joint, kind, static, limit = field
                 raise FeasibilityError(f"{where}: joint '{joint}' {kind}: the gravity torque alone reaches "
@@ -243,10 +243,10 @@ def stretch_until_feasible(plan, model, dynamics, source: str = "motion", max_fa
             i = int(np.argmax(bad))
             raise FeasibilityError(f"{source}: t = {t[i]:.3f} s: a limit is exceeded outside every segment")
     worst = max(margins(traj, model, dynamics), key=lambda m: m.ratio)
-    seg = next((s for s in traj.segments if s[2] <= worst.time <= s[3]), None)
-    where = f"segment {seg[0] + 1} '{seg[1]}'" if seg else f"t = {worst.time:.3f} s"
+    seg = next(((k, s) for k, s in enumerate(traj.segments, 1) if s[2] <= worst.time <= s[3]), None)
+    where = f"segment {seg[0]} '{seg[1][1]}'" if seg else f"t = {worst.time:.3f} s"
     raise FeasibilityError(f"{source}: {where}: joint '{worst.joint}' {worst.kind}: still "
-                           f"{100 * worst.ratio:.1f} % of the rating after {max_rounds} stretches")
+                           f"{100 * worst.ratio:.1f} % of the rating after {max_rounds} rounds of stretching")
 
 
 @dataclass(frozen=True)
