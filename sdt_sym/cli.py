@@ -617,8 +617,8 @@ def _stretch_and_cues(args, model, prog, traj, dyn, log):
         if args.cues_plot:
             from sdt_sym.report.plots import plot_cues
 
-            atomic_write(args.cues_plot, plot_cues(cues, seg_cues, th, f"Pilot cues at '{cues.point}', motion "
-                                                                          f"'{prog.name}', scenario '{traj.scenario.name}'"))
+            title = f"Pilot cues at '{cues.point}', motion '{prog.name}', scenario '{traj.scenario.name}'"
+            atomic_write(args.cues_plot, plot_cues(cues, seg_cues, th, title))
             log(f"wrote {args.cues_plot}")
     return traj
 

@@ -9,8 +9,7 @@ import numpy as np
 from sdt_sym.model.motion import Trajectory
 
 __all__ = ["FeasibilityError", "Margin", "SegmentedTrajectory", "Stretched", "Violation", "check_limits", "margins",
-           "motor_series", "program_planner",
-           "stretch_until_feasible"]
+           "motor_series", "program_planner", "stretch_until_feasible"]
 
 
 @dataclass(frozen=True)
@@ -138,7 +137,7 @@ def _needed_factor(traj, model, series, span: slice):
     scaling) to meet every limit and rating, with the (joint, field) that needs it most; ``inf``
     with the field when the part time scaling leaves alone (the gravity torque) is over a rating."""
     limits = _limits(model)
-    worst = (1.0, None)
+    worst = (1.0, ("", "limits"))
     tol = 1 + 1e-9
     for k, j in enumerate(model.joints):
         for kind in KINDS:
@@ -205,8 +204,9 @@ def stretch_until_feasible(plan, model, dynamics, source: str = "motion", max_fa
     factor a pure time scaling would need (speeds scale by 1/s, accelerations and the dynamic part
     of the torque by 1/s^2; the gravity torque does not shrink), multiplies that segment's factor by
     it, and plans again; at most ``max_rounds`` rounds.  Raises :class:`FeasibilityError`, one line
-    naming ``source``, the segment (its place in ``.segments``, from 1, and its name) and the field, when a segment's gravity torque alone is over a
-    rating, when the factor would pass ``max_factor``, or when the rounds run out.
+    naming ``source``, the segment (its place in ``.segments``, from 1, and its name) and the field,
+    when a segment's gravity torque alone is over a rating, when the factor would pass
+    ``max_factor``, or when the rounds run out.
     """
     if not (math.isfinite(max_factor) and max_factor >= 1):
         raise ValueError(f"max_factor must be a finite number >= 1, not {max_factor!r}")
@@ -275,7 +275,7 @@ def program_planner(program, joint_names: tuple[str, ...], scenario="nominal", p
         for index, s in stretch.items():
             if not (isinstance(index, int) and 0 <= index < len(order)):
                 raise ValueError(f"{program.source or program.name}: no segment {index!r} to stretch")
-            if not (math.isfinite(s) and s >= 1):
+            if isinstance(s, bool) or not isinstance(s, (int, float)) or not (math.isfinite(s) and s >= 1):
                 raise ValueError(f"{program.source or program.name}: segment {index + 1}: stretch factor must be "
                                  f"a finite number >= 1, not {s!r}")
         joints = []
