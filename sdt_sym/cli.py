@@ -5,6 +5,7 @@
     sdt-gen --check                                           the same
     sdt-gen trajectory [--motion typical] [--scenario nominal] [--csv F] [--plot F.png]
     sdt-gen trajectory --cabin coordinated_turn [--csv F] [--plot F.png]   a cabin program (docs/cabin-format.md)
+                       [--stretch] [--cues-csv F] [--cues-plot F.png]   margins, time stretching, pilot cues
     sdt-gen tune [--motion typical] [--scenario nominal] [--json F] [--rule paper|everywhere]
     sdt-gen simulate [--scenario ...] [--plant lti|nonlinear] [--out DIR] [--json F]   Figs. 5-9
     sdt-gen report [--out DIR]                                Markdown + HTML report (the SDT: beside the paper's)
@@ -330,6 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true", help="exit 2 when a limit or rating is exceeded")
     p.add_argument("--cabin", default=None, metavar="FILE_OR_NAME",
                    help="plan a cabin program (attitude and G level, docs/cabin-format.md) instead of --motion")
+    _cue_options(p)
     p = sub.add_parser("tune", help="effective inertias and PD gains (the SDT: beside the paper's Table 1)")
     _common(p)
     _motion_options(p)
@@ -531,6 +533,7 @@ def cmd_trajectory(args) -> int:
     model = load(args)
     prog, traj = _load_motion(args, model)
     dyn = dynamics_for(model)
+    traj = _stretch_and_cues(args, model, prog, traj, dyn, log)
     sc = traj.scenario
     log(f"{prog.name} / {sc.name} (velocity limits x{sc.velocity_scale:g}, acceleration limits "
         f"x{sc.acceleration_scale:g}, end points kept): {traj.duration:.3f} s, {len(traj.t)} samples "
@@ -579,6 +582,11 @@ def _cabin_trajectory(args) -> int:
         print(f"sdt-gen: warning: cabin program '{prog.name}' is written for model '{prog.model}', not "
               f"'{model.name}'", file=sys.stderr)
     traj = plan_cabin(model, prog)
+    dyn = dynamics_for(model)
+    if not traj.gimbal_lock:
+        traj = _stretch_and_cues(args, model, prog, traj, dyn, log,
+                                 plan=lambda stretch: plan_cabin(model, prog, stretch=stretch or None),
+                                 label=f"cabin program '{prog.name}'")
     if traj.gimbal_lock:
         lines = []
         for t, att in traj.gimbal_lock:
@@ -596,7 +604,7 @@ def _cabin_trajectory(args) -> int:
     for k, name in enumerate(model.joint_names):
         print(f"{name:12s} {traj.q[:, k].min():9.4f} {traj.q[:, k].max():9.4f} {np.abs(traj.qd[:, k]).max():9.4f} "
               f"{np.abs(traj.qdd[:, k]).max():10.4f}")
-    violations = check_limits(traj, model, dynamics_for(model))
+    violations = check_limits(traj, model, dyn)
     for v in violations:
         print(f"sdt-gen: {'error' if args.strict else 'warning'}: {prog.source}: {v}", file=sys.stderr)
     if violations and args.strict:
@@ -614,6 +622,77 @@ def _cabin_trajectory(args) -> int:
         atomic_write(args.plot, plot_trajectory(traj))
         log(f"wrote {args.plot}")
     return 0
+
+
+# ------------------------------------------------------------------ trajectory: pilot cues and time stretching
+def _cue_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--stretch", action="store_true",
+                   help="slow down the segments that exceed a joint limit or motor rating, each by its own "
+                        "time factor, until every one holds (exit 2 when a segment cannot be made feasible); "
+                        "prints the factors and the margins per joint")
+    p.add_argument("--cues-csv", type=output_file(), metavar="F",
+                   help="write the pilot cues at the head point, head frame: G-vector [g], G level, onset rate "
+                        "[g/s], angular velocity [rad/s] and acceleration [rad/s^2]")
+    p.add_argument("--cues-plot", type=output_file(".png"), metavar="F",
+                   help="plot the pilot cues with the perception thresholds, sub-threshold segments shaded (PNG)")
+
+
+def _stretch_and_cues(args, model, prog, traj, dyn, log, plan=None, label=None):
+    """``--stretch``, ``--cues-csv``, ``--cues-plot`` of ``sdt-gen trajectory``: the motion, stretched when asked.
+
+    ``plan(stretch)`` plans the motion with per-segment time factors (default: the joint-space
+    program's planner); ``label`` names the motion in the plot's title."""
+    if not (args.stretch or args.cues_csv or args.cues_plot):
+        return traj
+    import numpy as np
+
+    from sdt_sym.control.feasibility import check_limits, program_planner, stretch_until_feasible
+    from sdt_sym.files import atomic_write
+
+    if plan is None:
+        plan = program_planner(prog, model.joint_names, traj.scenario)
+        label = f"motion '{prog.name}', scenario '{traj.scenario.name}'"
+    if args.cues_csv or args.cues_plot:
+        from sdt_sym.control.cues import head_point
+
+        head_point(model)                     # no head point: one line before any work
+    if args.stretch:
+        res = stretch_until_feasible(plan, model, dyn, prog.source)
+        traj = res.traj
+        if res.stretch:
+            names = {i: name for i, name, *_ in traj.segments}
+            log(f"stretched {len(res.stretch)} segments ({res.plans} plans): " + ", ".join(
+                f"{names[i]} x{s:.4g}" for i, s in sorted(res.stretch.items())) + f"; now {traj.duration:.3f} s")
+        else:
+            log("every limit and rating holds: nothing stretched")
+        print(f"{'joint':12s} {'limit':12s} {'peak':>10s} {'rating':>10s} {'margin':>8s} {'t [s]':>9s}")
+        for m in res.margins:
+            print(f"{m.joint:12s} {m.kind:12s} {m.peak:10.4g} {m.limit:10.4g} {100 * m.ratio:7.1f}% {m.time:9.3f}")
+    else:
+        traj = plan({})
+        if args.strict and check_limits(traj, model, dyn):
+            return traj                       # the command reports the violations and writes nothing
+    if args.cues_csv or args.cues_plot:
+        from sdt_sym.control.cues import Thresholds, classify, cues_csv, pilot_cues
+
+        cues = pilot_cues(model, dyn, traj)
+        th = Thresholds()
+        seg_cues = classify(cues, traj.segments, th)
+        sub = [c.name for c in seg_cues if c.sub_threshold]
+        log(f"pilot cues at '{cues.point}': peak G {cues.g_level.max():.4g} g, peak onset "
+            f"{abs(cues.onset_rate).max():.4g} g/s, peak angular acceleration "
+            f"{np.degrees(np.linalg.norm(cues.angular_acceleration, axis=1).max()):.4g} deg/s^2; "
+            f"sub-threshold segments: {', '.join(sub) or 'none'}")
+        if args.cues_csv:
+            atomic_write(args.cues_csv, cues_csv(cues))
+            log(f"wrote {args.cues_csv}")
+        if args.cues_plot:
+            from sdt_sym.report.plots import plot_cues
+
+            title = f"Pilot cues at '{cues.point}', {label}"
+            atomic_write(args.cues_plot, plot_cues(cues, seg_cues, th, title))
+            log(f"wrote {args.cues_plot}")
+    return traj
 
 
 def cmd_tune(args) -> int:
@@ -1002,7 +1081,8 @@ def check_outputs(args) -> str | None:
     """Why the output files of ``args`` would overwrite an input file or each other (None if they do not)."""
     inputs = [(f"--{attr.replace('_', '-')}", Path(v)) for attr in ("model", "plant_model", "motion", "actuators", "cabin")
               if isinstance(v := getattr(args, attr, None), str) and Path(v).is_file()]
-    outputs = [(f"--{attr}", v) for attr in ("csv", "plot", "json", "urdf") if (v := getattr(args, attr, None))]
+    outputs = [(f"--{attr.replace('_', '-')}", v) for attr in ("csv", "plot", "json", "urdf", "cues_csv", "cues_plot")
+               if (v := getattr(args, attr, None))]
     if getattr(args, "urdf", None):
         from sdt_sym.model.urdf import side_file_path
 
