@@ -12,6 +12,7 @@
     sdt-gen export --urdf FILE [--model ...] [--force]        the model as URDF (+ FILE's side file)
     sdt-gen sweep STUDY --out DIR [--workers N|--scheduler ADDR]   a parameter study (docs/study-format.md)
     sdt-gen report --study DIR [--out DIR]                    its distributions, worst cases, sensitivities
+    sdt-gen readings [--part ...] [--json F] [--out DIR]      every reading of the scaled runs, J_eff(q(t)), sensitivity
 
 ``--model robot.urdf`` reads a URDF, with ``--base LINK``, ``--tip LINK`` and
 ``--actuators FILE`` (the side file) wherever ``--model`` is accepted.
@@ -54,7 +55,8 @@ from pathlib import Path
 from sdt_sym.model.robot import ModelError, bundled_models, load_model
 
 EXIT_STALE, EXIT_INPUT, EXIT_BUILD, EXIT_INTERNAL = 1, 2, 3, 4
-COMMANDS = ("generate", "check", "trajectory", "tune", "sil", "simulate", "report", "calibrate", "export", "sweep")
+COMMANDS = ("generate", "check", "trajectory", "tune", "sil", "simulate", "report", "calibrate", "export", "sweep",
+            "readings")
 #: Set to 1 to get the traceback with an error.
 DEBUG_ENV = "SDT_SYM_DEBUG"
 SUBSTEPS = (1, 1000)              # RK4 steps per interpolation period
@@ -400,8 +402,58 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--serial", action="store_true", help="run in this process, without Dask")
     p.add_argument("--csv", action="store_true", help="also write results.csv")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    _readings_parser(sub)
     parser.subcommands = dict(sub.choices)
     return parser
+
+
+# ------------------------------------------------------------------ sdt-gen readings
+def _readings_parser(sub) -> None:
+    from sdt_sym.files import RECORD as RESULT_RECORD
+    from sdt_sym.paper.findings import PARTS
+
+    p = sub.add_parser("readings", help="the scaled runs under every reading of x20 and x50, the J_eff(q(t)) "
+                                        "actuator of Fig. 6, the sensitivity to the mass properties")
+    _common(p)
+    _motion_arg(p)
+    p.add_argument("--part", nargs="+", choices=list(PARTS), default=list(PARTS), metavar="PART",
+                   help=f"what to compute: {', '.join(PARTS)} (default: all; sensitivity generates model copies)")
+    p.add_argument("--json", type=output_file(), help="write the numbers as JSON")
+    p.add_argument("--out", type=output_folder, help="write readings.md, readings.json and the plots here: a new "
+                   f"folder or one sdt-gen wrote results into (it records them in {RESULT_RECORD})")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite files in --out that sdt-gen did not write, or that changed since")
+
+
+def cmd_readings(args) -> int:
+    from sdt_sym.files import FolderError, atomic_write, check_result_folder, write_result_folder
+    from sdt_sym.paper.findings import file_names, json_document, study
+
+    require_compiler("readings")
+    parts = list(dict.fromkeys(args.part))
+    if args.out:
+        try:
+            check_result_folder(args.out, file_names(parts), args.force, "sdt-gen readings")
+        except FolderError as exc:
+            print(f"sdt-gen: {exc}", file=sys.stderr)
+            return EXIT_INPUT
+    model = load(args)
+    prog = _load_program(args, model)
+    doc, md, plots = study(model, prog, parts, log=_log(args.quiet))
+    sys.stdout.write(md)
+    text = json_document(doc)
+    if args.out:
+        try:
+            write_result_folder(args.out, {"readings.md": md, "readings.json": text, **plots}, args.force,
+                                "sdt-gen readings")
+        except FolderError as exc:
+            print(f"sdt-gen: {exc}", file=sys.stderr)
+            return EXIT_INPUT
+        _log(args.quiet)(f"wrote {2 + len(plots)} files to {args.out}")
+    if args.json:
+        atomic_write(args.json, text)
+        _log(args.quiet)(f"wrote {args.json}")
+    return 0
 
 
 def load(args, model: str | None = None):
@@ -1019,7 +1071,7 @@ def main(argv: list[str] | None = None) -> int:
     debug = os.environ.get(DEBUG_ENV, "").strip() not in ("", "0")
     handlers = {"generate": cmd_generate, "check": cmd_check, "trajectory": cmd_trajectory, "tune": cmd_tune,
                 "calibrate": cmd_calibrate, "sil": cmd_sil, "simulate": cmd_simulate, "report": cmd_report,
-                "export": cmd_export, "sweep": cmd_sweep}
+                "export": cmd_export, "sweep": cmd_sweep, "readings": cmd_readings}
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:

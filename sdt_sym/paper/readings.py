@@ -240,8 +240,7 @@ def run_reading(reading: Reading, model, dyn, program, nominal: Trajectory | Non
 
 def readings_table(model, dyn, program, readings=READINGS, plants=("lti", "nonlinear"),
                    progress=None) -> list[ReadingResult]:
-    """Every reading's row (:class:`ReadingResult`), with the nominal motion as a first
-    row of reference (key ``nominal``, factors 1)."""
+    """Every reading's row (:class:`ReadingResult`), factors against the nominal motion."""
     nominal = sample(program, model.joint_names, "nominal")
     out = []
     for i, r in enumerate(readings):
@@ -295,13 +294,17 @@ def markdown_section(results: list[ReadingResult], model, command: str = "sdt-ge
     lines.append("")
     for run, (fig, says) in PAPER_CLAIMS.items():
         rows = [res for res in results if res.reading.run == run]
-        yes = [res.reading.label for res in rows if reproduces(res).startswith("yes")]
-        cons = [res.reading.label for res in rows if reproduces(res) == "yes"]
-        best = max(rows, key=lambda res: min(res.lti_ratio), default=None)
-        if best is None:
+        if not rows:
             continue
-        lines.append(f"- {fig} (the paper: {says}). PD / CTC >= {MARKED_RATIO:g} on every joint: "
-                     f"{', '.join(yes) if yes else 'no reading'}"
-                     f"{'' if cons or not yes else ' (none of them kinematically consistent)'}. Highest least "
-                     f"ratio over the joints: {best.reading.label}, {min(best.lti_ratio):.3g}.")
+        parts = []
+        for verdict in ("yes", "partly"):
+            picked = [res for res in rows if reproduces(res).split(" ")[0] == verdict]
+            if picked:
+                parts.append(f"{'on every joint' if verdict == 'yes' else 'on some joints'}: " + "; ".join(
+                    f"{res.reading.label}{'' if res.reading.consistent else ' (inconsistent)'}"
+                    + ("" if verdict == "yes" else " (" + ", ".join(
+                        f"{name} {x:.3g}" for name, x in zip(model.joint_names, res.lti_ratio)
+                        if x >= MARKED_RATIO) + ")") for res in picked))
+        lines.append(f"- {fig} (the paper: {says}). PD / CTC >= {MARKED_RATIO:g}, LTI plant, "
+                     + ("; ".join(parts) if parts else "on no joint in any reading") + ".")
     return "\n".join(lines) + "\n"
