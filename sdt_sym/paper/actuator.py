@@ -20,7 +20,9 @@ With ``J_eff`` held constant it is the engine's LTI plant, which the tests check
 
 :func:`inertia_band` runs PD on the J_eff,max, J_eff,min and time-varying plants
 with the same gains and measures per joint the share of the periods in which the
-time-varying error lies between the two LTI errors.  :func:`plot_band` draws them.
+time-varying error lies between the two LTI errors, how far outside it gets, and how
+narrow the band is where it does (the curves cross there: the time-varying error,
+which remembers the inertia of the moments before, passes beside the crossing).  :func:`plot_band` draws them.
 
 :func:`lti_run` also takes a separate reference for eq. (3) (``load_reference``):
 the scaled-runs study uses it for the reading in which only the signal fed to
@@ -129,12 +131,14 @@ class BandResult:
     tolerance: list[float]           # rad: how far outside still counts as inside (rounding)
     outside_worst: list[float]       # largest distance outside the band, rad
     outside_worst_time: list[float | None]
+    outside_band_width: list[float]  # widest band (J_max - J_min error gap) at an outside period, / max |e_jmax|
     scenario: str
 
     def as_dict(self) -> dict:
         return {"scenario": self.scenario, "joints": list(self.joint_names), "jeff_max": self.jeff_max,
                 "jeff_min": self.jeff_min, "inside_share": self.inside_share, "tolerance": self.tolerance,
                 "outside_worst": self.outside_worst, "outside_worst_time": self.outside_worst_time,
+                "outside_band_width": self.outside_band_width,
                 "max_abs_error": {"jeff_max": np.max(np.abs(self.e_jmax), 0).tolist(),
                                   "jeff_min": np.max(np.abs(self.e_jmin), 0).tolist(),
                                   "time_varying": np.max(np.abs(self.e_tv), 0).tolist()}}
@@ -166,8 +170,11 @@ def inertia_band(model, dyn, program, scenario: str = "nominal", rel_tol: float 
     inside = out == 0.0
     worst = out.max(axis=0)
     when = [float(tv.t[int(np.argmax(out[:, k]))]) if worst[k] > 0 else None for k in range(model.n)]
+    scale = np.max(np.abs(e_max), axis=0)
+    width = [float(np.max((hi - lo)[~inside[:, k], k]) / scale[k]) if not inside[:, k].all() else 0.0
+             for k in range(model.n)]
     return BandResult(model.joint_names, tv.t, e_max, e_min, tv.error, tv.jeff, list(jmax), list(jmin),
-                      inside.mean(axis=0).tolist(), tol.tolist(), worst.tolist(), when, scenario)
+                      inside.mean(axis=0).tolist(), tol.tolist(), worst.tolist(), when, width, scenario)
 
 
 def plot_band(band: BandResult) -> bytes:

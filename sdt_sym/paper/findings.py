@@ -89,7 +89,8 @@ def band_section(bands) -> str:
              "(`sdt_sym.paper.actuator.lti_run`, numpy RK4, the plant's own q; decoupled per joint). Per joint "
              f"({names}):", "",
              "| scenario | J_eff variation [%] | periods inside the band [%] | worst distance outside [mrad] | "
-             "max error J_max / J(q(t)) / J_min [mrad] |", "|---|---|---|---|---|"]
+             "widest band where outside [% of max error] | max error J_max / J(q(t)) / J_min [mrad] |",
+             "|---|---|---|---|---|---|"]
     for b in bands:
         d = b.as_dict()
         var = [100 * (a - c) / a for a, c in zip(b.jeff_max, b.jeff_min)]
@@ -97,7 +98,8 @@ def band_section(bands) -> str:
         errs = " ; ".join(f"{1e3 * x:.4g} / {1e3 * y:.4g} / {1e3 * z:.4g}"
                           for x, y, z in zip(me["jeff_max"], me["time_varying"], me["jeff_min"]))
         lines.append(f"| {b.scenario} | {_cells(var, '.2f')} | {_cells([100 * x for x in b.inside_share], '.2f')} | "
-                     f"{_cells([1e3 * x for x in b.outside_worst], '.2g')} | {errs} |")
+                     f"{_cells([1e3 * x for x in b.outside_worst], '.2g')} | "
+                     f"{_cells([100 * x for x in b.outside_band_width], '.2g')} | {errs} |")
     lines.append("")
     return "\n".join(lines) + "\n"
 
