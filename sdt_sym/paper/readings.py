@@ -152,7 +152,8 @@ class ReadingResult:
 
     reading: Reading
     duration: float
-    qd_factor: list[float] | None          # achieved peak |qd| / nominal peak |qd| (None: inconsistent)
+    qd_factor: list[float] | None          # achieved peak |qd| / nominal peak |qd| (None: inconsistent;
+                                            # NaN for a joint the nominal motion does not move)
     qdd_factor: list[float] | None
     fed_factor: float                       # what multiplies the arrays the controller is given
     torque_ratio: list[float | None]        # peak |eq. (2)| / rated torque
@@ -262,7 +263,7 @@ def reproduces(res: ReadingResult) -> str:
 def _cells(values, fmt: str = ".3g") -> str:
     if values is None:
         return "-"
-    return " ".join("-" if v is None else f"{v:{fmt}}" for v in values)
+    return " ".join("-" if v is None or not math.isfinite(v) else f"{v:{fmt}}" for v in values)
 
 
 def markdown_section(results: list[ReadingResult], model, command: str = "sdt-gen readings") -> str:
