@@ -275,7 +275,7 @@ def test_bad_programs_one_line_each_exit_2_nothing_written(body, lines, tmp_path
 
 def test_devices_and_unknown_names_are_refused(capsys):
     assert cli.main(["trajectory", "--cabin", "/dev/zero", "-q"]) == 2
-    assert "--cabin /dev/zero: is not a regular file" in capsys.readouterr().err
+    assert "--cabin /dev/zero: the cabin program is a device; only a regular file is read" in capsys.readouterr().err
     assert cli.main(["trajectory", "--cabin", "lean", "-q"]) == 2
     assert capsys.readouterr().err.strip().endswith("(did you mean 'leans'?)")
     assert cli.main(["trajectory", "--cabin", "leans", "--model", "puma560", "-q"]) == 2

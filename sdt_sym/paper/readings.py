@@ -269,7 +269,7 @@ def _cells(values, fmt: str = ".3g") -> str:
 def markdown_section(results: list[ReadingResult], model, command: str = "sdt-gen readings") -> str:
     """The table and the verdict per figure as Markdown (a section a report can include)."""
     names = ", ".join(model.joint_names)
-    lines = [f"## The scaled runs: every reading of \"x20\" and \"x50\"", "",
+    lines = ["## The scaled runs: every reading of \"x20\" and \"x50\"", "",
              f"Measured by `{command}`. Per joint ({names}): achieved peak factors against the nominal "
              "motion, peak motor torque of eq. (2) along the reference over the rating, and PD / CTC "
              "max-error ratio (> 1: computed torque better) on the paper's LTI plant and on the nonlinear "
