@@ -5,6 +5,8 @@ Used by the tests (``*_ref``) and the benchmarks as baselines:
 * :func:`pinocchio_model`: a Pinocchio ``Model`` (``pip install pin``), one
   revolute-z joint per model joint placed at the chain's fixed transform X_i,
   each link's inertia moved into its joint frame;
+* :func:`rtb_robot`: a Corke Robotics Toolbox ``DHRobot`` from the DH table alone
+  (standard or modified), the toolbox's own frames and ``rne``;
 * :func:`numpy_rnea`: a plain numpy recursive Newton-Euler, written the way a user
   would write it from Craig's textbook, on DH frames and link-frame inertias.
 
@@ -42,20 +44,38 @@ def pinocchio_model(model: RobotModel):
     return pm
 
 
-def rtb_robot(model: RobotModel):
-    """A Corke Robotics Toolbox ``DHRobot`` of a standard-DH model, no motors."""
+def rtb_robot(model: RobotModel, tool=None):
+    """A Corke Robotics Toolbox ``DHRobot`` of a DH model (standard or modified), no motors.
+
+    Built from the DH table alone through the toolbox's own link classes
+    (``RevoluteDH``/``PrismaticDH``, ``RevoluteMDH``/``PrismaticMDH``), so its
+    kinematics and ``rne`` are independent of the project's frames.  A revolute
+    joint's ``offset`` is the toolbox's ``offset``; a prismatic joint's fixed angle
+    is its ``theta`` and its fixed ``d`` the toolbox's ``offset`` (``d = q + offset``).
+    ``tool``: an optional position in the last link's frame, the toolbox's tool frame.
+    """
     import roboticstoolbox as rtb
 
-    if model.convention != "standard":
-        raise ValueError("rtb_robot builds standard DH models only")
+    if model.convention not in ("standard", "modified"):
+        raise ValueError(f"rtb_robot builds DH models only, not {model.convention!r}")
+    mdh = model.convention == "modified"
+    revolute, prismatic = (rtb.RevoluteMDH, rtb.PrismaticMDH) if mdh else (rtb.RevoluteDH, rtb.PrismaticDH)
     links = []
     for j in model.joints:
         I = np.array(j.link.inertia)
-        links.append(rtb.RevoluteDH(d=j.d, a=j.a, alpha=j.alpha.value, offset=j.offset.value,
-                                    m=j.link.mass, r=list(j.link.com),
-                                    I=[I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[1, 2], I[0, 2]],
-                                    Jm=0.0, G=1.0, B=0.0, Tc=[0.0, 0.0]))
-    return rtb.DHRobot(links, name=model.name, gravity=list(model.gravity))
+        common = dict(a=j.a, alpha=j.alpha.value, m=j.link.mass, r=list(j.link.com),
+                      I=[I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[1, 2], I[0, 2]], Jm=0.0, G=1.0, B=0.0,
+                      Tc=[0.0, 0.0])
+        if j.kind == "prismatic":
+            links.append(prismatic(theta=j.offset.value, offset=j.d, **common))
+        else:
+            links.append(revolute(d=j.d, offset=j.offset.value, **common))
+    robot = rtb.DHRobot(links, name=model.name, gravity=list(model.gravity))
+    if tool is not None:
+        from spatialmath import SE3
+
+        robot.tool = SE3.Trans(*[float(x) for x in tool])
+    return robot
 
 
 def numpy_rnea(model: RobotModel, q, qd, qdd, gravity: bool = True) -> np.ndarray:
