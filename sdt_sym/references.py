@@ -8,7 +8,9 @@ Used by the tests (``*_ref``) and the benchmarks as baselines:
 * :func:`rtb_robot`: a Corke Robotics Toolbox ``DHRobot`` from the DH table alone
   (standard or modified), the toolbox's own frames and ``rne``;
 * :func:`numpy_rnea`: a plain numpy recursive Newton-Euler, written the way a user
-  would write it from Craig's textbook, on DH frames and link-frame inertias.
+  would write it from Craig's textbook, on DH frames and link-frame inertias;
+* :func:`christoffel_symbols`: h_ijk as the Christoffel symbols of any mass matrix
+  (Pinocchio's), by central differences.
 
 Neither uses SymPy's derivation: only the model's numbers and the DH definitions.
 """
@@ -20,7 +22,8 @@ import numpy as np
 from sdt_sym.model.frames import dh_link_transforms, link_transforms, rz as _rz, transform as _T
 from sdt_sym.model.robot import RobotModel
 
-__all__ = ["dh_link_transforms", "link_transforms", "numpy_rnea", "pinocchio_model", "rtb_robot"]
+__all__ = ["christoffel_symbols", "dh_link_transforms", "link_transforms", "numpy_rnea", "pinocchio_mass_matrix",
+           "pinocchio_model", "rtb_robot"]
 
 
 def pinocchio_model(model: RobotModel):
@@ -53,6 +56,10 @@ def rtb_robot(model: RobotModel, tool=None):
     joint's ``offset`` is the toolbox's ``offset``; a prismatic joint's fixed angle
     is its ``theta`` and its fixed ``d`` the toolbox's ``offset`` (``d = q + offset``).
     ``tool``: an optional position in the last link's frame, the toolbox's tool frame.
+
+    Toolbox 1.5's compiled ``rne`` (and ``inertia``, ``gravload`` built on it) is wrong
+    for a modified-DH chain whose first joint is prismatic (D_11 = 0 instead of the
+    chain's mass); its ``rne_python`` is right there.
     """
     import roboticstoolbox as rtb
 
@@ -143,3 +150,31 @@ def numpy_rnea(model: RobotModel, q, qd, qdd, gravity: bool = True) -> np.ndarra
         nm = N[i] + nm
         tau[i] = axes[i] @ (f if prismatic[i] else nm)
     return tau
+
+
+def pinocchio_mass_matrix(pm, data, q) -> np.ndarray:
+    """Pinocchio's joint-space inertia matrix (``crba`` fills the upper triangle), whole."""
+    import pinocchio as pin
+
+    M = pin.crba(pm, data, np.asarray(q, dtype=float))
+    return np.triu(M) + np.triu(M, 1).T
+
+
+def christoffel_symbols(mass_matrix, q, eps: float = 1e-5) -> np.ndarray:
+    """``c[i, j, k]``: the Christoffel symbols of the first kind of a mass matrix,
+
+    .. math:: c_{ijk} = \\tfrac12 (\\partial_i d_{kj} + \\partial_j d_{ki} - \\partial_k d_{ij})
+
+    (Spong, Hutchinson and Vidyasagar 2006, eq. 7.59), the derivatives by central
+    differences of ``mass_matrix(q)`` (an n x n callable, e.g. Pinocchio's ``crba``)
+    with step ``eps``: truncation error O(eps^2), rounding O(1e-16 / eps).
+    """
+    q = np.asarray(q, dtype=float)
+    n = q.size
+    dD = np.empty((n, n, n))                  # dD[i] = dD/dq_i
+    for i in range(n):
+        e = np.zeros(n)
+        e[i] = eps
+        dD[i] = (np.asarray(mass_matrix(q + e)) - np.asarray(mass_matrix(q - e))) / (2 * eps)
+    # c[i, j, k] = (dD[i][k, j] + dD[j][k, i] - dD[k][i, j]) / 2
+    return 0.5 * (np.einsum("ikj->ijk", dD) + np.einsum("jki->ijk", dD) - np.einsum("kij->ijk", dD))

@@ -3,7 +3,8 @@
 Every generated function is checked against Pinocchio (``pip install pin``) built
 from the same numbers, at 100+ seeded random states: inverse dynamics (``rnea``),
 mass matrix (``crba``), gravity, forward dynamics (``aba``), the velocity terms,
-the Coriolis coefficients through ``C(q, qd) qd``, and point kinematics (frame
+the Coriolis coefficients through ``C(q, qd) qd`` and, each h_ijk, as the
+Christoffel symbols of Pinocchio's mass matrix (central differences), and point kinematics (frame
 position, velocity and classical acceleration).  A property-based test draws
 random valid chains; the compiled C is checked on a few fixed ones.
 """
@@ -27,7 +28,8 @@ from sdt_sym.codegen.casadi_export import build_functions
 from sdt_sym.codegen.emit import render, write_output
 from sdt_sym.symbolic.dynamics import closed_forms
 from sdt_sym.model.robot import parse_model
-from sdt_sym.references import link_transforms, numpy_rnea, pinocchio_model
+from sdt_sym.references import (christoffel_symbols, link_transforms, numpy_rnea, pinocchio_mass_matrix,
+                                pinocchio_model, rtb_robot)
 
 needs_cc = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="needs a C compiler")
 
@@ -111,7 +113,9 @@ def compare_with_pinocchio(model, call, count: int, seed: int, rel: float = 1e-9
         assert_rel(call("velocity_terms", q, qd), b, rel, "h qd qd", floor=np.max(np.abs(tau)))
         h = np.asarray(call("coriolis_coefficients", q)).reshape(n, n, n)
         assert_rel(np.einsum("ijk,i,j->k", h, qd, qd), b, rel, "h_ijk", floor=np.max(np.abs(tau)))
-        assert_rel(h, np.transpose(h, (1, 0, 2)), 1e-12, "h_ijk = h_jik")
+        # every h_ijk, i and j both ways, against the Christoffel symbols of Pinocchio's D
+        assert_rel(h, christoffel_symbols(lambda x: pinocchio_mass_matrix(pm, data, x), q), 1e-7, "h_ijk",
+                   floor=np.max(np.abs(M)))
         assert_rel(call("forward_dynamics", q, qd, tau), qdd, 1e-8, "qdd")
         aba = pin.aba(pm, data, q, qd, tau + rng.uniform(-1, 1, n))
         assert np.all(np.isfinite(aba))
@@ -191,6 +195,19 @@ def test_compiled_generic_chains_against_pinocchio_ref(n, convention, prismatic,
     def call(key, *args):
         return getattr(dyn, key)(*args)
     compare_with_pinocchio(model, call, count=100, seed=n)
+    # and against Corke's toolbox, built from the DH table by its own (M)DH link classes.
+    # Its Python Newton-Euler (rne_python): toolbox 1.5's compiled rne, and the inertia()
+    # built on it, give D_11 = 0 for a modified-DH chain whose first joint is prismatic.
+    robot = rtb_robot(model, tool=model.points[0].position)
+    eye, zero = np.eye(n), np.zeros(n)
+    mass = sum(j.link.mass for j in model.joints)
+    for q, qd, qdd in np.random.default_rng(n).uniform(-2, 2, (10, 3, n)):
+        assert_rel(dyn.inverse_dynamics(q, qd, qdd), robot.rne_python(q, qd, qdd), 1e-9, "tau vs rtb")
+        D = np.column_stack([robot.rne_python(q, zero, eye[k], gravity=[0, 0, 0]) for k in range(n)])
+        assert_rel(dyn.mass_matrix(q), D, 1e-9, "D vs rtb")
+        assert_rel(dyn.point("tool", q, qd, qdd)[0], robot.fkine(q).t, 1e-9, "tool vs rtb", floor=1.0)
+        if model.joints[0].kind == "prismatic":     # the whole chain slides with joint 1
+            assert dyn.mass_matrix(q)[0, 0] == pytest.approx(mass, rel=1e-12)
     # batches agree with single calls
     Q = np.random.default_rng(1).uniform(-2, 2, (20, n))
     assert_rel(dyn.inverse_dynamics(Q, Q, Q), np.array([dyn.inverse_dynamics(x, x, x) for x in Q]), 1e-15, "batch")
