@@ -1,15 +1,57 @@
-"""Shared fixtures: bundled models, their derivations (cached), seeded states."""
+"""Shared fixtures: bundled models, their derivations (once per run), seeded states.
+
+The run is hermetic: :func:`pytest_configure` points ``SDT_SYM_CACHE``, ``HOME``,
+``XDG_CACHE_HOME`` and matplotlib's config folder at one temporary folder for the
+whole session (children started by the tests inherit them), so nothing is written
+into the user's ``~/.cache`` and every model is compiled once per run, in the
+session's build cache; hypothesis keeps no example database and its other files in
+that folder too.  The folder is removed
+at the end of the run.
+"""
 from __future__ import annotations
 
 import functools
+import os
+import shutil
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 import sympy as sp
+from hypothesis import settings as _hypothesis_settings
+from hypothesis.configuration import set_hypothesis_home_dir
 
 from sdt_sym import bundled_models, derive, load_model
 
 MODELS = bundled_models()
+
+#: The session's temporary root, set by :func:`pytest_configure`; the user's own
+#: HOME as it was before, so a test can check it was not used.
+SESSION: dict[str, Path] = {}
+
+_hypothesis_settings.register_profile("sdt-sym", database=None)
+_hypothesis_settings.load_profile("sdt-sym")
+
+
+def pytest_configure(config):
+    if "root" in SESSION:                      # pytest's own tests of conftest (pytester) configure again
+        return
+    root = Path(tempfile.mkdtemp(prefix="sdt-sym-tests-")).resolve()
+    SESSION["root"] = root
+    SESSION["user_home"] = Path(os.path.expanduser("~"))
+    for var, sub in (("SDT_SYM_CACHE", "cache"), ("HOME", "home"), ("XDG_CACHE_HOME", "xdg-cache"),
+                     ("MPLCONFIGDIR", "matplotlib")):
+        SESSION[var] = root / sub
+        (root / sub).mkdir()
+        os.environ[var] = str(root / sub)
+    set_hypothesis_home_dir(root / "hypothesis")   # its constants and Unicode caches; not ./.hypothesis
+
+
+def pytest_unconfigure(config):
+    root = SESSION.get("root")
+    if root is not None and root.is_dir():
+        shutil.rmtree(root, ignore_errors=True)
 
 
 @functools.lru_cache(maxsize=None)
@@ -17,21 +59,33 @@ def derived(name: str):
     return derive(load_model(name), closed_form=True)
 
 
+class _Numeric(dict):
+    """numpy callables of the symbolic results (lambdify with CSE), each made on first use."""
+
+    def __init__(self, name: str):
+        super().__init__()
+        self.name = name
+
+    def __missing__(self, key: str):
+        d = derived(self.name)
+        args = [list(d.q), list(d.qd), list(d.qdd)]
+        n = d.n
+        if key == "h":
+            h = sp.Matrix(n * n, n, lambda r, k: d.coriolis_coefficients[r // n, r % n, k])
+            fn = sp.lambdify([list(d.q)], h, "numpy", cse=True)
+        else:
+            expr, per_state = {"tau": (d.tau, True), "D": (d.mass_matrix, False), "g": (d.gravity_torques, False),
+                               "load": (d.load_torque, True), "jeff": (d.effective_inertia, False)}[key]
+            fn = sp.lambdify(args if per_state else [list(d.q)], expr, "numpy", cse=True)
+        self[key] = fn
+        return fn
+
+
 @functools.lru_cache(maxsize=None)
-def numeric(name: str):
-    """numpy callables of the symbolic results (lambdify with CSE)."""
-    d = derived(name)
-    args = [list(d.q), list(d.qd), list(d.qdd)]
-    n = d.n
-    h = sp.Matrix(n * n, n, lambda r, k: d.coriolis_coefficients[r // n, r % n, k])
-    return {
-        "tau": sp.lambdify(args, d.tau, "numpy", cse=True),
-        "D": sp.lambdify([list(d.q)], d.mass_matrix, "numpy", cse=True),
-        "g": sp.lambdify([list(d.q)], d.gravity_torques, "numpy", cse=True),
-        "h": sp.lambdify([list(d.q)], h, "numpy", cse=True),
-        "load": sp.lambdify(args, d.load_torque, "numpy", cse=True),
-        "jeff": sp.lambdify([list(d.q)], d.effective_inertia, "numpy", cse=True),
-    }
+def numeric(name: str) -> dict:
+    """numpy callables of the symbolic results: ``tau``, ``D``, ``g``, ``h`` (n^2 x n),
+    ``load``, ``jeff``; each lambdified once per run, when a test first asks for it."""
+    return _Numeric(name)
 
 
 def states(n: int, count: int, seed: int = 20261213):
@@ -59,7 +113,8 @@ def model_name(request):
 
 
 def run_cli(args, tmp_path):
-    """`python -m sdt_sym ARGS` in ``tmp_path`` with a build cache of its own."""
+    """`python -m sdt_sym ARGS` in ``tmp_path`` with a build cache of its own (the
+    rest of the environment is the session's: HOME is a temporary folder)."""
     import os
     import subprocess
     import sys

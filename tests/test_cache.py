@@ -25,6 +25,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -35,6 +36,7 @@ from sdt_sym.runtime import build
 from sdt_sym.runtime.build import BuildError, CacheError, build_lock, cache_root, compiler, verified
 from sdt_sym.runtime import loader
 from sdt_sym.runtime.loader import GeneratedCodeError, find_generated
+from conftest import SESSION
 
 REPO = Path(sdt_sym.__file__).resolve().parents[1]
 SDT = REPO / "generated" / "sdt"
@@ -302,6 +304,37 @@ def test_cache_root_order(monkeypatch, tmp_path):
     assert cache_root() == tmp_path / "x" / "sdt-sym"
     monkeypatch.setenv("XDG_CACHE_HOME", "relative/xdg")       # invalid by the XDG spec: ignored
     assert cache_root() == tmp_path / ".cache" / "sdt-sym"
+
+
+def test_the_test_run_keeps_its_caches_in_its_temporary_folder():
+    """conftest points the build cache, HOME, XDG_CACHE_HOME and matplotlib's folder at
+    the run's own temporary folder, for this process and every child it starts."""
+    root = SESSION["root"]
+    assert root.is_relative_to(Path(tempfile.gettempdir()).resolve()) and root.is_dir()
+    assert not SESSION["user_home"].resolve().is_relative_to(root)
+    for var in ("SDT_SYM_CACHE", "HOME", "XDG_CACHE_HOME", "MPLCONFIGDIR"):
+        assert Path(os.environ[var]).resolve().is_relative_to(root), (var, os.environ[var])
+    assert cache_root().resolve().is_relative_to(root)
+    assert Path(os.path.expanduser("~")).resolve().is_relative_to(root)
+
+
+@needs_cc
+def test_a_build_without_sdt_sym_cache_goes_to_home_not_elsewhere(tmp_path):
+    """With HOME a fresh folder and neither SDT_SYM_CACHE nor XDG_CACHE_HOME set, sdt-gen
+    builds into HOME/.cache/sdt-sym and writes nothing but its output and that cache."""
+    home, work = tmp_path / "home", tmp_path / "work"
+    home.mkdir()
+    work.mkdir()
+    env = {k: v for k, v in child_env(tmp_path / "unused").items() if k not in ("SDT_SYM_CACHE", "XDG_CACHE_HOME")}
+    env.update(HOME=str(home), MPLCONFIGDIR=str(tmp_path / "mpl"))
+    proc = subprocess.run([sys.executable, "-m", "sdt_sym", "--model", "planar_2r", "--out", "out", "-q"],
+                          capture_output=True, text=True, env=env, cwd=work, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in home.iterdir()) == [".cache"]
+    assert sorted(p.name for p in (home / ".cache").iterdir()) == ["sdt-sym"]
+    assert any((home / ".cache" / "sdt-sym").rglob("*.so"))
+    assert sorted(p.name for p in work.iterdir()) == ["out"]
+    assert not (tmp_path / "unused").exists()
 
 
 @pytest.mark.parametrize("home", ["", "relative/home", "/nonexistent-sdt-sym-home"])

@@ -20,7 +20,8 @@ either
 and within a bounded time per example (hypothesis ``deadline``).  A few cases also
 run the command line, which must exit 2 with one line on stderr.
 
-The examples are derandomised so that a run is reproducible; ``SDT_SYM_FUZZ=N``
+The examples are derandomised so that a run is reproducible: 25-30 per test in the
+default run, 100-150 others in the ``slow`` ones (``pytest -m slow``); ``SDT_SYM_FUZZ=N``
 runs N random examples per test instead.
 """
 from __future__ import annotations
@@ -40,6 +41,7 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+from conftest import SESSION
 from sdt_sym import ModelError, load_model
 from sdt_sym.model.robot import (MAX_ANGLE, MAX_INERTIA, MAX_JOINTS, MAX_LENGTH, MAX_MASS, MAX_RATE)
 from sdt_sym.model.motion import MAX_JOINT_SAMPLES, MotionError, load_motion, sample
@@ -50,7 +52,7 @@ MOTIONS = {p.name: p.read_bytes() for p in sorted((resources.files("sdt_sym") / 
            if p.name.endswith(".toml")}
 SDT = load_model("sdt")
 SDT_LIMITS = {j.name: j.q_limits for j in SDT.joints}
-WORK = Path(tempfile.mkdtemp(prefix="sdt-fuzz-"))
+WORK = Path(tempfile.mkdtemp(prefix="sdt-fuzz-", dir=SESSION.get("root")))
 
 _RANDOM = os.environ.get("SDT_SYM_FUZZ")
 
@@ -278,17 +280,41 @@ def model_outcome(path: Path):
     return m
 
 
-@fuzz_settings(examples=150, deadline_ms=10000)
-@given(data=st.data(), name=st.sampled_from(sorted(MODELS)))
-def test_mutated_model_values(data, name):
+def _model_values(data, name):
     doc = mutate(data, tomllib.loads(MODELS[name].decode()), "joint", None)
     model_outcome(write(f"v_{name}", dumps(doc).encode()))
 
 
+def _model_bytes(data, name):
+    model_outcome(write(f"b_{name}", mutate_bytes(data, MODELS[name])))
+
+
+# Each fuzz test runs a few dozen examples by default and, marked slow, 150 others
+# (derandomised examples are drawn from the test's name, so the two sets differ).
+@fuzz_settings(examples=30, deadline_ms=10000)
+@given(data=st.data(), name=st.sampled_from(sorted(MODELS)))
+def test_mutated_model_values(data, name):
+    _model_values(data, name)
+
+
+@pytest.mark.slow
 @fuzz_settings(examples=150, deadline_ms=10000)
 @given(data=st.data(), name=st.sampled_from(sorted(MODELS)))
+def test_mutated_model_values_long(data, name):
+    _model_values(data, name)
+
+
+@fuzz_settings(examples=30, deadline_ms=10000)
+@given(data=st.data(), name=st.sampled_from(sorted(MODELS)))
 def test_mutated_model_bytes(data, name):
-    model_outcome(write(f"b_{name}", mutate_bytes(data, MODELS[name])))
+    _model_bytes(data, name)
+
+
+@pytest.mark.slow
+@fuzz_settings(examples=150, deadline_ms=10000)
+@given(data=st.data(), name=st.sampled_from(sorted(MODELS)))
+def test_mutated_model_bytes_long(data, name):
+    _model_bytes(data, name)
 
 
 # ----------------------------------------------------------------------------- motions
@@ -322,17 +348,39 @@ def motion_outcome(path: Path):
     return prog
 
 
-@fuzz_settings(examples=100, deadline_ms=10000)
-@given(data=st.data(), name=st.sampled_from(sorted(MOTIONS)))
-def test_mutated_motion_values(data, name):
+def _motion_values(data, name):
     doc = mutate(data, tomllib.loads(MOTIONS[name].decode()), "joint", "segment")
     motion_outcome(write(f"v_{name}", dumps(doc).encode()))
 
 
+def _motion_bytes(data, name):
+    motion_outcome(write(f"b_{name}", mutate_bytes(data, MOTIONS[name])))
+
+
+@fuzz_settings(examples=25, deadline_ms=10000)
+@given(data=st.data(), name=st.sampled_from(sorted(MOTIONS)))
+def test_mutated_motion_values(data, name):
+    _motion_values(data, name)
+
+
+@pytest.mark.slow
 @fuzz_settings(examples=100, deadline_ms=10000)
 @given(data=st.data(), name=st.sampled_from(sorted(MOTIONS)))
+def test_mutated_motion_values_long(data, name):
+    _motion_values(data, name)
+
+
+@fuzz_settings(examples=25, deadline_ms=10000)
+@given(data=st.data(), name=st.sampled_from(sorted(MOTIONS)))
 def test_mutated_motion_bytes(data, name):
-    motion_outcome(write(f"b_{name}", mutate_bytes(data, MOTIONS[name])))
+    _motion_bytes(data, name)
+
+
+@pytest.mark.slow
+@fuzz_settings(examples=100, deadline_ms=10000)
+@given(data=st.data(), name=st.sampled_from(sorted(MOTIONS)))
+def test_mutated_motion_bytes_long(data, name):
+    _motion_bytes(data, name)
 
 
 def test_unmutated_files_are_valid():
@@ -375,7 +423,7 @@ CLI_CASES = {
 @pytest.fixture(scope="module")
 def cli_results():
     """Every case's process started at once (they are independent), then awaited."""
-    root = Path(tempfile.mkdtemp(prefix="sdt-fuzz-cli-"))
+    root = Path(tempfile.mkdtemp(prefix="sdt-fuzz-cli-", dir=SESSION.get("root")))
     env = dict(os.environ, SDT_SYM_CACHE=str(root / "cache"), PYTHONWARNINGS="ignore")
     procs = {}
     for name, (text, extra, _) in CLI_CASES.items():
