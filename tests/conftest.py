@@ -26,6 +26,14 @@ from sdt_sym import bundled_models, derive, load_model
 
 MODELS = bundled_models()
 
+#: Bundled models whose closed forms SymPy expands in minutes rather than seconds (the
+#: 7-DoF arm): tests of their exact symbolic results run in the slow run; their generated
+#: code (traced recursions) is checked in every run.
+SLOW_SYMBOLIC = frozenset({"arm7"})
+#: ``MODELS`` as parameters, those of ``SLOW_SYMBOLIC`` marked slow: for tests that use
+#: :func:`derived` or :func:`numeric`.
+SYMBOLIC = [pytest.param(m, marks=pytest.mark.slow) if m in SLOW_SYMBOLIC else m for m in MODELS]
+
 #: The session's temporary root, set by :func:`pytest_configure`; the user's own
 #: HOME as it was before, so a test can check it was not used.
 SESSION: dict[str, Path] = {}
@@ -56,7 +64,34 @@ def pytest_unconfigure(config):
 
 @functools.lru_cache(maxsize=None)
 def derived(name: str):
+    """The exact closed-form dynamics of a bundled model, derived once per run."""
     return derive(load_model(name), closed_form=True)
+
+
+@functools.lru_cache(maxsize=None)
+def rendered(name: str, closed_form: str = "auto") -> dict:
+    """``render(name)``: the generated files of a bundled model, made once per run
+    (callers must not change the dict)."""
+    from sdt_sym.codegen.emit import render
+
+    return render(name, closed_form=closed_form)
+
+
+@functools.lru_cache(maxsize=None)
+def _generated(name: str) -> Path:
+    from sdt_sym.codegen.emit import write_output
+
+    out = SESSION["root"] / "generated" / name
+    write_output(rendered(name), out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def generated():
+    """``generated(name)``: a folder holding the generated output of a bundled model,
+    written once per run in the session's temporary folder and shared by the tests (they
+    must not change it)."""
+    return _generated
 
 
 class _Numeric(dict):

@@ -6,7 +6,6 @@ sample at a time and in batch, to 1e-9 relative.
 """
 from __future__ import annotations
 
-import functools
 import json
 import os
 import re
@@ -20,25 +19,13 @@ import pytest
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.runtime import build
 from sdt_sym.runtime.build import C_FLAGS, compile_c, compiler, dynamics_sources
-from sdt_sym.codegen.emit import check_output, render, write_output
-from sdt_sym.references import dh_link_transforms, pinocchio_model
-from conftest import MODELS, assert_rel, numeric, states
+from sdt_sym.codegen.emit import check_output, write_output
+from sdt_sym.references import christoffel_symbols, dh_link_transforms, pinocchio_mass_matrix, pinocchio_model
+from conftest import MODELS, SLOW_SYMBOLIC, assert_rel, numeric, rendered, states
 
 REPO = Path(__file__).resolve().parents[1]
 needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 pin = pytest.importorskip("pinocchio")
-
-
-@functools.lru_cache(maxsize=None)
-def generated(name: str, root: str) -> Path:
-    out = Path(root) / name
-    write_output(render(name), out)
-    return out
-
-
-@pytest.fixture(scope="session")
-def gen_root(tmp_path_factory):
-    return str(tmp_path_factory.mktemp("generated"))
 
 
 def test_generated_sdt_is_fresh():
@@ -49,7 +36,7 @@ def test_generated_sdt_is_fresh():
 
 def test_regeneration_is_byte_identical_across_processes(tmp_path):
     """Another process with another hash seed writes the same bytes."""
-    first = render("sdt")
+    first = rendered("sdt")
     env = dict(os.environ, PYTHONHASHSEED="4242")
     subprocess.run([sys.executable, "-m", "sdt_sym", "--model", "sdt", "--out", str(tmp_path / "b"), "-q",
                     "--no-compile"], check=True, env=env, cwd=tmp_path)
@@ -58,7 +45,7 @@ def test_regeneration_is_byte_identical_across_processes(tmp_path):
 
 
 def test_headers_carry_provenance_and_nothing_machine_specific():
-    files = render("sdt")
+    files = rendered("sdt")
     manifest = json.loads(files["manifest.json"])
     assert manifest["model_sha256"] == load_model("sdt").sha256
     assert {"sympy", "casadi", "generator"} <= set(manifest)
@@ -72,9 +59,9 @@ def test_headers_carry_provenance_and_nothing_machine_specific():
 
 
 @needs_cc
-def test_c_is_strict_c99_reentrant_and_heap_free(gen_root, tmp_path):
+def test_c_is_strict_c99_reentrant_and_heap_free(generated, tmp_path):
     for name in ("sdt", "planar_2r"):
-        out = generated(name, gen_root)
+        out = generated(name)
         for src in (f"{name}_dynamics.c", f"{name}_casadi.c", f"{name}_casadi_cold.c"):
             text = (out / src).read_text()
             assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", text), src
@@ -123,8 +110,8 @@ int main(void) {
 
 @needs_cc
 @pytest.mark.parametrize("name", ["sdt", "puma560"])
-def test_c_api_under_address_and_undefined_sanitizers(name, gen_root, tmp_path):
-    out = generated(name, gen_root)
+def test_c_api_under_address_and_undefined_sanitizers(name, generated, tmp_path):
+    out = generated(name)
     n = load_model(name).n
     (tmp_path / "harness.c").write_text(HARNESS.replace("{name}", name).replace("{NAME}", name.upper()))
     exe = compile_c([tmp_path / "harness.c", *dynamics_sources(out, name)],
@@ -165,13 +152,14 @@ def pin_point(pm, model, name, q, qd, qdd):
             pin.getFrameClassicalAcceleration(pm, data, fid, ref).linear)
 
 
-@needs_cc
-@pytest.mark.parametrize("name", MODELS)
-def test_compiled_functions_against_symbolic_and_pinocchio_ref(name, gen_root):
+def compare_compiled(name, generated, symbolic: bool):
+    """The compiled functions of a bundled model against Pinocchio (and the Christoffel
+    symbols of its mass matrix) at 200 seeded states, and, with ``symbolic``, against the
+    exact closed forms too."""
     m = load_model(name)
-    dyn = load_dynamics(generated(name, gen_root))
+    dyn = load_dynamics(generated(name))
     assert dyn.backend == "c"
-    f = numeric(name)
+    f = numeric(name) if symbolic else None
     pm = pinocchio_model(m)
     data = pm.createData()
     n = m.n
@@ -191,13 +179,18 @@ def test_compiled_functions_against_symbolic_and_pinocchio_ref(name, gen_root):
         assert single.shape == (n,)
         np.testing.assert_array_equal(single, batch["tau"][s])
         assert_rel(single, tau, what="tau vs pinocchio")
-        assert_rel(single, np.ravel(f["tau"](q, qd, qdd)), what="tau vs symbolic")
+        if symbolic:
+            assert_rel(single, np.ravel(f["tau"](q, qd, qdd)), what="tau vs symbolic")
         assert_rel(dyn.mass_matrix(q), M, what="M")
         assert_rel(batch["M"][s], M, what="M batch")
         assert_rel(batch["g"][s], g, what="g", floor=np.max(np.abs(tau)))
         assert_rel(batch["vel"][s], pin.rnea(pm, data, q, qd, np.zeros(n)) - g, what="velocity terms",
                    floor=np.max(np.abs(tau)))
-        assert_rel(batch["h"][s], np.reshape(f["h"](q), (n, n, n)), what="h vs symbolic")
+        if symbolic:
+            assert_rel(batch["h"][s], np.reshape(f["h"](q), (n, n, n)), what="h vs symbolic")
+        if s < 50:
+            assert_rel(batch["h"][s], christoffel_symbols(lambda x: pinocchio_mass_matrix(pm, data, x), q), rel=1e-7,
+                       floor=np.max(np.abs(M)), what="h vs Christoffel symbols of Pinocchio's D")
         assert_rel(dyn.forward_dynamics(q, qd, tau), pin.aba(pm, data, q, qd, tau), rel=1e-8, what="aba")
         Md, bias = dyn.drive_terms(q, qd)
         assert_rel(Md, M, what="drive terms M")
@@ -214,8 +207,22 @@ def test_compiled_functions_against_symbolic_and_pinocchio_ref(name, gen_root):
 
 
 @needs_cc
-def test_binding_rejects_bad_shapes_and_non_finite_inputs(gen_root):
-    dyn = load_dynamics(generated("sdt", gen_root))
+@pytest.mark.parametrize("name", MODELS)
+def test_compiled_functions_against_symbolic_and_pinocchio_ref(name, generated):
+    # the exact closed forms of the slow-to-expand models: in the slow test below
+    compare_compiled(name, generated, symbolic=name not in SLOW_SYMBOLIC)
+
+
+@needs_cc
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(SLOW_SYMBOLIC))
+def test_compiled_functions_against_expanded_closed_forms_ref(name, generated):
+    compare_compiled(name, generated, symbolic=True)
+
+
+@needs_cc
+def test_binding_rejects_bad_shapes_and_non_finite_inputs(generated):
+    dyn = load_dynamics(generated("sdt"))
     q = np.zeros(4)
     with pytest.raises(ValueError, match=r"sdt.inverse_dynamics: q must have shape \(4,\) or \(N, 4\), got \(3,\)"):
         dyn.inverse_dynamics(q[:3], q, q)
@@ -236,8 +243,8 @@ def test_binding_rejects_bad_shapes_and_non_finite_inputs(gen_root):
 
 
 @needs_cc
-def test_casadi_fallback_without_a_compiler(gen_root, monkeypatch):
-    out = generated("sdt", gen_root)
+def test_casadi_fallback_without_a_compiler(generated, monkeypatch):
+    out = generated("sdt")
     c = load_dynamics(out)
     monkeypatch.setattr("sdt_sym.runtime.loader.compiler", lambda: None)
     with pytest.warns(UserWarning, match="no C compiler found"):
@@ -253,9 +260,9 @@ def test_casadi_fallback_without_a_compiler(gen_root, monkeypatch):
         f.inverse_dynamics(Q, QD, QDD)
 
 
-def test_loader_refuses_edited_generated_code(gen_root, tmp_path):
+def test_loader_refuses_edited_generated_code(tmp_path):
     out = tmp_path / "sdt"
-    write_output(render("sdt"), out)
+    write_output(rendered("sdt"), out)
     with open(out / "sdt_dynamics.c", "a") as fh:
         fh.write("/* edited */\n")
     from sdt_sym.runtime.loader import GeneratedCodeError
@@ -264,11 +271,11 @@ def test_loader_refuses_edited_generated_code(gen_root, tmp_path):
         load_dynamics(out)
 
 
-def test_build_cache_is_keyed_by_content(gen_root, tmp_path, monkeypatch):
+def test_build_cache_is_keyed_by_content(generated, tmp_path, monkeypatch):
     if compiler() is None:
         pytest.skip("no C compiler")
     monkeypatch.setenv("SDT_SYM_CACHE", str(tmp_path / "cache"))
-    out = generated("planar_2r", gen_root)
+    out = generated("planar_2r")
     a = build.build_extension(out, "planar_2r")
     b = build.build_extension(out, "planar_2r")
     assert a == b and a.is_file()

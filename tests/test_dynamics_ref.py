@@ -13,7 +13,7 @@ import pytest
 
 from sdt_sym import load_model
 from sdt_sym.references import numpy_rnea, pinocchio_model
-from conftest import MODELS, assert_rel, numeric, states
+from conftest import MODELS, SYMBOLIC, assert_rel, numeric, states
 
 pin = pytest.importorskip("pinocchio")
 N_STATES = 200
@@ -34,7 +34,7 @@ def pin_h(pm, data, q):
     return h
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", SYMBOLIC)
 def test_against_pinocchio_ref(name):
     m = load_model(name)
     f = numeric(name)

@@ -22,7 +22,7 @@ import pinocchio as pin
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import assert_rel, run_cli
+from conftest import assert_rel, rendered, run_cli
 from sdt_sym import ModelError, load_model
 from sdt_sym.codegen.casadi_export import build_functions
 from sdt_sym.codegen.emit import render, write_output
@@ -214,8 +214,8 @@ def test_compiled_generic_chains_against_pinocchio_ref(n, convention, prismatic,
 
 
 def test_sdt_keeps_its_closed_forms_and_never_gives_the_same_numbers():
-    auto = render("sdt")
-    never = render("sdt", closed_form="never")
+    auto = rendered("sdt")
+    never = rendered("sdt", closed_form="never")
     ma, mn = json.loads(auto["manifest.json"]), json.loads(never["manifest.json"])
     assert ma["closed_form"]["expanded"] and not mn["closed_form"]["expanded"]
     for key in ("inverse_dynamics", "mass_matrix", "coriolis_coefficients", "gravity_torques", "velocity_terms"):

@@ -28,19 +28,19 @@ from sdt_sym import derive, load_model
 from sdt_sym.references import christoffel_symbols, pinocchio_mass_matrix, pinocchio_model
 from sdt_sym.symbolic.dynamics import trig_normal_form
 from sdt_sym.symbolic.kinematics import exact, forward_kinematics
-from conftest import MODELS, assert_rel, derived, numeric, states
+from conftest import SYMBOLIC, assert_rel, derived, numeric, states
 
 pin = pytest.importorskip("pinocchio")
 
 # exact identities on the 7-DoF arm are thorough but slow; the others cover the same code
-EXACT = [m for m in MODELS if m != "arm7"] + [pytest.param("arm7", marks=pytest.mark.slow)]
+EXACT = SYMBOLIC
 
 
 def is_zero(e, q):
     return trig_normal_form(e, q) == 0
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", SYMBOLIC)
 def test_mass_matrix_columns_are_unit_acceleration_torques_ref(name):
     d = derived(name)
     D = numeric(name)["D"]
@@ -62,7 +62,7 @@ def pin_dynamics(name):
     return pm, data, lambda q: pinocchio_mass_matrix(pm, data, q)
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", SYMBOLIC)
 def test_h_are_christoffel_symbols_of_pinocchios_mass_matrix_ref(name):
     """Every h_ijk (i and j both ways) and the skew-symmetry of dD/dt - 2C, numerically,
     with derivatives of Pinocchio's mass matrix: independent of how h is assembled."""
@@ -80,7 +80,7 @@ def test_h_are_christoffel_symbols_of_pinocchios_mass_matrix_ref(name):
         assert_rel(N + N.T, np.zeros((n, n)), rel=1e-7, floor=scale * np.max(np.abs(qd)), what=f"{name} N + N^T")
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", SYMBOLIC)
 def test_free_motion_keeps_the_energy_ref(name):
     """No torque, no friction: integrating D qdd + h qd qd + g = 0 keeps T + V, both
     from Pinocchio (``computeKineticEnergy``, ``computePotentialEnergy``).  RK4 with
@@ -137,7 +137,7 @@ def test_Ddot_minus_2C_is_skew(name):
             assert is_zero(N[a, b] + N[b, a], d.q), (a, b)
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", SYMBOLIC)
 def test_gravity_is_gradient_of_potential(name):
     d = derived(name)
     m = d.model
@@ -166,7 +166,7 @@ def test_nested_velocity_terms_equal_the_h_quadratic_form(name):
         assert is_zero(d.velocity_terms_ne[k] - d.velocity_terms[k], d.q), k
 
 
-@pytest.mark.parametrize("name", ["planar_2r", "sdt", "puma560"])
+@pytest.mark.parametrize("name", ["planar_2r", "sdt", pytest.param("puma560", marks=pytest.mark.slow)])
 def test_symbolic_inertia_is_linear_and_matches_numeric(name):
     m = load_model(name)
     ds = derive(m, symbolic_inertia=True, closed_form=True)
