@@ -5,8 +5,8 @@ The run is hermetic: :func:`pytest_configure` points ``SDT_SYM_CACHE``, ``HOME``
 whole session (children started by the tests inherit them), so nothing is written
 into the user's ``~/.cache`` and every model is compiled once per run, in the
 session's build cache; hypothesis keeps no example database and its other files in
-that folder too.  The folder is removed
-at the end of the run.
+that folder too.  The folder is removed, and the variables restored, at the end of
+the run.
 """
 from __future__ import annotations
 
@@ -37,6 +37,9 @@ SYMBOLIC = [pytest.param(m, marks=pytest.mark.slow) if m in SLOW_SYMBOLIC else m
 #: The session's temporary root, set by :func:`pytest_configure`; the user's own
 #: HOME as it was before, so a test can check it was not used.
 SESSION: dict[str, Path] = {}
+_SESSION_VARS = (("SDT_SYM_CACHE", "cache"), ("HOME", "home"), ("XDG_CACHE_HOME", "xdg-cache"),
+                 ("MPLCONFIGDIR", "matplotlib"))
+_SAVED: dict[str, str | None] = {}
 
 _hypothesis_settings.register_profile("sdt-sym", database=None)
 _hypothesis_settings.load_profile("sdt-sym")
@@ -48,9 +51,8 @@ def pytest_configure(config):
     root = Path(tempfile.mkdtemp(prefix="sdt-sym-tests-")).resolve()
     SESSION["root"] = root
     SESSION["user_home"] = Path(os.path.expanduser("~"))
-    for var, sub in (("SDT_SYM_CACHE", "cache"), ("HOME", "home"), ("XDG_CACHE_HOME", "xdg-cache"),
-                     ("MPLCONFIGDIR", "matplotlib")):
-        SESSION[var] = root / sub
+    for var, sub in _SESSION_VARS:
+        _SAVED[var] = os.environ.get(var)
         (root / sub).mkdir()
         os.environ[var] = str(root / sub)
     set_hypothesis_home_dir(root / "hypothesis")   # its constants and Unicode caches; not ./.hypothesis
@@ -58,8 +60,15 @@ def pytest_configure(config):
 
 def pytest_unconfigure(config):
     root = SESSION.get("root")
-    if root is not None and root.is_dir():
-        shutil.rmtree(root, ignore_errors=True)
+    if root is None:
+        return
+    for var, value in _SAVED.items():
+        if value is None:
+            os.environ.pop(var, None)
+        else:
+            os.environ[var] = value
+    set_hypothesis_home_dir(None)
+    shutil.rmtree(root, ignore_errors=True)
 
 
 @functools.lru_cache(maxsize=None)
