@@ -173,8 +173,10 @@ def test_closed_and_recursive_forms_agree_on_quarter_angle_chains(convention):
 
 
 @needs_cc
-@pytest.mark.parametrize("n, convention, prismatic", [(3, "standard", (1,)), (5, "modified", (0, 3)),
-                                                       (7, "standard", ())])
+@pytest.mark.parametrize("n, convention, prismatic", [
+    (3, "standard", (1,)), (5, "modified", (0, 3)),
+    # 7 joints: the longest compile; the bundled 7-DoF arm's generated code is checked in every run
+    pytest.param(7, "standard", (), marks=pytest.mark.slow)])
 def test_compiled_generic_chains_against_pinocchio_ref(n, convention, prismatic, tmp_path, monkeypatch):
     monkeypatch.setenv("SDT_SYM_CACHE", str(tmp_path / "cache"))
     import sdt_sym
