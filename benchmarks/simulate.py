@@ -5,29 +5,33 @@
 The whole typical motion (62.9 s at 1 kHz) on the nonlinear plant (the generated
 controller, discrete, saturating; the generated drive-train plant; one RK4 step per
 period), PD and computed torque, and the paper's LTI runs: each the median of 9 runs,
-as a multiple of real time.  The baseline is ``simulate_nonlinear_reference``, the
-same closed loop as a plain numpy loop, timed over the first 3 s and scaled per
-period; its ratio to the engine is taken in the same run.
+as a multiple of real time.  The baseline is ``simulate_nonlinear_reference`` (the
+tests' oracle, ``tests/oracle.py``), the same closed loop as a plain numpy loop,
+timed over the first 3 s and scaled per period; its ratio to the engine is taken in
+the same run.  The masses-x1.1 run drives the model's parametric plant
+(:mod:`sdt_sym.control.sweep_plant`) with its parameters scaled.
 """
 from __future__ import annotations
 
 import dataclasses
 import statistics
+import sys
 import time
 from pathlib import Path
 
-
 from sdt_sym import load_dynamics, load_model
-from sdt_sym.runtime.engine import SimOptions, engine_for
-from sdt_sym.files import atomic_write
-from sdt_sym.control.simulate import ControllerConfig, simulate_nonlinear_reference
-from sdt_sym.model.motion import load_motion, sample
+from sdt_sym.control.sweep_plant import parametric_plant
 from sdt_sym.control.tuning import tune
+from sdt_sym.files import atomic_write
+from sdt_sym.model.motion import load_motion, sample
+from sdt_sym.runtime.engine import Feedforward, Plant, SimOptions, engine_for
 
 from .__main__ import machine
 
 HERE = Path(__file__).resolve().parent
 REPEATS = 9
+sys.path.insert(0, str(HERE.parent / "tests"))
+from oracle import ControllerConfig, simulate_nonlinear_reference  # noqa: E402  (the tests' numpy oracle)
 
 
 def main() -> int:
@@ -39,15 +43,18 @@ def main() -> int:
     jmax = tuple(r.jeff_max for r in rows)
     eng = engine_for(dyn)
     periods = len(traj.t) - 1
+    heavy, params = parametric_plant(m)
+    heavy.set_parameters(1.1 * params)
+    nl = SimOptions(plant=Plant.NONLINEAR, continuous=False, saturation=True)
+    lti = SimOptions(plant=Plant.LTI, jeff=jmax)
     cases = [
-        ("nonlinear, PD", 0, SimOptions("nonlinear", False, saturation=True)),
-        ("nonlinear, CTC (T^_L)", 1, SimOptions("nonlinear", False, saturation=True)),
-        ("nonlinear, CTC, masses x1.1, A = 0.125", 1,
-         SimOptions("nonlinear", False, amplitude=0.125, omega_d=100.0, mass_scale=1.1, saturation=True)),
-        ("nonlinear, PD, 2^20-count encoders", 0,
-         SimOptions("nonlinear", False, saturation=True, counts_per_rev=2.0**20)),
-        ("LTI (paper), PD", 0, SimOptions("lti", True, jeff=jmax)),
-        ("LTI (paper), CTC, A = 0.05", 1, SimOptions("lti", True, jeff=jmax, amplitude=0.05, omega_d=100.0)),
+        ("nonlinear, PD", Feedforward.NONE, nl),
+        ("nonlinear, CTC (T^_L)", Feedforward.LOAD_TORQUE, nl),
+        ("nonlinear, CTC, masses x1.1, A = 0.125", Feedforward.LOAD_TORQUE,
+         dataclasses.replace(nl, amplitude=0.125, omega_d=100.0, plant_model=heavy)),
+        ("nonlinear, PD, 2^20-count encoders", Feedforward.NONE, dataclasses.replace(nl, counts_per_rev=2.0**20)),
+        ("LTI (paper), PD", Feedforward.NONE, lti),
+        ("LTI (paper), CTC, A = 0.05", Feedforward.LOAD_TORQUE, dataclasses.replace(lti, amplitude=0.05, omega_d=100.0)),
     ]
     K = 3001
     short = dataclasses.replace(traj, t=traj.t[:K], q=traj.q[:K], qd=traj.qd[:K], qdd=traj.qdd[:K])

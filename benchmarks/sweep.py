@@ -37,7 +37,7 @@ HERE = Path(__file__).resolve().parent
 
 def engine_alone(prep, study) -> list[float]:
     """``EngineRun.seconds`` of every sample, the engine called directly."""
-    from sdt_sym.runtime.engine import SimOptions
+    from sdt_sym.runtime.engine import Feedforward, Plant, SimOptions
 
     eng, plant = _load(prep.context)
     out = []
@@ -45,10 +45,11 @@ def engine_alone(prep, study) -> list[float]:
         batch = make_batch(prep, b, r)
         for i in range(len(batch.samples)):
             plant.set_parameters(batch.body[i])
-            opt = SimOptions("nonlinear", False, 1, True, None, float(batch.amplitude[i]), float(batch.omega_d[i]),
-                             1.0, True, float(batch.counts[i]), plant_engine=plant)
+            opt = SimOptions(plant=Plant.NONLINEAR, continuous=False, amplitude=float(batch.amplitude[i]),
+                             omega_d=float(batch.omega_d[i]), saturation=True, counts_per_rev=float(batch.counts[i]),
+                             plant_model=plant)
             ref = _Ref(*prep.context.references[batch.scenario[i]])
-            out.append(eng.run(ref, batch.kp[i], batch.kd[i], int(batch.feedforward[i]), opt).seconds)
+            out.append(eng.run(ref, batch.kp[i], batch.kd[i], Feedforward(int(batch.feedforward[i])), opt).seconds)
     return out
 
 

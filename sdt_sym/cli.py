@@ -617,6 +617,7 @@ def cmd_sil(args) -> int:
     from sdt_sym.files import atomic_write
     from sdt_sym.control.simulate import sil_stdin
     from sdt_sym.control.tuning import tune
+    from sdt_sym.model.options import Feedforward
 
     log = _log(args.quiet)
     require_compiler("sil")
@@ -629,14 +630,15 @@ def cmd_sil(args) -> int:
         return EXIT_INPUT
     rows = tune(dyn.effective_inertia(traj.q), traj.t, model.joint_names, model.lowest_natural_frequency)
     gen, name = dyn.directory.resolve(), model.name
-    srcs = [gen / f"{name}_{part}.c" for part in ("sil", "controller")] + dynamics_sources(gen, name)
+    srcs = [gen / f"{name}_{part}.c" for part in ("sil", "sim", "controller")] + dynamics_sources(gen, name)
     try:
-        exe = compile_cached(name, "sil", srcs, [gen / f"{name}_{part}.h" for part in ("controller", "dynamics")],
+        exe = compile_cached(name, "sil", srcs, [gen / f"{name}_{part}.h" for part in ("sim", "controller", "dynamics")],
                              f"{name}_sil", C_FLAGS + [f"-I{gen}"])
     except BuildError as exc:
         print(f"sdt-gen: {exc}", file=sys.stderr)
         return EXIT_BUILD
-    stdin = sil_stdin(traj, [r.kp for r in rows], [r.kd for r in rows], args.feedforward, args.substeps,
+    ff = Feedforward.LOAD_TORQUE if args.feedforward else Feedforward.NONE
+    stdin = sil_stdin(traj, [r.kp for r in rows], [r.kd for r in rows], ff, args.substeps,
                       print_rows=bool(args.csv))
     proc = subprocess.run([str(exe)], input=stdin, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -717,7 +719,7 @@ def cmd_simulate(args) -> int:
     try:
         for sc in scenarios:
             res = run_scenario(model, dyn, prog, sc, plant=args.plant, mass_scale=args.mass_scale,
-                               counts_per_rev=args.encoder_counts, substeps=args.substeps, plant_dynamics=plant_dyn,
+                               counts_per_rev=args.encoder_counts, substeps=args.substeps, plant_model=plant_dyn,
                                progress=show)
             if show:
                 sys.stderr.write("\r")

@@ -40,14 +40,14 @@ REPO = Path(sdt_sym.__file__).resolve().parents[1]
 SDT = REPO / "generated" / "sdt"
 needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 
-#: Loads the compiled dynamics and the engine of a generated folder, uses both and
-#: prints what it got.
+#: Loads the compiled dynamics and the engine of a generated folder (one library), uses
+#: both and prints what it got.
 VICTIM = r"""
 import json, sys
 import numpy as np
 from sdt_sym import load_dynamics
 from sdt_sym.control.closedloop import _Reference
-from sdt_sym.runtime.engine import SimOptions, engine_for
+from sdt_sym.runtime.engine import Feedforward, Plant, SimOptions, engine_for
 
 dyn = load_dynamics(sys.argv[1], backend="c")
 q = np.array([0.1, -0.2, 0.3, -0.4])
@@ -56,7 +56,7 @@ eng = engine_for(dyn)
 t = np.arange(101) * 1e-3
 v = np.array([0.5, -0.3, 0.2, 0.1])
 ref = _Reference(t, t[:, None] * v, np.tile(v, (101, 1)), np.zeros((101, 4)))
-run = eng.run(ref, [400.0] * 4, [40.0] * 4, 0, SimOptions(plant="lti", jeff=(0.01,) * 4))
+run = eng.run(ref, [400.0] * 4, [40.0] * 4, Feedforward.NONE, SimOptions(plant=Plant.LTI, jeff=(0.01,) * 4))
 print(json.dumps({"tau": tau.tolist(), "error": run.error[-1].tolist(), "sympy": "sympy" in sys.modules,
                   "ext": dyn.inverse_dynamics.__self__.__file__, "sim": str(eng.library),
                   "directory": str(dyn.directory)}))
@@ -132,24 +132,24 @@ def _bad_record(path: Path) -> None:
 
 @needs_cc
 @pytest.mark.slow
-@pytest.mark.parametrize("which, damage", [("ext", _truncate), ("sim", _truncate), ("ext", _flip),
-                                           ("sim", _flip), ("ext", _bad_record)],
-                         ids=["ext-truncated", "engine-truncated", "ext-byte-flipped", "engine-byte-flipped",
-                              "ext-record-altered"])
+@pytest.mark.parametrize("which, damage", [("ext", _truncate), ("ext", _flip), ("ext", _bad_record)],
+                         ids=["ext-truncated", "ext-byte-flipped", "ext-record-altered"])
 def test_a_damaged_cached_library_is_rebuilt_not_loaded(warm, cc_wrapper, tmp_path, which, damage):
+    """The model's one library (dynamics and engine): damaged, it is rebuilt before
+    either is used, and both then run from the rebuilt file."""
     cache0, ref = warm
+    assert ref["sim"] == ref["ext"]                            # the engine is the extension
     cache = tmp_path / "cache"
     shutil.copytree(cache0, cache)
     lib = cache / Path(ref[which]).relative_to(cache0)
-    other = cache / Path(ref["sim" if which == "ext" else "ext"]).relative_to(cache0)
-    assert verified(lib) and verified(other)
+    assert verified(lib)
     damage(lib)
     assert not verified(lib)
     damaged = lib.read_bytes()
     log = tmp_path / "cc.log"
     got = victim(cache, cc_wrapper, log)
     assert got["tau"] == ref["tau"] and got["error"] == ref["error"]
-    assert Path(got[which]) == lib and verified(lib)
+    assert Path(got[which]) == lib == Path(got["sim"]) and verified(lib)
     if damage is not _bad_record:
         assert lib.read_bytes() != damaged
     # only the damaged library was rebuilt: one link, of it
@@ -164,7 +164,7 @@ import json, sys, threading
 from pathlib import Path
 from sdt_sym import load_dynamics
 from sdt_sym.runtime.build import build_extension
-from sdt_sym.runtime.engine import build_engine, engine_for
+from sdt_sym.runtime.engine import engine_for
 
 gen = Path(sys.argv[1])
 barrier = threading.Barrier(4)
@@ -177,7 +177,6 @@ def work():
             calls.append(("ext", str(build_extension(gen, "sdt"))))
             dyn = load_dynamics(gen, backend="c")
             calls.append(("ext", dyn.inverse_dynamics.__self__.__file__))
-            calls.append(("sim", str(build_engine(gen, "sdt"))))
             calls.append(("sim", str(engine_for(dyn).library)))
     except BaseException as exc:
         errors.append(repr(exc))
@@ -199,24 +198,23 @@ def test_four_threads_on_a_cold_cache_share_one_build(cc_wrapper, tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout)
     assert out["errors"] == []
-    assert len(out["calls"]) == 32
+    assert len(out["calls"]) == 24
     ext = {p for kind, p in out["calls"] if kind == "ext"}
     sim = {p for kind, p in out["calls"] if kind == "sim"}
-    assert len(ext) == 1 and len(sim) == 1, (ext, sim)
-    assert verified(Path(ext.pop())) and verified(Path(sim.pop()))
-    # one build each: one link of the extension, one of the engine; each source compiled once
-    assert sorted(Path(line.split(" -o ")[1].split()[0]).name for line in links(log)) == \
-        sorted(["_sdt_ext" + build.sysconfig.get_config_var("EXT_SUFFIX"), "libsdt_sim.so"])
-    assert len(compiles(log)) == 4 + 5, compiles(log)    # casadi, cold, dynamics, binding; + sim, controller
+    assert len(ext) == 1 and sim == ext, (ext, sim)       # one library: the engine is the extension
+    assert verified(Path(ext.pop()))
+    # one build: one link of the extension, each source compiled once
+    assert [Path(line.split(" -o ")[1].split()[0]).name for line in links(log)] == \
+        ["_sdt_ext" + build.sysconfig.get_config_var("EXT_SUFFIX")]
+    assert len(compiles(log)) == 6, compiles(log)    # casadi, cold, dynamics, controller, sim, binding
 
 
 PROCESS = r"""
 import sys
 from pathlib import Path
 from sdt_sym.runtime.build import build_extension
-from sdt_sym.runtime.engine import build_engine
 gen = Path(sys.argv[1])
-print(build_extension(gen, "sdt"), build_engine(gen, "sdt"))
+print(build_extension(gen, "sdt"))
 """
 
 
@@ -230,7 +228,7 @@ def test_three_processes_on_a_cold_cache_share_one_build(cc_wrapper, tmp_path):
     outs = [p.communicate(timeout=600) for p in procs]
     assert [p.returncode for p in procs] == [0, 0, 0], [err[-1000:] for _, err in outs]
     assert len({out for out, _ in outs}) == 1
-    assert len(links(log)) == 2, links(log)
+    assert len(links(log)) == 1, links(log)
 
 
 def test_lock_waits_for_a_live_holder_and_gives_up(tmp_path):
@@ -455,16 +453,18 @@ def test_clutter_in_a_cache_entry_is_cleared_on_rebuild(warm, cc_wrapper, tmp_pa
     cache0, ref = warm
     cache = tmp_path / "cache"
     shutil.copytree(cache0, cache)
-    ext, sim = (cache / Path(ref[k]).relative_to(cache0) for k in ("ext", "sim"))
-    shutil.rmtree(sim.parent)
-    sim.parent.write_text("a file where the engine's folder belongs")
+    ext = cache / Path(ref["ext"]).relative_to(cache0)
+    shutil.rmtree(ext.parent)
+    ext.parent.write_text("a file where the library's folder belongs")
+    got = victim(cache, cc_wrapper, tmp_path / "cc0.log")
+    assert got["tau"] == ref["tau"] and got["error"] == ref["error"] and verified(ext)
     left = ext.parent / f".{ext.name}.build-killed"             # what a killed build leaves
     left.mkdir()
     (left / "half.o").write_bytes(b"\0" * 100)
     _truncate(ext)
     got = victim(cache, cc_wrapper, tmp_path / "cc.log")
     assert got["tau"] == ref["tau"] and got["error"] == ref["error"]
-    assert verified(ext) and verified(sim) and not left.exists()
+    assert verified(ext) and not left.exists()
     assert sorted(p.name for p in ext.parent.iterdir()) == sorted([ext.name, ext.name + ".sha256"])
 
 

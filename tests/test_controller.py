@@ -1,15 +1,15 @@
 """The generated real-time controller core and its software-in-the-loop program.
 
-* the C step (through ctypes) against the law written again in numpy
-  (:mod:`sdt_sym.control.simulate`), with and without feedforward;
+* the C step (through the model's extension, which fills the C config itself)
+  against the law written again in numpy (``oracle.py``), with and without feedforward;
 * saturation at the rated torques: the count of clipped joints and the byte per
   joint, against the reference's bit mask; bad input;
-* the SIL program (controller + generated plant + RK4 in C) against the Python
-  reference simulation over the whole typical motion, to 1e-9.
+* the SIL program (a text driver around the engine: controller + generated plant +
+  RK4 in C) against the Python reference simulation over the whole typical motion,
+  to 1e-9, and against the engine called from Python, to the bit.
 """
 from __future__ import annotations
 
-import ctypes
 import subprocess
 from pathlib import Path
 
@@ -18,29 +18,23 @@ import pytest
 
 from conftest import run_cli
 from sdt_sym import load_dynamics, load_model
-from sdt_sym.runtime.build import C_FLAGS, compile_c, compiler, dynamics_sources
-from sdt_sym.control.simulate import ControllerConfig, controller_step, sil_stdin, simulate_nonlinear_reference
-from sdt_sym.model.motion import load_motion, sample
+from oracle import ControllerConfig, controller_step, simulate_nonlinear_reference
+from sdt_sym.control.simulate import sil_stdin
 from sdt_sym.control.tuning import tune
+from sdt_sym.model.motion import load_motion, sample
+from sdt_sym.model.options import Feedforward, Plant
+from sdt_sym.runtime.build import C_FLAGS, compile_c, compiler, dynamics_sources
+from sdt_sym.runtime.engine import SimOptions, engine_for
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 GEN = Path(__file__).resolve().parents[1] / "generated" / "sdt"
 N = 4
 
 
-class Config(ctypes.Structure):
-    _fields_ = [("kp", ctypes.c_double * N), ("kd", ctypes.c_double * N), ("rated_torque", ctypes.c_double * N),
-                ("gear_ratio", ctypes.c_double * N), ("feedforward", ctypes.c_int)]
-
-
 @pytest.fixture(scope="module")
-def lib(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ctl") / "libsdt_controller.so"
-    compile_c([GEN / "sdt_controller.c", *dynamics_sources(GEN, "sdt")], out,
-              flags=C_FLAGS + [f"-I{GEN}"], shared=True)
-    so = ctypes.CDLL(str(out))
-    so.sdt_controller_step.restype = ctypes.c_int
-    return so
+def lib():
+    """The model's extension: its controller_step parses the arguments into the C config."""
+    return load_dynamics("sdt", backend="c").extension
 
 
 @pytest.fixture(scope="module")
@@ -53,14 +47,9 @@ def setup():
 
 
 def c_step(lib, cfg: ControllerConfig, *vecs):
-    c = Config((ctypes.c_double * N)(*cfg.kp), (ctypes.c_double * N)(*cfg.kd),
-               (ctypes.c_double * N)(*cfg.rated_torque), (ctypes.c_double * N)(*cfg.gear_ratio), int(cfg.feedforward))
-    arrs = [np.ascontiguousarray(v, dtype=float) for v in vecs]
-    out = np.full(N, 7.0)
-    clipped = np.full(N, 9, dtype=np.uint8)
-    ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
-    rc = lib.sdt_controller_step(ctypes.byref(c), *[ptr(a) for a in arrs], ptr(out),
-                                 clipped.ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte)))
+    rc, out, clipped = lib.controller_step(*[np.ascontiguousarray(v, dtype=float) for v in vecs], kp=cfg.kp,
+                                           kd=cfg.kd, feedforward=int(cfg.feedforward),
+                                           rated_torque=cfg.rated_torque, gear_ratio=cfg.gear_ratio)
     return out, rc, clipped
 
 
@@ -70,11 +59,11 @@ def mask_bits(mask: int) -> list[int]:
 
 
 def test_default_config_carries_the_models_ratings(lib):
-    cfg = Config.in_dll(lib, "sdt_default_config")
+    cfg = lib.default_config()
     m = load_model("sdt")
-    assert list(cfg.gear_ratio) == [j.actuator.gear_ratio for j in m.joints]
-    assert list(cfg.rated_torque) == [j.actuator.rated_torque for j in m.joints]
-    assert list(cfg.kp) == [0.0] * N and cfg.feedforward == 0
+    assert cfg["gear_ratio"] == [j.actuator.gear_ratio for j in m.joints]
+    assert cfg["rated_torque"] == [j.actuator.rated_torque for j in m.joints]
+    assert cfg["kp"] == [0.0] * N and cfg["feedforward"] == Feedforward.NONE
 
 
 @pytest.mark.parametrize("ff", [0, 1, 2])
@@ -92,12 +81,13 @@ def test_step_against_the_python_law_ref(lib, setup, ff):
         assert rc == bin(mask).count("1") and list(clipped) == mask_bits(mask)
     # the feedforward is eq. (3) at the reference, from the generated dynamics
     z = np.zeros(N)
-    got, _, _ = c_step(lib, ControllerConfig.for_model(m, z, z, True), traj.q[5000], traj.qd[5000], traj.qdd[5000],
+    got, _, _ = c_step(lib, ControllerConfig.for_model(m, z, z, Feedforward.LOAD_TORQUE), traj.q[5000], traj.qd[5000],
+                       traj.qdd[5000],
                     traj.q[5000], traj.qd[5000])
     np.testing.assert_allclose(got, dyn.load_torque(traj.q[5000], traj.qd[5000], traj.qdd[5000]), rtol=1e-14)
     # mode 2 is the whole inverse dynamics with the rotors, motor side: (tau + J_m r^2 qdd) / r
     i = 5000
-    got, _, _ = c_step(lib, ControllerConfig.for_model(m, z, z, 2), traj.q[i], traj.qd[i], traj.qdd[i], traj.q[i],
+    got, _, _ = c_step(lib, ControllerConfig.for_model(m, z, z, Feedforward.INVERSE_DYNAMICS), traj.q[i], traj.qd[i], traj.qdd[i], traj.q[i],
                     traj.qd[i])
     r = np.array([j.actuator.gear_ratio for j in m.joints])
     jm = np.array([j.actuator.rotor_inertia for j in m.joints])
@@ -125,23 +115,28 @@ def test_saturation_clips_and_reports_each_joint(lib, setup):
 
 def test_bad_input_returns_an_error_and_zero_torque(lib, setup):
     m, _, _, kp, kd = setup
-    cfg = ControllerConfig.for_model(m, kp, kd, True)
+    cfg = ControllerConfig.for_model(m, kp, kd, Feedforward.LOAD_TORQUE)
     z = np.zeros(N)
     got, rc, clipped = c_step(lib, cfg, z, z, z, np.array([0, np.nan, 0, 0]), z)
     assert rc == -1 and np.all(got == 0) and np.all(clipped == 0)
-    out = np.full(N, 3.0)
-    ptr = out.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-    assert lib.sdt_controller_step(None, ptr, ptr, ptr, ptr, ptr, ptr, None) == -1
+    bad = ControllerConfig(cfg.kp, np.array([1.0, np.inf, 1.0, 1.0]), cfg.rated_torque, cfg.gear_ratio, 1)
+    got, rc, clipped = c_step(lib, bad, z, z, z, z, z)
+    assert rc == -1 and np.all(got == 0)
+    # the binding checks lengths before the C sees a pointer
+    with pytest.raises(ValueError, match="q must be 4 numbers"):
+        lib.controller_step(z, z, z, np.zeros(3), z, kp=kp, kd=kd)
+    with pytest.raises(ValueError, match="kp must be 4 numbers"):
+        lib.controller_step(z, z, z, z, z, kp=kp[:2], kd=kd)
 
 
 @pytest.fixture(scope="module")
 def sil(tmp_path_factory):
     exe = tmp_path_factory.mktemp("sil") / "sdt_sil"
-    return compile_c([GEN / "sdt_sil.c", GEN / "sdt_controller.c", *dynamics_sources(GEN, "sdt")],
+    return compile_c([GEN / "sdt_sil.c", GEN / "sdt_sim.c", GEN / "sdt_controller.c", *dynamics_sources(GEN, "sdt")],
                      exe, flags=C_FLAGS + [f"-I{GEN}"])
 
 
-@pytest.mark.parametrize("ff", [False, True])
+@pytest.mark.parametrize("ff", [Feedforward.NONE, Feedforward.LOAD_TORQUE])
 def test_sil_agrees_with_the_python_nonlinear_run_ref(sil, setup, ff):
     m, dyn, traj, kp, kd = setup
     proc = subprocess.run([str(sil)], input=sil_stdin(traj, kp, kd, ff), capture_output=True, text=True)
@@ -158,14 +153,30 @@ def test_sil_agrees_with_the_python_nonlinear_run_ref(sil, setup, ff):
     np.testing.assert_allclose(summary, ref.max_abs_error, rtol=0, atol=1e-9)
     # tracking is real: errors small against the motion, not zero
     assert np.all(ref.max_abs_error > 1e-6) and np.all(ref.max_abs_error < 5e-3)
+    # the SIL program is a driver of the engine: the same compiled loop as from Python, to the bit
+    run = engine_for(dyn).run(traj, kp, kd, ff, SimOptions(plant=Plant.NONLINEAR, continuous=False, saturation=True))
+    np.testing.assert_array_equal(rows[:, 1:1 + N], run.error)
+    np.testing.assert_array_equal(rows[:, 1 + N:1 + 2 * N], run.tau_motor)
+    np.testing.assert_array_equal(rows[:, -1].astype(int), run.saturation)
+
+
+def test_sil_source_has_no_law_or_integrator_of_its_own():
+    """The SIL program calls the engine; the law is written once, in the controller."""
+    sil_c = (GEN / "sdt_sil.c").read_text()
+    assert "sdt_simulate(" in sil_c
+    for other in ("sdt_controller_step(", "sdt_motor_forward_dynamics(", "kp[k] *", "h / 6.0"):
+        assert other not in sil_c, other
+    sim_c = (GEN / "sdt_sim.c").read_text()
+    assert "kp[k]" not in sim_c and "sdt_controller_law(" in sim_c and "sdt_controller_step(" in sim_c
+    assert "sqrt(d)" not in sim_c and "sdt_motor_forward_dynamics(" in sim_c          # no solver of its own
 
 
 def test_sil_under_sanitizers_and_its_errors(setup, tmp_path):
     m, dyn, traj, kp, kd = setup
-    exe = compile_c([GEN / "sdt_sil.c", GEN / "sdt_controller.c", *dynamics_sources(GEN, "sdt")],
+    exe = compile_c([GEN / "sdt_sil.c", GEN / "sdt_sim.c", GEN / "sdt_controller.c", *dynamics_sources(GEN, "sdt")],
                     tmp_path / "sil_asan", flags=C_FLAGS + ["-g", "-O1", "-fsanitize=address,undefined",
                                                             "-fno-sanitize-recover=all", f"-I{GEN}"])
-    proc = subprocess.run([str(exe)], input=sil_stdin(traj, kp, kd, True, substeps=2, rows=3000),
+    proc = subprocess.run([str(exe)], input=sil_stdin(traj, kp, kd, Feedforward.LOAD_TORQUE, substeps=2, rows=3000),
                           capture_output=True, text=True)
     assert proc.returncode == 0 and "runtime error" not in proc.stderr, proc.stderr[-1500:]
     bad = subprocess.run([str(exe)], input="kp 1 2 3\n", capture_output=True, text=True)
@@ -177,7 +188,7 @@ def test_cli_sil_reports_the_same_errors_as_the_reference(setup, tmp_path):
     proc = run_cli(["sil", "--feedforward", "--csv", str(tmp_path / "e.csv"), "-q"], tmp_path)
     assert proc.returncode == 0, proc.stderr
     table = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in proc.stdout.splitlines()[2:]}
-    ref = simulate_nonlinear_reference(dyn, traj, ControllerConfig.for_model(m, kp, kd, True))
+    ref = simulate_nonlinear_reference(dyn, traj, ControllerConfig.for_model(m, kp, kd, Feedforward.LOAD_TORQUE))
     for k, name in enumerate(m.joint_names):
         assert table[name][0] == pytest.approx(ref.max_abs_error[k], rel=1e-4)      # printed to 5 digits
         assert table[name][1] == pytest.approx(ref.rms_error[k], rel=1e-4)

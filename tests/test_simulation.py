@@ -5,7 +5,9 @@
 * the two-mass structural mode against python-control's exact (matrix-exponential)
   response of the same linear system;
 * the compiled engine against plain, slow reference integrations written here in
-  numpy from the documented equations (and against ``simulate_nonlinear_reference``);
+  numpy from the documented equations (and against ``oracle.simulate_nonlinear_reference``);
+* the engine's options: keyword-only, enums for the feedforward and the plant, whose C
+  values the library carries and the loader checks; another plant as a capsule;
 * the paper's findings, asserted from simulated numbers;
 * bad scenarios, motions, options and states: one-line errors, exit 2, nothing written.
 """
@@ -21,10 +23,11 @@ import pytest
 from conftest import run_cli
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.runtime.build import compiler
-from sdt_sym.control.closedloop import _Reference, run_scenarios, structural_study, summary
+from sdt_sym.control.closedloop import _Reference, run_scenario, run_scenarios, structural_study, summary
 from sdt_sym.runtime.engine import SimOptions, SimulationError, engine_for
 from sdt_sym.report.document import findings
-from sdt_sym.control.simulate import ControllerConfig, controller_step, simulate_nonlinear_reference
+from oracle import ControllerConfig, controller_step, rk4 as _rk4, simulate_nonlinear_reference
+from sdt_sym.model.options import Feedforward, Plant
 from sdt_sym.model.motion import load_motion, sample
 from sdt_sym.control.tuning import tune
 
@@ -90,19 +93,19 @@ def test_lti_step_and_ramp_match_eq6_closed_forms_ref(engine, setup, which):
     kd = np.array([r.kd for r in rows])
     J = {"jmax": [r.jeff_max for r in rows], "jmin": [r.jeff_min for r in rows],
          "four": [4 * r.jeff_max for r in rows]}[which]
-    opt = SimOptions("lti", True, 1, False, tuple(J))
+    opt = SimOptions(plant=Plant.LTI, load=False, jeff=tuple(J))
     zero = np.zeros((5, N))
     h = 1e-3
     step = _Reference.step(N, h, 1.0, 1e-3)
-    plain = engine.run(step, kp, kd, 0, opt, state=zero)
+    plain = engine.run(step, kp, kd, Feedforward.NONE, opt, state=zero)
     # W(s)'s step: the derivative of the error carries an impulse K_D h, which gives the
     # plant the initial rate K_D h / J; from there on the law is the same.
     kick = zero.copy()
     kick[1] = kick[3] = kd * h / np.array(J)
-    run = engine.run(step, kp, kd, 0, opt, state=kick)
+    run = engine.run(step, kp, kd, Feedforward.NONE, opt, state=kick)
     v = np.array([0.3, -0.2, 0.5, 1.0])
-    ramp = engine.run(_ramp(v, 1.0), kp, kd, 0, opt, state=zero)
-    fine = engine.run(step, kp, kd, 0, dataclasses.replace(opt, substeps=4), state=kick)
+    ramp = engine.run(_ramp(v, 1.0), kp, kd, Feedforward.NONE, opt, state=zero)
+    fine = engine.run(step, kp, kd, Feedforward.NONE, dataclasses.replace(opt, substeps=4), state=kick)
     for k in range(N):
         # RK4 at 1 ms with |h lambda| <= 0.07: global error below 1e-7 of the step, and
         # falling with the fourth power of the step size (4 substeps: 256 times)
@@ -133,7 +136,8 @@ def test_two_mass_mode_matches_python_control(engine, setup):
     kp, kd = 4 * np.array([r_.kp for r_ in rows]), 2 * np.array([r_.kd for r_ in rows])   # omega_n = omega_r
     wr, zeta, phi = m.lowest_natural_frequency, 0.02, 0.5
     ref = traj                                                    # the whole motion: every joint moves
-    run = engine.run(ref, kp, kd, 0, SimOptions("lti", True, 1, False, tuple(jmax), omega_s=wr, zeta_s=zeta, phi=phi))
+    run = engine.run(ref, kp, kd, Feedforward.NONE, SimOptions(plant=Plant.LTI, load=False, jeff=tuple(jmax), omega_s=wr,
+                                                                zeta_s=zeta, phi=phi))
     for k in range(N):
         j1, j2 = phi * jmax[k], (1 - phi) * jmax[k]
         st = j2 * wr**2
@@ -149,14 +153,6 @@ def test_two_mass_mode_matches_python_control(engine, setup):
         scale = np.max(np.abs(ref.q[1:, k] - y))
         assert scale > 1e-6
         np.testing.assert_allclose(ref.q[1:, k] - run.error[:, k], y, rtol=0, atol=1e-6 * scale)
-
-
-def _rk4(f, t, x, h):
-    k1 = f(t, x)
-    k2 = f(t + h / 2, x + h / 2 * k1)
-    k3 = f(t + h / 2, x + h / 2 * k2)
-    k4 = f(t + h, x + h * k3)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def slow_lti(dyn, ref, kp, kd, ff, jeff, A, wd, r):
@@ -212,7 +208,7 @@ def slow_nonlinear(m, dyn, ref, cfg, s, A, wd, counts, plant=None):
     return np.array(err), np.array(taus)
 
 
-@pytest.mark.parametrize("ff", [0, 1, 2])
+@pytest.mark.parametrize("ff", list(Feedforward))
 def test_engine_against_slow_reference_lti_ref(engine, setup, ff):
     m, dyn, prog, traj, rows = setup
     kp, kd = np.array([r.kp for r in rows]), np.array([r.kd for r in rows])
@@ -221,7 +217,7 @@ def test_engine_against_slow_reference_lti_ref(engine, setup, ff):
     i0 = int(np.argmax(np.abs(traj.qdd[:, 1]) > 0.5 * np.abs(traj.qdd[:, 1]).max()))   # a busy stretch
     ref = dataclasses.replace(traj, t=traj.t[i0:i0 + 600], q=traj.q[i0:i0 + 600], qd=traj.qd[i0:i0 + 600],
                               qdd=traj.qdd[i0:i0 + 600])
-    run = engine.run(ref, kp, kd, ff, SimOptions("lti", True, 1, True, tuple(jeff), 0.125, 100.0))
+    run = engine.run(ref, kp, kd, ff, SimOptions(plant=Plant.LTI, jeff=tuple(jeff), amplitude=0.125, omega_d=100.0))
     want = slow_lti(dyn, ref, kp, kd, ff, jeff, 0.125, 100.0, r)
     assert np.max(np.abs(want)) > 1e-7                            # a real error to match
     np.testing.assert_allclose(run.error, want, rtol=0, atol=1e-12)
@@ -237,8 +233,17 @@ def test_engine_against_slow_reference_nonlinear_ref(engine, setup, case):
     ref = dataclasses.replace(traj, t=traj.t[i0:i0 + K], q=traj.q[i0:i0 + K], qd=traj.qd[i0:i0 + K],
                               qdd=traj.qdd[i0:i0 + K])
     cfg = ControllerConfig.for_model(m, kp, kd, case["ff"])
-    opt = SimOptions("nonlinear", False, 1, True, None, case["A"], 100.0, case["s"], True, case["counts"])
-    run = engine.run(ref, kp, kd, case["ff"], opt)
+    opt = SimOptions(plant=Plant.NONLINEAR, continuous=False, amplitude=case["A"], omega_d=100.0, saturation=True,
+                     counts_per_rev=case["counts"])
+    if case["s"] == 1.0:
+        run = engine.run(ref, kp, kd, Feedforward(case["ff"]), opt)
+    else:       # masses and inertias times s: the parametric plant with the model's parameters times s
+        from sdt_sym.control.sweep_plant import parametric_plant
+
+        plant, params = parametric_plant(m)
+        with plant.lock:
+            plant.set_parameters(case["s"] * params)
+            run = engine.run(ref, kp, kd, Feedforward(case["ff"]), dataclasses.replace(opt, plant_model=plant))
     err, tau = slow_nonlinear(m, dyn, ref, cfg, case["s"], case["A"], 100.0, case["counts"])
     np.testing.assert_allclose(run.error, err, rtol=0, atol=1e-11)
     np.testing.assert_allclose(run.tau_motor, tau, rtol=1e-9, atol=1e-6)
@@ -248,9 +253,10 @@ def test_engine_matches_the_python_reference_over_the_whole_motion(engine, setup
     """The same as the generated SIL: discrete controller, nonlinear plant, saturation."""
     m, dyn, prog, traj, rows = setup
     kp, kd = [r.kp for r in rows], [r.kd for r in rows]
-    for ff in (0, 1):
+    for ff in (Feedforward.NONE, Feedforward.LOAD_TORQUE):
         ref = simulate_nonlinear_reference(dyn, traj, ControllerConfig.for_model(m, kp, kd, ff))
-        run = engine.run(traj, kp, kd, ff, SimOptions("nonlinear", False, saturation=True), chunk=7000)
+        run = engine.run(traj, kp, kd, ff, SimOptions(plant=Plant.NONLINEAR, continuous=False, saturation=True),
+                         chunk=7000)
         np.testing.assert_allclose(run.error, ref.error, rtol=0, atol=1e-9)
         np.testing.assert_array_equal(run.saturation, ref.saturation)
 
@@ -313,21 +319,29 @@ def test_structural_mode_rule(setup):
     assert max(by[2.0]["settling_time"]) > 3 * max(by[0.5]["settling_time"])
 
 
+NONLINEAR = SimOptions(plant=Plant.NONLINEAR, continuous=False)
+
+
 def test_bad_input_is_one_line(engine, setup):
     m, dyn, prog, traj, rows = setup
     kp, kd = [r.kp for r in rows], [r.kd for r in rows]
     bad = dataclasses.replace(traj, q=traj.q.copy())
     bad.q[1234, 2] = np.nan
     with pytest.raises(SimulationError, match=r"sdt: bad input .* at t = 1\.2340 s \(sample 1234\)"):
-        engine.run(bad, kp, kd, 0, SimOptions("nonlinear", False))
+        engine.run(bad, kp, kd, Feedforward.NONE, NONLINEAR)
     with pytest.raises(SimulationError, match="diverged at t = "):       # gains far past the sampling limit
-        engine.run(traj, np.array(kp) * 1e4, np.array(kd) * 1e4, 0, SimOptions("nonlinear", False))
+        engine.run(traj, np.array(kp) * 1e4, np.array(kd) * 1e4, Feedforward.NONE, NONLINEAR)
     with pytest.raises(SimulationError, match="encoder quantisation needs the discrete controller"):
-        engine.run(traj, kp, kd, 0, SimOptions("lti", True, jeff=(1.0,) * N, counts_per_rev=4096))
+        engine.run(traj, kp, kd, Feedforward.NONE, SimOptions(plant=Plant.LTI, jeff=(1.0,) * N, counts_per_rev=4096))
     with pytest.raises(SimulationError, match="LTI plant needs 4 positive effective inertias"):
-        engine.run(traj, kp, kd, 0, SimOptions("lti", True, jeff=(1.0, 2.0)))
-    with pytest.raises(SimulationError, match="feedforward must be 0, 1"):
-        engine.run(traj, kp, kd, 3, SimOptions("nonlinear", False))
+        engine.run(traj, kp, kd, Feedforward.NONE, SimOptions(plant=Plant.LTI, jeff=(1.0, 2.0)))
+    for bad_ff in (3, True, "ctc", 1.0):
+        with pytest.raises(SimulationError, match="feedforward must be a Feedforward"):
+            engine.run(traj, kp, kd, bad_ff, NONLINEAR)
+    with pytest.raises(SimulationError, match="plant must be a Plant"):
+        engine.run(traj, kp, kd, Feedforward.NONE, SimOptions(plant="nonlinear", continuous=False))
+    with pytest.raises(TypeError):                                        # keyword-only
+        SimOptions(Plant.NONLINEAR, False)
 
 
 def test_cli_simulate_writes_csv_plots_and_json(setup, tmp_path, lti_results):
@@ -422,16 +436,19 @@ def test_engine_with_another_models_plant_against_slow_reference_ref(engine, set
     i0 = int(np.argmax(np.abs(traj.qdd[:, 3]) > 0.5 * np.abs(traj.qdd[:, 3]).max()))
     ref = dataclasses.replace(traj, t=traj.t[i0:i0 + K], q=traj.q[i0:i0 + K], qd=traj.qd[i0:i0 + K],
                               qdd=traj.qdd[i0:i0 + K])
-    run = engine.run(ref, kp, kd, 1, SimOptions("nonlinear", False, amplitude=0.125, omega_d=100.0,
-                                                plant_engine=engine_for(pdyn)))
+    ctc = Feedforward.LOAD_TORQUE
+    opt = SimOptions(plant=Plant.NONLINEAR, continuous=False, amplitude=0.125, omega_d=100.0)
+    run = engine.run(ref, kp, kd, ctc, dataclasses.replace(opt, plant_model=engine_for(pdyn)))
     cfg = dataclasses.replace(ControllerConfig.for_model(m, kp, kd, 1), rated_torque=np.zeros(N))
     # the controller (and T^_L of the load error) from the nominal model, the plant from the payload's
     err, _ = slow_nonlinear(m, dyn, ref, cfg, 1.0, 0.125, 100.0, 0, plant=pdyn.motor_forward_dynamics)
     np.testing.assert_allclose(run.error, err, rtol=0, atol=1e-11)
-    nominal = engine.run(ref, kp, kd, 1, SimOptions("nonlinear", False, amplitude=0.125, omega_d=100.0))
+    nominal = engine.run(ref, kp, kd, ctc, opt)
     assert np.max(np.abs(nominal.error[:, 3] - run.error[:, 3])) > 1e-6      # the payload shows
     with pytest.raises(SimulationError, match="either a plant model or a mass scale"):
-        engine.run(ref, kp, kd, 1, SimOptions("nonlinear", False, mass_scale=1.1, plant_engine=engine_for(pdyn)))
+        run_scenario(m, dyn, prog, "nominal", plant=Plant.NONLINEAR, mass_scale=1.1, plant_model=pdyn)
+    with pytest.raises(SimulationError, match="a plant model applies to the nonlinear plant only"):
+        engine.run(ref, kp, kd, ctc, SimOptions(plant=Plant.LTI, jeff=(1.0,) * N, plant_model=engine_for(pdyn)))
 
 
 def test_cli_plant_model_must_share_the_joints(tmp_path):
@@ -518,14 +535,87 @@ def test_hold_continues_the_run_from_its_final_state(engine, setup):
     from sdt_sym.control.closedloop import _Reference, check_run
 
     kp, kd = [r.kp for r in rows], [r.kd for r in rows]
-    opt = SimOptions("nonlinear", False, 1, True, None, 0.0, 0.0, 1.0, True)
+    opt = SimOptions(plant=Plant.NONLINEAR, continuous=False, saturation=True)
     cut = len(traj.t) - 1
-    run = engine.run(traj, kp, kd, 1, opt)
+    run = engine.run(traj, kp, kd, Feedforward.LOAD_TORQUE, opt)
     held = _Reference.hold(traj, 0.5)
     ext = _Reference(np.concatenate([traj.t, held.t[1:]]), np.concatenate([traj.q, held.q[1:]]),
                      np.concatenate([traj.qd, held.qd[1:]]), np.concatenate([traj.qdd, held.qdd[1:]]))
-    whole = engine.run(ext, kp, kd, 1, opt)
-    hold = engine.run(held, kp, kd, 1, opt, state=run.state)
+    whole = engine.run(ext, kp, kd, Feedforward.LOAD_TORQUE, opt)
+    hold = engine.run(held, kp, kd, Feedforward.LOAD_TORQUE, opt, state=run.state)
     np.testing.assert_allclose(hold.error, whole.error[cut:], rtol=0, atol=1e-12)
     c = check_run(run, hold, m, 0.5)
     assert c.settled and c.problems == [] and c.error_after_hold == list(np.abs(whole.error[-1]))
+
+
+def test_the_library_carries_the_python_enums_and_the_loader_checks_them(setup):
+    """One source: the header's C enums are rendered from sdt_sym.model.options, the
+    library reports the values it was compiled with, and a library whose values
+    differ from Python's is refused at load."""
+    import types
+    from pathlib import Path
+
+    from sdt_sym.runtime.loader import GeneratedCodeError, _check_extension
+
+    dyn = setup[1]
+    ext = dyn.extension
+    assert ext.FEEDFORWARD == {"NONE": 0, "LOAD_TORQUE": 1, "INVERSE_DYNAMICS": 2}
+    assert ext.PLANT == {"LTI": 0, "NONLINEAR": 1}
+    controller_h = (dyn.directory / "sdt_controller.h").read_text()
+    sim_h = (dyn.directory / "sdt_sim.h").read_text()
+    assert all(f"SDT_FF_{m.name} = {m.value}" in controller_h for m in Feedforward)
+    assert all(f"SDT_PLANT_{m.name} = {m.value}" in sim_h for m in Plant)
+    _check_extension(ext, Path("x.so"), "sdt")                       # the real library passes
+    swapped = types.SimpleNamespace(FEEDFORWARD={"NONE": 0, "LOAD_TORQUE": 2, "INVERSE_DYNAMICS": 1},
+                                    PLANT=ext.PLANT, DOF=ext.DOF, PLANT_CAPSULE=ext.PLANT_CAPSULE)
+    with pytest.raises(GeneratedCodeError, match="rerun `sdt-gen --model sdt`"):
+        _check_extension(swapped, Path("x.so"), "sdt")
+    other_dof = types.SimpleNamespace(FEEDFORWARD=ext.FEEDFORWARD, PLANT=ext.PLANT, DOF=ext.DOF,
+                                      PLANT_CAPSULE="sdt_sym.plant_fn.dof5")
+    with pytest.raises(GeneratedCodeError):
+        _check_extension(other_dof, Path("x.so"), "sdt")
+
+
+def test_another_plant_is_a_capsule_the_library_checks(engine, setup):
+    """Only a capsule of the plant type with this model's joint count reaches the C:
+    another capsule, or a bare address, is refused before the loop starts."""
+    import datetime
+    import types
+
+    m, dyn, prog, traj, rows = setup
+    kp, kd = [r.kp for r in rows], [r.kd for r in rows]
+    short = _Reference(traj.t[:50], traj.q[:50], traj.qd[:50], traj.qdd[:50])
+    own = types.SimpleNamespace(name="same", n=N, joint_names=m.joint_names, plant_capsule=engine.plant_capsule)
+    a = engine.run(short, kp, kd, Feedforward.NONE, dataclasses.replace(NONLINEAR, plant_model=own))
+    b = engine.run(short, kp, kd, Feedforward.NONE, NONLINEAR)
+    np.testing.assert_array_equal(a.error, b.error)                 # its own plant through the capsule
+    for bad in (datetime.datetime_CAPI, 140000000000, "sdt_motor_forward_dynamics"):
+        fake = types.SimpleNamespace(name="fake", n=N, joint_names=m.joint_names, plant_capsule=bad)
+        with pytest.raises(TypeError, match='capsule "sdt_sym.plant_fn.dof4"'):
+            engine.run(short, kp, kd, Feedforward.NONE, dataclasses.replace(NONLINEAR, plant_model=fake))
+
+
+def test_the_engine_binding_checks_every_array(engine, setup):
+    """The extension's simulate parses and checks its arrays itself (Python mirrors no
+    struct): a short output, a wrong dtype or a read-only state is refused."""
+    m, dyn, prog, traj, rows = setup
+    K = 20
+    t, q = traj.t[:K].copy(), traj.q[:K].copy()
+    state = np.vstack([q[0], q[0] * 0, q[0], q[0] * 0, np.full(N, np.nan)])
+    kw = dict(kp=[1.0] * N, kd=[1.0] * N, feedforward=0, saturation=False, plant=1, continuous=0, substeps=1, load=1,
+              jeff=None, amplitude=0.0, omega_d=0.0, counts_per_rev=0.0, omega_s=0.0, zeta_s=0.0, phi=0.5,
+              plant_model=None, start=0, stop=K - 1)
+    good = [t, q, q * 0, q * 0, state, np.empty((K - 1, N)), np.empty((K - 1, N)), np.zeros(K - 1, np.intc)]
+    assert engine._module.simulate(*good, **kw) == (0, K - 1)
+    for i, bad in [(5, np.empty((K - 2, N))), (7, np.zeros(K - 1, np.int64)), (1, q[:, :3].copy()),
+                   (4, state[:4].copy())]:
+        args = list(good)
+        args[i] = bad
+        with pytest.raises(ValueError, match="must hold"):
+            engine._module.simulate(*args, **kw)
+    ro = state.copy()
+    ro.flags.writeable = False
+    with pytest.raises(TypeError, match="writable"):
+        engine._module.simulate(*good[:4], ro, *good[5:], **kw)
+    with pytest.raises(ValueError, match="start < stop"):
+        engine._module.simulate(*good, **dict(kw, stop=K))

@@ -9,7 +9,7 @@ const sdt_config sdt_default_config = {
   { 0.0, 0.0, 0.0, 0.0 },
   { 37.0, 2380.0, 1350.0, 1350.0 },
   { 67.2, 1.0, 1.0, 1.0 },
-  0
+  SDT_FF_NONE
 };
 
 static int Finite_all(const double *x) {
@@ -19,35 +19,52 @@ static int Finite_all(const double *x) {
   return 1;
 }
 
-int sdt_controller_step(const sdt_config *cfg, const double *q_ref, const double *qd_ref,
-                               const double *qdd_ref, const double *q, const double *qd, double *tau_motor,
-                               unsigned char *clipped) {
-  double tl[N];
-  int k, count = 0;
-  if (clipped)
-    for (k = 0; k < N; ++k) clipped[k] = 0;
-  if (!tau_motor) return SDT_CONTROLLER_BAD_INPUT;
-  for (k = 0; k < N; ++k) tau_motor[k] = 0.0;
-  if (!cfg || !q_ref || !qd_ref || !qdd_ref || !q || !qd) return SDT_CONTROLLER_BAD_INPUT;
-  if (!Finite_all(q_ref) || !Finite_all(qd_ref) || !Finite_all(qdd_ref) || !Finite_all(q) || !Finite_all(qd))
+static int Valid_mode(int mode) {
+  return mode == SDT_FF_NONE || mode == SDT_FF_LOAD_TORQUE || mode == SDT_FF_INVERSE_DYNAMICS;
+}
+
+int sdt_feedforward(const sdt_config *cfg, const double *q_ref, const double *qd_ref,
+                           const double *qdd_ref, double *ff, double *tl) {
+  double t[N];
+  int k;
+  if (!cfg || !q_ref || !qd_ref || !qdd_ref || !ff || !Valid_mode(cfg->feedforward)) {
+    if (ff)
+      for (k = 0; k < N; ++k) ff[k] = 0.0;
+    if (tl)
+      for (k = 0; k < N; ++k) tl[k] = 0.0;
     return SDT_CONTROLLER_BAD_INPUT;
-  if (!Finite_all(cfg->kp) || !Finite_all(cfg->kd) || !Finite_all(cfg->rated_torque) || !Finite_all(cfg->gear_ratio) ||
-      cfg->feedforward < 0 || cfg->feedforward > 2)
-    return SDT_CONTROLLER_BAD_INPUT;
-  if (cfg->feedforward) {
-    if (sdt_load_torque(q_ref, qd_ref, qdd_ref, tl) != SDT_OK) return SDT_CONTROLLER_DYNAMICS;
-    if (cfg->feedforward == 2) {
-      double je[N];
-      if (sdt_effective_inertia(q_ref, je) != SDT_OK) return SDT_CONTROLLER_DYNAMICS;
-      for (k = 0; k < N; ++k) tl[k] += je[k] * cfg->gear_ratio[k] * qdd_ref[k];
-    }
-  } else {
-    for (k = 0; k < N; ++k) tl[k] = 0.0;
   }
+  for (k = 0; k < N; ++k) ff[k] = 0.0;
+  if (tl || cfg->feedforward != SDT_FF_NONE) {
+    double *out = tl ? tl : t;
+    if (sdt_load_torque(q_ref, qd_ref, qdd_ref, out) != SDT_OK) {
+      for (k = 0; k < N; ++k) out[k] = 0.0;
+      return SDT_CONTROLLER_DYNAMICS;
+    }
+    if (cfg->feedforward != SDT_FF_NONE)
+      for (k = 0; k < N; ++k) ff[k] = out[k];
+  }
+  if (cfg->feedforward == SDT_FF_INVERSE_DYNAMICS) {
+    double je[N];
+    if (sdt_effective_inertia(q_ref, je) != SDT_OK) {
+      for (k = 0; k < N; ++k) ff[k] = 0.0;
+      if (tl)
+        for (k = 0; k < N; ++k) tl[k] = 0.0;
+      return SDT_CONTROLLER_DYNAMICS;
+    }
+    for (k = 0; k < N; ++k) ff[k] += je[k] * cfg->gear_ratio[k] * qdd_ref[k];
+  }
+  return 0;
+}
+
+int sdt_controller_law(const sdt_config *cfg, const double *q_ref, const double *qd_ref,
+                              const double *q, const double *qd, const double *ff, double *tau_motor,
+                              unsigned char *clipped) {
+  int k, count = 0;
   for (k = 0; k < N; ++k) {
     const double r = cfg->gear_ratio[k];
     const double lim = cfg->rated_torque[k];
-    double u = cfg->kp[k] * r * (q_ref[k] - q[k]) + cfg->kd[k] * r * (qd_ref[k] - qd[k]) + tl[k];
+    double u = cfg->kp[k] * r * (q_ref[k] - q[k]) + cfg->kd[k] * r * (qd_ref[k] - qd[k]) + ff[k];
     int hit = 0;
     if (lim > 0.0 && u > lim) {
       u = lim;
@@ -61,4 +78,23 @@ int sdt_controller_step(const sdt_config *cfg, const double *q_ref, const double
     if (clipped) clipped[k] = (unsigned char)hit;
   }
   return count;
+}
+
+int sdt_controller_step(const sdt_config *cfg, const double *q_ref, const double *qd_ref,
+                               const double *qdd_ref, const double *q, const double *qd, double *tau_motor,
+                               unsigned char *clipped) {
+  double ff[N];
+  int k, rc;
+  if (clipped)
+    for (k = 0; k < N; ++k) clipped[k] = 0;
+  if (!tau_motor) return SDT_CONTROLLER_BAD_INPUT;
+  for (k = 0; k < N; ++k) tau_motor[k] = 0.0;
+  if (!cfg || !q_ref || !qd_ref || !qdd_ref || !q || !qd) return SDT_CONTROLLER_BAD_INPUT;
+  if (!Finite_all(q_ref) || !Finite_all(qd_ref) || !Finite_all(qdd_ref) || !Finite_all(q) || !Finite_all(qd))
+    return SDT_CONTROLLER_BAD_INPUT;
+  if (!Finite_all(cfg->kp) || !Finite_all(cfg->kd) || !Finite_all(cfg->rated_torque) || !Finite_all(cfg->gear_ratio) ||
+      !Valid_mode(cfg->feedforward))
+    return SDT_CONTROLLER_BAD_INPUT;
+  if ((rc = sdt_feedforward(cfg, q_ref, qd_ref, qdd_ref, ff, 0)) != 0) return rc;
+  return sdt_controller_law(cfg, q_ref, qd_ref, q, qd, ff, tau_motor, clipped);
 }

@@ -10,8 +10,8 @@
  *
  *   tau_m,k = K_P,k r_k (q_ref,k - q_k) + K_D,k r_k (qd_ref,k - qd_k) + ff_k
  *
- * with ff_k = 0 (feedforward 0), T^_L,k(q_ref, qd_ref, qdd_ref) (feedforward 1, the
- * paper's computed torque), or T^_L,k + J_eff,k(q_ref) r_k qdd_ref,k (feedforward 2: the
+ * with ff_k = 0 (SDT_FF_NONE), T^_L,k(q_ref, qd_ref, qdd_ref) (SDT_FF_LOAD_TORQUE, the
+ * paper's computed torque), or T^_L,k + J_eff,k(q_ref) r_k qdd_ref,k (SDT_FF_INVERSE_DYNAMICS: the
  * whole inverse dynamics with the rotors, eq. 2 at the reference),
  * clipped to [-rated_torque_k, rated_torque_k].  Fixed memory, no heap, no mutable
  * global state (re-entrant), deterministic; C99 and libm only.
@@ -20,20 +20,30 @@
 
 #include "sdt_dynamics.h"
 
+/* The feedforward modes (sdt_sym.model.options.Feedforward). */
+typedef enum {
+  SDT_FF_NONE = 0,
+  SDT_FF_LOAD_TORQUE = 1,
+  SDT_FF_INVERSE_DYNAMICS = 2
+} sdt_feedforward_mode;
+
 typedef struct {
   double kp[SDT_DOF];            /* proportional gain K_P, N m/rad (motor side) */
   double kd[SDT_DOF];            /* derivative gain K_D, N m s/rad (motor side) */
   double rated_torque[SDT_DOF];  /* saturation, N m (motor side); <= 0: none */
   double gear_ratio[SDT_DOF];    /* r: motor angle = r * joint angle */
-  int feedforward;                      /* 0 none, 1 T^_L of eq. (3), 2 T^_L + J_eff r qdd (at the reference) */
+  int feedforward;                      /* a sdt_feedforward_mode: SDT_FF_NONE, SDT_FF_LOAD_TORQUE
+                                           (T^_L of eq. 3), SDT_FF_INVERSE_DYNAMICS (T^_L + J_eff r qdd),
+                                           at the reference */
 } sdt_config;
 
 /* The model's gear ratios and rated torques, zero gains, feedforward off. */
 extern const sdt_config sdt_default_config;
 
 #define SDT_CONTROLLER_BAD_INPUT (-1)   /* a null pointer, a non-finite input, gain, rating
-                                              or gear ratio, or a feedforward mode other than
-                                              0, 1, 2 (finite inputs may still overflow) */
+                                              or gear ratio, or a feedforward mode that is not
+                                              a sdt_feedforward_mode (finite inputs may still
+                                              overflow) */
 #define SDT_CONTROLLER_DYNAMICS  (-2)   /* the generated load torque or effective inertia failed */
 
 /* One controller step.  Returns the number of joints whose torque was clipped
@@ -44,5 +54,21 @@ extern const sdt_config sdt_default_config;
 int sdt_controller_step(const sdt_config *cfg, const double *q_ref, const double *qd_ref,
                                const double *qdd_ref, const double *q, const double *qd, double *tau_motor,
                                unsigned char *clipped);
+
+/* The step's two halves, for a caller that holds the feedforward over a period and
+ * evaluates the law more often (the simulation engine's continuous controller):
+ *
+ * sdt_feedforward: ff (DOF) of cfg->feedforward at the reference, and, when tl is
+ * not NULL, T^_L (DOF) there too (computed once for both).  Returns 0 or a negative
+ * code above; then ff (and tl) hold 0.
+ *
+ * sdt_controller_law: the PD law plus a given ff, clipped as above; returns the
+ * number of clipped joints.  No checks: cfg, the references, q, qd and ff are finite
+ * and valid (as sdt_controller_step checks them). */
+int sdt_feedforward(const sdt_config *cfg, const double *q_ref, const double *qd_ref,
+                           const double *qdd_ref, double *ff, double *tl);
+int sdt_controller_law(const sdt_config *cfg, const double *q_ref, const double *qd_ref,
+                              const double *q, const double *qd, const double *ff, double *tau_motor,
+                              unsigned char *clipped);
 
 #endif /* SDT_CONTROLLER_H */

@@ -7,10 +7,6 @@
 #define N SDT_DOF
 #define TWO_PI 6.283185307179586
 
-static const double RATIO[N] = { 67.2, 1.0, 1.0, 1.0 };
-static const double ROTOR[N] = { 0.0291, 1.73, 0.531, 0.531 };
-static const double VISCOUS[N] = { 0.0, 0.0, 0.0, 0.0 };
-
 typedef struct {
   const sdt_config *cfg;
   const sdt_sim_options *opt;
@@ -36,60 +32,20 @@ static int All_finite(const double *x, int m) {
   return 1;
 }
 
-/* (s D + diag(J_m r^2)) qdd = r tau - s (h + g) - diag(B r^2) qd, by Cholesky; D and h + g
- * from one call (sdt_drive_terms), so the trigonometry is evaluated once. */
-static int Scaled_forward_dynamics(double s, const double *q, const double *qd, const double *tau_m, double *qdd) {
-  double M[N * N], hg[N], L[N * N], b[N];
-  int i, j, k;
-  if (sdt_drive_terms(q, qd, M, hg) != 0) return SDT_SIM_DYNAMICS;
-  for (i = 0; i < N; ++i) {
-    for (j = 0; j < N; ++j) M[i * N + j] *= s;
-    M[i * N + i] += ROTOR[i] * RATIO[i] * RATIO[i];
-    b[i] = RATIO[i] * tau_m[i] - s * hg[i] - VISCOUS[i] * RATIO[i] * RATIO[i] * qd[i];
-  }
-  for (j = 0; j < N; ++j) {
-    double d = M[j * N + j];
-    for (k = 0; k < j; ++k) d -= L[j * N + k] * L[j * N + k];
-    if (!(d > 0.0)) return SDT_SIM_DYNAMICS;
-    L[j * N + j] = sqrt(d);
-    for (i = j + 1; i < N; ++i) {
-      double v = M[i * N + j];
-      for (k = 0; k < j; ++k) v -= L[i * N + k] * L[j * N + k];
-      L[i * N + j] = v / L[j * N + j];
-    }
-  }
-  for (i = 0; i < N; ++i) {                    /* L z = b */
-    double v = b[i];
-    for (k = 0; k < i; ++k) v -= L[i * N + k] * qdd[k];
-    qdd[i] = v / L[i * N + i];
-  }
-  for (i = N - 1; i >= 0; --i) {               /* L^T qdd = z */
-    double v = qdd[i];
-    for (k = i + 1; k < N; ++k) v -= L[k * N + i] * qdd[k];
-    qdd[i] = v / L[i * N + i];
-  }
-  return 0;
-}
-
-/* The continuous-time PD law (+ held T^_L) on the linearly interpolated reference. */
+/* The continuous-time controller: the law of sdt_controller_step on the linearly
+ * interpolated reference, with the period's feedforward held. */
 static void Continuous_law(Sim_ctx *c, double t, const double *q, const double *qd, double *u) {
-  const sdt_config *cfg = c->cfg;
   const double a = (t - c->t0) / c->period;
+  double qr[N], qdr[N];
+  unsigned char clipped[N];
   int k;
   for (k = 0; k < N; ++k) {
-    const double qr = c->r0[k] + a * (c->r1[k] - c->r0[k]);
-    const double qdr = c->rd0[k] + a * (c->rd1[k] - c->rd0[k]);
-    const double r = cfg->gear_ratio[k], lim = cfg->rated_torque[k];
-    double v = cfg->kp[k] * r * (qr - q[k]) + cfg->kd[k] * r * (qdr - qd[k]) + c->ff[k];
-    if (lim > 0.0 && v > lim) {
-      v = lim;
-      c->sat |= Joint_bit(k);
-    } else if (lim > 0.0 && v < -lim) {
-      v = -lim;
-      c->sat |= Joint_bit(k);
-    }
-    u[k] = v;
+    qr[k] = c->r0[k] + a * (c->r1[k] - c->r0[k]);
+    qdr[k] = c->rd0[k] + a * (c->rd1[k] - c->rd0[k]);
   }
+  if (sdt_controller_law(c->cfg, qr, qdr, q, qd, c->ff, u, clipped) > 0)
+    for (k = 0; k < N; ++k)
+      if (clipped[k]) c->sat |= Joint_bit(k);
 }
 
 /* x = [drive q, drive qd, load q, load qd]; the load half only with a structural mode. */
@@ -109,16 +65,16 @@ static int Derivative(Sim_ctx *c, double t, const double *x, double *dx) {
     for (k = 0; k < N; ++k) u[k] = c->u[k];
   }
   for (k = 0; k < N; ++k) dx[k] = qd[k];
-  if (o->plant == SDT_SIM_NONLINEAR) {
+  if (o->plant == SDT_PLANT_NONLINEAR) {
     int rc;
     if (!All_finite(x, 2 * N)) return SDT_SIM_DIVERGED;   /* an RK4 stage left the finite numbers */
     for (k = 0; k < N; ++k) ue[k] = u[k] - dist * c->tl[k];
-    rc = o->plant_dynamics ? o->plant_dynamics(q, qd, ue, dx + N)
-                           : Scaled_forward_dynamics(o->mass_scale, q, qd, ue, dx + N);
+    if (!All_finite(ue, N)) return SDT_SIM_DIVERGED;       /* the torques overflowed with the state */
+    rc = o->plant_model ? o->plant_model(q, qd, ue, dx + N) : sdt_motor_forward_dynamics(q, qd, ue, dx + N);
     return rc != 0 ? SDT_SIM_DYNAMICS : 0;
   }
   for (k = 0; k < N; ++k) {
-    const double r = RATIO[k];
+    const double r = c->cfg->gear_ratio[k];
     const double load = o->load ? c->tl[k] * (1.0 + dist) : 0.0;
     if (o->omega_s > 0.0) {                    /* two-mass drive, motor-side coordinates */
       const double j1 = o->phi * o->jeff[k], j2 = (1.0 - o->phi) * o->jeff[k];
@@ -154,27 +110,30 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
   Sim_ctx c;
   double x[4 * N], qm[N], qdm[N];
   unsigned char clipped[N];
-  const int flexible = opt && opt->plant == SDT_SIM_LTI && opt->omega_s > 0.0;
+  const int flexible = opt && opt->plant == SDT_PLANT_LTI && opt->omega_s > 0.0;
   const int m = flexible ? 4 * N : 2 * N;
   long i;
   int k, s, rc;
   if (where) *where = 0;
   if (!cfg || !opt || !t || !q_ref || !qd_ref || !qdd_ref || !state || !err || !tau || !sat || !where ||
-      count < 1 || opt->substeps < 1 || cfg->feedforward < 0 || cfg->feedforward > 2 ||
-      (opt->plant != SDT_SIM_LTI && opt->plant != SDT_SIM_NONLINEAR) || !(opt->mass_scale > 0.0) ||
-      (opt->plant_dynamics && opt->mass_scale != 1.0) || !(opt->counts_per_rev >= 0.0) ||
+      count < 1 || opt->substeps < 1 ||
+      (cfg->feedforward != SDT_FF_NONE && cfg->feedforward != SDT_FF_LOAD_TORQUE && cfg->feedforward != SDT_FF_INVERSE_DYNAMICS) ||
+      (opt->plant != SDT_PLANT_LTI && opt->plant != SDT_PLANT_NONLINEAR) ||
+      (opt->plant_model && opt->plant != SDT_PLANT_NONLINEAR) || !(opt->counts_per_rev >= 0.0) ||
       !isfinite(opt->amplitude) || !isfinite(opt->omega_d) ||
       (flexible && !(opt->phi > 0.0 && opt->phi < 1.0 && opt->zeta_s >= 0.0)))
     return SDT_SIM_BAD_INPUT;
   for (k = 0; k < N; ++k)
-    if (opt->plant == SDT_SIM_LTI && !(opt->jeff[k] > 0.0)) return SDT_SIM_BAD_INPUT;
+    if ((opt->plant == SDT_PLANT_LTI && !(opt->jeff[k] > 0.0)) || !(cfg->gear_ratio[k] != 0.0) ||
+        !isfinite(cfg->gear_ratio[k]))
+      return SDT_SIM_BAD_INPUT;
   if (!All_finite(state, 4 * N)) return SDT_SIM_BAD_INPUT;
   for (k = 0; k < m; ++k) x[k] = state[k];
   c.cfg = cfg;
   c.opt = opt;
   for (i = 0; i + 1 < count; ++i) {
     const double *r0 = q_ref + i * N, *rd0 = qd_ref + i * N, *rdd0 = qdd_ref + i * N;
-    const int need_tl = opt->plant == SDT_SIM_LTI ? opt->load : opt->amplitude != 0.0;
+    const int need_tl = opt->plant == SDT_PLANT_LTI ? opt->load : opt->amplitude != 0.0;
     double h;
     *where = i;
     if (!isfinite(t[i]) || !All_finite(r0, N) || !All_finite(rd0, N) || !All_finite(rdd0, N))
@@ -189,22 +148,20 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
     c.r0 = r0, c.rd0 = rd0, c.r1 = q_ref + (i + 1) * N, c.rd1 = qd_ref + (i + 1) * N;
     c.sat = 0;
     c.first = 1;
-    if (need_tl || (opt->continuous && cfg->feedforward)) {
+    if (opt->continuous) {                     /* the feedforward of sdt_controller_step, held */
+      if (sdt_feedforward(cfg, r0, rd0, rdd0, c.ff, need_tl ? c.tl : 0) != 0) return SDT_SIM_DYNAMICS;
+      if (!need_tl)
+        for (k = 0; k < N; ++k) c.tl[k] = 0.0;
+    } else if (need_tl) {
       if (sdt_load_torque(r0, rd0, rdd0, c.tl) != 0) return SDT_SIM_DYNAMICS;
     } else {
       for (k = 0; k < N; ++k) c.tl[k] = 0.0;
     }
-    if (opt->continuous) {                     /* the law of sdt_controller_step, held */
-      double je[N];
-      if (cfg->feedforward == 2 && sdt_effective_inertia(r0, je) != 0) return SDT_SIM_DYNAMICS;
-      for (k = 0; k < N; ++k)
-        c.ff[k] = cfg->feedforward == 0 ? 0.0
-                  : c.tl[k] + (cfg->feedforward == 2 ? je[k] * cfg->gear_ratio[k] * rdd0[k] : 0.0);
-    } else {
+    if (!opt->continuous) {
       for (k = 0; k < N; ++k) {
         qm[k] = x[k], qdm[k] = x[N + k];
         if (opt->counts_per_rev > 0.0) {       /* a motor encoder: whole counts of r q */
-          const double lsb = TWO_PI / (opt->counts_per_rev * RATIO[k]);
+          const double lsb = TWO_PI / (opt->counts_per_rev * cfg->gear_ratio[k]);
           qm[k] = floor(x[k] / lsb + 0.5) * lsb;
           qdm[k] = isfinite(state[4 * N + k]) ? (qm[k] - state[4 * N + k]) / c.period : 0.0;
           state[4 * N + k] = qm[k];

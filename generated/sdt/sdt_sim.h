@@ -3,11 +3,11 @@
 #define SDT_SIM_H
 
 /* Closed-loop simulation engine of "Spatial disorientation trainer (representative parameters)": the generated controller
- * (sdt_controller_step) or its continuous-time twin against one of two plants,
- * integrated by classical RK4, the whole motion in one call.  No heap, C99, libm.
+ * (sdt_controller_step, or its law evaluated continuously) against one of two
+ * plants, integrated by classical RK4, the whole motion in one call.  No heap, C99, libm.
  *
  * Plants (per joint k, motor side, motor angle q_m = r_k q_k):
- *   SDT_SIM_LTI        eq. (5): J_eff,k qdd_m,k = tau_m,k - T_L,k, with
+ *   SDT_PLANT_LTI        eq. (5): J_eff,k qdd_m,k = tau_m,k - T_L,k, with
  *                             T_L = T^_L (1 + A sin(omega_d t)); T^_L of eq. (3) at the
  *                             reference, computed once per period and held.
  *                             With omega_s > 0 each joint is a two-mass drive instead:
@@ -15,13 +15,17 @@
  *                             spring-damper whose locked-drive frequency is omega_s and
  *                             damping ratio zeta_s; T_L acts on the load side, and the
  *                             reported position is the load side's.
- *   SDT_SIM_NONLINEAR  the coupled chain, rotors reflected, link masses and
- *                             inertias times mass_scale (eq. 1 is linear in them):
- *                             (s D + diag(J_m r^2)) qdd + s (h + g) + diag(B r^2) qd
+ *   SDT_PLANT_NONLINEAR  the coupled chain, rotors reflected
+ *                             (sdt_motor_forward_dynamics):
+ *                             (D + diag(J_m r^2)) qdd + h + g + diag(B r^2) qd
  *                               = r (tau_m - A sin(omega_d t) T^_L)
- *                             or, with plant_dynamics, another generated model of the same
- *                             joints (a payload, other mass properties) against this
- *                             model's controller.
+ *                             or, with plant_model, another plant of the same joints (another
+ *                             generated model: a payload, other mass properties; a plant
+ *                             with its inertial parameters as inputs) against this model's
+ *                             controller.
+ *
+ * The gear ratios r are the controller's (cfg->gear_ratio): the motor angle the encoder
+ * reads and the LTI plant's motor side.
  *
  * Controller: `continuous` evaluates the PD law at every RK4 stage on the reference
  * interpolated linearly between samples, plus the feedforward of cfg->feedforward at
@@ -40,27 +44,29 @@
 
 #include "sdt_controller.h"
 
-#define SDT_SIM_LTI 0
-#define SDT_SIM_NONLINEAR 1
+/* The plants (sdt_sym.model.options.Plant). */
+typedef enum {
+  SDT_PLANT_LTI = 0,
+  SDT_PLANT_NONLINEAR = 1
+} sdt_plant_kind;
 
 /* A plant's forward dynamics in the form of sdt_motor_forward_dynamics. */
 typedef int (*sdt_plant_fn)(const double *q, const double *qd, const double *tau_m, double *qdd);
 
 typedef struct {
-  int plant;                       /* SDT_SIM_LTI or SDT_SIM_NONLINEAR */
+  int plant;                       /* a sdt_plant_kind */
   int continuous;                  /* nonzero: PD at every stage (analog); 0: discrete, held */
   int substeps;                    /* RK4 steps per interpolation period, >= 1 */
   int load;                        /* LTI: nonzero to apply T_L (0: eq. 6 alone) */
   double jeff[SDT_DOF];              /* LTI: effective inertia, kg m^2 (motor side) */
   double amplitude;                /* A of T^_L (1 + A sin(omega_d t)) */
   double omega_d;                  /* rad/s */
-  double mass_scale;               /* nonlinear: factor on every link's mass and inertia */
   double counts_per_rev;           /* encoder counts per motor revolution; 0: exact */
   double omega_s;                  /* LTI structural mode, rad/s; 0: rigid */
   double zeta_s;                   /* its damping ratio */
   double phi;                      /* drive-side share of J_eff, 0 < phi < 1 */
-  sdt_plant_fn plant_dynamics;  /* nonlinear: another model's motor forward dynamics as the
-                                      plant (same joints; mass_scale 1); NULL: this model's */
+  sdt_plant_fn plant_model;  /* nonlinear: another plant of the same joints, in the form
+                                      of sdt_motor_forward_dynamics; NULL: that one */
 } sdt_sim_options;
 
 #define SDT_SIM_BAD_INPUT (-1)   /* null pointer, bad option or non-finite reference */

@@ -27,6 +27,7 @@ from sdt_sym.files import shown
 from sdt_sym.version import __version__
 from sdt_sym.symbolic.dynamics import TERM_BUDGET, closed_forms, joint_symbols
 from sdt_sym.symbolic.kinematics import exact
+from sdt_sym.model.options import Feedforward, Plant, plant_capsule_name
 from sdt_sym.model.robot import ModelError, RobotModel, load_model
 from sdt_sym.codegen.casadi_export import FunctionSpec, build_functions, function_keys
 
@@ -295,7 +296,10 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     name = model.name
     common = {"name": name, "NAME": name.upper(), "n": model.n, "title": model.title or name,
               "joint_names": model.joint_names, "points": [p.name for p in model.points],
-              "functions": cfuncs, "casadi_version": ca.__version__, "module": f"_{name}_ext"}
+              "functions": cfuncs, "casadi_version": ca.__version__, "module": f"_{name}_ext",
+              # the C enums and the plant capsule's name, from their one Python source
+              "feedforward_modes": list(Feedforward), "plant_kinds": list(Plant),
+              "plant_capsule": plant_capsule_name(model.n)}
 
     def tpl(template: str, **extra) -> bytes:
         text = env.get_template(template).render({**common, **extra, "banner": banner(model, template)})
@@ -315,9 +319,7 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
              "gear_ratio": repr(float(j.actuator.gear_ratio))} for j in model.joints]),
         f"{name}_sil.c": tpl("sil.c.j2"),
         f"{name}_sim.h": tpl("sim.h.j2"),
-        f"{name}_sim.c": tpl("sim.c.j2", joints=[
-            {"gear_ratio": repr(float(j.actuator.gear_ratio)), "rotor_inertia": repr(float(j.actuator.rotor_inertia)),
-             "viscous_friction": repr(float(j.actuator.viscous_friction))} for j in model.joints]),
+        f"{name}_sim.c": tpl("sim.c.j2"),
         "equations.md": tpl("equations.md.j2", **equations_context(model, closed, forms), model=model,
                             model_file=model_file_name(model), closed_form_mode=closed_form),
     }

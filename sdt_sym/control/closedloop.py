@@ -4,7 +4,7 @@ Per scenario (nominal, vel_x20, acc_x50) the motion is sampled, J_eff,max and th
 gains are recomputed from it (eqs. 4, 7, 8; the paper does this for Figs. 8, 9),
 and the compiled engine (:mod:`sdt_sym.runtime.engine`) runs:
 
-``plant="lti"`` (the paper's models, continuous PD on the reference as sampled by
+``plant=Plant.LTI`` (the paper's models, continuous PD on the reference as sampled by
 the planner and interpolated linearly, as Simulink's From Workspace block does):
 
 * ``pd``       PD, LTI plant (5) at J_eff,max, load T^_L of (3) held per period (Figs. 5, 6);
@@ -12,8 +12,10 @@ the planner and interpolated linearly, as Simulink's From Workspace block does):
 * ``ctc``      PD + feedforward of T^_L, plant load T^_L (1 + A sin(omega_D t)) (Figs. 7-9);
 * ``ctc_full`` past the paper: PD + the whole inverse dynamics, T^_L + J_eff(q_r) r qdd_r.
 
-``plant="nonlinear"`` (past the paper): the coupled chain with rotors reflected,
-link masses times ``mass_scale`` (the controller keeps the nominal model),
+``plant=Plant.NONLINEAR`` (past the paper): the coupled chain with rotors reflected,
+link masses and inertias times ``mass_scale`` (the model's parametric plant,
+:mod:`sdt_sym.control.sweep_plant`) or another model's chain (``plant_model``),
+while the controller keeps the nominal model,
 the generated controller discrete at the interpolation period (torque held),
 saturation at the rated torques, optional encoder quantisation, and the same
 ``A sin(omega_D t) T^_L`` load error on both controllers:
@@ -32,6 +34,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from contextlib import nullcontext
+
+from sdt_sym.model.options import Feedforward, Plant
 from sdt_sym.runtime.engine import EngineRun, SimOptions, SimulationError, engine_for
 from sdt_sym.model.motion import SCENARIOS, MotionError, sample
 from sdt_sym.control.tuning import gains, tune
@@ -136,11 +141,11 @@ class ScenarioResult:
     name: str
     A: float
     omega_d: float
-    plant: str
+    plant: Plant
     traj: object
     tuning: list
     runs: dict[str, EngineRun] = field(default_factory=dict)
-    options: dict[str, tuple[SimOptions, int]] = field(default_factory=dict)   # key: (options, feedforward)
+    options: dict[str, tuple[SimOptions, Feedforward]] = field(default_factory=dict)   # key: (options, feedforward)
     plant_setup: dict = field(default_factory=dict)
     checks: dict[str, RunCheck] = field(default_factory=dict)
     holds: dict[str, EngineRun | None] = field(default_factory=dict)   # the runs' continuations, reference held
@@ -164,56 +169,102 @@ def check_scenarios(names) -> list[str]:
     return names
 
 
-def run_scenario(model, dyn, program, scenario: str, plant: str = "lti", mass_scale: float = 1.0,
-                 counts_per_rev: float = 0.0, substeps: int = 1, plant_dynamics=None,
-                 progress=None) -> ScenarioResult:
+def run_scenario(model, dyn, program, scenario: str, plant: Plant | str = Plant.LTI, mass_scale: float = 1.0,
+                 counts_per_rev: float = 0.0, substeps: int = 1, plant_model=None, progress=None,
+                 plant_dynamics=None) -> ScenarioResult:
     """One scenario: retune on its motion, then run PD and CTC (and PD at J_eff,min on LTI).
 
-    ``plant_dynamics``: the loaded dynamics of another model with the same joints to
-    use as the nonlinear plant (the controller and its tuning keep ``model``'s)."""
+    ``plant``: a :class:`~sdt_sym.model.options.Plant` or its name (``"lti"``,
+    ``"nonlinear"``).  ``mass_scale``: the nonlinear plant's link masses and inertias
+    times this (the model's parametric plant with its parameters scaled; eq. 1 is
+    linear in them).  ``plant_model``: the loaded dynamics of another model with the
+    same joints to use as the nonlinear plant (the controller and its tuning keep
+    ``model``'s); ``plant_dynamics`` is its former name, still accepted."""
+    try:
+        plant = Plant.parse(plant)
+    except ValueError as exc:
+        raise SimulationError(str(exc)) from None
+    if plant_dynamics is not None:
+        if plant_model is not None:
+            raise SimulationError("give plant_model once")
+        plant_model = plant_dynamics
     check_scenarios([scenario])
     if model.lowest_natural_frequency is None:
         raise SimulationError(f"{model.source}: [structure] lowest_natural_frequency is needed for the gains")
-    if plant not in ("lti", "nonlinear"):
-        raise SimulationError(f"plant must be 'lti' or 'nonlinear', not {plant!r}")
+    if not (np.isfinite(mass_scale) and mass_scale > 0):
+        raise SimulationError(f"mass_scale must be positive, not {mass_scale!r}")
     traj = sample(program, model.joint_names, scenario)
     sc = traj.scenario
     rows = tune(dyn.effective_inertia(traj.q), traj.t, model.joint_names, model.lowest_natural_frequency)
     res = ScenarioResult(sc.name, sc.A, sc.omega_d, plant, traj, rows)
     jmax = tuple(r.jeff_max for r in rows)
     jmin = tuple(r.jeff_min for r in rows)
-    if plant == "lti":
-        if mass_scale != 1.0 or counts_per_rev or plant_dynamics is not None:
+    hold_plant = nullcontext()
+    if plant == Plant.LTI:
+        if mass_scale != 1.0 or counts_per_rev or plant_model is not None:
             raise SimulationError("model mismatch and encoder quantisation apply to the nonlinear plant "
                                   "(--plant nonlinear)")
         res.plant_setup = {"controller": "continuous PD on the linearly interpolated reference",
                            "load": "T^_L of eq. (3) at the reference, held per period"}
+        lti = dict(plant=Plant.LTI, continuous=True, substeps=substeps, load=True)
         res.options = {
-            "pd": (SimOptions("lti", True, substeps, True, jmax), 0),
-            "pd_jmin": (SimOptions("lti", True, substeps, True, jmin), 0),
-            "ctc": (SimOptions("lti", True, substeps, True, jmax, sc.A, sc.omega_d), 1),
-            "ctc_full": (SimOptions("lti", True, substeps, True, jmax, sc.A, sc.omega_d), 2),
+            "pd": (SimOptions(**lti, jeff=jmax), Feedforward.NONE),
+            "pd_jmin": (SimOptions(**lti, jeff=jmin), Feedforward.NONE),
+            "ctc": (SimOptions(**lti, jeff=jmax, amplitude=sc.A, omega_d=sc.omega_d), Feedforward.LOAD_TORQUE),
+            "ctc_full": (SimOptions(**lti, jeff=jmax, amplitude=sc.A, omega_d=sc.omega_d),
+                         Feedforward.INVERSE_DYNAMICS),
         }
     else:
+        if mass_scale != 1.0 and plant_model is not None:
+            raise SimulationError("give either a plant model or a mass scale, not both")
         res.plant_setup = {"mass_scale": mass_scale, "encoder_counts_per_rev": counts_per_rev,
-                           "plant_model": plant_dynamics.name if plant_dynamics is not None else model.name,
+                           "plant_model": plant_model.name if plant_model is not None else model.name,
                            "controller": "discrete, held torque, saturation at the rated torques"}
-        base = SimOptions("nonlinear", False, substeps, True, None, sc.A, sc.omega_d, mass_scale, True,
-                          counts_per_rev, plant_engine=engine_for(plant_dynamics) if plant_dynamics else None)
-        res.options = {"pd": (base, 0), "ctc": (base, 1), "ctc_full": (base, 2)}
+        other = None
+        if plant_model is not None:
+            other = engine_for(plant_model)
+        elif mass_scale != 1.0:
+            from sdt_sym.control.sweep_plant import parametric_plant
+
+            other, params = parametric_plant(model)
+            hold_plant = _scaled(other, params * mass_scale)
+        base = SimOptions(plant=Plant.NONLINEAR, continuous=False, substeps=substeps, load=True, amplitude=sc.A,
+                          omega_d=sc.omega_d, saturation=True, counts_per_rev=counts_per_rev, plant_model=other)
+        res.options = {"pd": (base, Feedforward.NONE), "ctc": (base, Feedforward.LOAD_TORQUE),
+                       "ctc_full": (base, Feedforward.INVERSE_DYNAMICS)}
     eng = engine_for(dyn)
     keys = list(res.options)
-    for i, key in enumerate(keys):
-        opt, ff = res.options[key]
-        cb = (lambda f, i=i: progress(sc.name, key, (i + f) / len(keys))) if progress else None
-        res.runs[key] = eng.run(traj, res.kp, res.kd, ff, opt, chunk=20_000, progress=cb)
-        held = _Reference.hold(traj, HOLD_SECONDS)
-        try:
-            res.holds[key] = eng.run(held, res.kp, res.kd, ff, opt, state=res.runs[key].state)
-        except SimulationError:
-            res.holds[key] = None
-        res.checks[key] = check_run(res.runs[key], res.holds[key], model)
+    with hold_plant:
+        for i, key in enumerate(keys):
+            opt, ff = res.options[key]
+            cb = (lambda f, i=i: progress(sc.name, key, (i + f) / len(keys))) if progress else None
+            res.runs[key] = eng.run(traj, res.kp, res.kd, ff, opt, chunk=20_000, progress=cb)
+            held = _Reference.hold(traj, HOLD_SECONDS)
+            try:
+                res.holds[key] = eng.run(held, res.kp, res.kd, ff, opt, state=res.runs[key].state)
+            except SimulationError:
+                res.holds[key] = None
+            res.checks[key] = check_run(res.runs[key], res.holds[key], model)
     return res
+
+
+class _scaled:
+    """Holds a parametric plant's lock with the given parameters set."""
+
+    def __init__(self, plant, params):
+        self.plant, self.params = plant, params
+
+    def __enter__(self):
+        self.plant.lock.acquire()
+        try:
+            self.plant.set_parameters(self.params)
+        except BaseException:
+            self.plant.lock.release()
+            raise
+        return self.plant
+
+    def __exit__(self, *exc):
+        self.plant.lock.release()
 
 
 def run_scenarios(model, dyn, program, scenarios=tuple(SCENARIOS), **kw) -> list[ScenarioResult]:
@@ -224,7 +275,7 @@ def summary(results: list[ScenarioResult], model) -> dict:
     """The JSON document of `sdt-gen simulate --json`: errors in rad per joint, model order."""
     doc = {"model": model.name, "joints": list(model.joint_names), "scenarios": {}}
     for r in results:
-        entry = {"A": r.A, "omega_d": r.omega_d, "plant": r.plant, "motion": r.traj.motion,
+        entry = {"A": r.A, "omega_d": r.omega_d, "plant": str(r.plant), "motion": r.traj.motion,
                  "duration": r.traj.duration, "period": r.traj.period,
                  "jeff_max": [t.jeff_max for t in r.tuning], "jeff_min": [t.jeff_min for t in r.tuning],
                  "gains": {"kp": r.kp, "kd": r.kd}, "plant_setup": r.plant_setup}
@@ -292,14 +343,14 @@ def structural_study(model, dyn, program, ratios=(0.25, 0.5, 0.75, 1.0, 1.5, 2.0
     for ratio in ratios:
         wn = ratio * wr
         kp, kd = np.array([gains(j, 2 * wn) for j in jmax]).T
-        opt = SimOptions("lti", True, 1, True, tuple(jmax), omega_s=wr, zeta_s=zeta_s, phi=phi)
-        rigid = SimOptions("lti", True, 1, True, tuple(jmax))
+        rigid = SimOptions(plant=Plant.LTI, jeff=tuple(jmax))
+        opt = replace(rigid, omega_s=wr, zeta_s=zeta_s, phi=phi)
         try:
-            run = eng.run(traj, kp, kd, 0, opt)
+            run = eng.run(traj, kp, kd, Feedforward.NONE, opt)
             err = run.max_abs_error.tolist()
         except SimulationError:
             err = [float("inf")] * model.n
-        base = eng.run(traj, kp, kd, 0, rigid).max_abs_error.tolist()
+        base = eng.run(traj, kp, kd, Feedforward.NONE, rigid).max_abs_error.tolist()
         zetas = []
         for k in range(model.n):
             j1, j2 = phi * jmax[k], (1 - phi) * jmax[k]
@@ -314,7 +365,8 @@ def structural_study(model, dyn, program, ratios=(0.25, 0.5, 0.75, 1.0, 1.5, 2.0
             zetas.append(float(np.min(-p.real / np.abs(p))))
         # a step of the reference from rest, no load: the load side's overshoot and 2 % settling time
         step = _Reference.step(model.n, step_size, 1.5, traj.period)
-        y = step_size - eng.run(step, kp, kd, 0, replace(opt, load=False), state=np.zeros((5, model.n))).error
+        y = step_size - eng.run(step, kp, kd, Feedforward.NONE, replace(opt, load=False),
+                                state=np.zeros((5, model.n))).error
         over = (y.max(axis=0) / step_size - 1).tolist()
         outside = np.abs(y / step_size - 1) > 0.02
         settle = [float(step.t[1:][np.nonzero(outside[:, k])[0][-1]]) if outside[:, k].any() else 0.0

@@ -231,6 +231,7 @@ def run_batch(ctx: Context, batch: Batch) -> dict[str, np.ndarray]:
 
 
 def _run_batch(ctx: Context, batch: Batch) -> dict[str, np.ndarray]:
+    from sdt_sym.model.options import Feedforward, Plant
     from sdt_sym.runtime.engine import SimOptions, SimulationError
 
     eng, plant = _load(ctx)
@@ -241,11 +242,13 @@ def _run_batch(ctx: Context, batch: Batch) -> dict[str, np.ndarray]:
     refs = {sc: _Ref(*arrs) for sc, arrs in ctx.references.items()}
     for r in range(B):
         plant.set_parameters(batch.body[r])
-        opt = SimOptions("nonlinear", False, ctx.substeps, True, None, float(batch.amplitude[r]),
-                         float(batch.omega_d[r]), 1.0, ctx.saturation, float(batch.counts[r]), plant_engine=plant)
+        opt = SimOptions(plant=Plant.NONLINEAR, continuous=False, substeps=ctx.substeps, load=True,
+                         amplitude=float(batch.amplitude[r]), omega_d=float(batch.omega_d[r]),
+                         saturation=ctx.saturation, counts_per_rev=float(batch.counts[r]), plant_model=plant)
         t0 = time.perf_counter()
         try:
-            run = eng.run(refs[batch.scenario[r]], batch.kp[r], batch.kd[r], int(batch.feedforward[r]), opt)
+            run = eng.run(refs[batch.scenario[r]], batch.kp[r], batch.kd[r], Feedforward(int(batch.feedforward[r])),
+                          opt)
         except SimulationError as exc:
             div[r], failure[r] = True, str(exc)
             maxe[r] = rms[r] = np.inf

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from sdt_sym.model.options import Feedforward
 from sdt_sym.model.robot import ModelError, check_name, parse_toml, read_limited
 
 __all__ = ["CONTROLLERS", "MAX_SAMPLES", "Parameter", "Study", "StudyError", "bundled_studies", "load_study",
@@ -43,7 +44,8 @@ MAX_VALUES = 10_000
 MAX_BATCH = 10_000
 #: normal draws are truncated at mean +/- this many standard deviations (or low/high)
 NORMAL_SPAN = 6.0
-CONTROLLERS = {"pd": 0, "ctc": 1, "ctc_full": 2}
+#: a study's controller names and the feedforward each adds to PD
+CONTROLLERS = {"pd": Feedforward.NONE, "ctc": Feedforward.LOAD_TORQUE, "ctc_full": Feedforward.INVERSE_DYNAMICS}
 DISTRIBUTIONS = ("uniform", "normal", "grid", "choice")
 SAMPLING = ("random", "latin_hypercube")
 

@@ -1,4 +1,4 @@
-"""Compile generated C: the Python extension, the engine and tools, cached by content.
+"""Compile generated C: the model's one library (a Python extension) and tools, cached by content.
 
 The cache folder is ``$SDT_SYM_CACHE``, else ``$XDG_CACHE_HOME/sdt-sym`` when that
 is an absolute path, else ``~/.cache/sdt-sym`` when ``$HOME`` is an absolute,
@@ -30,7 +30,7 @@ from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["BuildError", "CacheError", "C_FLAGS", "COLD_FLAGS", "build_extension", "build_limits", "build_lock", "cache_root",
+__all__ = ["BuildError", "CacheError", "C_FLAGS", "COLD_FLAGS", "EXT_SUFFIX", "PY_INCLUDE", "build_extension", "build_limits", "build_lock", "cache_root",
            "compile_cached", "compiler", "compile_c", "dynamics_sources", "open_regular", "verified"]
 
 #: Flags for the generated C (the contract: C99, warnings as errors).
@@ -41,6 +41,10 @@ C_FLAGS = ["-std=c99", "-O3", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 COLD_FLAGS = ["-O1"]
 #: The binding includes Python.h, which needs C11.
 EXT_FLAGS = ["-std=c11", "-O3", "-Wall", "-Wextra"]
+#: Every object of an extension: only its PyInit_ symbol is exported, so calls between
+#: the dynamics, the controller and the engine go straight to their code (no PLT, no
+#: interposition by another library's symbols of the same name).
+EXT_LINK_FLAGS = ["-fvisibility=hidden"]
 
 
 #: Seconds a build waits for another live build of the same entry before giving up
@@ -369,33 +373,35 @@ def compile_cached(name: str, kind: str, sources: list[Path], headers: list[Path
 # Read once, at import: CPython 3.11's sysconfig fills its table on first use without a
 # lock, so threads asking at once can see it empty (EXT_SUFFIX None), and a thread would
 # then build under another key and file name.
-_EXT_SUFFIX = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
-_PY_INCLUDE = sysconfig.get_paths()["include"]
+EXT_SUFFIX = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+PY_INCLUDE = sysconfig.get_paths()["include"]
 
 
 def build_extension(gen_dir: Path, name: str) -> Path:
-    """Build (or find in the cache) the Python extension of a generated model.
+    """Build (or find in the cache) the model's one library: the Python extension
+    ``_<name>_ext`` holding the dynamics, the controller and the closed-loop engine.
 
     The file returned matches its sha256 record: a damaged one is rebuilt;
     concurrent callers wait for one build (see the module's docstring).
     """
     cc = _need_compiler()
     gen_dir = Path(gen_dir).resolve()          # the compiler runs in a temporary folder
-    names = [f"{name}_casadi.c", f"{name}_casadi_cold.c", f"{name}_dynamics.c", f"{name}_pyext.c",
-             f"{name}_dynamics.h"]
-    suffix, include = _EXT_SUFFIX, _PY_INCLUDE
+    parts = ((f"{name}_casadi.c", C_FLAGS), (f"{name}_casadi_cold.c", C_FLAGS + COLD_FLAGS),
+             (f"{name}_dynamics.c", C_FLAGS), (f"{name}_controller.c", C_FLAGS), (f"{name}_sim.c", C_FLAGS),
+             (f"{name}_pyext.c", EXT_FLAGS + [f"-I{PY_INCLUDE}"]))
+    names = [fn for fn, _ in parts] + [f"{name}_{h}.h" for h in ("dynamics", "controller", "sim")]
+    suffix, include = EXT_SUFFIX, PY_INCLUDE
     h = hashlib.sha256()
-    for part in [_compiler_id(cc), " ".join(C_FLAGS + COLD_FLAGS + EXT_FLAGS), suffix, include]:
+    for part in [_compiler_id(cc), " ".join(C_FLAGS + COLD_FLAGS + EXT_FLAGS + EXT_LINK_FLAGS), suffix, include]:
         h.update(part.encode() + b"\0")
     for fn in names:
         h.update(fn.encode() + b"\0" + (gen_dir / fn).read_bytes() + b"\0")
 
     def build(out: Path) -> None:
         objs, cmds = [], []
-        for fn, flags in ((f"{name}_casadi.c", C_FLAGS), (f"{name}_casadi_cold.c", C_FLAGS + COLD_FLAGS),
-                          (f"{name}_dynamics.c", C_FLAGS), (f"{name}_pyext.c", EXT_FLAGS + [f"-I{include}"])):
+        for fn, flags in parts:
             obj = out.parent / (fn[:-2] + ".o")
-            cmds.append([cc, *flags, "-fPIC", f"-I{gen_dir}", "-c", str(gen_dir / fn), "-o", str(obj)])
+            cmds.append([cc, *flags, *EXT_LINK_FLAGS, "-fPIC", f"-I{gen_dir}", "-c", str(gen_dir / fn), "-o", str(obj)])
             objs.append(str(obj))
         _run_all(cmds, out.parent)
         _run([cc, "-shared", *objs, "-o", str(out), "-lm"], out.parent)

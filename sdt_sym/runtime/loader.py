@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from sdt_sym.runtime.build import (BuildError, CacheError, build_extension, cache_root, compiler,
-                             open_regular)
+from sdt_sym.model.options import Feedforward, Plant, plant_capsule_name
+from sdt_sym.runtime.build import BuildError, CacheError, build_extension, cache_root, compiler, open_regular
 
-__all__ = ["CasadiFunctions", "GeneratedDynamics", "GeneratedCodeError", "cache_entry", "find_generated", "load_dynamics",
-           "made_from"]
+__all__ = ["CasadiFunctions", "GeneratedDynamics", "GeneratedCodeError", "cache_entry", "extension_for", "find_generated",
+           "import_extension", "load_dynamics", "made_from"]
 
 _PACKAGE = Path(__file__).resolve().parents[1]
 #: The source checkout the package runs from (pyproject.toml beside the package), if any.
@@ -187,8 +187,11 @@ class GeneratedDynamics:
     (eq. 4, motor side) and ``point(name, q, qd, qdd) -> (pos, vel, acc)``.
     """
 
-    def __init__(self, gen_dir: Path, manifest: dict, backend: str, impl):
+    def __init__(self, gen_dir: Path, manifest: dict, backend: str, impl, library: Path | None = None):
         self.directory = gen_dir
+        #: the compiled extension (backend "c"): the model's one library, engine included
+        self.library = library
+        self.extension = impl if backend == "c" else None
         self.manifest = manifest
         self.name: str = manifest["model"]
         self.n: int = manifest["dof"]
@@ -213,15 +216,38 @@ _MODULES: dict[str, object] = {}
 _MODULES_LOCK = threading.Lock()
 
 
-def _import_extension(so: Path, name: str):
-    """Import a built extension once per process (threads share the module)."""
+def _check_extension(module, so: Path, name: str) -> None:
+    """The library carries the C enums and the plant capsule of :mod:`sdt_sym.model.options`
+    (rendered from them; a library built from an older generator's output may not)."""
+    want = ({m.name: m.value for m in Feedforward}, {m.name: m.value for m in Plant})
+    got = (getattr(module, "FEEDFORWARD", None), getattr(module, "PLANT", None))
+    dof = getattr(module, "DOF", None)
+    if got != want or not isinstance(dof, int) or getattr(module, "PLANT_CAPSULE", None) != plant_capsule_name(dof):
+        raise GeneratedCodeError(f"{so}: its feedforward modes, plant kinds or plant capsule differ from this "
+                                 f"sdt-sym's (FEEDFORWARD {got[0]}, PLANT {got[1]}); rerun `sdt-gen --model {name}`")
+
+
+def import_extension(so: Path, name: str):
+    """Import a built extension once per process (threads share the module), checked
+    against :mod:`sdt_sym.model.options` (:class:`GeneratedCodeError` when it differs)."""
     with _MODULES_LOCK:
         if str(so) not in _MODULES:
             spec = importlib.util.spec_from_file_location(f"_{name}_ext", so)
             module = importlib.util.module_from_spec(spec)
             spec.loader.exec_module(module)
+            _check_extension(module, so, name)
             _MODULES[str(so)] = module
         return _MODULES[str(so)]
+
+
+def extension_for(dyn: GeneratedDynamics):
+    """(file, module) of a loaded model's compiled extension; built now (a
+    :class:`~sdt_sym.runtime.build.BuildError` without a compiler) when ``dyn`` runs
+    on the CasADi fallback."""
+    if dyn.extension is not None:
+        return dyn.library, dyn.extension
+    so = build_extension(dyn.directory, dyn.name)
+    return so, import_extension(so, dyn.name)
 
 
 def load_dynamics(name_or_dir: str | Path, backend: str = "auto") -> GeneratedDynamics:
@@ -257,7 +283,7 @@ def load_dynamics(name_or_dir: str | Path, backend: str = "auto") -> GeneratedDy
                     raise
                 warnings.warn(f"{name}: building the C failed ({exc}); using the CasADi functions", stacklevel=2)
             else:
-                return GeneratedDynamics(gen_dir, manifest, "c", _import_extension(so, name))
+                return GeneratedDynamics(gen_dir, manifest, "c", import_extension(so, name), so)
     return GeneratedDynamics(gen_dir, manifest, "casadi", CasadiFunctions(gen_dir, manifest))
 
 
