@@ -396,3 +396,29 @@ def test_controller_step_reports_saturation_at_any_joint_count(big_chain):
     assert int(v[0]) == -1 and all(x == "0" for x in v[1:1 + n]) and all(float(x) == 0.0 for x in v[1 + n:])
     assert nulls.split() == ["-1", str(rc)]             # NULL tau: bad input; NULL clipped: allowed
     assert bad_gain == "-1"                              # a NaN gain is bad input too
+
+
+def test_binding_takes_every_array_layout_to_the_same_result():
+    """A C-contiguous float64 ndarray goes straight to the C (its data and shape read in
+    place); lists, float32, strided, Fortran-order, byte-swapped and read-only arrays are
+    converted first.  Every layout gives the result of the plain array, to the bit, one
+    sample and a batch, and the result arrays are fresh and writable."""
+    dyn = load_dynamics("sdt", backend="c")
+    rng = np.random.default_rng(11)
+    Q, QD, QDD = rng.uniform(-1, 1, (3, 7, 4)).astype(np.float32).astype(np.float64)   # float32-exact values
+    want = dyn.inverse_dynamics(Q, QD, QDD)
+    assert want.shape == (7, 4) and want.flags.c_contiguous and want.flags.writeable
+    np.testing.assert_array_equal(want[2], dyn.inverse_dynamics(Q[2], QD[2], QDD[2]))
+    wide = np.zeros((7, 8))
+    wide[:, ::2] = Q
+    swapped = Q.astype(Q.dtype.newbyteorder())
+    readonly = Q.copy()
+    readonly.flags.writeable = False
+    for q in (Q.tolist(), Q.astype(np.float32), wide[:, ::2], np.asfortranarray(Q), swapped,
+              readonly):
+        np.testing.assert_array_equal(dyn.inverse_dynamics(q, QD, QDD), want)
+    np.testing.assert_array_equal(dyn.inverse_dynamics(Q[2].tolist(), QD[2], QDD[2]), want[2])
+    a, b = dyn.mass_matrix(Q[0]), dyn.mass_matrix(Q[0])
+    assert a is not b and a.shape == (4, 4)
+    with pytest.raises(ValueError, match=r"q must have shape \(4,\) or \(N, 4\), got \(7, 8\)"):
+        dyn.inverse_dynamics(wide, QD, QDD)

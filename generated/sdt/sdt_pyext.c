@@ -7,6 +7,8 @@
  * through without a copy.  Shape (n,) is one sample, (N, n) a batch looped in C. */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
 #include <math.h>
 #include <string.h>
 #include "sdt_sim.h"
@@ -167,6 +169,16 @@ static void In_release(In *x) {
 static int In_get(PyObject *obj, In *x) {
   x->owned = NULL;
   x->ok = 0;
+  if (PyArray_CheckExact(obj) && PyArray_TYPE((PyArrayObject *)obj) == NPY_DOUBLE &&
+      PyArray_ISCARRAY_RO((PyArrayObject *)obj) && PyArray_ISNOTSWAPPED((PyArrayObject *)obj)) {
+    /* a C-contiguous float64 ndarray: its data and shape as they are, nothing to release
+     * (the caller's reference keeps it alive through the call) */
+    PyArrayObject *a = (PyArrayObject *)obj;
+    x->view.buf = PyArray_DATA(a);
+    x->view.ndim = PyArray_NDIM(a);
+    x->view.shape = (Py_ssize_t *)PyArray_DIMS(a);
+    return 0;
+  }
   if (PyObject_CheckBuffer(obj)) {
     if (PyObject_GetBuffer(obj, &x->view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) == 0) {
       if (x->view.itemsize == 8 && x->view.format && strcmp(x->view.format, "d") == 0) {
@@ -219,12 +231,11 @@ static void Error(const Desc *d, int rc, int batched, int where, const double **
 
 static PyObject *Call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
   In in[MAX_IO];
-  Py_buffer ov[MAX_IO];
   PyObject *outs[MAX_IO] = {NULL, NULL, NULL, NULL};
   const double *pin[MAX_IO];
   double *pout[MAX_IO];
   Py_ssize_t count = 1, c;
-  int batched = 0, i, nview = 0, rc, where = 0;
+  int batched = 0, i, rc, where = 0;
   PyObject *result = NULL;
 
   if (nargs != d->n_in) {
@@ -273,17 +284,13 @@ static PyObject *Call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
     goto done;
   }
   for (i = 0; i < d->n_out; ++i) {
-    PyObject *shape = PyTuple_New(d->out_ndim[i] + batched);
+    npy_intp dims[4];
     int a;
-    if (!shape) goto done;
-    if (batched) PyTuple_SET_ITEM(shape, 0, PyLong_FromSsize_t(count));
-    for (a = 0; a < d->out_ndim[i]; ++a) PyTuple_SET_ITEM(shape, a + batched, PyLong_FromSsize_t(d->out_shape[i][a]));
-    outs[i] = PyObject_CallOneArg(Np_empty, shape);
-    Py_DECREF(shape);
+    dims[0] = (npy_intp)count;
+    for (a = 0; a < d->out_ndim[i]; ++a) dims[a + batched] = (npy_intp)d->out_shape[i][a];
+    outs[i] = PyArray_SimpleNew(d->out_ndim[i] + batched, dims, NPY_DOUBLE);
     if (!outs[i]) goto done;
-    if (PyObject_GetBuffer(outs[i], &ov[i], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) != 0) goto done;
-    nview = i + 1;
-    pout[i] = (double *)ov[i].buf;
+    pout[i] = (double *)PyArray_DATA((PyArrayObject *)outs[i]);
   }
   if (count > 256) {
     Py_BEGIN_ALLOW_THREADS
@@ -308,7 +315,6 @@ static PyObject *Call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
       }
   }
 done:
-  for (i = 0; i < nview; ++i) PyBuffer_Release(&ov[i]);
   for (i = 0; i < d->n_out; ++i) Py_XDECREF(outs[i]);
   for (i = 0; i < d->n_in; ++i) In_release(&in[i]);
   return result;
@@ -603,6 +609,7 @@ PyMODINIT_FUNC PyInit__sdt_ext(void) {
   Np_linalg_error = PyObject_GetAttrString(np, "LinAlgError");
   Py_DECREF(np);
   if (!Np_empty || !Np_ascontiguousarray || !Np_float64 || !Np_linalg_error) return NULL;
+  import_array();
   m = PyModule_Create(&Moddef);
   if (!m) return NULL;
   {

@@ -227,7 +227,7 @@ def run_scenario(model, dyn, program, scenario: str, plant: Plant | str = Plant.
             from sdt_sym.control.sweep_plant import parametric_plant
 
             other, params = parametric_plant(model)
-            hold_plant = _scaled(other, params * mass_scale)
+            hold_plant = _ScaledPlant(other, params * mass_scale)
         base = SimOptions(plant=Plant.NONLINEAR, continuous=False, substeps=substeps, load=True, amplitude=sc.A,
                           omega_d=sc.omega_d, saturation=True, counts_per_rev=counts_per_rev, plant_model=other)
         res.options = {"pd": (base, Feedforward.NONE), "ctc": (base, Feedforward.LOAD_TORQUE),
@@ -248,7 +248,7 @@ def run_scenario(model, dyn, program, scenario: str, plant: Plant | str = Plant.
     return res
 
 
-class _scaled:
+class _ScaledPlant:
     """Holds a parametric plant's lock with the given parameters set."""
 
     def __init__(self, plant, params):

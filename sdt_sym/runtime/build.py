@@ -386,13 +386,16 @@ def build_extension(gen_dir: Path, name: str) -> Path:
     """
     cc = _need_compiler()
     gen_dir = Path(gen_dir).resolve()          # the compiler runs in a temporary folder
+    import numpy                               # the binding makes its arrays through numpy's C API
+
     parts = ((f"{name}_casadi.c", C_FLAGS), (f"{name}_casadi_cold.c", C_FLAGS + COLD_FLAGS),
              (f"{name}_dynamics.c", C_FLAGS), (f"{name}_controller.c", C_FLAGS), (f"{name}_sim.c", C_FLAGS),
-             (f"{name}_pyext.c", EXT_FLAGS + [f"-I{PY_INCLUDE}"]))
+             (f"{name}_pyext.c", EXT_FLAGS + [f"-I{PY_INCLUDE}", f"-I{numpy.get_include()}"]))
     names = [fn for fn, _ in parts] + [f"{name}_{h}.h" for h in ("dynamics", "controller", "sim")]
     suffix, include = EXT_SUFFIX, PY_INCLUDE
     h = hashlib.sha256()
-    for part in [_compiler_id(cc), " ".join(C_FLAGS + COLD_FLAGS + EXT_FLAGS + EXT_LINK_FLAGS), suffix, include]:
+    for part in [_compiler_id(cc), " ".join(C_FLAGS + COLD_FLAGS + EXT_FLAGS + EXT_LINK_FLAGS), suffix, include,
+                 numpy.get_include(), numpy.__version__]:
         h.update(part.encode() + b"\0")
     for fn in names:
         h.update(fn.encode() + b"\0" + (gen_dir / fn).read_bytes() + b"\0")
