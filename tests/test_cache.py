@@ -107,11 +107,11 @@ def victim(cache: Path, cc: Path, log: Path, folder=SDT, cwd: Path | None = None
 
 @pytest.fixture(scope="module")
 def warm(tmp_path_factory, cc_wrapper):
-    """An intact cache holding the sdt extension and engine, and what the victim got from it."""
+    """An intact cache holding the sdt extension (its dynamics and engine), and what the victim got from it."""
     root = tmp_path_factory.mktemp("warm")
     log = root / "cc.log"
     got = victim(root / "cache", cc_wrapper, log)
-    assert len(links(log)) == 2, links(log)
+    assert len(links(log)) == 1, links(log)                    # one library: the engine is in the extension
     return root / "cache", got
 
 
