@@ -170,8 +170,7 @@ def check_scenarios(names) -> list[str]:
 
 
 def run_scenario(model, dyn, program, scenario: str, plant: Plant | str = Plant.LTI, mass_scale: float = 1.0,
-                 counts_per_rev: float = 0.0, substeps: int = 1, plant_model=None, progress=None,
-                 plant_dynamics=None) -> ScenarioResult:
+                 counts_per_rev: float = 0.0, substeps: int = 1, plant_model=None, progress=None) -> ScenarioResult:
     """One scenario: retune on its motion, then run PD and CTC (and PD at J_eff,min on LTI).
 
     ``plant``: a :class:`~sdt_sym.model.options.Plant` or its name (``"lti"``,
@@ -179,15 +178,11 @@ def run_scenario(model, dyn, program, scenario: str, plant: Plant | str = Plant.
     times this (the model's parametric plant with its parameters scaled; eq. 1 is
     linear in them).  ``plant_model``: the loaded dynamics of another model with the
     same joints to use as the nonlinear plant (the controller and its tuning keep
-    ``model``'s); ``plant_dynamics`` is its former name, still accepted."""
+    ``model``'s)."""
     try:
         plant = Plant.parse(plant)
     except ValueError as exc:
         raise SimulationError(str(exc)) from None
-    if plant_dynamics is not None:
-        if plant_model is not None:
-            raise SimulationError("give plant_model once")
-        plant_model = plant_dynamics
     check_scenarios([scenario])
     if model.lowest_natural_frequency is None:
         raise SimulationError(f"{model.source}: [structure] lowest_natural_frequency is needed for the gains")

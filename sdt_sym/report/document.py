@@ -101,7 +101,7 @@ def _payload_runs(model, dyn, prog, say) -> dict:
     heavy = with_payload(model, model.joints[-1].name, PAYLOAD_MASS, PAYLOAD_OFFSET)
     say(f"payload model {heavy.name}")
     plant = dynamics_for(heavy)
-    return {sc: run_scenario(model, dyn, prog, sc, plant="nonlinear", plant_dynamics=plant)
+    return {sc: run_scenario(model, dyn, prog, sc, plant="nonlinear", plant_model=plant)
             for sc in MISMATCH_SCENARIOS}
 
 
