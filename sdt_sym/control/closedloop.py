@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from sdt_sym.version import require
 from sdt_sym.runtime.engine import EngineRun, SimOptions, SimulationError, engine_for
 from sdt_sym.model.motion import SCENARIOS, MotionError, sample
 from sdt_sym.control.tuning import gains, tune
@@ -281,6 +282,7 @@ def structural_study(model, dyn, program, ratios=(0.25, 0.5, 0.75, 1.0, 1.5, 2.0
     same two-mass model), and the load side's overshoot and 2 % settling time after
     a step of the reference.
     """
+    require("control", "control", needed_for="the structural study")
     import control
 
     traj = sample(program, model.joint_names, scenario)

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sdt_sym.version import require
 from sdt_sym.model.robot import RobotModel, with_payload
 
 __all__ = ["PARAMS_PER_LINK", "ParametricPlant", "body_parameters", "build_plant_library", "perturbed_model"]
@@ -74,6 +75,7 @@ def perturbed_model(model: RobotModel, mass: dict[str, float], inertia: dict[str
 
 
 def _trace_function(model: RobotModel):
+    require("gen", "casadi", needed_for="the parametric plant of a sweep")
     import casadi as ca
 
     from sdt_sym.codegen.trace import Body, Trace, ldlt_solve

@@ -24,6 +24,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from sdt_sym.version import require
+
 __all__ = ["JointTuning", "PAPER_TABLE1", "closed_loop_check", "gains", "tune", "tuning_result", "worst_case_inertia"]
 
 #: Table 1 of the paper: J_eff,max [kg m^2], variation [%], K_P, K_D, for joints 1..4.
@@ -55,6 +57,7 @@ class LoopCheck:
 
 def closed_loop_check(kp: float, kd: float, jeff: float) -> LoopCheck:
     """W(s) of eq. (6) built with python-control; omega_n and zeta from its poles."""
+    require("control", "control", needed_for="checking the closed loop")
     import control
 
     W = control.tf([kd, kp], [jeff, kd, kp])
@@ -123,6 +126,7 @@ def worst_case_inertia(dynamics, q_limits, samples: int = 200_000, seed: int = 1
     Q = lo + (hi - lo) * rng.random((samples, n))
     J = dynamics.effective_inertia(Q)
     if polish:
+        require("control", "casadi", needed_for="the worst case over the joint range (IPOPT)")
         import casadi as ca
 
         from sdt_sym.runtime.loader import CasadiFunctions

@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from sdt_sym.version import require
 from sdt_sym.model.robot import (GEAR_RANGE, MAX_ANGLE, MAX_FILE_BYTES, MAX_INERTIA, MAX_JOINTS, MAX_LENGTH, MAX_MASS,
                     MAX_NAME, MAX_RATE, MAX_TORQUE, RESERVED_NAMES, Actuator, Angle, Joint, Link, ModelError, Point,
                     RobotModel, _eig_sym3, _read_joint, _Reader, _short, check_name, check_title,
@@ -175,6 +176,7 @@ def _read_limited(path: Path, display: str, what: str, limit: int = MAX_BYTES) -
 
 def _safe_tree(raw: bytes, display: str) -> ET.Element:
     """Parse with defusedxml: no DTD, hence no entities (internal or external)."""
+    require("gen", "defusedxml", "urdf_parser_py", needed_for="reading a URDF")
     import defusedxml
     import defusedxml.ElementTree as DET
 
@@ -269,6 +271,7 @@ def _transmissions(root: ET.Element, rd: _Reader) -> dict[str, float]:
 
 def _parse_robot(root: ET.Element, display: str):
     """urdf_parser_py's Robot of the checked tree, its complaints as one line each."""
+    require("gen", "urdf_parser_py", needed_for="reading a URDF")
     import urdf_parser_py.xml_reflection.core as xcore
     from urdf_parser_py.urdf import URDF
 

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sdt_sym.version import require
 from sdt_sym.model.robot import ModelError, RobotModel, load_model, parse_model, parse_toml, read_limited
 from sdt_sym.model.motion import load_motion, sample
 from sdt_sym.control.tuning import PAPER_TABLE1
@@ -189,6 +190,7 @@ def read_targets(joint_names, pairs=(), file: str | Path | None = None) -> dict[
 def _linear_jeff(model: RobotModel, fitted: list[int]):
     """CasADi function q -> (A(q), b(q)) with J_eff(q) = A(q) p + b(q), p the 4 parameters
     (mass, xx, yy, zz) of each fitted link in order; every other number as in the model."""
+    require("gen", "casadi", needed_for="calibrating")
     import casadi as ca
 
     from sdt_sym.codegen.trace import Body, Trace, _shift
@@ -236,6 +238,7 @@ def calibrate(model: RobotModel | str = "sdt", motion: str = "typical", max_iter
     model file's current masses and moments are not used, so re-running reproduces
     them.  Results are rounded to 0.1 (SDT) or 6 significant digits.
     """
+    require("gen", "casadi", needed_for="calibrating")
     import casadi as ca
 
     model = load_model(model) if isinstance(model, str) else model
@@ -339,6 +342,7 @@ def calibrate(model: RobotModel | str = "sdt", motion: str = "typical", max_iter
 
 def _set_number(container, key: str, value: float, where: str) -> None:
     """Replace the number under ``key`` keeping its comment and spacing (tomlkit trivia)."""
+    require("gen", "tomlkit", needed_for="calibrate --write")
     import tomlkit
     from tomlkit.items import Float, Integer
 
@@ -362,6 +366,7 @@ def write_calibrated(path: str | Path, cal: Calibration, display: str | None = N
     fitted values and nothing else changed; else :class:`CalibrationError` (or the
     reader's :class:`ModelError`) and nothing is to be written.
     """
+    require("gen", "tomlkit", needed_for="calibrate --write")
     import tomlkit
     from tomlkit.exceptions import TOMLKitError
 

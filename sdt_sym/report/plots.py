@@ -5,10 +5,13 @@ import io
 
 import numpy as np
 
+from sdt_sym.version import require
+
 __all__ = ["plot_errors", "plot_structural", "plot_tracking", "plot_trajectory", "scenario_files"]
 
 
 def _figure(rows: int, cols: int = 1, height: float = 2.4, sharex: bool = True):
+    require("report", "matplotlib", needed_for="plotting")
     import matplotlib
 
     matplotlib.use("Agg")

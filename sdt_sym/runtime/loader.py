@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sdt_sym.version import require
 from sdt_sym.runtime.build import (BuildError, CacheError, build_extension, cache_root, compiler,
                              open_regular)
 
@@ -123,6 +124,7 @@ class CasadiFunctions:
     """Serialized CasADi functions with the binding's shapes and checks."""
 
     def __init__(self, gen_dir: Path, manifest: dict):
+        require("gen", "casadi", needed_for="the serialized CasADi functions (used without a C compiler)")
         import casadi as ca
 
         text = (gen_dir / f"{manifest['model']}_functions.casadi").read_text().strip()
