@@ -35,6 +35,8 @@ __all__ = ["CasadiFunctions", "GeneratedDynamics", "GeneratedCodeError", "cache_
 _PACKAGE = Path(__file__).resolve().parents[1]
 #: The source checkout the package runs from (pyproject.toml beside the package), if any.
 _CHECKOUT = _PACKAGE.parent if (_PACKAGE.parent / "pyproject.toml").is_file() else None
+#: Where an installed package (a wheel) holds the committed generated code of the bundled models.
+_SHIPPED = _PACKAGE / "generated"
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 _MAX_MANIFEST_BYTES = 16 << 20
 
@@ -57,15 +59,21 @@ def find_generated(name_or_dir: str | Path) -> Path:
     """The generated folder of a model name, or a folder given by path.
 
     Lookup order: an explicit path, then the checkout's ``generated/``, then the
-    cache of :func:`sdt_sym.control.generated.dynamics_for`.  A :class:`~pathlib.Path`, or a string that is
-    not a bare model name (anything but letters, digits and underscores, e.g.
-    ``"./generated/sdt"``), names the folder itself.  A bare name such as ``"sdt"``
-    is looked up, in this order:
+    installed package's, then the cache of :func:`sdt_sym.control.generated.dynamics_for`.  A
+    :class:`~pathlib.Path`, or a string that is not a bare model name (anything but letters, digits
+    and underscores, e.g. ``"./generated/sdt"``), names the folder itself.  A bare name such as
+    ``"sdt"`` is looked up, in this order:
 
     1. ``generated/<name>`` of the source checkout the package runs from (the
        committed code of the bundled models; an installed package has none);
-    2. for a bundled model, the cache folder that :func:`sdt_sym.control.generated.dynamics_for` generates
+    2. for a bundled model, ``sdt_sym/generated/<name>`` of an installed package (the
+       wheel ships the committed code there), when its manifest says it was generated
+       from the bundled model file as it is now (the same sha256);
+    3. for a bundled model, the cache folder that :func:`sdt_sym.control.generated.dynamics_for` generates
        from the bundled model file as it is now (``<cache>/generated/<name>-<sha>``).
+
+    The extension is built from the folder found into the cache (:func:`load_dynamics`):
+    an installed package's folder is only read.
 
     The working folder is never searched for a bare name: a ``generated/`` planted
     there would be compiled and run.  Load such a folder by its path.
@@ -79,6 +87,8 @@ def find_generated(name_or_dir: str | Path) -> Path:
     if _CHECKOUT is not None and (_CHECKOUT / "generated" / name / "manifest.json").is_file():
         return _CHECKOUT / "generated" / name
     sha = _bundled_sha256(name)
+    if sha is not None and made_from(_SHIPPED / name, sha):
+        return _SHIPPED / name
     if sha is not None:
         try:
             entry = cache_entry(name, sha)
@@ -233,7 +243,7 @@ def load_dynamics(name_or_dir: str | Path, backend: str = "auto") -> GeneratedDy
     ----------
     name_or_dir : str or Path
         A bare model name (``"sdt"``) is looked up in the checkout's ``generated/``,
-        then in the cache of :func:`sdt_sym.control.generated.dynamics_for`, never in the working folder; a
+        then in the installed package's, then in the cache of :func:`sdt_sym.control.generated.dynamics_for`, never in the working folder; a
         path (a ``Path``, or a string with a ``/``) names the folder itself.  See
         :func:`find_generated`.
     backend : {"auto", "c", "casadi"}
