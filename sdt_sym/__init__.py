@@ -3,6 +3,9 @@
 Model files (TOML, Denavit-Hartenberg) -> :func:`load_model` -> :func:`derive`
 (SymPy, recursive Newton-Euler) -> CasADi functions and C (``sdt-gen``) ->
 :func:`load_dynamics` (compiled C called from Python).
+
+:func:`load_model` and :func:`load_dynamics` need numpy only (and a C compiler);
+:func:`derive` and generating code need the ``sdt-sym[gen]`` extra.
 """
 from __future__ import annotations
 
