@@ -25,7 +25,7 @@ def test_bundled_models_load():
 
 
 def test_sdt_carries_the_papers_actuators():
-    # Source: the paper, Section 4 (see docs/PAPER.md, "Actuators").
+    # Source: the paper, Section 4 (its actuator data; sdt_sym/paper/data.py holds them with their sources).
     m = load_model("sdt")
     assert m.joint_names == ("planetary", "yaw", "roll", "pitch")
     act = [j.actuator for j in m.joints]

@@ -23,6 +23,7 @@ import pytest
 from conftest import run_cli
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.runtime.build import compiler
+from sdt_sym.model.options import Feedforward, Plant
 from sdt_sym.runtime.engine import SimOptions, engine_for
 from sdt_sym.model.motion import load_motion, sample
 from sdt_sym.model.robot import numeric_mass_matrix
@@ -158,9 +159,10 @@ def test_numpy_plant_is_the_engine_lti_plant(setup):
     tr = dataclasses.replace(tr, t=tr.t[:4001], q=tr.q[:4001], qd=tr.qd[:4001], qdd=tr.qdd[:4001])
     rows = tune(dyn.effective_inertia(tr.q), tr.t, m.joint_names, m.lowest_natural_frequency)
     kp, kd, jmax = [r.kp for r in rows], [r.kd for r in rows], tuple(r.jeff_max for r in rows)
-    for ff, A in ((0, 0.0), (1, 0.125)):
-        ref = engine_for(dyn).run(tr, kp, kd, ff, SimOptions("lti", True, 2, True, jmax, A, 100.0))
-        got = lti_run(m, dyn, tr, kp, kd, ff, jmax, A, 100.0, substeps=2)
+    for ff, A in ((Feedforward.NONE, 0.0), (Feedforward.LOAD_TORQUE, 0.125)):
+        opt = SimOptions(plant=Plant.LTI, substeps=2, jeff=tuple(jmax), amplitude=A, omega_d=100.0)
+        ref = engine_for(dyn).run(tr, kp, kd, ff, opt)
+        got = lti_run(m, dyn, tr, kp, kd, int(ff), jmax, A, 100.0, substeps=2)
         np.testing.assert_allclose(got.error, ref.error, rtol=0, atol=1e-12 * np.abs(ref.error).max())
         np.testing.assert_allclose(got.tau_motor, ref.tau_motor, rtol=1e-12, atol=1e-9)
     # a separate eq. (3) reference is used: with 20 qd in it the centrifugal load, and PD's error, grow

@@ -343,3 +343,21 @@ def test_the_paper_machine_is_told_by_its_published_data_not_its_name():
     assert type(commentary_for(named_sdt)) is Commentary
     for name in ("puma560", "arm7", "planar_2r"):
         assert not is_paper_machine(load_model(name)), name
+
+
+def test_sdt_report_states_every_reading_of_the_scaled_runs(report, sdt_runs):
+    """The SDT report carries the readings table with the factors the planner reached,
+    computed here from the sampled motions, and says which readings show Figs. 8 and 9."""
+    import numpy as np
+
+    from sdt_sym.model.motion import load_motion, sample
+
+    out, md, html, data = report
+    assert '## The scaled runs: every reading of "x20" and "x50"' in md
+    prog = load_motion("typical")
+    nominal = sample(prog, ("planetary", "yaw", "roll", "pitch"), "nominal")
+    fast = sample(prog, ("planetary", "yaw", "roll", "pitch"), "vel_x20")
+    factor = np.abs(fast.qd).max(axis=0) / np.abs(nominal.qd).max(axis=0)
+    row = next(line for line in md.splitlines() if line.startswith("| planner's qd_max x20 (vel_x20) |"))
+    assert row.split("|")[2].strip() == " ".join(f"{x:.3g}" for x in factor)
+    assert "- Fig. 8 (the paper:" not in md and "Fig. 8 (the paper:" in md and "Fig. 9 (the paper:" in md

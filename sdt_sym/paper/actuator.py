@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdt_sym.model.motion import sample
+from sdt_sym.model.options import Feedforward, Plant
 from sdt_sym.runtime.engine import SimOptions, SimulationError, engine_for
 from sdt_sym.control.tuning import tune
 
@@ -160,8 +161,8 @@ def inertia_band(model, dyn, program, scenario: str = "nominal", rel_tol: float 
     kp, kd = [r.kp for r in rows], [r.kd for r in rows]
     jmax, jmin = tuple(r.jeff_max for r in rows), tuple(r.jeff_min for r in rows)
     eng = engine_for(dyn)
-    e_max = eng.run(traj, kp, kd, 0, SimOptions("lti", True, 1, True, jmax)).error
-    e_min = eng.run(traj, kp, kd, 0, SimOptions("lti", True, 1, True, jmin)).error
+    e_max = eng.run(traj, kp, kd, Feedforward.NONE, SimOptions(plant=Plant.LTI, jeff=tuple(jmax))).error
+    e_min = eng.run(traj, kp, kd, Feedforward.NONE, SimOptions(plant=Plant.LTI, jeff=tuple(jmin))).error
     tv = lti_run(model, dyn, traj, kp, kd, 0)
     lo, hi = np.minimum(e_max, e_min), np.maximum(e_max, e_min)
     tol = rel_tol * np.max(np.abs(e_max), axis=0)

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sdt_sym.model.motion import SCENARIOS, Scenario, Trajectory, sample
+from sdt_sym.model.options import Feedforward, Plant
 from sdt_sym.runtime.engine import SimOptions, SimulationError, engine_for
 from sdt_sym.control.feasibility import check_limits
 from sdt_sym.control.tuning import tune
@@ -221,12 +222,12 @@ def run_reading(reading: Reading, model, dyn, program, nominal: Trajectory | Non
             res.lti[key] = run.max_abs_error.tolist()
         return res
     for plant in plants:
-        for key, ff in (("pd", 0), ("ctc", 1)):
+        for key, ff in (("pd", Feedforward.NONE), ("ctc", Feedforward.LOAD_TORQUE)):
             if plant == "lti":
-                opt = SimOptions("lti", True, 1, True, jmax, A if ff else 0.0, wd if ff else 0.0)
+                opt = SimOptions(plant=Plant.LTI, jeff=tuple(jmax), amplitude=A if ff else 0.0, omega_d=wd if ff else 0.0)
                 res.lti[key] = eng.run(traj, kp, kd, ff, opt).max_abs_error.tolist()
                 continue
-            opt = SimOptions("nonlinear", False, 1, True, None, A, wd, 1.0, True)
+            opt = SimOptions(plant=Plant.NONLINEAR, continuous=False, amplitude=A, omega_d=wd, saturation=True)
             try:
                 run = eng.run(traj, kp, kd, ff, opt)
             except SimulationError as exc:

@@ -104,6 +104,29 @@ def _table1_match(doc: Document, runs: Runs, table1: dict):
                  "on a rigid chain the last joint's d_44 is constant (0 %).")
 
 
+def _readings(doc: Document, runs: Runs) -> None:
+    """Every reading of the scaled runs on the LTI plant (:mod:`sdt_sym.paper.readings`), and
+    which of them show Figs. 8 and 9; the nonlinear plant's column is in `sdt-gen readings`."""
+    from sdt_sym.paper.readings import markdown_section, readings_table
+
+    rows = readings_table(runs.model, runs.dyn, runs.prog, plants=("lti",))
+    table: list[str] = []
+    for line in markdown_section(rows, runs.model, command="sdt-gen readings").splitlines():
+        if line.startswith("|"):
+            table.append(line)
+            continue
+        if table:
+            cells = [[c.strip() for c in row.strip("|").split("|")] for row in table if not row.startswith("|---")]
+            doc.table(cells[0], cells[1:])
+            table = []
+        if line.startswith("## "):
+            doc.h(2, line[3:])
+        elif line.startswith("- "):
+            doc.p(line[2:])
+        elif line.strip():
+            doc.p(line)
+
+
 class PaperCommentary(Commentary):
     """The report of the paper's machine: its headings, figure numbers, Table 1 in
     brackets, its findings beside ours and the verdicts."""
@@ -146,6 +169,7 @@ class PaperCommentary(Commentary):
             _table1_match(doc, runs, self.table1)
         elif section == "lti":
             _findings(doc, runs)
+            _readings(doc, runs)
 
     def data(self, runs: Runs) -> dict:
         return {"tuning": with_table1(runs.tuning, runs.model), "verdicts": verdicts(runs)}
