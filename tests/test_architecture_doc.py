@@ -17,7 +17,7 @@ ROOT = PACKAGE.parent
 DOC = ROOT / "docs" / "ARCHITECTURE.md"
 BASES = (ROOT, PACKAGE, ROOT / "templates", ROOT / "generated" / "sdt")
 
-#: A file in backticks: ``model/robot.py``, ``tests/test_sweep.py``, ``templates/sim.h.j2``.
+#: A file in backticks: ``model/robot.py``, ``tests/control/test_sweep.py``, ``templates/sim.h.j2``.
 PATH = re.compile(r"`((?:[A-Za-z0-9_.-]+/)*[A-Za-z0-9_.-]+\.(?:py|j2|md|toml))`")
 #: A Python name in backticks, dotted once at most, with an optional call: ``Trace.crba``, ``_fn(...)``.
 NAME = re.compile(r"`([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)?)(?:\([^`]*\))?`")

@@ -65,7 +65,7 @@ class Scenario:
 
 #: The bundled scenarios: the motion as programmed, its velocity limits x20, its acceleration
 #: limits x50.  A and omega_D are those of the SDT paper's runs, where their sources are
-#: recorded (:data:`sdt_sym.paper.data.RUNS`; tests/test_report.py checks the two agree).
+#: recorded (:data:`sdt_sym.paper.data.RUNS`; tests/report/test_report.py checks the two agree).
 SCENARIOS = {
     "nominal": Scenario("nominal", 1.0, 1.0, 0.05, 100.0, "the motion as programmed"),
     "vel_x20": Scenario("vel_x20", 20.0, 1.0, 0.125, 100.0, "velocity limits x20"),

@@ -142,7 +142,7 @@ from pathlib import Path  # noqa: E402
 
 from sdt_sym.model.motion import MAX_JOINT_SAMPLES, MAX_SEGMENTS  # noqa: E402
 
-TYPICAL = (Path(__file__).parents[1] / "sdt_sym" / "motions" / "typical.toml").read_text()
+TYPICAL = (Path(__file__).parents[2] / "sdt_sym" / "motions" / "typical.toml").read_text()
 HEAD = TYPICAL.split("[[joint]]", 1)[0]
 SEG = "[[joint.segment]]\ntarget = 1.0\nqd_max = 0.5\nqdd_max = 0.5\njerk_max = 1.0\n"
 

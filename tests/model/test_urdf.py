@@ -22,7 +22,7 @@ from conftest import run_cli
 
 pin = pytest.importorskip("pinocchio")
 
-HERE = Path(__file__).parent / "urdf"
+HERE = Path(__file__).parents[1] / "urdf"
 N_STATES = 120
 REL = 1e-9
 

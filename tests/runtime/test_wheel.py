@@ -35,7 +35,7 @@ from conftest import run_cli, states
 from sdt_sym.runtime import loader
 from sdt_sym.runtime.build import compiler
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONSTRAINTS = ROOT / ".ci" / "constraints.txt"
 #: The first published release of each setuptools major version that [build-system] may ask for
 #: (PyPI's release history: 77.0.0 was never published, 77.0.1 is the first 77).

@@ -20,7 +20,7 @@ from sdt_sym import ModelError, load_model
 from sdt_sym.codegen.emit import c_comment, html_comment, markdown_text, render
 from sdt_sym.model.robot import MAX_NAME, MAX_TITLE
 
-PLANAR = (Path(__file__).parents[1] / "sdt_sym" / "models" / "planar_2r.toml").read_text()
+PLANAR = (Path(__file__).parents[2] / "sdt_sym" / "models" / "planar_2r.toml").read_text()
 ORIGINAL_TITLE = 'title = "Planar 2R arm, uniform links (textbook closed forms)"'
 
 # A title that closes the comment, declares a constructor that runs at load time

@@ -27,7 +27,7 @@ from sdt_sym.runtime.build import C_FLAGS, compile_c, compiler, dynamics_sources
 from sdt_sym.runtime.engine import SimOptions, engine_for
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
-GEN = Path(__file__).resolve().parents[1] / "generated" / "sdt"
+GEN = Path(__file__).resolve().parents[2] / "generated" / "sdt"
 N = 4
 
 

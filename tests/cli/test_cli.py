@@ -13,7 +13,7 @@ from sdt_sym.codegen import emit
 from sdt_sym.codegen.emit import OutputError, render, write_output
 from sdt_sym.model.robot import ModelError
 
-BAD = Path(__file__).parent / "bad_models"
+BAD = Path(__file__).parents[1] / "bad_models"
 
 
 def sdt_gen(*args, cwd):

@@ -33,7 +33,7 @@ from sdt_sym.codegen.emit import render, write_output
 from test_generic import chain_model
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SANITIZE = ["-g", "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
 CODES = ("OK", "ERR_NULL", "ERR_NOT_FINITE", "ERR_NOT_POSITIVE_DEFINITE", "ERR_COUNT", "ERR_INTERNAL")
 

@@ -26,7 +26,7 @@ from sdt_sym.references import numpy_rnea, pinocchio_model
 
 SDT = load_model("sdt")
 NAMES = SDT.joint_names
-SDT_TOML = Path(__file__).resolve().parents[1] / "sdt_sym" / "models" / "sdt.toml"
+SDT_TOML = Path(__file__).resolve().parents[2] / "sdt_sym" / "models" / "sdt.toml"
 
 
 @pytest.fixture(scope="module")

@@ -23,7 +23,7 @@ from sdt_sym.codegen.emit import check_output, write_output
 from sdt_sym.references import christoffel_symbols, dh_link_transforms, pinocchio_mass_matrix, pinocchio_model
 from conftest import MODELS, SLOW_SYMBOLIC, assert_rel, numeric, rendered, states
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 pin = pytest.importorskip("pinocchio")
 

@@ -20,7 +20,7 @@ from sdt_sym.model.study import latin_hypercube, load_study
 from sdt_sym.control.sweep import read_table, run_sweep
 
 pytestmark = pytest.mark.cc
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 #: 12 samples (6 draws x a 2-point grid), one per part: the kill tests stop it between parts.
 STUDY = """\

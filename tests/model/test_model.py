@@ -11,7 +11,7 @@ import pytest
 from sdt_sym import ModelError, bundled_models, load_model
 from sdt_sym.model.robot import Angle, parse_angle
 
-BAD = sorted((Path(__file__).parent / "bad_models").glob("*.toml"))
+BAD = sorted((Path(__file__).parents[1] / "bad_models").glob("*.toml"))
 
 
 def test_bundled_models_load():
@@ -86,7 +86,7 @@ def test_broken_model_catalogue(path):
 
 
 def test_every_problem_gets_its_own_line(tmp_path):
-    text = (Path(__file__).parent / "bad_models" / "zero_mass.toml").read_text()
+    text = (Path(__file__).parents[1] / "bad_models" / "zero_mass.toml").read_text()
     text = text.replace("gear_ratio = 50.0", "gear_ratio = 0.0").replace("a = 0.4", 'a = "x"')
     f = tmp_path / "two.toml"
     f.write_text(text)
@@ -113,7 +113,7 @@ import tomllib  # noqa: E402
 from sdt_sym.model.robot import (MAX_ANGLE, MAX_FILE_BYTES, MAX_JOINTS, mass_matrix_problems,  # noqa: E402
                            numeric_mass_matrix, parse_model)
 
-PLANAR = (Path(__file__).parents[1] / "sdt_sym" / "models" / "planar_2r.toml").read_text()
+PLANAR = (Path(__file__).parents[2] / "sdt_sym" / "models" / "planar_2r.toml").read_text()
 
 
 def _chain(n: int) -> str:
