@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from sdt_sym.control.generated import dynamics_for
+from sdt_sym.paper.data import is_paper_machine
 from sdt_sym.paper.actuator import inertia_band, plot_band
 from sdt_sym.paper.readings import markdown_section, readings_table
 from sdt_sym.paper.sensitivity import balanced, compare, variation_root, with_com_offset
@@ -54,9 +55,9 @@ def study(model, program, parts=PARTS, log=None) -> tuple[dict, str, dict[str, b
         doc["jeff_band"] = [b.as_dict() for b in bands]
         md.append(band_section(bands))
     if "sensitivity" in parts:
-        if model.name != "sdt":
+        if not is_paper_machine(model):
             doc["sensitivity"] = None
-            md.append("## Sensitivity to the mass properties\n\nRun for the bundled `sdt` model only (the target "
+            md.append("## Sensitivity to the mass properties\n\nRun for the paper's machine only (the target "
                       "is Table 1's variation of its joint 1).\n")
         else:
             cabin = model.joint_names[-1]

@@ -90,6 +90,7 @@ def faked(generated: Path, edit) -> dict:
     ("a file list without hashes", lambda d: d.update(files=sorted(d["files"])), "its file list"),
     ("an empty file list", lambda d: d.update(files={}), "its file list"),
 ])
+@pytest.mark.slow
 def test_faked_manifest_is_refused(generated, tmp_path, what, edit, phrase):
     faked(generated, edit)
     before = tree(generated)
@@ -125,6 +126,7 @@ def test_file_list_not_matching_the_folder_is_refused(generated, tmp_path):
     assert tree(generated) == before
 
 
+@pytest.mark.slow
 def test_another_models_output_needs_force(generated, tmp_path):
     before = tree(generated)
     proc = sdt_gen("--model", "puma560", "--out", str(generated), "--no-compile", cwd=tmp_path)
@@ -190,6 +192,7 @@ def test_control_characters_in_a_users_file_name_stay_on_one_line(generated, tmp
 
 
 # ----------------------------------------------------------------------------- generate: the model file
+@pytest.mark.slow
 def test_model_file_inside_out_survives(tmp_path, planar):
     """--model proj/robot.toml --out proj: refused whatever proj holds, --force or not."""
     proj = tmp_path / "proj"
@@ -232,6 +235,7 @@ def test_actuators_side_file_inside_out_survives(tmp_path):
 needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 
 
+@pytest.mark.slow
 @needs_cc
 def test_compiler_failure_leaves_the_old_output_byte_identical(generated, tmp_path):
     cc = tmp_path / "failing-cc"
@@ -324,6 +328,7 @@ def test_result_folder_refuses_a_changed_file_and_a_faked_record(tmp_path):
         check_result_folder(folder, ["figures/x.png"], force=True)
 
 
+@pytest.mark.slow
 @needs_cc
 def test_simulate_out_does_not_overwrite_a_users_file(tmp_path):
     out = tmp_path / "mine"
@@ -351,6 +356,7 @@ def test_simulate_out_does_not_overwrite_a_users_file(tmp_path):
     assert (out / "nominal.csv").read_text().startswith("t,q_ref_")
 
 
+@pytest.mark.slow
 @needs_cc
 def test_report_out_does_not_overwrite_a_users_file(tmp_path):
     out = tmp_path / "rep"

@@ -108,6 +108,7 @@ int main(void) {
 """
 
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize("name", ["sdt", "puma560"])
 def test_c_api_under_address_and_undefined_sanitizers(name, generated, tmp_path):

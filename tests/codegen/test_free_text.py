@@ -147,6 +147,7 @@ def test_point_names_that_collide_in_c_exit_2_before_anything_is_written(tmp_pat
     assert not out.exists()
 
 
+@pytest.mark.slow
 @pytest.mark.cc
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 @pytest.mark.parametrize("name", ["k", "py", "scaled", "in", "np"])

@@ -351,6 +351,7 @@ delay = 0.5
 """
 
 
+@pytest.mark.slow
 @needs_cc
 def test_prismatic_joint_through_tuning_and_simulation(tmp_path, monkeypatch):
     """A linear drive's effective inertia is J_m + m / r^2 with r in motor rad per metre

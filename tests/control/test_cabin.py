@@ -288,6 +288,7 @@ def test_cabin_replaces_motion_and_scenario(capsys):
     assert capsys.readouterr().err.strip() == "sdt-gen: --cabin plans its own motion: drop --motion and --scenario"
 
 
+@pytest.mark.slow
 def test_cli_writes_the_joint_trajectory(tmp_path, capsys):
     out = tmp_path / "c.csv"
     assert cli.main(["trajectory", "--cabin", "leans", "--csv", str(out), "-q"]) == 0

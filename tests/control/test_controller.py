@@ -136,6 +136,7 @@ def sil(tmp_path_factory):
                      exe, flags=C_FLAGS + [f"-I{GEN}"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("ff", [Feedforward.NONE, Feedforward.LOAD_TORQUE])
 def test_sil_agrees_with_the_python_nonlinear_run_ref(sil, setup, ff):
     m, dyn, traj, kp, kd = setup
@@ -183,6 +184,7 @@ def test_sil_under_sanitizers_and_its_errors(setup, tmp_path):
     assert bad.returncode == 2 and bad.stderr.strip() == "sdt_sil: bad header (kp, kd, ff, substeps, print)"
 
 
+@pytest.mark.slow
 def test_cli_sil_reports_the_same_errors_as_the_reference(setup, tmp_path):
     m, dyn, traj, kp, kd = setup
     proc = run_cli(["sil", "--feedforward", "--csv", str(tmp_path / "e.csv"), "-q"], tmp_path)

@@ -220,6 +220,7 @@ def test_gravity_over_the_rating_cannot_be_stretched_away(unbalanced):
     assert "\n" not in msg and "reaches 1842 N m" in msg and "1350 N m" in msg
 
 
+@pytest.mark.slow
 def test_cli_stretch_error_is_one_line_exit_2_and_writes_nothing(unbalanced, tmp_path):
     path, _, _ = unbalanced
     (tmp_path / "tilt.toml").write_text('name = "tilt"\n[[joint]]\nname = "pitch"\n[[joint.segment]]\n'

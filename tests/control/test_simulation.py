@@ -249,6 +249,7 @@ def test_engine_against_slow_reference_nonlinear_ref(engine, setup, case):
     np.testing.assert_allclose(run.tau_motor, tau, rtol=1e-9, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_engine_matches_the_python_reference_over_the_whole_motion(engine, setup):
     """The same as the generated SIL: discrete controller, nonlinear plant, saturation."""
     m, dyn, prog, traj, rows = setup
@@ -344,6 +345,7 @@ def test_bad_input_is_one_line(engine, setup):
         SimOptions(Plant.NONLINEAR, False)
 
 
+@pytest.mark.slow
 def test_cli_simulate_writes_csv_plots_and_json(setup, tmp_path, lti_results):
     m = setup[0]
     proc = run_cli(["simulate", "--scenario", "nominal", "vel_x20", "--out", "out", "--json", "s.json", "-q"], tmp_path)

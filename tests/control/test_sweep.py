@@ -281,6 +281,7 @@ def _workers_of(proc: subprocess.Popen) -> list:
             if "spawn_main" in " ".join(c.cmdline()) and "resource_tracker" not in " ".join(c.cmdline())]
 
 
+@pytest.mark.slow
 def test_sweep_killed_halfway_resumes_only_the_missing_samples_and_survives_a_dead_worker(tmp_path, serial):
     pytest.importorskip("psutil")
     study = write_study(tmp_path / "study.toml")
@@ -376,6 +377,7 @@ def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(tmp_path, capsy
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_sweep_on_a_running_scheduler_gives_the_serial_table(tmp_path, serial):
     """`--scheduler ADDRESS`: a Dask cluster started apart from the sweep (its own scheduler and two
     worker processes on loopback) runs the study; the table is the serial run's, sample by sample."""

@@ -122,6 +122,7 @@ def test_worst_case_over_the_joint_range_bounds_the_motion(sdt_typical):
         assert dyn.effective_inertia(qmin)[k] == pytest.approx(jmin)
 
 
+@pytest.mark.slow
 def test_cli_tune_json_and_trajectory_csv(tmp_path):
     tj = tmp_path / "t.json"
     run = subprocess.run([sys.executable, "-m", "sdt_sym", "tune", "--json", str(tj), "-q"], capture_output=True,

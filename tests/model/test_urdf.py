@@ -137,6 +137,7 @@ def test_ur5_points_and_default_tip():
 
 
 # ----------------------------------------------------------------------------- fixtures
+@pytest.mark.slow
 @pytest.mark.cc
 def test_fixed_rotated_prismatic_unaligned_against_pinocchio_ref(tmp_path):
     path = HERE / "arm.urdf"

@@ -32,7 +32,8 @@ from sdt_sym.paper.actuator import inertia_band, lti_run
 from sdt_sym.paper.readings import READINGS, markdown_section, reading_reference, reproduces, run_reading
 from sdt_sym.paper.sensitivity import balanced, gimbal_centre, variation_root, with_com_offset
 
-pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
+#: Whole reports and every reading of the scaled runs take minutes: in the slow set, which .ci/run runs.
+pytestmark = [pytest.mark.skipif(compiler() is None, reason="no C compiler"), pytest.mark.slow]
 BY_KEY = {r.key: r for r in READINGS}
 #: Table 1 of the paper: joint 1's J_eff variation.
 TABLE1_J1 = 0.4356

@@ -13,7 +13,8 @@ from conftest import run_cli
 from sdt_sym.runtime.build import compiler
 from sdt_sym.paper.data import TABLE1 as PAPER_TABLE1
 
-pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
+#: Whole reports and every reading of the scaled runs take minutes: in the slow set, which .ci/run runs.
+pytestmark = [pytest.mark.skipif(compiler() is None, reason="no C compiler"), pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")

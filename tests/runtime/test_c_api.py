@@ -227,6 +227,7 @@ def chain6(tmp_path_factory):
     return gen
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["sdt", "chain6"])
 @pytest.mark.parametrize("sanitized", [False, True], ids=["O2", "asan-ubsan"])
 def test_every_entry_point_keeps_the_header(which, sanitized, chain6, tmp_path):
@@ -261,6 +262,7 @@ def shared_lib(gen: Path, name: str, out: Path):
     return ctypes.CDLL(str(so))
 
 
+@pytest.mark.slow
 def test_forward_dynamics_reports_a_mass_matrix_that_is_not_positive_definite(singular, tmp_path):
     m, gen, gen0 = singular
     n = m.n
@@ -371,6 +373,7 @@ def big_chain(request, tmp_path_factory):
     return n, exe
 
 
+@pytest.mark.slow
 def test_controller_step_reports_saturation_at_any_joint_count(big_chain):
     n, exe = big_chain
     rng = np.random.default_rng(n)
