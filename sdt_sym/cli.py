@@ -573,11 +573,7 @@ def _load_motion(args, model):
 
 
 def cmd_trajectory(args) -> int:
-    import numpy as np
-
     from sdt_sym.control.generated import dynamics_for
-    from sdt_sym.files import atomic_write
-    from sdt_sym.control.feasibility import check_limits
 
     if args.cabin is not None:
         return _cabin_trajectory(args)
@@ -590,38 +586,15 @@ def cmd_trajectory(args) -> int:
     log(f"{prog.name} / {sc.name} (velocity limits x{sc.velocity_scale:g}, acceleration limits "
         f"x{sc.acceleration_scale:g}, end points kept): {traj.duration:.3f} s, {len(traj.t)} samples "
         f"at {1000 * traj.period:g} ms")
-    print(f"{'joint':12s} {'q min':>9s} {'q max':>9s} {'|qd| max':>9s} {'|qdd| max':>10s}   [rad, rad/s, rad/s^2]")
-    for k, name in enumerate(model.joint_names):
-        print(f"{name:12s} {traj.q[:, k].min():9.4f} {traj.q[:, k].max():9.4f} {np.abs(traj.qd[:, k]).max():9.4f} "
-              f"{np.abs(traj.qdd[:, k]).max():10.4f}")
-    violations = check_limits(traj, model, dyn)
-    for v in violations:
-        print(f"sdt-gen: {'error' if args.strict else 'warning'}: {prog.source} ({sc.name}): {v}", file=sys.stderr)
-    if violations and args.strict:
-        return EXIT_INPUT
-    if args.csv:
-        names = model.joint_names
-        header = ",".join(["t"] + [f"q_{n}" for n in names] + [f"qd_{n}" for n in names] + [f"qdd_{n}" for n in names])
-        data = np.column_stack([traj.t, traj.q, traj.qd, traj.qdd])
-        lines = [header] + [",".join(map(repr, row)) for row in data.tolist()]   # shortest exact decimals
-        atomic_write(args.csv, "\n".join(lines) + "\n")
-        log(f"wrote {args.csv}")
-    if args.plot:
-        from sdt_sym.report.plots import plot_trajectory
-
-        atomic_write(args.plot, plot_trajectory(traj))
-        log(f"wrote {args.plot}")
-    return 0
+    names = model.joint_names
+    columns = ([f"{x}_{n}" for x in ("q", "qd", "qdd") for n in names], [traj.q, traj.qd, traj.qdd])
+    return _report_trajectory(args, model, traj, dyn, f"{prog.source} ({sc.name})", columns, log)
 
 
 def _cabin_trajectory(args) -> int:
     """``trajectory --cabin``: plan a cabin program; a gimbal lock on the way is bad input (exit 2)."""
-    import numpy as np
-
     from sdt_sym.control.cabin import LOCK_MARGIN, plan_cabin
-    from sdt_sym.control.feasibility import check_limits
     from sdt_sym.control.generated import dynamics_for
-    from sdt_sym.files import atomic_write
     from sdt_sym.model.cabin import CabinError, load_cabin_program
 
     if args.motion != "typical" or args.scenario != "nominal":
@@ -652,20 +625,34 @@ def _cabin_trajectory(args) -> int:
     seg_text = ", ".join(f"{name} {kind} {b - a:.3g} s" for _, name, a, b, kind in traj.segments)
     log(f"{prog.name}: {traj.duration:.3f} s, {len(traj.t)} samples at {1000 * traj.period:g} ms; branch "
         f"{traj.branch}; peak G {traj.g_level.max():.4g}; forward kinematics within {traj.fk_error:.2g}; {seg_text}")
+    names = model.joint_names
+    columns = ([f"{x}_{n}" for x in ("q", "qd", "qdd") for n in names] + ["roll", "pitch", "heading", "g_command",
+                                                                         "g_level"],
+               [traj.q, traj.qd, traj.qdd, traj.attitude, traj.g_command, traj.g_level])
+    return _report_trajectory(args, model, traj, dyn, prog.source, columns, log)
+
+
+def _report_trajectory(args, model, traj, dyn, source: str, columns, log) -> int:
+    """What ``sdt-gen trajectory`` says and writes about a sampled motion, joint-space or cabin:
+    the per-joint ranges, the limits and ratings it exceeds (exit 2 with ``--strict``), the CSV
+    (``t`` and ``columns`` = (names, arrays), shortest exact decimals) and the plot."""
+    import numpy as np
+
+    from sdt_sym.control.feasibility import check_limits
+    from sdt_sym.files import atomic_write
+
     print(f"{'joint':12s} {'q min':>9s} {'q max':>9s} {'|qd| max':>9s} {'|qdd| max':>10s}   [rad, rad/s, rad/s^2]")
     for k, name in enumerate(model.joint_names):
         print(f"{name:12s} {traj.q[:, k].min():9.4f} {traj.q[:, k].max():9.4f} {np.abs(traj.qd[:, k]).max():9.4f} "
               f"{np.abs(traj.qdd[:, k]).max():10.4f}")
     violations = check_limits(traj, model, dyn)
     for v in violations:
-        print(f"sdt-gen: {'error' if args.strict else 'warning'}: {prog.source}: {v}", file=sys.stderr)
+        print(f"sdt-gen: {'error' if args.strict else 'warning'}: {source}: {v}", file=sys.stderr)
     if violations and args.strict:
         return EXIT_INPUT
     if args.csv:
-        names = model.joint_names
-        header = ",".join(["t"] + [f"{x}_{n}" for x in ("q", "qd", "qdd") for n in names]
-                          + ["roll", "pitch", "heading", "g_command", "g_level"])
-        data = np.column_stack([traj.t, traj.q, traj.qd, traj.qdd, traj.attitude, traj.g_command, traj.g_level])
+        header = ",".join(["t"] + columns[0])
+        data = np.column_stack([traj.t, *columns[1]])
         atomic_write(args.csv, "\n".join([header] + [",".join(map(repr, row)) for row in data.tolist()]) + "\n")
         log(f"wrote {args.csv}")
     if args.plot:
