@@ -15,6 +15,9 @@ int sdt_cs_motor_forward_dynamics(const double **arg, double **res, int *iw, dou
 int sdt_cs_drive_terms(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_load_torque(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_effective_inertia(const double **arg, double **res, int *iw, double *w, int mem);
+int sdt_cs_regressor(const double **arg, double **res, int *iw, double *w, int mem);
+int sdt_cs_motor_regressor(const double **arg, double **res, int *iw, double *w, int mem);
+int sdt_cs_base_regressor(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_point_pilot_head(const double **arg, double **res, int *iw, double *w, int mem);
 
 /* acc with bit 63 set when some x[k] is not finite: the exponent field of an IEEE 754
@@ -612,6 +615,177 @@ int sdt_effective_inertia_batch(int count, const double *q, double *jeff) {
     if (rc == SDT_OK) return rc;
   }
   if (jeff) Fill_nan(jeff + (long)s * 4, (long)(count - s) * 4);
+  return rc;
+}
+
+int sdt_regressor(const double *q, const double *qd, const double *qdd, double *Y) {
+  const double *arg[3];
+  double *res[1];
+  int iw[1];
+  double w[47];
+  int rc;
+  if (!q || !qd || !qdd || !Y) {
+    rc = SDT_ERR_NULL;
+    goto fail;
+  }
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), qdd, 4) >> 63) {
+    rc = SDT_ERR_NOT_FINITE;
+    goto fail;
+  }
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = Y;
+  if (sdt_cs_regressor(arg, res, iw, w, 0) != 0) {
+    rc = SDT_ERR_INTERNAL;
+    goto fail;
+  }
+  return SDT_OK;
+fail:
+  Fill_nan(Y, 160);
+  return rc;
+}
+
+int sdt_regressor_unchecked(const double *q, const double *qd, const double *qdd, double *Y) {
+  const double *arg[3];
+  double *res[1];
+  int iw[1];
+  double w[47];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = Y;
+  return sdt_cs_regressor(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
+}
+
+int sdt_regressor_batch(int count, const double *q, const double *qd, const double *qdd, double *Y) {
+  int s, rc = SDT_OK;
+  if (count < 0) return SDT_ERR_COUNT;
+  if (!q || !qd || !qdd || !Y) {
+    rc = SDT_ERR_NULL;
+    s = 0;
+  } else {
+    for (s = 0; s < count; ++s) {
+      rc = sdt_regressor(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, Y + (long)s * 160);
+      if (rc != SDT_OK) break;
+    }
+    if (rc == SDT_OK) return rc;
+  }
+  if (Y) Fill_nan(Y + (long)s * 160, (long)(count - s) * 160);
+  return rc;
+}
+
+int sdt_motor_regressor(const double *q, const double *qd, const double *qdd, double *Y_m) {
+  const double *arg[3];
+  double *res[1];
+  int iw[1];
+  double w[55];
+  int rc;
+  if (!q || !qd || !qdd || !Y_m) {
+    rc = SDT_ERR_NULL;
+    goto fail;
+  }
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), qdd, 4) >> 63) {
+    rc = SDT_ERR_NOT_FINITE;
+    goto fail;
+  }
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = Y_m;
+  if (sdt_cs_motor_regressor(arg, res, iw, w, 0) != 0) {
+    rc = SDT_ERR_INTERNAL;
+    goto fail;
+  }
+  return SDT_OK;
+fail:
+  Fill_nan(Y_m, 208);
+  return rc;
+}
+
+int sdt_motor_regressor_unchecked(const double *q, const double *qd, const double *qdd, double *Y_m) {
+  const double *arg[3];
+  double *res[1];
+  int iw[1];
+  double w[55];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = Y_m;
+  return sdt_cs_motor_regressor(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
+}
+
+int sdt_motor_regressor_batch(int count, const double *q, const double *qd, const double *qdd, double *Y_m) {
+  int s, rc = SDT_OK;
+  if (count < 0) return SDT_ERR_COUNT;
+  if (!q || !qd || !qdd || !Y_m) {
+    rc = SDT_ERR_NULL;
+    s = 0;
+  } else {
+    for (s = 0; s < count; ++s) {
+      rc = sdt_motor_regressor(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, Y_m + (long)s * 208);
+      if (rc != SDT_OK) break;
+    }
+    if (rc == SDT_OK) return rc;
+  }
+  if (Y_m) Fill_nan(Y_m + (long)s * 208, (long)(count - s) * 208);
+  return rc;
+}
+
+int sdt_base_regressor(const double *q, const double *qd, const double *qdd, double *Y_b) {
+  const double *arg[3];
+  double *res[1];
+  int iw[1];
+  double w[47];
+  int rc;
+  if (!q || !qd || !qdd || !Y_b) {
+    rc = SDT_ERR_NULL;
+    goto fail;
+  }
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), qdd, 4) >> 63) {
+    rc = SDT_ERR_NOT_FINITE;
+    goto fail;
+  }
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = Y_b;
+  if (sdt_cs_base_regressor(arg, res, iw, w, 0) != 0) {
+    rc = SDT_ERR_INTERNAL;
+    goto fail;
+  }
+  return SDT_OK;
+fail:
+  Fill_nan(Y_b, 112);
+  return rc;
+}
+
+int sdt_base_regressor_unchecked(const double *q, const double *qd, const double *qdd, double *Y_b) {
+  const double *arg[3];
+  double *res[1];
+  int iw[1];
+  double w[47];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = Y_b;
+  return sdt_cs_base_regressor(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
+}
+
+int sdt_base_regressor_batch(int count, const double *q, const double *qd, const double *qdd, double *Y_b) {
+  int s, rc = SDT_OK;
+  if (count < 0) return SDT_ERR_COUNT;
+  if (!q || !qd || !qdd || !Y_b) {
+    rc = SDT_ERR_NULL;
+    s = 0;
+  } else {
+    for (s = 0; s < count; ++s) {
+      rc = sdt_base_regressor(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, Y_b + (long)s * 112);
+      if (rc != SDT_OK) break;
+    }
+    if (rc == SDT_OK) return rc;
+  }
+  if (Y_b) Fill_nan(Y_b + (long)s * 112, (long)(count - s) * 112);
   return rc;
 }
 

@@ -92,6 +92,21 @@ int sdt_effective_inertia(const double *q, double *jeff);
 int sdt_effective_inertia_batch(int count, const double *q, double *jeff);
 int sdt_effective_inertia_unchecked(const double *q, double *jeff);
 
+/* Regressor of eq. (1), row-major n x 10n: tau = Y pi_L [N m], pi_L per link (m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz) in the link's own frame, inertia about its origin [kg, kg m, kg m^2]. */
+int sdt_regressor(const double *q, const double *qd, const double *qdd, double *Y);
+int sdt_regressor_batch(int count, const double *q, const double *qd, const double *qdd, double *Y);
+int sdt_regressor_unchecked(const double *q, const double *qd, const double *qdd, double *Y);
+
+/* Motor-side regressor of eq. (2) with Coulomb friction, row-major n x 13n: tau_m = Y_m pi [N m], pi = pi_L, then per joint rotor inertia J_m [kg m^2], viscous B [N m s/rad], Coulomb F_c [N m]. */
+int sdt_motor_regressor(const double *q, const double *qd, const double *qdd, double *Y_m);
+int sdt_motor_regressor_batch(int count, const double *q, const double *qd, const double *qdd, double *Y_m);
+int sdt_motor_regressor_unchecked(const double *q, const double *qd, const double *qdd, double *Y_m);
+
+/* Base regressor, row-major n x 28: tau_m = Y_b pi_b [N m], the independent columns of Y_m; pi_b = P pi as the manifest's base_parameters give. */
+int sdt_base_regressor(const double *q, const double *qd, const double *qdd, double *Y_b);
+int sdt_base_regressor_batch(int count, const double *q, const double *qd, const double *qdd, double *Y_b);
+int sdt_base_regressor_unchecked(const double *q, const double *qd, const double *qdd, double *Y_b);
+
 /* Position [m], velocity [m/s] and acceleration [m/s^2] of point 'pilot_head' in the base frame. */
 int sdt_point_pilot_head(const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc);
 int sdt_point_pilot_head_batch(int count, const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc);

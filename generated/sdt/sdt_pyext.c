@@ -105,6 +105,27 @@ static int Kernel_effective_inertia(int count, const double **in, double **out, 
   *where = s - 1;
   return rc;
 }
+static int Kernel_regressor(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_regressor(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 160);
+  *where = s - 1;
+  return rc;
+}
+static int Kernel_motor_regressor(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_motor_regressor(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 208);
+  *where = s - 1;
+  return rc;
+}
+static int Kernel_base_regressor(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_base_regressor(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 112);
+  *where = s - 1;
+  return rc;
+}
 static int Kernel_point_pilot_head(int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
@@ -164,6 +185,21 @@ static const Desc DESC[] = {
    1, { 1 },
    { { 4 } },
    { 4 }, Kernel_effective_inertia},
+  {"regressor", 3, { "q", "qd", "qdd" },
+   { 4, 4, 4 },
+   1, { 2 },
+   { { 4, 40 } },
+   { 160 }, Kernel_regressor},
+  {"motor_regressor", 3, { "q", "qd", "qdd" },
+   { 4, 4, 4 },
+   1, { 2 },
+   { { 4, 52 } },
+   { 208 }, Kernel_motor_regressor},
+  {"base_regressor", 3, { "q", "qd", "qdd" },
+   { 4, 4, 4 },
+   1, { 2 },
+   { { 4, 28 } },
+   { 112 }, Kernel_base_regressor},
   {"point_pilot_head", 3, { "q", "qd", "qdd" },
    { 4, 4, 4 },
    3, { 1, 1, 1 },
@@ -395,9 +431,21 @@ static PyObject *Method_effective_inertia(PyObject *self, PyObject *const *args,
   (void)self;
   return Call(&DESC[9], args, nargs);
 }
-static PyObject *Method_point_pilot_head(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_regressor(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
   return Call(&DESC[10], args, nargs);
+}
+static PyObject *Method_motor_regressor(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+  (void)self;
+  return Call(&DESC[11], args, nargs);
+}
+static PyObject *Method_base_regressor(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+  (void)self;
+  return Call(&DESC[12], args, nargs);
+}
+static PyObject *Method_point_pilot_head(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+  (void)self;
+  return Call(&DESC[13], args, nargs);
 }
 
 
@@ -720,6 +768,9 @@ static PyMethodDef Methods[] = {
   {"drive_terms", (PyCFunction)(void (*)(void))Method_drive_terms, METH_FASTCALL, "Inertia matrix D(q), row-major, and bias torques tau_v + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs."},
   {"load_torque", (PyCFunction)(void (*)(void))Method_load_torque, METH_FASTCALL, "Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]."},
   {"effective_inertia", (PyCFunction)(void (*)(void))Method_effective_inertia, METH_FASTCALL, "Effective inertia of eq. (4), motor side: J_m,k + d_kk / r_k^2 [kg m^2]."},
+  {"regressor", (PyCFunction)(void (*)(void))Method_regressor, METH_FASTCALL, "Regressor of eq. (1), row-major n x 10n: tau = Y pi_L [N m], pi_L per link (m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz) in the link's own frame, inertia about its origin [kg, kg m, kg m^2]."},
+  {"motor_regressor", (PyCFunction)(void (*)(void))Method_motor_regressor, METH_FASTCALL, "Motor-side regressor of eq. (2) with Coulomb friction, row-major n x 13n: tau_m = Y_m pi [N m], pi = pi_L, then per joint rotor inertia J_m [kg m^2], viscous B [N m s/rad], Coulomb F_c [N m]."},
+  {"base_regressor", (PyCFunction)(void (*)(void))Method_base_regressor, METH_FASTCALL, "Base regressor, row-major n x 28: tau_m = Y_b pi_b [N m], the independent columns of Y_m; pi_b = P pi as the manifest's base_parameters give."},
   {"point_pilot_head", (PyCFunction)(void (*)(void))Method_point_pilot_head, METH_FASTCALL, "Position [m], velocity [m/s] and acceleration [m/s^2] of point 'pilot_head' in the base frame."},
   {"simulate", (PyCFunction)(void (*)(void))Method_simulate, METH_VARARGS | METH_KEYWORDS,
    "simulate(t, q_ref, qd_ref, qdd_ref, state, err, tau, sat, *, options...) -> (code, sample): "

@@ -16,14 +16,15 @@ from sdt_sym.symbolic.dynamics import joint_symbols as _joint_symbols
 from sdt_sym.model.robot import RobotModel
 
 __all__ = ["API_FUNCTIONS", "FunctionSpec", "PARAMETRIC_FUNCTIONS", "build_functions", "function_keys",
-           "parametric_functions", "sympy_to_sx"]
+           "parametric_functions", "regressor_functions", "sympy_to_sx"]
 
 #: The functions of a model's parametric library (:func:`parametric_functions`), built on demand.
 PARAMETRIC_FUNCTIONS = ("parametric_motor_forward_dynamics",)
 
 #: The generated functions of every model, in order; ``point_<name>`` follow per point.
 API_FUNCTIONS = ("inverse_dynamics", "mass_matrix", "coriolis_coefficients", "velocity_terms", "gravity_torques",
-                 "forward_dynamics", "motor_forward_dynamics", "drive_terms", "load_torque", "effective_inertia")
+                 "forward_dynamics", "motor_forward_dynamics", "drive_terms", "load_torque", "effective_inertia",
+                 "regressor", "motor_regressor", "base_regressor")
 
 
 def function_keys(model) -> list[str]:
@@ -287,6 +288,8 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
         "drive_terms": f"{form['M']} D, {form['bias']} tau_v + g",
         "load_torque": f"{form['tau']} tau, {form['M']} D", "effective_inertia": f"{form['M']} D",
     }
+    specs += regressor_functions(model, q, qd, qdd)
+    forms_out.update({s.key: "recursive" for s in specs[-3:]})
     frames = tr.frames(q, T=T)
     for pt in model.points:
         R, o = frames[model.joint_index(pt.link)]
@@ -300,6 +303,38 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
                          f"'{pt.name}' in the base frame."))
         forms_out[f"point_{pt.name}"] = "recursive"
     return specs, forms_out
+
+
+def regressor_functions(model: RobotModel, q: ca.SX, qd: ca.SX, qdd: ca.SX) -> list[FunctionSpec]:
+    """The dynamics linear in the standard parameters pi (:mod:`sdt_sym.codegen.regressor`).
+
+    ``regressor(q, qd, qdd) -> Y`` (n x 10n): tau = Y pi_L, eq. (1), pi_L the links'
+    parameters; ``motor_regressor -> Y_m`` (n x 13n): tau_m = Y_m pi, eq. (2) with
+    Coulomb friction; ``base_regressor -> Y_b`` (n x n_b): tau_m = Y_b pi_b, the
+    independent columns of Y_m (:func:`sdt_sym.codegen.regressor.base_parameters`).
+    All row-major (:func:`_row_major`), traced Newton-Euler.
+    """
+    from sdt_sym.codegen.regressor import base_parameters, regressors
+
+    n, name = model.n, model.name
+    Y, Ym = regressors(model, q, qd, qdd)
+    Yf = ca.Function("Ym", [q, qd, qdd], [Y, Ym])
+    bp = base_parameters(model, Yf)
+    Yb = Ym[:, list(bp.independent)]
+    unit = " or ".join(sorted({j.type.force_unit for j in model.joints}, key=len, reverse=True))
+    ins = [("q", q), ("qd", qd), ("qdd", qdd)]
+    return [
+        _fn(name, "regressor", ins, [("Y", Y, (n, 10 * n))],
+            f"Regressor of eq. (1), row-major n x 10n: tau = Y pi_L [{unit}], pi_L per link (m, m c_x, m c_y, "
+            "m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz) in the link's own frame, inertia about its origin "
+            "[kg, kg m, kg m^2]."),
+        _fn(name, "motor_regressor", ins, [("Y_m", Ym, (n, 13 * n))],
+            "Motor-side regressor of eq. (2) with Coulomb friction, row-major n x 13n: tau_m = Y_m pi [N m], "
+            "pi = pi_L, then per joint rotor inertia J_m [kg m^2], viscous B [N m s/rad], Coulomb F_c [N m]."),
+        _fn(name, "base_regressor", ins, [("Y_b", Yb, (n, bp.count))],
+            f"Base regressor, row-major n x {bp.count}: tau_m = Y_b pi_b [N m], the independent columns of "
+            "Y_m; pi_b = P pi as the manifest's base_parameters give."),
+    ]
 
 
 def parametric_functions(model: RobotModel) -> list[FunctionSpec]:

@@ -30,6 +30,7 @@ from sdt_sym.symbolic.dynamics import TERM_BUDGET, closed_forms, joint_symbols
 from sdt_sym.symbolic.kinematics import exact
 from sdt_sym.model.options import Feedforward, Plant, parametric_plant_capsule_name, plant_capsule_name
 from sdt_sym.model.robot import ModelError, RobotModel, load_model
+from sdt_sym.codegen.regressor import base_parameters, parameter_names, standard_parameters
 from sdt_sym.codegen.casadi_export import FunctionSpec, build_functions, function_keys, parametric_functions
 from sdt_sym.codegen.trace import PARAMS_PER_LINK
 
@@ -386,6 +387,11 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
                               "instructions": int(s.function.n_instructions()), "form": forms[s.key]}
                       for s in specs},
         "files": {fn: hashlib.sha256(data).hexdigest() for fn, data in sorted(files.items())},
+        # the standard parameters of the regressors and their identifiable combinations
+        "parameters": {"names": parameter_names(model), "values": standard_parameters(model),
+                       "frame": "per link: the link's own frame, inertia about its origin; per joint: motor side "
+                                "(Coulomb friction F_c is not in the model: 0)"},
+        "base_parameters": base_parameters(model).record(model),
     }
     files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode("utf-8")
     assert set(files) == generated_names(name), "render and generated_names disagree"

@@ -216,7 +216,16 @@ class GeneratedDynamics:
     ``gravity_torques(q)``, ``forward_dynamics(q, qd, tau)``,
     ``motor_forward_dynamics(q, qd, tau_m)`` (rotors reflected), ``drive_terms(q, qd)``
     -> (D, h + g), ``load_torque(q, qd, qdd)`` (eq. 3, motor side), ``effective_inertia(q)``
-    (eq. 4, motor side) and ``point(name, q, qd, qdd) -> (pos, vel, acc)``.
+    (eq. 4, motor side), ``regressor(q, qd, qdd)`` (n, 10n), ``motor_regressor(q, qd, qdd)``
+    (n, 13n), ``base_regressor(q, qd, qdd)`` (n, n_b) and ``point(name, q, qd, qdd) -> (pos, vel, acc)``.
+
+    ``parameters`` is the model's standard parameter vector pi (``parameter_names``:
+    per link m, m c, I about the link frame's origin; per joint J_m, B, F_c), so that
+    ``regressor(q, qd, qdd) @ parameters[:10 n]`` is ``inverse_dynamics(q, qd, qdd)`` and
+    ``motor_regressor(...) @ parameters`` the motor torques of eq. (2);
+    ``base_combination`` is the matrix P of the base parameters ``pi_b = P pi``
+    (``base_parameter_names``, ``base_parameters = P parameters``), and
+    ``base_regressor(...) @ base_parameters`` the same motor torques.
     """
 
     def __init__(self, gen_dir: Path, manifest: dict, backend: str, impl, library: Path | None = None):
@@ -230,6 +239,20 @@ class GeneratedDynamics:
         self.joint_names: tuple[str, ...] = tuple(manifest["joints"])
         self.point_names: tuple[str, ...] = tuple(manifest["points"])
         self.backend = backend
+        par, base = manifest.get("parameters"), manifest.get("base_parameters")
+        if par is not None and base is not None:
+            self.parameter_names: tuple[str, ...] = tuple(par["names"])
+            self.parameters = np.array(par["values"], dtype=float)
+            index = {nm: i for i, nm in enumerate(self.parameter_names)}
+            P = np.zeros((len(base["names"]), len(self.parameter_names)))
+            for row, coefficients in zip(P, base["coefficients"]):
+                for nm, x in coefficients.items():
+                    row[index[nm]] = x
+            self.base_parameter_names: tuple[str, ...] = tuple(base["names"])
+            self.base_combination = P
+            self.base_parameters = P @ self.parameters
+            for a in (self.parameters, self.base_combination, self.base_parameters):
+                a.setflags(write=False)
         for key in manifest["functions"]:
             # bound straight to the C entry point: no Python frame per call
             setattr(self, key, getattr(impl, key) if backend == "c" else impl.make(key))

@@ -1,0 +1,257 @@
+"""The dynamics linear in the standard parameters: regressors and base parameters.
+
+Eq. (1) and the drive train of eq. (2) are linear in the links' inertial parameters
+and the drives' rotor inertias and friction coefficients:
+
+.. math::  \\tau = Y(q, \\dot q, \\ddot q)\\,\\pi_L, \\qquad
+           \\tau_m = Y_m(q, \\dot q, \\ddot q)\\,\\pi
+
+The standard parameter vector ``pi`` (:func:`parameter_names`, :func:`standard_parameters`)
+has :data:`LINK_PARAMETERS` per link, then :data:`DRIVE_PARAMETERS` per joint:
+
+* per link, in **the link's own frame L_i** (the frame of the model file's ``com`` and
+  ``inertia``, a URDF link's frame), in Pinocchio's order
+  (``pinocchio.Inertia.toDynamicParameters``): ``m``, ``m c_x``, ``m c_y``, ``m c_z``
+  [kg, kg m] and the inertia tensor **about L_i's origin** in L_i's axes, ``I_xx``,
+  ``I_xy``, ``I_yy``, ``I_xz``, ``I_yz``, ``I_zz`` [kg m^2] (``I = I_c + m (|c|^2 E - c c^T)``,
+  ``I_c`` the model file's inertia about the centre of mass);
+* per joint, motor side: rotor inertia ``J_m`` [kg m^2], viscous friction ``B``
+  [N m s/rad] and Coulomb friction ``F_c`` [N m] (the model has no Coulomb friction:
+  its own value is 0).
+
+``pi_L`` is the first ``10 n`` entries.  The motor-side torque of eq. (2) with Coulomb
+friction added is, per joint k (``r_k`` the gear ratio),
+
+.. math::  r_k \\tau_{m,k} = (Y \\pi_L)_k + J_{m,k} r_k^2 \\ddot q_k + B_k r_k^2 \\dot q_k
+           + r_k F_{c,k}\\, \\mathrm{sign}(\\dot q_k),
+
+the drive train of ``motor_forward_dynamics`` (which has no Coulomb term).
+
+``Y`` is the Jacobian in ``pi_L`` of the parametric Newton-Euler trace
+(:meth:`sdt_sym.codegen.trace.Trace`), whose bodies are about each joint frame J_i's
+origin: each link's parameters are moved from L_i into J_i by the constant
+placement of L_i in J_i (:func:`sdt_sym.model.kinematics.shift_body`, linear in them),
+so the regressor's columns are those of L_i.
+
+**Base parameters.** Not every column is independent (a link's mass along a joint axis
+changes nothing, a rotor inertia adds to the link's inertia about the same axis). The
+identifiable combinations are found once per model (:func:`base_parameters`): ``Y_m``
+stacked over seeded random states, each column scaled to unit norm, factored by QR in
+the columns' own order; a column whose diagonal entry of R falls below
+:data:`RANK_TOLERANCE` depends on those before it.  The independent columns ``c`` are
+the base regressor ``Y_b = Y_m[:, c]`` and, with ``Y_m[:, d] = Y_m[:, c] K`` for the
+dependent columns ``d``, the base parameters are ``pi_b = pi[c] + K pi[d]``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from sdt_sym.model.kinematics import inertia_about, shift_body
+from sdt_sym.model.robot import RobotModel
+
+__all__ = ["BaseParameters", "DRIVE_PARAMETERS", "LINK_PARAMETERS", "RANK_TOLERANCE", "base_parameters",
+           "parameter_names", "regressors", "standard_parameters"]
+
+#: A link's standard parameters, in Pinocchio's order (link frame L_i, inertia about its origin).
+LINK_PARAMETERS = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
+#: A joint's drive parameters, motor side: rotor inertia, viscous and Coulomb friction.
+DRIVE_PARAMETERS = ("Jm", "B", "Fc")
+#: A scaled column of the stacked regressor with R_jj below this depends on the columns before it.
+RANK_TOLERANCE = 1e-8
+#: Seed and number of random states the base parameters are computed from (per parameter).
+BASE_SEED = 20260
+STATES_PER_PARAMETER = 2
+
+
+def parameter_names(model: RobotModel) -> list[str]:
+    """The names of ``pi``'s entries: ``<parameter>_<joint name>``, links first, then drives."""
+    names = [f"{p}_{j.name}" for j in model.joints for p in LINK_PARAMETERS]
+    return names + [f"{p}_{j.name}" for j in model.joints for p in DRIVE_PARAMETERS]
+
+
+def standard_parameters(model: RobotModel) -> list[float]:
+    """The model's own ``pi`` (:func:`parameter_names`' order and units)."""
+    out: list[float] = []
+    for j in model.joints:
+        m, c = float(j.link.mass), [float(x) for x in j.link.com]
+        I = inertia_about(m, c, [[float(x) for x in r] for r in j.link.inertia])
+        out += [m, m * c[0], m * c[1], m * c[2], I[0][0], I[0][1], I[1][1], I[0][2], I[1][2], I[2][2]]
+    for j in model.joints:
+        a = j.actuator
+        out += [float(a.rotor_inertia), float(a.viscous_friction), 0.0]
+    return out
+
+
+def _link_body(v):
+    """``(m, m c, I)`` of one link from its :data:`LINK_PARAMETERS` entries ``v``."""
+    m, mx, my, mz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz = v
+    return m, [mx, my, mz], [[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]]
+
+
+def regressors(model: RobotModel, q: ca.SX, qd: ca.SX, qdd: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """``Y`` (n x 10n) and ``Y_m`` (n x 13n) as SX matrices of ``q``, ``qd``, ``qdd``."""
+    from sdt_sym.codegen.trace import PARAMS_PER_LINK, Trace, body_vector, Body
+
+    n = model.n
+    assert PARAMS_PER_LINK == len(LINK_PARAMETERS)
+    piL = ca.SX.sym("pi", len(LINK_PARAMETERS) * n)
+    geometry = Trace(model)                        # the joint frames J_i and L_i's placement in them
+    pj = []
+    for i in range(n):
+        v = [piL[len(LINK_PARAMETERS) * i + k] for k in range(len(LINK_PARAMETERS))]
+        R, p = geometry.post[i]                    # x_J = R x_L + p
+        pj += body_vector(Body(*shift_body(*_link_body(v), R, p)))
+    tr = Trace(model, parameters=ca.vertcat(*pj))
+    tau = ca.vertcat(*tr.rnea(q, qd, qdd))
+    Y = ca.jacobian(tau, piL)
+    # the Jacobian of a linear function: its entries no longer depend on pi
+    Y = ca.substitute(Y, piL, ca.DM.zeros(piL.numel()))
+    r = [float(j.actuator.gear_ratio) for j in model.joints]
+    rows = []
+    for k in range(n):
+        drive = []
+        for i in range(n):
+            if i == k:
+                drive += [r[k] * qdd[k], r[k] * qd[k], ca.sign(qd[k])]
+            else:
+                drive += [0.0, 0.0, 0.0]
+        rows.append(ca.horzcat(Y[k, :] / r[k], *[ca.SX(x) if not isinstance(x, ca.SX) else x for x in drive]))
+    Ym = ca.vertcat(*rows)
+    return Y, Ym
+
+
+@dataclass(frozen=True)
+class BaseParameters:
+    """The identifiable combinations of ``pi`` (:func:`base_parameters`).
+
+    ``independent``: the indices into ``pi`` of the base regressor's columns, in order;
+    ``combination``: a ``(count, 13 n)`` matrix ``P`` with ``pi_b = P pi`` (1 at each
+    independent column, the coefficients ``K`` of the dependent ones, 0 for a column
+    that is zero at every state); ``rigid_body_count``: the rank of ``Y`` alone
+    (the links' parameters, joint side).
+    """
+
+    names: tuple[str, ...]
+    independent: tuple[int, ...]
+    combination: tuple[tuple[float, ...], ...]
+    rigid_body_count: int
+    states: int
+    seed: int
+
+    @property
+    def count(self) -> int:
+        return len(self.independent)
+
+    def expressions(self, model: RobotModel) -> list[str]:
+        """Each base parameter in the standard parameters, as readable text."""
+        std = parameter_names(model)
+        out = []
+        for name, row in zip(self.names, self.combination):
+            terms = []
+            for c, x in zip(std, row):
+                if x == 0.0:
+                    continue
+                s = "-" if x < 0 else "+"
+                a = abs(x)
+                terms.append(f"{s} {c}" if a == 1.0 else f"{s} {_number(a)} {c}")
+            text = " ".join(terms)
+            out.append(f"{name} = {text[2:] if text.startswith('+ ') else '-' + text[2:]}")
+        return out
+
+    def record(self, model: RobotModel) -> dict:
+        """The manifest's ``base_parameters`` entry."""
+        std = parameter_names(model)
+        return {
+            "count": self.count,
+            "rigid_body_count": self.rigid_body_count,
+            "names": list(self.names),
+            "independent": [std[i] for i in self.independent],
+            "expressions": self.expressions(model),
+            "coefficients": [{std[c]: x for c, x in zip(range(len(std)), row) if x != 0.0}
+                             for row in self.combination],
+            "method": f"QR of Y_m stacked over {self.states} random states (seed {self.seed}), columns "
+                      f"scaled to unit norm, in pi's order; dependent where |R_jj| < {RANK_TOLERANCE:g}",
+        }
+
+
+def _number(x: float) -> str:
+    return f"{x:.10g}"
+
+
+#: A column whose norm is below this fraction of the largest is zero at every state.
+_ZERO = 1e-12
+
+
+def _snap(x: float) -> float:
+    """A least-squares coefficient with near-integers made exact (the least squares' noise is
+    ~1e-11 relative on the bundled models; the readable text shows 10 digits)."""
+    k = round(x)
+    if k != 0 and abs(x - k) < 1e-10 * abs(k):
+        return float(k)
+    return float(x)
+
+
+def random_states(model: RobotModel, count: int, seed: int = BASE_SEED) -> tuple[np.ndarray, ...]:
+    """``count`` seeded states ``(q, qd, qdd)`` (revolute q in [-pi, pi], else [-1, 1] m; rates normal)."""
+    rng = np.random.default_rng(seed)
+    span = np.array([math.pi if j.type.rotates else 1.0 for j in model.joints])
+    q = rng.uniform(-1.0, 1.0, (count, model.n)) * span
+    return q, rng.standard_normal((count, model.n)), rng.standard_normal((count, model.n))
+
+
+_CACHE: dict[int, tuple[RobotModel, BaseParameters]] = {}
+
+
+def base_parameters(model: RobotModel, Ym_function: ca.Function | None = None) -> BaseParameters:
+    """The model's base parameters (module docstring), computed once per model object."""
+    hit = _CACHE.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    n = model.n
+    if Ym_function is None:
+        q, qd, qdd = (ca.SX.sym(s, n) for s in ("q", "qd", "qdd"))
+        Y, Ym = regressors(model, q, qd, qdd)
+        Ym_function = ca.Function("Ym", [q, qd, qdd], [Y, Ym])
+    cols = 13 * n
+    states = max(STATES_PER_PARAMETER * cols, 20)
+    Q, QD, QDD = random_states(model, states)
+    f = Ym_function.map(states)
+    Ys, Yms = f(Q.T, QD.T, QDD.T)
+    Ys, Yms = np.asarray(Ys), np.asarray(Yms)          # (n, states * cols): blocks side by side
+    W = np.vstack([Yms[:, s * cols:(s + 1) * cols] for s in range(states)])
+    WL = np.vstack([Ys[:, s * 10 * n:(s + 1) * 10 * n] for s in range(states)])
+    independent = _independent_columns(W)
+    norms = np.linalg.norm(W, axis=0)
+    K = np.zeros((len(independent), cols))
+    for a, c in enumerate(independent):
+        K[a, c] = 1.0
+    dependent = [c for c in range(cols) if c not in independent and norms[c] > _ZERO * float(np.max(norms))]
+    if dependent:
+        # in unit-norm columns, where the coefficients are of order one and their noise is ~1e-14
+        Wi = W[:, independent] / norms[independent]
+        Kn, *_ = np.linalg.lstsq(Wi, W[:, dependent] / norms[dependent], rcond=None)
+        Kn[np.abs(Kn) < 1e-9] = 0.0
+        for b, c in enumerate(dependent):
+            K[:, c] = Kn[:, b] * norms[c] / norms[independent]
+    K = np.vectorize(_snap)(K)
+    std = parameter_names(model)
+    names = tuple(f"b{a + 1}_{std[c]}" for a, c in enumerate(independent))
+    out = BaseParameters(names, tuple(independent), tuple(tuple(float(x) for x in row) for row in K),
+                         len(_independent_columns(WL)), states, BASE_SEED)
+    _CACHE[id(model)] = (model, out)
+    return out
+
+
+def _independent_columns(W: np.ndarray) -> list[int]:
+    """Columns of ``W`` independent of those before them (unit-norm columns, QR in order)."""
+    norms = np.linalg.norm(W, axis=0)
+    if not norms.size or float(np.max(norms)) == 0.0:
+        return []
+    nonzero = np.nonzero(norms > _ZERO * float(np.max(norms)))[0]
+    Wn = W[:, nonzero] / norms[nonzero]
+    R = np.linalg.qr(Wn, mode="r")
+    return [int(c) for c, d in zip(nonzero, np.abs(np.diag(R))) if d > RANK_TOLERANCE]
