@@ -1,0 +1,203 @@
+"""The regressors and base parameters against Pinocchio.
+
+``Y pi_L`` against Pinocchio's ``rnea``; every column of ``Y`` against Pinocchio's
+``computeJointTorqueRegressor`` moved from its joint frames into the link frames by
+Pinocchio's own action of a placement on an inertia; the motor-side columns against
+eq. (2) written out in numpy; the base-parameter count against the numerical rank of
+Pinocchio's regressor stacked over random states (its own states and seed, numpy's
+``matrix_rank`` with its default tolerance).
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from helpers import MODELS, assert_rel, chain_model, needs_cc
+from references import pinocchio_model
+from sdt_sym.codegen.casadi_export import regressor_functions
+from sdt_sym.codegen.regressor import DRIVE_PARAMETERS, LINK_PARAMETERS, base_parameters, parameter_names, \
+    standard_parameters
+from sdt_sym.model.kinematics import link_transforms
+from sdt_sym.model.robot import load_model
+
+pin = pytest.importorskip("pinocchio")
+ca = pytest.importorskip("casadi")
+
+#: Generic 7-DoF chains: both DH conventions, prismatic joints among them.
+CHAINS = [(7, 11, "standard", ()), (7, 12, "modified", (1, 4)), (7, 13, "standard", (0, 3, 6))]
+
+
+def to_pinocchio(model) -> np.ndarray:
+    """``A`` (10n x 10n, block diagonal): Pinocchio's dynamic parameters of each joint's body from
+    our link-frame ``pi_L``, by ``SE3.act`` on ``pin.Inertia`` of the placement of the link frame
+    in the joint frame that ``references.pinocchio_model`` uses.  The map is linear, so its
+    columns are ``f(pi0 + e_k) - f(pi0)`` about the model's own parameters with 1 kg added
+    (``pi0``: a link of no mass has no centre of mass for ``pin.Inertia``)."""
+    n = model.n
+    pi0 = np.array(standard_parameters(model))[:10 * n]
+    A = np.zeros((10 * n, 10 * n))
+    for i, (_, post) in enumerate(link_transforms(model)):
+        M = pin.SE3(post[:3, :3], post[:3, 3])
+        base = pi0[10 * i:10 * i + 10].copy()
+        base[0] += 1.0
+        f0 = M.act(pin.Inertia.FromDynamicParameters(base)).toDynamicParameters()
+        for k in range(10):
+            e = base.copy()
+            e[k] += 1.0
+            A[10 * i:10 * i + 10, 10 * i + k] = M.act(pin.Inertia.FromDynamicParameters(e)).toDynamicParameters() - f0
+    return A
+
+
+def drive_columns(model, qd, qdd) -> np.ndarray:
+    """The motor-side columns of eq. (2) with Coulomb friction, per joint (J_m, B, F_c)."""
+    n = model.n
+    C = np.zeros((n, 3 * n))
+    for k, j in enumerate(model.joints):
+        r = j.actuator.gear_ratio
+        C[k, 3 * k:3 * k + 3] = [r * qdd[k], r * qd[k], np.sign(qd[k])]
+    return C
+
+
+def functions(model):
+    q, qd, qdd = (ca.SX.sym(s, model.n) for s in ("q", "qd", "qdd"))
+    return {s.key: s.function for s in regressor_functions(model, q, qd, qdd)}
+
+
+def check_against_pinocchio(model, call, count: int, seed: int):
+    n = model.n
+    pm = pinocchio_model(model)
+    data = pm.createData()
+    A = to_pinocchio(model)
+    pi = np.array(standard_parameters(model))
+    r = np.array([j.actuator.gear_ratio for j in model.joints])
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        q, qd, qdd = rng.uniform(-np.pi, np.pi, n), rng.uniform(-2, 2, n), rng.uniform(-5, 5, n)
+        Y, Ym, Yb = call(q, qd, qdd)
+        assert Y.shape == (n, 10 * n) and Ym.shape == (n, 13 * n)
+        tau = pin.rnea(pm, data, q, qd, qdd)
+        assert_rel(Y @ pi[:10 * n], tau, 1e-10, f"{model.name}: Y pi_L against rnea")
+        Yp = pin.computeJointTorqueRegressor(pm, data, q, qd, qdd) @ A
+        assert_rel(Y, Yp, 1e-10, f"{model.name}: Y against Pinocchio's regressor in link frames")
+        ref_m = np.hstack([Yp / r[:, None], drive_columns(model, qd, qdd)])
+        assert_rel(Ym, ref_m, 1e-10, f"{model.name}: Y_m against eq. (2)")
+        # any parameters, not only the model's: random link and drive values
+        p = rng.uniform(-1, 1, 13 * n)
+        bp = base_parameters(model)
+        P = np.array(bp.combination)
+        assert_rel(Yb @ (P @ p), Ym @ p, 1e-9, f"{model.name}: Y_b pi_b against Y_m pi")
+
+
+def stacked_rank(model, states: int, seed: int) -> tuple[int, int]:
+    """Ranks of Pinocchio's regressor stacked over random states, alone and with the drive columns."""
+    n = model.n
+    pm = pinocchio_model(model)
+    data = pm.createData()
+    r = np.array([j.actuator.gear_ratio for j in model.joints])
+    rng = np.random.default_rng(seed)
+    rows, rows_m = [], []
+    for _ in range(states):
+        q, qd, qdd = rng.uniform(-np.pi, np.pi, n), rng.normal(0, 3, n), rng.normal(0, 3, n)
+        Yp = pin.computeJointTorqueRegressor(pm, data, q, qd, qdd)
+        rows.append(Yp)
+        rows_m.append(np.hstack([Yp / r[:, None], drive_columns(model, qd, qdd)]))
+    return int(np.linalg.matrix_rank(np.vstack(rows))), int(np.linalg.matrix_rank(np.vstack(rows_m)))
+
+
+def test_parameter_vector_order_and_values():
+    """pi's names and the model's own values: Pinocchio's inertia of each link about its frame."""
+    model = load_model("arm7")
+    names = parameter_names(model)
+    assert names[:10] == [f"{p}_j1" for p in LINK_PARAMETERS]
+    assert names[70:73] == [f"{p}_j1" for p in DRIVE_PARAMETERS]
+    pi = standard_parameters(model)
+    for i, j in enumerate(model.joints):
+        ref = pin.Inertia(j.link.mass, np.array(j.link.com), np.array(j.link.inertia)).toDynamicParameters()
+        assert_rel(pi[10 * i:10 * i + 10], ref, 1e-14, j.name)
+        assert pi[70 + 3 * i:73 + 3 * i] == [j.actuator.rotor_inertia, j.actuator.viscous_friction, 0.0]
+
+
+@needs_cc
+@pytest.mark.parametrize("name", MODELS)
+def test_generated_regressors_against_pinocchio(generated, name):
+    """The compiled C of each bundled model, one call and a batch."""
+    from sdt_sym.runtime.loader import load_dynamics
+
+    model = load_model(name)
+    dyn = load_dynamics(generated(name), backend="c")
+    check_against_pinocchio(model, lambda *x: (dyn.regressor(*x), dyn.motor_regressor(*x), dyn.base_regressor(*x)),
+                            4, 3)
+    rng = np.random.default_rng(5)
+    Q, QD, QDD = (rng.uniform(-2, 2, (6, model.n)) for _ in range(3))
+    for key in ("regressor", "motor_regressor", "base_regressor"):
+        batch = getattr(dyn, key)(Q, QD, QDD)
+        assert batch.shape[0] == 6
+        for s in range(6):
+            assert np.array_equal(batch[s], getattr(dyn, key)(Q[s], QD[s], QDD[s])), key
+    # the model's own pi on the loaded library, and the base parameters of the manifest
+    assert np.array_equal(dyn.parameters, standard_parameters(model))
+    q, qd, qdd = Q[0], QD[0], QDD[0]
+    assert_rel(dyn.regressor(q, qd, qdd) @ dyn.parameters[:10 * model.n], dyn.inverse_dynamics(q, qd, qdd), 1e-10,
+               "Y pi_L against inverse_dynamics")
+    assert_rel(dyn.base_regressor(q, qd, qdd) @ dyn.base_parameters, dyn.motor_regressor(q, qd, qdd) @ dyn.parameters,
+               1e-9, "Y_b pi_b against Y_m pi")
+    # tau_m = Y_m pi drives the model's own drive train to qdd (its Coulomb friction is 0)
+    tau_m = dyn.motor_regressor(q, qd, qdd) @ dyn.parameters
+    assert_rel(dyn.motor_forward_dynamics(q, qd, tau_m), qdd, 1e-8, "motor_forward_dynamics(Y_m pi)")
+    manifest = json.loads((generated(name) / "manifest.json").read_text())
+    assert manifest["base_parameters"]["count"] == dyn.base_regressor(q, qd, qdd).shape[1]
+    assert len(manifest["base_parameters"]["expressions"]) == manifest["base_parameters"]["count"]
+
+
+@pytest.mark.parametrize("n, seed, convention, prismatic", CHAINS)
+def test_generic_chain_regressors_against_pinocchio(n, seed, convention, prismatic):
+    """CasADi functions of random 7-DoF chains with generic angles, prismatic joints included."""
+    model = chain_model(n, seed, convention, prismatic=prismatic)
+    fns = functions(model)
+    n = model.n
+
+    def call(q, qd, qdd):
+        return (np.asarray(fns["regressor"](q, qd, qdd)).reshape(n, 10 * n),
+                np.asarray(fns["motor_regressor"](q, qd, qdd)).reshape(n, 13 * n),
+                np.asarray(fns["base_regressor"](q, qd, qdd)).reshape(n, -1))
+    check_against_pinocchio(model, call, 3, seed)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_base_parameter_count_is_pinocchio_rank(name):
+    model = load_model(name)
+    bp = base_parameters(model)
+    rank, rank_m = stacked_rank(model, 30 * model.n, 99)
+    assert bp.rigid_body_count == rank, f"{name}: rigid-body base parameters {bp.rigid_body_count}, rank {rank}"
+    assert bp.count == rank_m, f"{name}: base parameters {bp.count}, rank with the drives {rank_m}"
+
+
+@pytest.mark.parametrize("n, seed, convention, prismatic", CHAINS)
+def test_generic_chain_base_parameter_count_is_pinocchio_rank(n, seed, convention, prismatic):
+    model = chain_model(n, seed, convention, prismatic=prismatic)
+    bp = base_parameters(model)
+    rank, rank_m = stacked_rank(model, 30 * model.n, 98)
+    assert (bp.rigid_body_count, bp.count) == (rank, rank_m)
+
+
+def test_base_parameter_expressions_are_the_combination():
+    """The manifest's text names exactly the parameters its coefficients hold, and a column of
+    Y_m that is zero at every state is in no base parameter."""
+    model = load_model("planar_2r")
+    bp = base_parameters(model)
+    rec = bp.record(model)
+    std = parameter_names(model)
+    for text, coefficients, row in zip(rec["expressions"], rec["coefficients"], bp.combination):
+        lhs, rhs = text.split(" = ")
+        assert set(coefficients) == {std[c] for c, x in enumerate(row) if x != 0.0}
+        for nm in coefficients:
+            assert nm in rhs.split()
+    P = np.array(bp.combination)
+    f = functions(model)["motor_regressor"]
+    rng = np.random.default_rng(2)
+    W = np.vstack([np.asarray(f(*(rng.normal(size=2) for _ in range(3)))).reshape(2, -1) for _ in range(50)])
+    zero = np.nonzero(np.linalg.norm(W, axis=0) == 0.0)[0]
+    assert np.all(P[:, zero] == 0.0)
+    assert zero.size > 0         # e.g. mz of both links: the arm moves in a plane normal to z
