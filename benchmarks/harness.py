@@ -285,6 +285,12 @@ def _find_prefix() -> Path | None:
     return p if (p / "lib").is_dir() else None
 
 
+def pinocchio_prefix() -> Path | None:
+    """Where the ``pin`` wheel keeps Pinocchio's headers and libraries, None without them."""
+    p = _find_prefix()
+    return p if p is not None and (p / "include" / "pinocchio").is_dir() else None
+
+
 def pinocchio_cpp_flags(prefix: Path) -> list[str]:
     """Compile definitions that Pinocchio's CMake config exports for its targets."""
     defs = set()

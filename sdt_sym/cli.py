@@ -65,7 +65,7 @@ from sdt_sym.model.robot import InputError, bundled_models, load_model
 
 EXIT_STALE, EXIT_INPUT, EXIT_BUILD, EXIT_INTERNAL = 1, 2, 3, 4
 COMMANDS = ("generate", "check", "trajectory", "tune", "sil", "simulate", "report", "calibrate", "export", "sweep",
-            "readings", "motion")
+            "readings", "motion", "excite")
 #: Set to 1 to get the traceback with an error.
 DEBUG_ENV = "SDT_SYM_DEBUG"
 SUBSTEPS = (1, 1000)              # RK4 steps per interpolation period
@@ -437,6 +437,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--period", type=float_in(1e-6, 1.0), default=None, metavar="S",
                    help="interpolation period of the motion, s (default: at most 0.001, short enough for a stable "
                         "discrete PD that holds the robot's weight)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p = sub.add_parser("excite", help="write an excitation motion for parameter identification: Fourier series "
+                                      "optimised for the base regressor's condition number (docs/identification.md)")
+    _common(p)
+    p.add_argument("--duration", type=float_in(0.1, 3600.0), required=True, metavar="S",
+                   help="the motion's duration and the series' base period, s (0.1 to 3600)")
+    p.add_argument("--out", type=output_file(".toml"), required=True, metavar="FILE",
+                   help="the motion file to write (.toml, docs/motion-format.md, \"Fourier joints\")")
+    p.add_argument("--harmonics", type=int_in(1, 20), default=5, metavar="L",
+                   help="harmonics per joint, 1 to 20 (default 5)")
+    p.add_argument("--period", type=float_in(1e-6, 1.0), default=0.001, metavar="S",
+                   help="interpolation period of the motion, s (default 0.001)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     p = sub.add_parser("sweep", help="run a parameter study of the closed loop (docs/study-format.md)")
     p.add_argument("study", metavar="STUDY", help="study file (TOML) or the name of a bundled study")
@@ -1127,6 +1139,36 @@ def cmd_motion(args) -> int:
     return 0
 
 
+def cmd_excite(args) -> int:
+    """``sdt-gen excite``: an optimised excitation motion (Fourier series per joint), written atomically."""
+    from sdt_sym.control.excitation import ExcitationError, excite, motion_text
+    from sdt_sym.control.generated import dynamics_for
+    from sdt_sym.files import atomic_write
+
+    log = _log(args.quiet)
+    if args.out.exists() and not args.force:
+        raise CommandError(f"{_shown(str(args.out))}: exists; --force overwrites it")
+    model = load(args)
+    dyn = dynamics_for(model)
+    try:
+        ex = excite(model, dyn, args.duration, harmonics=args.harmonics, period=args.period,
+                    source=str(args.out), name=args.out.stem if _NAME_RE.fullmatch(args.out.stem) else "excitation")
+    except ExcitationError as exc:
+        raise CommandError(_one_line(exc))
+    log(f"{model.name}: {args.harmonics} harmonics over {args.duration:g} s; condition number of the stacked base "
+        f"regressor (equilibrated columns) {ex.cond:.4g}, from {ex.cond_start:.4g} at the start "
+        f"({ex.iterations} IPOPT iterations, {ex.status}); raw {ex.cond_raw:.4g}")
+    if ex.shrink < 1:
+        log(f"amplitudes x{ex.shrink:.3g} to keep every limit between the optimisation's instants")
+    atomic_write(args.out, motion_text(ex))
+    log(f"wrote {args.out}; try `sdt-gen trajectory {_model_options(args)} --motion {args.out}`")
+    return 0
+
+
+#: A motion name made from the output file's stem.
+_NAME_RE = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,63}")
+
+
 def cmd_sweep(args) -> int:
     from sdt_sym.model.study import load_study
     from sdt_sym.control.sweep import run_sweep
@@ -1397,7 +1439,8 @@ def main(argv: list[str] | None = None) -> int:
     debug = os.environ.get(DEBUG_ENV, "").strip() not in ("", "0")
     handlers = {"generate": cmd_generate, "check": cmd_check, "trajectory": cmd_trajectory, "tune": cmd_tune,
                 "calibrate": cmd_calibrate, "sil": cmd_sil, "simulate": cmd_simulate, "report": cmd_report,
-                "export": cmd_export, "sweep": cmd_sweep, "readings": cmd_readings, "motion": cmd_motion}
+                "export": cmd_export, "sweep": cmd_sweep, "readings": cmd_readings, "motion": cmd_motion,
+                "excite": cmd_excite}
     with warnings.catch_warnings(), _terminate_as_interrupt():
         warnings.showwarning = _show_warning
         try:

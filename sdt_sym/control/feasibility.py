@@ -294,7 +294,7 @@ def program_planner(program, joint_names: tuple[str, ...], scenario="nominal", p
                     seg = segs[k]
                     segs[k] = replace(seg, qd_max=seg.qd_max / s, qdd_max=seg.qdd_max / s**2,
                                       jerk_max=None if seg.jerk_max is None else seg.jerk_max / s**3)
-            joints.append(JointProgram(jp.name, jp.start, tuple(segs)))
+            joints.append(replace(jp, segments=tuple(segs)))
         traj = sample(replace(program, joints=tuple(joints)), joint_names, scenario, period)
         spans = {(name, k): span for name, sp in zip(joint_names, traj.segment_times) for k, span in enumerate(sp)}
         segments = tuple((i, f"{name} {k + 1}", *spans[(name, k)], "move") for i, (name, k) in enumerate(order))

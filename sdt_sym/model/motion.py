@@ -45,7 +45,7 @@ from sdt_sym.model.io import parse_toml, read_limited
 from sdt_sym.model.reader import InputError, ModelError, Reader
 from sdt_sym.model.robot import MAX_JOINTS
 
-__all__ = ["MotionError", "MotionProgram", "Scenario", "SCENARIOS", "Segment", "Trajectory",
+__all__ = ["Fourier", "MotionError", "MotionProgram", "Scenario", "SCENARIOS", "Segment", "Trajectory",
            "joint_pieces", "load_motion", "sample", "scurve_pieces", "trapezoid_pieces"]
 
 
@@ -87,10 +87,48 @@ class Segment:
 
 
 @dataclass(frozen=True)
+class Fourier:
+    """A finite Fourier series of one joint (Swevers et al. 1997), played ``periods`` times from
+    ``start`` at rest: with omega = 2 pi / period,
+
+    q(t)  = start + sum_l [a_l / (l omega) sin(l omega t) + b_l / (l omega) (1 - cos(l omega t))]
+    qd(t) = sum_l [a_l cos(l omega t) + b_l sin(l omega t)]
+
+    ``sine`` holds a_l and ``cosine`` b_l (rad/s or m/s), l = 1 .. L; at rest at the start (and so
+    at the end of every period) means sum_l a_l = 0 and sum_l l b_l = 0 (qd = qdd = 0).
+    """
+
+    period: float
+    sine: tuple[float, ...]
+    cosine: tuple[float, ...]
+    periods: int = 1
+
+    @property
+    def duration(self) -> float:
+        return self.period * self.periods
+
+    def evaluate(self, t: np.ndarray, start: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qd, qdd at times ``t``; after the last period the joint holds ``start`` at rest."""
+        t = np.asarray(t, dtype=float)
+        w = 2.0 * math.pi / self.period
+        tt = np.minimum(t, self.duration)[..., None]
+        lw = w * np.arange(1, len(self.sine) + 1)
+        a, b = np.asarray(self.sine), np.asarray(self.cosine)
+        s, c = np.sin(lw * tt), np.cos(lw * tt)
+        q = start + (a / lw * s + b / lw * (1.0 - c)).sum(-1)
+        qd = (a * c + b * s).sum(-1)
+        qdd = (lw * (b * c - a * s)).sum(-1)
+        done = t >= self.duration
+        q[done], qd[done], qdd[done] = start, 0.0, 0.0
+        return q, qd, qdd
+
+
+@dataclass(frozen=True)
 class JointProgram:
     name: str
     start: float
     segments: tuple[Segment, ...]
+    fourier: Fourier | None = None
 
 
 @dataclass(frozen=True)
@@ -182,6 +220,9 @@ def joint_pieces(jp: JointProgram, vs: float, as_: float
     pw = _Piecewise()
     t, q = 0.0, jp.start
     spans = []
+    if jp.fourier is not None:            # evaluated by sample; here its hold at the start and its end
+        pw.add(0.0, q, 0.0, 0.0, 0.0)
+        return pw, [(0.0, jp.fourier.duration)], jp.fourier.duration
     for seg in jp.segments:
         if seg.delay > 0:
             pw.add(t, q, 0.0, 0.0, 0.0)
@@ -254,8 +295,12 @@ def sample(program: MotionProgram, joint_names: tuple[str, ...], scenario: Scena
     K = int(math.ceil(end / T - 1e-9)) + 1
     t = np.arange(K) * T
     q, qd, qdd = (np.empty((K, len(joint_names))) for _ in range(3))
-    for i, m in enumerate(motions):
-        q[:, i], qd[:, i], qdd[:, i] = m.evaluate(t)
+    for i, (name, m) in enumerate(zip(joint_names, motions)):
+        jp = by_name.get(name)
+        if jp is not None and jp.fourier is not None:     # played as written in every scenario
+            q[:, i], qd[:, i], qdd[:, i] = jp.fourier.evaluate(t, jp.start)
+        else:
+            q[:, i], qd[:, i], qdd[:, i] = m.evaluate(t)
     return Trajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=tuple(joint_names), period=T, motion=program.name,
                       scenario=sc, segment_times=tuple(spans))
 
@@ -278,7 +323,73 @@ MAX_WAIT = 1e6
 #: Most samples of a run times its joints: q, qd and qdd of the sampled run then take
 #: at most 3 x 8 x 8e6 bytes = 192 MB.
 MAX_JOINT_SAMPLES = 8_000_000
-_JOINT = {"name", "start", "segment"}
+_JOINT = {"name", "start", "segment", "fourier"}
+_FOURIER = {"period", "periods", "sine", "cosine"}
+#: Most harmonics of a Fourier joint, and most periods it is played.
+MAX_HARMONICS = 100
+MAX_PERIODS = 1000
+#: A Fourier joint is at rest at its start when |sum a_l| and |sum l b_l| are at most this
+#: fraction of the sum of the |a_l| and of the |l b_l| (rounding of the file's decimals).
+REST_TOLERANCE = 1e-9
+#: Samples per period of the highest harmonic where a Fourier joint's q is checked against q_limits.
+LIMIT_SAMPLES = 64
+
+
+def _read_fourier(rd: Reader, where: str, tf: Any, start: float, lim: tuple[float, float]) -> Fourier | None:
+    """A ``[joint.fourier]`` table, or None after its problems are recorded."""
+    where = f"{where} fourier"
+    if not isinstance(tf, dict):
+        rd.err(where, "must be a table")
+        return None
+    for key in tf:
+        if key not in _FOURIER:
+            rd.err(where, f"unknown key {quoted_key(key)}{did_you_mean(key, sorted(_FOURIER))}")
+    for key in ("period", "sine", "cosine"):
+        if key not in tf:
+            rd.err(where, f"missing key '{key}'")
+    period = rd.bounded(tf, "period", where, positive=True, limit=MAX_WAIT, least=1e-3, unit=" s")
+    periods = tf.get("periods", 1)
+    if isinstance(periods, bool) or not isinstance(periods, int) or not 1 <= periods <= MAX_PERIODS:
+        rd.err(where, f"periods must be a whole number from 1 to {MAX_PERIODS}, not {short(repr(periods))}")
+        periods = None
+    coeffs = []
+    for key in ("sine", "cosine"):
+        v = tf.get(key)
+        if v is None:
+            coeffs.append(None)
+            continue
+        if (not isinstance(v, list) or not 1 <= len(v) <= MAX_HARMONICS
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+            rd.err(where, f"{key} must be a list of 1 to {MAX_HARMONICS} numbers")
+            coeffs.append(None)
+        elif not all(math.isfinite(x) and abs(x) <= RATE_RANGE[1] for x in v):
+            rd.err(where, f"{key}: every coefficient must be finite and at most {RATE_RANGE[1]:g} in magnitude")
+            coeffs.append(None)
+        else:
+            coeffs.append(tuple(float(x) for x in v))
+    a, b = coeffs
+    if a is not None and b is not None and len(a) != len(b):
+        rd.err(where, f"sine has {len(a)} coefficients and cosine {len(b)}: one of each per harmonic")
+        return None
+    if None in (period, periods, a, b):
+        return None
+    ls = range(1, len(a) + 1)
+    if abs(sum(a)) > REST_TOLERANCE * max(sum(abs(x) for x in a), 1e-300):
+        rd.err(where, f"sine: the coefficients sum to {sum(a):.6g}, not 0: the joint would not start at rest (qd)")
+        return None
+    if abs(sum(l * x for l, x in zip(ls, b))) > REST_TOLERANCE * max(sum(l * abs(x) for l, x in zip(ls, b)), 1e-300):
+        rd.err(where, "cosine: sum of l b_l is not 0: the joint would not start at rest (qdd)")
+        return None
+    f = Fourier(period, a, b, periods)
+    if math.isfinite(lim[0]) or math.isfinite(lim[1]):
+        t = np.linspace(0.0, period, LIMIT_SAMPLES * len(a) + 1)
+        q = f.evaluate(t, start)[0]
+        k = int(np.argmax(np.maximum(lim[0] - q, q - lim[1])))
+        if not lim[0] <= q[k] <= lim[1]:
+            rd.err(where, f"q reaches {q[k]:.6g} at t = {t[k]:.6g} s, outside the joint's q_limits "
+                          f"[{lim[0]}, {lim[1]}]")
+            return None
+    return f
 _SEG = {"target", "qd_max", "qdd_max", "jerk_max", "delay", "dwell", "profile"}
 
 
@@ -348,7 +459,13 @@ def _read_joint_program(rd: Reader, k: int, tj: Any, profile: str, joint_names, 
     segs = [_read_segment(rd, f"{where} segment {s + 1}", ts, profile, lim) for s, ts in enumerate(tss)]
     if start is not None and not lim[0] <= start <= lim[1]:
         rd.err(where, f"start {start} is outside the joint's q_limits [{lim[0]}, {lim[1]}]")
-    return JointProgram(jname, start or 0.0, tuple(s for s in segs if s is not None))
+    fourier = None
+    if "fourier" in tj:
+        if tss:
+            rd.err(where, "has both segments and a fourier table: a joint follows one or the other")
+        elif start is not None:
+            fourier = _read_fourier(rd, where, tj["fourier"], start, lim)
+    return JointProgram(jname, start or 0.0, tuple(s for s in segs if s is not None), fourier)
 
 
 def parse_motion(data: dict, source: str, joint_names: tuple[str, ...] | None = None,
