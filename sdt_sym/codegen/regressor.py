@@ -62,9 +62,10 @@ LINK_PARAMETERS = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Iz
 DRIVE_PARAMETERS = ("Jm", "B", "Fc")
 #: A scaled column of the stacked regressor with R_jj below this depends on the columns before it.
 RANK_TOLERANCE = 1e-8
-#: Seed and number of random states the base parameters are computed from (per parameter).
+#: Seed of the random states the base parameters are computed from, and how many rows of the
+#: stacked regressor there are per column (states: ``ROWS_PER_COLUMN * 13 n / n``, at least 20).
 BASE_SEED = 20260
-STATES_PER_PARAMETER = 2
+ROWS_PER_COLUMN = 4
 
 
 def parameter_names(model: RobotModel) -> list[str]:
@@ -217,7 +218,7 @@ def base_parameters(model: RobotModel, Ym_function: ca.Function | None = None) -
         Y, Ym = regressors(model, q, qd, qdd)
         Ym_function = ca.Function("Ym", [q, qd, qdd], [Y, Ym])
     cols = 13 * n
-    states = max(STATES_PER_PARAMETER * cols, 20)
+    states = max(ROWS_PER_COLUMN * cols // n, 20)
     Q, QD, QDD = random_states(model, states)
     f = Ym_function.map(states)
     Ys, Yms = f(Q.T, QD.T, QDD.T)
