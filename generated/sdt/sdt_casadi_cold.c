@@ -22,11 +22,20 @@
 
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
+#define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f2 CASADI_PREFIX(f2)
+#define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
+#define casadi_s2 CASADI_PREFIX(s2)
+#define casadi_s3 CASADI_PREFIX(s3)
+#define casadi_s4 CASADI_PREFIX(s4)
+#define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
 casadi_real casadi_sq(casadi_real x) { return x*x;}
+
+casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
 
 /* Configuration this file was compiled with */
 void sdt_casadi_cold_casadi_version(int* major, int* minor, int* patch) {
@@ -39,6 +48,9 @@ int sdt_casadi_cold_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {4, 1, 1};
 static const casadi_int casadi_s1[3] = {64, 1, 1};
+static const casadi_int casadi_s2[3] = {160, 1, 1};
+static const casadi_int casadi_s3[3] = {208, 1, 1};
+static const casadi_int casadi_s4[3] = {112, 1, 1};
 
 /* sdt_cs_coriolis_coefficients:(q[4])->(h[64]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -225,6 +237,1693 @@ int sdt_cs_coriolis_coefficients_work(casadi_int *sz_arg, casadi_int* sz_res, ca
 
 int sdt_cs_coriolis_coefficients_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* sdt_cs_regressor:(q[4],qd[4],qdd[4])->(Y[160]) */
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46;
+  a00=9.;
+  a01=arg[2]? arg[2][0] : 0;
+  a00=(a00*a01);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=6.;
+  a00=(a00*a01);
+  if (res[0]!=0) res[0][1]=a00;
+  a00=0.;
+  if (res[0]!=0) res[0][2]=a00;
+  if (res[0]!=0) res[0][3]=a00;
+  if (res[0]!=0) res[0][4]=a00;
+  if (res[0]!=0) res[0][5]=a00;
+  if (res[0]!=0) res[0][6]=a00;
+  if (res[0]!=0) res[0][7]=a00;
+  if (res[0]!=0) res[0][8]=a00;
+  if (res[0]!=0) res[0][9]=a01;
+  a02=arg[0]? arg[0][1] : 0;
+  a03=cos(a02);
+  a04=3.;
+  a05=(a04*a01);
+  a06=(a03*a05);
+  a02=sin(a02);
+  a07=arg[1]? arg[1][0] : 0;
+  a08=(a04*a07);
+  a08=(a07*a08);
+  a09=(a02*a08);
+  a06=(a06+a09);
+  a09=(a04*a03);
+  a10=(a06*a09);
+  a05=(a02*a05);
+  a03=(a03*a08);
+  a05=(a05-a03);
+  a04=(a04*a02);
+  a02=(a05*a04);
+  a02=(a10+a02);
+  if (res[0]!=0) res[0][10]=a02;
+  a02=arg[2]? arg[2][1] : 0;
+  a01=(a01+a02);
+  a02=(a01*a09);
+  a03=arg[1]? arg[1][1] : 0;
+  a07=(a07+a03);
+  a03=(a07*a04);
+  a03=(a07*a03);
+  a02=(a02-a03);
+  a02=(a02+a06);
+  if (res[0]!=0) res[0][11]=a02;
+  if (res[0]!=0) res[0][12]=a00;
+  a02=(a07*a09);
+  a02=(a07*a02);
+  a03=(a01*a04);
+  a02=(a02+a03);
+  a02=(a02+a05);
+  if (res[0]!=0) res[0][13]=a02;
+  if (res[0]!=0) res[0][14]=a00;
+  if (res[0]!=0) res[0][15]=a00;
+  if (res[0]!=0) res[0][16]=a01;
+  if (res[0]!=0) res[0][17]=a00;
+  if (res[0]!=0) res[0][18]=a00;
+  if (res[0]!=0) res[0][19]=a00;
+  a02=9.8100000000000005e+00;
+  a03=arg[0]? arg[0][2] : 0;
+  a08=sin(a03);
+  a11=(a02*a08);
+  a03=cos(a03);
+  a12=(a03*a05);
+  a11=(a11+a12);
+  a12=(a03*a04);
+  a13=(a11*a12);
+  a10=(a10+a13);
+  a02=(a02*a03);
+  a14=(a08*a05);
+  a02=(a02-a14);
+  a04=(a08*a04);
+  a14=(a02*a04);
+  a10=(a10-a14);
+  if (res[0]!=0) res[0][20]=a10;
+  a10=arg[1]? arg[1][2] : 0;
+  a14=(a10*a04);
+  a15=(a03*a07);
+  a16=(a15*a09);
+  a14=(a14-a16);
+  a16=(a10*a14);
+  a17=(a08*a01);
+  a18=(a15*a10);
+  a18=(a17+a18);
+  a19=(a18*a09);
+  a20=arg[2]? arg[2][2] : 0;
+  a21=(a20*a12);
+  a19=(a19+a21);
+  a16=(a16-a19);
+  a07=(a08*a07);
+  a19=(a15*a12);
+  a21=(a07*a04);
+  a19=(a19+a21);
+  a21=(a07*a19);
+  a16=(a16+a21);
+  a21=(a06*a08);
+  a16=(a16-a21);
+  if (res[0]!=0) res[0][21]=a16;
+  a16=(a07*a09);
+  a22=(a10*a12);
+  a16=(a16+a22);
+  a22=(a07*a16);
+  a23=(a03*a01);
+  a24=(a07*a10);
+  a24=(a23-a24);
+  a25=(a24*a12);
+  a22=(a22+a25);
+  a14=(a15*a14);
+  a22=(a22-a14);
+  a14=(a18*a04);
+  a22=(a22+a14);
+  a14=(a02*a08);
+  a22=(a22-a14);
+  a25=(a11*a03);
+  a22=(a22+a25);
+  if (res[0]!=0) res[0][22]=a22;
+  a22=(a24*a09);
+  a16=(a10*a16);
+  a22=(a22-a16);
+  a19=(a15*a19);
+  a22=(a22-a19);
+  a19=(a20*a04);
+  a22=(a22-a19);
+  a19=(a06*a03);
+  a22=(a22+a19);
+  if (res[0]!=0) res[0][23]=a22;
+  a22=(a24*a03);
+  a16=(a10*a08);
+  a26=(a15*a16);
+  a22=(a22-a26);
+  if (res[0]!=0) res[0][24]=a22;
+  a26=(a15*a08);
+  a27=(a07*a03);
+  a26=(a26-a27);
+  a27=(a15*a26);
+  a28=(a10*a16);
+  a27=(a27-a28);
+  a28=(a20*a03);
+  a27=(a27+a28);
+  if (res[0]!=0) res[0][25]=a27;
+  a28=(a10*a26);
+  if (res[0]!=0) res[0][26]=a28;
+  a29=(a24*a08);
+  a16=(a07*a16);
+  a29=(a29-a16);
+  a16=(a10*a03);
+  a30=(a15*a16);
+  a29=(a29+a30);
+  a30=(a18*a03);
+  a29=(a29+a30);
+  if (res[0]!=0) res[0][27]=a29;
+  a30=(a20*a08);
+  a26=(a07*a26);
+  a30=(a30+a26);
+  a26=(a10*a16);
+  a30=(a30+a26);
+  if (res[0]!=0) res[0][28]=a30;
+  a26=(a18*a08);
+  a16=(a07*a16);
+  a26=(a26+a16);
+  if (res[0]!=0) res[0][29]=a26;
+  a16=arg[0]? arg[0][3] : 0;
+  a31=cos(a16);
+  a32=(a31*a06);
+  a16=sin(a16);
+  a33=(a16*a02);
+  a32=(a32+a33);
+  a33=(a16*a04);
+  a34=(a31*a09);
+  a33=(a33-a34);
+  a34=(a32*a33);
+  a13=(a13-a34);
+  a34=(a31*a02);
+  a35=(a16*a06);
+  a34=(a34-a35);
+  a09=(a16*a09);
+  a04=(a31*a04);
+  a09=(a09+a04);
+  a04=(a34*a09);
+  a13=(a13-a04);
+  if (res[0]!=0) res[0][30]=a13;
+  a13=arg[2]? arg[2][3] : 0;
+  a18=(a18+a13);
+  a13=(a18*a33);
+  a04=(a31*a20);
+  a35=(a16*a24);
+  a04=(a04-a35);
+  a35=(a31*a15);
+  a36=(a16*a10);
+  a35=(a35+a36);
+  a36=arg[1]? arg[1][3] : 0;
+  a37=(a35*a36);
+  a04=(a04-a37);
+  a37=(a04*a12);
+  a13=(a13-a37);
+  a37=(a07+a36);
+  a38=(a35*a12);
+  a39=(a37*a09);
+  a38=(a38+a39);
+  a39=(a37*a38);
+  a13=(a13+a39);
+  a10=(a31*a10);
+  a39=(a16*a15);
+  a10=(a10-a39);
+  a39=(a35*a33);
+  a40=(a10*a09);
+  a39=(a39+a40);
+  a40=(a10*a39);
+  a13=(a13+a40);
+  a40=(a32*a08);
+  a13=(a13-a40);
+  a41=(a16*a03);
+  a42=(a11*a41);
+  a13=(a13+a42);
+  if (res[0]!=0) res[0][31]=a13;
+  a24=(a31*a24);
+  a13=(a16*a20);
+  a24=(a24+a13);
+  a36=(a10*a36);
+  a24=(a24+a36);
+  a36=(a24*a12);
+  a13=(a37*a33);
+  a12=(a10*a12);
+  a13=(a13-a12);
+  a12=(a37*a13);
+  a36=(a36-a12);
+  a39=(a35*a39);
+  a36=(a36-a39);
+  a39=(a18*a09);
+  a36=(a36+a39);
+  a39=(a34*a08);
+  a36=(a36-a39);
+  a03=(a31*a03);
+  a12=(a11*a03);
+  a36=(a36+a12);
+  if (res[0]!=0) res[0][32]=a36;
+  a13=(a10*a13);
+  a33=(a24*a33);
+  a13=(a13-a33);
+  a38=(a35*a38);
+  a13=(a13-a38);
+  a09=(a04*a09);
+  a13=(a13-a09);
+  a09=(a34*a41);
+  a13=(a13-a09);
+  a38=(a32*a03);
+  a13=(a13+a38);
+  if (res[0]!=0) res[0][33]=a13;
+  a13=(a24*a03);
+  a33=(a10*a08);
+  a36=(a37*a41);
+  a33=(a33+a36);
+  a36=(a35*a33);
+  a13=(a13-a36);
+  if (res[0]!=0) res[0][34]=a13;
+  a36=(a35*a08);
+  a43=(a37*a03);
+  a36=(a36-a43);
+  a43=(a35*a36);
+  a44=(a10*a33);
+  a45=(a24*a41);
+  a44=(a44+a45);
+  a43=(a43-a44);
+  a44=(a04*a03);
+  a43=(a43+a44);
+  if (res[0]!=0) res[0][35]=a43;
+  a44=(a10*a36);
+  a45=(a04*a41);
+  a44=(a44-a45);
+  if (res[0]!=0) res[0][36]=a44;
+  a45=(a24*a08);
+  a33=(a37*a33);
+  a45=(a45-a33);
+  a33=(a35*a41);
+  a46=(a10*a03);
+  a33=(a33+a46);
+  a46=(a35*a33);
+  a45=(a45+a46);
+  a03=(a18*a03);
+  a45=(a45+a03);
+  if (res[0]!=0) res[0][37]=a45;
+  a03=(a04*a08);
+  a41=(a18*a41);
+  a03=(a03-a41);
+  a36=(a37*a36);
+  a03=(a03+a36);
+  a36=(a10*a33);
+  a03=(a03+a36);
+  if (res[0]!=0) res[0][38]=a03;
+  a08=(a18*a08);
+  a33=(a37*a33);
+  a08=(a08+a33);
+  if (res[0]!=0) res[0][39]=a08;
+  if (res[0]!=0) res[0][40]=a00;
+  if (res[0]!=0) res[0][41]=a00;
+  if (res[0]!=0) res[0][42]=a00;
+  if (res[0]!=0) res[0][43]=a00;
+  if (res[0]!=0) res[0][44]=a00;
+  if (res[0]!=0) res[0][45]=a00;
+  if (res[0]!=0) res[0][46]=a00;
+  if (res[0]!=0) res[0][47]=a00;
+  if (res[0]!=0) res[0][48]=a00;
+  if (res[0]!=0) res[0][49]=a00;
+  if (res[0]!=0) res[0][50]=a00;
+  if (res[0]!=0) res[0][51]=a06;
+  if (res[0]!=0) res[0][52]=a00;
+  if (res[0]!=0) res[0][53]=a05;
+  if (res[0]!=0) res[0][54]=a00;
+  if (res[0]!=0) res[0][55]=a00;
+  if (res[0]!=0) res[0][56]=a01;
+  if (res[0]!=0) res[0][57]=a00;
+  if (res[0]!=0) res[0][58]=a00;
+  if (res[0]!=0) res[0][59]=a00;
+  if (res[0]!=0) res[0][60]=a00;
+  a21=(-a21);
+  if (res[0]!=0) res[0][61]=a21;
+  a25=(a25-a14);
+  if (res[0]!=0) res[0][62]=a25;
+  if (res[0]!=0) res[0][63]=a19;
+  if (res[0]!=0) res[0][64]=a22;
+  if (res[0]!=0) res[0][65]=a27;
+  if (res[0]!=0) res[0][66]=a28;
+  if (res[0]!=0) res[0][67]=a29;
+  if (res[0]!=0) res[0][68]=a30;
+  if (res[0]!=0) res[0][69]=a26;
+  if (res[0]!=0) res[0][70]=a00;
+  a42=(a42-a40);
+  if (res[0]!=0) res[0][71]=a42;
+  a12=(a12-a39);
+  if (res[0]!=0) res[0][72]=a12;
+  a38=(a38-a09);
+  if (res[0]!=0) res[0][73]=a38;
+  if (res[0]!=0) res[0][74]=a13;
+  if (res[0]!=0) res[0][75]=a43;
+  if (res[0]!=0) res[0][76]=a44;
+  if (res[0]!=0) res[0][77]=a45;
+  if (res[0]!=0) res[0][78]=a03;
+  if (res[0]!=0) res[0][79]=a08;
+  if (res[0]!=0) res[0][80]=a00;
+  if (res[0]!=0) res[0][81]=a00;
+  if (res[0]!=0) res[0][82]=a00;
+  if (res[0]!=0) res[0][83]=a00;
+  if (res[0]!=0) res[0][84]=a00;
+  if (res[0]!=0) res[0][85]=a00;
+  if (res[0]!=0) res[0][86]=a00;
+  if (res[0]!=0) res[0][87]=a00;
+  if (res[0]!=0) res[0][88]=a00;
+  if (res[0]!=0) res[0][89]=a00;
+  if (res[0]!=0) res[0][90]=a00;
+  if (res[0]!=0) res[0][91]=a00;
+  if (res[0]!=0) res[0][92]=a00;
+  if (res[0]!=0) res[0][93]=a00;
+  if (res[0]!=0) res[0][94]=a00;
+  if (res[0]!=0) res[0][95]=a00;
+  if (res[0]!=0) res[0][96]=a00;
+  if (res[0]!=0) res[0][97]=a00;
+  if (res[0]!=0) res[0][98]=a00;
+  if (res[0]!=0) res[0][99]=a00;
+  if (res[0]!=0) res[0][100]=a00;
+  a08=(-a11);
+  if (res[0]!=0) res[0][101]=a08;
+  if (res[0]!=0) res[0][102]=a00;
+  if (res[0]!=0) res[0][103]=a02;
+  a02=(a15*a07);
+  if (res[0]!=0) res[0][104]=a02;
+  if (res[0]!=0) res[0][105]=a23;
+  if (res[0]!=0) res[0][106]=a20;
+  a20=casadi_sq(a07);
+  a23=casadi_sq(a15);
+  a20=(a20-a23);
+  if (res[0]!=0) res[0][107]=a20;
+  if (res[0]!=0) res[0][108]=a17;
+  a07=(a07*a15);
+  a07=(-a07);
+  if (res[0]!=0) res[0][109]=a07;
+  if (res[0]!=0) res[0][110]=a00;
+  a07=(a11*a31);
+  a07=(-a07);
+  if (res[0]!=0) res[0][111]=a07;
+  a11=(a11*a16);
+  if (res[0]!=0) res[0][112]=a11;
+  a11=(a34*a31);
+  a07=(a32*a16);
+  a11=(a11+a07);
+  if (res[0]!=0) res[0][113]=a11;
+  a11=(a37*a31);
+  a07=(a35*a11);
+  a15=(a24*a16);
+  a07=(a07+a15);
+  if (res[0]!=0) res[0][114]=a07;
+  a07=(a10*a11);
+  a15=(a24*a31);
+  a07=(a07+a15);
+  a15=(a37*a16);
+  a17=(a35*a15);
+  a07=(a07-a17);
+  a17=(a04*a16);
+  a07=(a07+a17);
+  if (res[0]!=0) res[0][115]=a07;
+  a07=(a04*a31);
+  a17=(a10*a15);
+  a07=(a07-a17);
+  if (res[0]!=0) res[0][116]=a07;
+  a11=(a37*a11);
+  a07=(a10*a16);
+  a17=(a35*a31);
+  a07=(a07-a17);
+  a17=(a35*a07);
+  a11=(a11+a17);
+  a16=(a18*a16);
+  a11=(a11+a16);
+  if (res[0]!=0) res[0][117]=a11;
+  a31=(a18*a31);
+  a15=(a37*a15);
+  a31=(a31-a15);
+  a15=(a10*a07);
+  a31=(a31+a15);
+  if (res[0]!=0) res[0][118]=a31;
+  a07=(a37*a07);
+  if (res[0]!=0) res[0][119]=a07;
+  if (res[0]!=0) res[0][120]=a00;
+  if (res[0]!=0) res[0][121]=a00;
+  if (res[0]!=0) res[0][122]=a00;
+  if (res[0]!=0) res[0][123]=a00;
+  if (res[0]!=0) res[0][124]=a00;
+  if (res[0]!=0) res[0][125]=a00;
+  if (res[0]!=0) res[0][126]=a00;
+  if (res[0]!=0) res[0][127]=a00;
+  if (res[0]!=0) res[0][128]=a00;
+  if (res[0]!=0) res[0][129]=a00;
+  if (res[0]!=0) res[0][130]=a00;
+  if (res[0]!=0) res[0][131]=a00;
+  if (res[0]!=0) res[0][132]=a00;
+  if (res[0]!=0) res[0][133]=a00;
+  if (res[0]!=0) res[0][134]=a00;
+  if (res[0]!=0) res[0][135]=a00;
+  if (res[0]!=0) res[0][136]=a00;
+  if (res[0]!=0) res[0][137]=a00;
+  if (res[0]!=0) res[0][138]=a00;
+  if (res[0]!=0) res[0][139]=a00;
+  if (res[0]!=0) res[0][140]=a00;
+  if (res[0]!=0) res[0][141]=a00;
+  if (res[0]!=0) res[0][142]=a00;
+  if (res[0]!=0) res[0][143]=a00;
+  if (res[0]!=0) res[0][144]=a00;
+  if (res[0]!=0) res[0][145]=a00;
+  if (res[0]!=0) res[0][146]=a00;
+  if (res[0]!=0) res[0][147]=a00;
+  if (res[0]!=0) res[0][148]=a00;
+  if (res[0]!=0) res[0][149]=a00;
+  if (res[0]!=0) res[0][150]=a00;
+  a32=(-a32);
+  if (res[0]!=0) res[0][151]=a32;
+  a34=(-a34);
+  if (res[0]!=0) res[0][152]=a34;
+  if (res[0]!=0) res[0][153]=a00;
+  a00=(a35*a10);
+  a00=(-a00);
+  if (res[0]!=0) res[0][154]=a00;
+  a00=casadi_sq(a35);
+  a34=casadi_sq(a10);
+  a00=(a00-a34);
+  if (res[0]!=0) res[0][155]=a00;
+  a00=(a10*a35);
+  if (res[0]!=0) res[0][156]=a00;
+  a10=(a37*a10);
+  a24=(a24-a10);
+  if (res[0]!=0) res[0][157]=a24;
+  a37=(a37*a35);
+  a04=(a04+a37);
+  if (res[0]!=0) res[0][158]=a04;
+  if (res[0]!=0) res[0][159]=a18;
+  return 0;
+}
+
+int sdt_cs_regressor(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f1(arg, res, iw, w, mem);
+}
+
+int sdt_cs_regressor_checkout(void) {
+  return 0;
+}
+
+void sdt_cs_regressor_release(int mem) {
+  (void)mem;
+}
+
+void sdt_cs_regressor_incref(void) {
+}
+
+void sdt_cs_regressor_decref(void) {
+}
+
+casadi_int sdt_cs_regressor_n_in(void) { return 3;}
+
+casadi_int sdt_cs_regressor_n_out(void) { return 1;}
+
+casadi_real sdt_cs_regressor_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* sdt_cs_regressor_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    default: return 0;
+  }
+}
+
+const char* sdt_cs_regressor_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "Y";
+    default: return 0;
+  }
+}
+
+const casadi_int* sdt_cs_regressor_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+const casadi_int* sdt_cs_regressor_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    default: return 0;
+  }
+}
+
+int sdt_cs_regressor_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int sdt_cs_regressor_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* sdt_cs_motor_regressor:(q[4],qd[4],qdd[4])->(Y_m[208]) */
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54;
+  a00=9.;
+  a01=arg[2]? arg[2][0] : 0;
+  a00=(a00*a01);
+  a02=6.7200000000000003e+01;
+  a00=(a00/a02);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=6.;
+  a00=(a00*a01);
+  a00=(a00/a02);
+  if (res[0]!=0) res[0][1]=a00;
+  a00=0.;
+  if (res[0]!=0) res[0][2]=a00;
+  if (res[0]!=0) res[0][3]=a00;
+  if (res[0]!=0) res[0][4]=a00;
+  if (res[0]!=0) res[0][5]=a00;
+  if (res[0]!=0) res[0][6]=a00;
+  if (res[0]!=0) res[0][7]=a00;
+  if (res[0]!=0) res[0][8]=a00;
+  a03=(a01/a02);
+  if (res[0]!=0) res[0][9]=a03;
+  a03=arg[0]? arg[0][1] : 0;
+  a04=cos(a03);
+  a05=3.;
+  a06=(a05*a01);
+  a07=(a04*a06);
+  a03=sin(a03);
+  a08=arg[1]? arg[1][0] : 0;
+  a09=(a05*a08);
+  a09=(a08*a09);
+  a10=(a03*a09);
+  a07=(a07+a10);
+  a10=(a05*a04);
+  a11=(a07*a10);
+  a06=(a03*a06);
+  a04=(a04*a09);
+  a06=(a06-a04);
+  a05=(a05*a03);
+  a03=(a06*a05);
+  a03=(a11+a03);
+  a03=(a03/a02);
+  if (res[0]!=0) res[0][10]=a03;
+  a03=arg[2]? arg[2][1] : 0;
+  a04=(a01+a03);
+  a09=(a04*a10);
+  a12=arg[1]? arg[1][1] : 0;
+  a13=(a08+a12);
+  a14=(a13*a05);
+  a14=(a13*a14);
+  a09=(a09-a14);
+  a09=(a09+a07);
+  a09=(a09/a02);
+  if (res[0]!=0) res[0][11]=a09;
+  if (res[0]!=0) res[0][12]=a00;
+  a09=(a13*a10);
+  a09=(a13*a09);
+  a14=(a04*a05);
+  a09=(a09+a14);
+  a09=(a09+a06);
+  a09=(a09/a02);
+  if (res[0]!=0) res[0][13]=a09;
+  if (res[0]!=0) res[0][14]=a00;
+  if (res[0]!=0) res[0][15]=a00;
+  a09=(a04/a02);
+  if (res[0]!=0) res[0][16]=a09;
+  if (res[0]!=0) res[0][17]=a00;
+  if (res[0]!=0) res[0][18]=a00;
+  if (res[0]!=0) res[0][19]=a00;
+  a09=9.8100000000000005e+00;
+  a14=arg[0]? arg[0][2] : 0;
+  a15=sin(a14);
+  a16=(a09*a15);
+  a14=cos(a14);
+  a17=(a14*a06);
+  a16=(a16+a17);
+  a17=(a14*a05);
+  a18=(a16*a17);
+  a11=(a11+a18);
+  a09=(a09*a14);
+  a19=(a15*a06);
+  a09=(a09-a19);
+  a05=(a15*a05);
+  a19=(a09*a05);
+  a11=(a11-a19);
+  a11=(a11/a02);
+  if (res[0]!=0) res[0][20]=a11;
+  a11=arg[1]? arg[1][2] : 0;
+  a19=(a11*a05);
+  a20=(a14*a13);
+  a21=(a20*a10);
+  a19=(a19-a21);
+  a21=(a11*a19);
+  a22=(a15*a04);
+  a23=(a20*a11);
+  a23=(a22+a23);
+  a24=(a23*a10);
+  a25=arg[2]? arg[2][2] : 0;
+  a26=(a25*a17);
+  a24=(a24+a26);
+  a21=(a21-a24);
+  a13=(a15*a13);
+  a24=(a20*a17);
+  a26=(a13*a05);
+  a24=(a24+a26);
+  a26=(a13*a24);
+  a21=(a21+a26);
+  a26=(a07*a15);
+  a21=(a21-a26);
+  a21=(a21/a02);
+  if (res[0]!=0) res[0][21]=a21;
+  a21=(a13*a10);
+  a27=(a11*a17);
+  a21=(a21+a27);
+  a27=(a13*a21);
+  a28=(a14*a04);
+  a29=(a13*a11);
+  a29=(a28-a29);
+  a30=(a29*a17);
+  a27=(a27+a30);
+  a19=(a20*a19);
+  a27=(a27-a19);
+  a19=(a23*a05);
+  a27=(a27+a19);
+  a19=(a09*a15);
+  a27=(a27-a19);
+  a30=(a16*a14);
+  a27=(a27+a30);
+  a27=(a27/a02);
+  if (res[0]!=0) res[0][22]=a27;
+  a27=(a29*a10);
+  a21=(a11*a21);
+  a27=(a27-a21);
+  a24=(a20*a24);
+  a27=(a27-a24);
+  a24=(a25*a05);
+  a27=(a27-a24);
+  a24=(a07*a14);
+  a27=(a27+a24);
+  a27=(a27/a02);
+  if (res[0]!=0) res[0][23]=a27;
+  a27=(a29*a14);
+  a21=(a11*a15);
+  a31=(a20*a21);
+  a27=(a27-a31);
+  a31=(a27/a02);
+  if (res[0]!=0) res[0][24]=a31;
+  a31=(a20*a15);
+  a32=(a13*a14);
+  a31=(a31-a32);
+  a32=(a20*a31);
+  a33=(a11*a21);
+  a32=(a32-a33);
+  a33=(a25*a14);
+  a32=(a32+a33);
+  a33=(a32/a02);
+  if (res[0]!=0) res[0][25]=a33;
+  a33=(a11*a31);
+  a34=(a33/a02);
+  if (res[0]!=0) res[0][26]=a34;
+  a34=(a29*a15);
+  a21=(a13*a21);
+  a34=(a34-a21);
+  a21=(a11*a14);
+  a35=(a20*a21);
+  a34=(a34+a35);
+  a35=(a23*a14);
+  a34=(a34+a35);
+  a35=(a34/a02);
+  if (res[0]!=0) res[0][27]=a35;
+  a35=(a25*a15);
+  a31=(a13*a31);
+  a35=(a35+a31);
+  a31=(a11*a21);
+  a35=(a35+a31);
+  a31=(a35/a02);
+  if (res[0]!=0) res[0][28]=a31;
+  a31=(a23*a15);
+  a21=(a13*a21);
+  a31=(a31+a21);
+  a21=(a31/a02);
+  if (res[0]!=0) res[0][29]=a21;
+  a21=arg[0]? arg[0][3] : 0;
+  a36=cos(a21);
+  a37=(a36*a07);
+  a21=sin(a21);
+  a38=(a21*a09);
+  a37=(a37+a38);
+  a38=(a21*a05);
+  a39=(a36*a10);
+  a38=(a38-a39);
+  a39=(a37*a38);
+  a18=(a18-a39);
+  a39=(a36*a09);
+  a40=(a21*a07);
+  a39=(a39-a40);
+  a10=(a21*a10);
+  a05=(a36*a05);
+  a10=(a10+a05);
+  a05=(a39*a10);
+  a18=(a18-a05);
+  a18=(a18/a02);
+  if (res[0]!=0) res[0][30]=a18;
+  a18=arg[2]? arg[2][3] : 0;
+  a23=(a23+a18);
+  a05=(a23*a38);
+  a40=(a36*a25);
+  a41=(a21*a29);
+  a40=(a40-a41);
+  a41=(a36*a20);
+  a42=(a21*a11);
+  a41=(a41+a42);
+  a42=arg[1]? arg[1][3] : 0;
+  a43=(a41*a42);
+  a40=(a40-a43);
+  a43=(a40*a17);
+  a05=(a05-a43);
+  a43=(a13+a42);
+  a44=(a41*a17);
+  a45=(a43*a10);
+  a44=(a44+a45);
+  a45=(a43*a44);
+  a05=(a05+a45);
+  a45=(a36*a11);
+  a46=(a21*a20);
+  a45=(a45-a46);
+  a46=(a41*a38);
+  a47=(a45*a10);
+  a46=(a46+a47);
+  a47=(a45*a46);
+  a05=(a05+a47);
+  a47=(a37*a15);
+  a05=(a05-a47);
+  a48=(a21*a14);
+  a49=(a16*a48);
+  a05=(a05+a49);
+  a05=(a05/a02);
+  if (res[0]!=0) res[0][31]=a05;
+  a29=(a36*a29);
+  a05=(a21*a25);
+  a29=(a29+a05);
+  a05=(a45*a42);
+  a29=(a29+a05);
+  a05=(a29*a17);
+  a50=(a43*a38);
+  a17=(a45*a17);
+  a50=(a50-a17);
+  a17=(a43*a50);
+  a05=(a05-a17);
+  a46=(a41*a46);
+  a05=(a05-a46);
+  a46=(a23*a10);
+  a05=(a05+a46);
+  a46=(a39*a15);
+  a05=(a05-a46);
+  a14=(a36*a14);
+  a17=(a16*a14);
+  a05=(a05+a17);
+  a05=(a05/a02);
+  if (res[0]!=0) res[0][32]=a05;
+  a50=(a45*a50);
+  a38=(a29*a38);
+  a50=(a50-a38);
+  a44=(a41*a44);
+  a50=(a50-a44);
+  a10=(a40*a10);
+  a50=(a50-a10);
+  a10=(a39*a48);
+  a50=(a50-a10);
+  a44=(a37*a14);
+  a50=(a50+a44);
+  a50=(a50/a02);
+  if (res[0]!=0) res[0][33]=a50;
+  a50=(a29*a14);
+  a38=(a45*a15);
+  a05=(a43*a48);
+  a38=(a38+a05);
+  a05=(a41*a38);
+  a50=(a50-a05);
+  a05=(a50/a02);
+  if (res[0]!=0) res[0][34]=a05;
+  a05=(a41*a15);
+  a51=(a43*a14);
+  a05=(a05-a51);
+  a51=(a41*a05);
+  a52=(a45*a38);
+  a53=(a29*a48);
+  a52=(a52+a53);
+  a51=(a51-a52);
+  a52=(a40*a14);
+  a51=(a51+a52);
+  a52=(a51/a02);
+  if (res[0]!=0) res[0][35]=a52;
+  a52=(a45*a05);
+  a53=(a40*a48);
+  a52=(a52-a53);
+  a53=(a52/a02);
+  if (res[0]!=0) res[0][36]=a53;
+  a53=(a29*a15);
+  a38=(a43*a38);
+  a53=(a53-a38);
+  a38=(a41*a48);
+  a54=(a45*a14);
+  a38=(a38+a54);
+  a54=(a41*a38);
+  a53=(a53+a54);
+  a14=(a23*a14);
+  a53=(a53+a14);
+  a14=(a53/a02);
+  if (res[0]!=0) res[0][37]=a14;
+  a14=(a40*a15);
+  a48=(a23*a48);
+  a14=(a14-a48);
+  a05=(a43*a05);
+  a14=(a14+a05);
+  a05=(a45*a38);
+  a14=(a14+a05);
+  a05=(a14/a02);
+  if (res[0]!=0) res[0][38]=a05;
+  a15=(a23*a15);
+  a38=(a43*a38);
+  a15=(a15+a38);
+  a38=(a15/a02);
+  if (res[0]!=0) res[0][39]=a38;
+  a01=(a02*a01);
+  if (res[0]!=0) res[0][40]=a01;
+  a02=(a02*a08);
+  if (res[0]!=0) res[0][41]=a02;
+  a08=casadi_sign(a08);
+  if (res[0]!=0) res[0][42]=a08;
+  if (res[0]!=0) res[0][43]=a00;
+  if (res[0]!=0) res[0][44]=a00;
+  if (res[0]!=0) res[0][45]=a00;
+  if (res[0]!=0) res[0][46]=a00;
+  if (res[0]!=0) res[0][47]=a00;
+  if (res[0]!=0) res[0][48]=a00;
+  if (res[0]!=0) res[0][49]=a00;
+  if (res[0]!=0) res[0][50]=a00;
+  if (res[0]!=0) res[0][51]=a00;
+  if (res[0]!=0) res[0][52]=a00;
+  if (res[0]!=0) res[0][53]=a00;
+  if (res[0]!=0) res[0][54]=a00;
+  if (res[0]!=0) res[0][55]=a00;
+  if (res[0]!=0) res[0][56]=a00;
+  if (res[0]!=0) res[0][57]=a00;
+  if (res[0]!=0) res[0][58]=a00;
+  if (res[0]!=0) res[0][59]=a00;
+  if (res[0]!=0) res[0][60]=a00;
+  if (res[0]!=0) res[0][61]=a00;
+  if (res[0]!=0) res[0][62]=a00;
+  if (res[0]!=0) res[0][63]=a07;
+  if (res[0]!=0) res[0][64]=a00;
+  if (res[0]!=0) res[0][65]=a06;
+  if (res[0]!=0) res[0][66]=a00;
+  if (res[0]!=0) res[0][67]=a00;
+  if (res[0]!=0) res[0][68]=a04;
+  if (res[0]!=0) res[0][69]=a00;
+  if (res[0]!=0) res[0][70]=a00;
+  if (res[0]!=0) res[0][71]=a00;
+  if (res[0]!=0) res[0][72]=a00;
+  a26=(-a26);
+  if (res[0]!=0) res[0][73]=a26;
+  a30=(a30-a19);
+  if (res[0]!=0) res[0][74]=a30;
+  if (res[0]!=0) res[0][75]=a24;
+  if (res[0]!=0) res[0][76]=a27;
+  if (res[0]!=0) res[0][77]=a32;
+  if (res[0]!=0) res[0][78]=a33;
+  if (res[0]!=0) res[0][79]=a34;
+  if (res[0]!=0) res[0][80]=a35;
+  if (res[0]!=0) res[0][81]=a31;
+  if (res[0]!=0) res[0][82]=a00;
+  a49=(a49-a47);
+  if (res[0]!=0) res[0][83]=a49;
+  a17=(a17-a46);
+  if (res[0]!=0) res[0][84]=a17;
+  a44=(a44-a10);
+  if (res[0]!=0) res[0][85]=a44;
+  if (res[0]!=0) res[0][86]=a50;
+  if (res[0]!=0) res[0][87]=a51;
+  if (res[0]!=0) res[0][88]=a52;
+  if (res[0]!=0) res[0][89]=a53;
+  if (res[0]!=0) res[0][90]=a14;
+  if (res[0]!=0) res[0][91]=a15;
+  if (res[0]!=0) res[0][92]=a00;
+  if (res[0]!=0) res[0][93]=a00;
+  if (res[0]!=0) res[0][94]=a00;
+  if (res[0]!=0) res[0][95]=a03;
+  if (res[0]!=0) res[0][96]=a12;
+  a12=casadi_sign(a12);
+  if (res[0]!=0) res[0][97]=a12;
+  if (res[0]!=0) res[0][98]=a00;
+  if (res[0]!=0) res[0][99]=a00;
+  if (res[0]!=0) res[0][100]=a00;
+  if (res[0]!=0) res[0][101]=a00;
+  if (res[0]!=0) res[0][102]=a00;
+  if (res[0]!=0) res[0][103]=a00;
+  if (res[0]!=0) res[0][104]=a00;
+  if (res[0]!=0) res[0][105]=a00;
+  if (res[0]!=0) res[0][106]=a00;
+  if (res[0]!=0) res[0][107]=a00;
+  if (res[0]!=0) res[0][108]=a00;
+  if (res[0]!=0) res[0][109]=a00;
+  if (res[0]!=0) res[0][110]=a00;
+  if (res[0]!=0) res[0][111]=a00;
+  if (res[0]!=0) res[0][112]=a00;
+  if (res[0]!=0) res[0][113]=a00;
+  if (res[0]!=0) res[0][114]=a00;
+  if (res[0]!=0) res[0][115]=a00;
+  if (res[0]!=0) res[0][116]=a00;
+  if (res[0]!=0) res[0][117]=a00;
+  if (res[0]!=0) res[0][118]=a00;
+  if (res[0]!=0) res[0][119]=a00;
+  if (res[0]!=0) res[0][120]=a00;
+  if (res[0]!=0) res[0][121]=a00;
+  if (res[0]!=0) res[0][122]=a00;
+  if (res[0]!=0) res[0][123]=a00;
+  if (res[0]!=0) res[0][124]=a00;
+  a12=(-a16);
+  if (res[0]!=0) res[0][125]=a12;
+  if (res[0]!=0) res[0][126]=a00;
+  if (res[0]!=0) res[0][127]=a09;
+  a09=(a20*a13);
+  if (res[0]!=0) res[0][128]=a09;
+  if (res[0]!=0) res[0][129]=a28;
+  if (res[0]!=0) res[0][130]=a25;
+  a28=casadi_sq(a13);
+  a09=casadi_sq(a20);
+  a28=(a28-a09);
+  if (res[0]!=0) res[0][131]=a28;
+  if (res[0]!=0) res[0][132]=a22;
+  a13=(a13*a20);
+  a13=(-a13);
+  if (res[0]!=0) res[0][133]=a13;
+  if (res[0]!=0) res[0][134]=a00;
+  a13=(a16*a36);
+  a13=(-a13);
+  if (res[0]!=0) res[0][135]=a13;
+  a16=(a16*a21);
+  if (res[0]!=0) res[0][136]=a16;
+  a16=(a39*a36);
+  a13=(a37*a21);
+  a16=(a16+a13);
+  if (res[0]!=0) res[0][137]=a16;
+  a16=(a43*a36);
+  a13=(a41*a16);
+  a20=(a29*a21);
+  a13=(a13+a20);
+  if (res[0]!=0) res[0][138]=a13;
+  a13=(a45*a16);
+  a20=(a29*a36);
+  a13=(a13+a20);
+  a20=(a43*a21);
+  a22=(a41*a20);
+  a13=(a13-a22);
+  a22=(a40*a21);
+  a13=(a13+a22);
+  if (res[0]!=0) res[0][139]=a13;
+  a13=(a40*a36);
+  a22=(a45*a20);
+  a13=(a13-a22);
+  if (res[0]!=0) res[0][140]=a13;
+  a16=(a43*a16);
+  a13=(a45*a21);
+  a22=(a41*a36);
+  a13=(a13-a22);
+  a22=(a41*a13);
+  a16=(a16+a22);
+  a21=(a23*a21);
+  a16=(a16+a21);
+  if (res[0]!=0) res[0][141]=a16;
+  a36=(a23*a36);
+  a20=(a43*a20);
+  a36=(a36-a20);
+  a20=(a45*a13);
+  a36=(a36+a20);
+  if (res[0]!=0) res[0][142]=a36;
+  a13=(a43*a13);
+  if (res[0]!=0) res[0][143]=a13;
+  if (res[0]!=0) res[0][144]=a00;
+  if (res[0]!=0) res[0][145]=a00;
+  if (res[0]!=0) res[0][146]=a00;
+  if (res[0]!=0) res[0][147]=a00;
+  if (res[0]!=0) res[0][148]=a00;
+  if (res[0]!=0) res[0][149]=a00;
+  if (res[0]!=0) res[0][150]=a25;
+  if (res[0]!=0) res[0][151]=a11;
+  a11=casadi_sign(a11);
+  if (res[0]!=0) res[0][152]=a11;
+  if (res[0]!=0) res[0][153]=a00;
+  if (res[0]!=0) res[0][154]=a00;
+  if (res[0]!=0) res[0][155]=a00;
+  if (res[0]!=0) res[0][156]=a00;
+  if (res[0]!=0) res[0][157]=a00;
+  if (res[0]!=0) res[0][158]=a00;
+  if (res[0]!=0) res[0][159]=a00;
+  if (res[0]!=0) res[0][160]=a00;
+  if (res[0]!=0) res[0][161]=a00;
+  if (res[0]!=0) res[0][162]=a00;
+  if (res[0]!=0) res[0][163]=a00;
+  if (res[0]!=0) res[0][164]=a00;
+  if (res[0]!=0) res[0][165]=a00;
+  if (res[0]!=0) res[0][166]=a00;
+  if (res[0]!=0) res[0][167]=a00;
+  if (res[0]!=0) res[0][168]=a00;
+  if (res[0]!=0) res[0][169]=a00;
+  if (res[0]!=0) res[0][170]=a00;
+  if (res[0]!=0) res[0][171]=a00;
+  if (res[0]!=0) res[0][172]=a00;
+  if (res[0]!=0) res[0][173]=a00;
+  if (res[0]!=0) res[0][174]=a00;
+  if (res[0]!=0) res[0][175]=a00;
+  if (res[0]!=0) res[0][176]=a00;
+  if (res[0]!=0) res[0][177]=a00;
+  if (res[0]!=0) res[0][178]=a00;
+  if (res[0]!=0) res[0][179]=a00;
+  if (res[0]!=0) res[0][180]=a00;
+  if (res[0]!=0) res[0][181]=a00;
+  if (res[0]!=0) res[0][182]=a00;
+  if (res[0]!=0) res[0][183]=a00;
+  if (res[0]!=0) res[0][184]=a00;
+  if (res[0]!=0) res[0][185]=a00;
+  if (res[0]!=0) res[0][186]=a00;
+  a37=(-a37);
+  if (res[0]!=0) res[0][187]=a37;
+  a39=(-a39);
+  if (res[0]!=0) res[0][188]=a39;
+  if (res[0]!=0) res[0][189]=a00;
+  a39=(a41*a45);
+  a39=(-a39);
+  if (res[0]!=0) res[0][190]=a39;
+  a39=casadi_sq(a41);
+  a37=casadi_sq(a45);
+  a39=(a39-a37);
+  if (res[0]!=0) res[0][191]=a39;
+  a39=(a45*a41);
+  if (res[0]!=0) res[0][192]=a39;
+  a45=(a43*a45);
+  a29=(a29-a45);
+  if (res[0]!=0) res[0][193]=a29;
+  a43=(a43*a41);
+  a40=(a40+a43);
+  if (res[0]!=0) res[0][194]=a40;
+  if (res[0]!=0) res[0][195]=a23;
+  if (res[0]!=0) res[0][196]=a00;
+  if (res[0]!=0) res[0][197]=a00;
+  if (res[0]!=0) res[0][198]=a00;
+  if (res[0]!=0) res[0][199]=a00;
+  if (res[0]!=0) res[0][200]=a00;
+  if (res[0]!=0) res[0][201]=a00;
+  if (res[0]!=0) res[0][202]=a00;
+  if (res[0]!=0) res[0][203]=a00;
+  if (res[0]!=0) res[0][204]=a00;
+  if (res[0]!=0) res[0][205]=a18;
+  if (res[0]!=0) res[0][206]=a42;
+  a42=casadi_sign(a42);
+  if (res[0]!=0) res[0][207]=a42;
+  return 0;
+}
+
+int sdt_cs_motor_regressor(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f2(arg, res, iw, w, mem);
+}
+
+int sdt_cs_motor_regressor_checkout(void) {
+  return 0;
+}
+
+void sdt_cs_motor_regressor_release(int mem) {
+  (void)mem;
+}
+
+void sdt_cs_motor_regressor_incref(void) {
+}
+
+void sdt_cs_motor_regressor_decref(void) {
+}
+
+casadi_int sdt_cs_motor_regressor_n_in(void) { return 3;}
+
+casadi_int sdt_cs_motor_regressor_n_out(void) { return 1;}
+
+casadi_real sdt_cs_motor_regressor_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* sdt_cs_motor_regressor_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    default: return 0;
+  }
+}
+
+const char* sdt_cs_motor_regressor_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "Y_m";
+    default: return 0;
+  }
+}
+
+const casadi_int* sdt_cs_motor_regressor_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+const casadi_int* sdt_cs_motor_regressor_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+int sdt_cs_motor_regressor_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int sdt_cs_motor_regressor_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* sdt_cs_base_regressor:(q[4],qd[4],qdd[4])->(Y_b[112]) */
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46;
+  a00=9.;
+  a01=arg[2]? arg[2][0] : 0;
+  a00=(a00*a01);
+  a02=6.7200000000000003e+01;
+  a00=(a00/a02);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[2]? arg[2][1] : 0;
+  a03=(a01+a00);
+  a04=3.;
+  a05=arg[0]? arg[0][1] : 0;
+  a06=cos(a05);
+  a07=(a04*a06);
+  a08=(a03*a07);
+  a09=arg[1]? arg[1][0] : 0;
+  a10=arg[1]? arg[1][1] : 0;
+  a11=(a09+a10);
+  a05=sin(a05);
+  a12=(a04*a05);
+  a13=(a11*a12);
+  a13=(a11*a13);
+  a08=(a08-a13);
+  a01=(a04*a01);
+  a13=(a06*a01);
+  a04=(a04*a09);
+  a04=(a09*a04);
+  a14=(a05*a04);
+  a13=(a13+a14);
+  a08=(a08+a13);
+  a08=(a08/a02);
+  if (res[0]!=0) res[0][1]=a08;
+  a08=(a11*a07);
+  a08=(a11*a08);
+  a14=(a03*a12);
+  a08=(a08+a14);
+  a05=(a05*a01);
+  a06=(a06*a04);
+  a05=(a05-a06);
+  a08=(a08+a05);
+  a08=(a08/a02);
+  if (res[0]!=0) res[0][2]=a08;
+  a08=(a03/a02);
+  if (res[0]!=0) res[0][3]=a08;
+  a08=arg[1]? arg[1][2] : 0;
+  a06=arg[0]? arg[0][2] : 0;
+  a04=sin(a06);
+  a01=(a04*a12);
+  a14=(a08*a01);
+  a06=cos(a06);
+  a15=(a06*a11);
+  a16=(a15*a07);
+  a14=(a14-a16);
+  a14=(a08*a14);
+  a16=(a04*a03);
+  a17=(a15*a08);
+  a17=(a16+a17);
+  a18=(a17*a07);
+  a19=arg[2]? arg[2][2] : 0;
+  a12=(a06*a12);
+  a20=(a19*a12);
+  a18=(a18+a20);
+  a14=(a14-a18);
+  a11=(a04*a11);
+  a18=(a15*a12);
+  a20=(a11*a01);
+  a18=(a18+a20);
+  a20=(a11*a18);
+  a14=(a14+a20);
+  a20=(a13*a04);
+  a14=(a14-a20);
+  a14=(a14/a02);
+  if (res[0]!=0) res[0][4]=a14;
+  a14=(a06*a03);
+  a21=(a11*a08);
+  a21=(a14-a21);
+  a22=(a21*a07);
+  a23=(a11*a07);
+  a24=(a08*a12);
+  a23=(a23+a24);
+  a23=(a08*a23);
+  a22=(a22-a23);
+  a18=(a15*a18);
+  a22=(a22-a18);
+  a18=(a19*a01);
+  a22=(a22-a18);
+  a18=(a13*a06);
+  a22=(a22+a18);
+  a22=(a22/a02);
+  if (res[0]!=0) res[0][5]=a22;
+  a22=(a21*a06);
+  a23=(a08*a04);
+  a24=(a15*a23);
+  a22=(a22-a24);
+  a24=(a22/a02);
+  if (res[0]!=0) res[0][6]=a24;
+  a24=(a15*a04);
+  a25=(a11*a06);
+  a24=(a24-a25);
+  a25=(a15*a24);
+  a26=(a08*a23);
+  a25=(a25-a26);
+  a26=(a19*a06);
+  a25=(a25+a26);
+  a26=(a25/a02);
+  if (res[0]!=0) res[0][7]=a26;
+  a26=(a08*a24);
+  a27=(a26/a02);
+  if (res[0]!=0) res[0][8]=a27;
+  a27=(a21*a04);
+  a23=(a11*a23);
+  a27=(a27-a23);
+  a23=(a08*a06);
+  a28=(a15*a23);
+  a27=(a27+a28);
+  a28=(a17*a06);
+  a27=(a27+a28);
+  a28=(a27/a02);
+  if (res[0]!=0) res[0][9]=a28;
+  a28=(a19*a04);
+  a24=(a11*a24);
+  a28=(a28+a24);
+  a23=(a08*a23);
+  a28=(a28+a23);
+  a23=(a28/a02);
+  if (res[0]!=0) res[0][10]=a23;
+  a23=arg[2]? arg[2][3] : 0;
+  a17=(a17+a23);
+  a24=arg[0]? arg[0][3] : 0;
+  a29=sin(a24);
+  a30=(a29*a01);
+  a24=cos(a24);
+  a31=(a24*a07);
+  a30=(a30-a31);
+  a31=(a17*a30);
+  a32=(a24*a19);
+  a33=(a29*a21);
+  a32=(a32-a33);
+  a33=(a24*a15);
+  a34=(a29*a08);
+  a33=(a33+a34);
+  a34=arg[1]? arg[1][3] : 0;
+  a35=(a33*a34);
+  a32=(a32-a35);
+  a35=(a32*a12);
+  a31=(a31-a35);
+  a35=(a11+a34);
+  a36=(a33*a12);
+  a07=(a29*a07);
+  a01=(a24*a01);
+  a07=(a07+a01);
+  a01=(a35*a07);
+  a36=(a36+a01);
+  a36=(a35*a36);
+  a31=(a31+a36);
+  a36=(a24*a08);
+  a01=(a29*a15);
+  a36=(a36-a01);
+  a01=(a33*a30);
+  a37=(a36*a07);
+  a01=(a01+a37);
+  a37=(a36*a01);
+  a31=(a31+a37);
+  a37=(a24*a13);
+  a38=9.8100000000000005e+00;
+  a39=(a38*a06);
+  a40=(a04*a05);
+  a39=(a39-a40);
+  a40=(a29*a39);
+  a37=(a37+a40);
+  a40=(a37*a04);
+  a31=(a31-a40);
+  a38=(a38*a04);
+  a41=(a06*a05);
+  a38=(a38+a41);
+  a41=(a29*a06);
+  a42=(a38*a41);
+  a31=(a31+a42);
+  a31=(a31/a02);
+  if (res[0]!=0) res[0][11]=a31;
+  a21=(a24*a21);
+  a31=(a29*a19);
+  a21=(a21+a31);
+  a31=(a36*a34);
+  a21=(a21+a31);
+  a31=(a21*a12);
+  a30=(a35*a30);
+  a12=(a36*a12);
+  a30=(a30-a12);
+  a30=(a35*a30);
+  a31=(a31-a30);
+  a01=(a33*a01);
+  a31=(a31-a01);
+  a07=(a17*a07);
+  a31=(a31+a07);
+  a07=(a24*a39);
+  a01=(a29*a13);
+  a07=(a07-a01);
+  a01=(a07*a04);
+  a31=(a31-a01);
+  a06=(a24*a06);
+  a30=(a38*a06);
+  a31=(a31+a30);
+  a31=(a31/a02);
+  if (res[0]!=0) res[0][12]=a31;
+  a31=(a21*a06);
+  a12=(a36*a04);
+  a43=(a35*a41);
+  a12=(a12+a43);
+  a43=(a33*a12);
+  a31=(a31-a43);
+  a43=(a31/a02);
+  if (res[0]!=0) res[0][13]=a43;
+  a43=(a33*a04);
+  a44=(a35*a06);
+  a43=(a43-a44);
+  a44=(a33*a43);
+  a45=(a36*a12);
+  a46=(a21*a41);
+  a45=(a45+a46);
+  a44=(a44-a45);
+  a45=(a32*a06);
+  a44=(a44+a45);
+  a45=(a44/a02);
+  if (res[0]!=0) res[0][14]=a45;
+  a45=(a21*a04);
+  a12=(a35*a12);
+  a45=(a45-a12);
+  a12=(a33*a41);
+  a46=(a36*a06);
+  a12=(a12+a46);
+  a46=(a33*a12);
+  a45=(a45+a46);
+  a06=(a17*a06);
+  a45=(a45+a06);
+  a06=(a45/a02);
+  if (res[0]!=0) res[0][15]=a06;
+  a06=(a32*a04);
+  a41=(a17*a41);
+  a06=(a06-a41);
+  a43=(a35*a43);
+  a06=(a06+a43);
+  a43=(a36*a12);
+  a06=(a06+a43);
+  a43=(a06/a02);
+  if (res[0]!=0) res[0][16]=a43;
+  a04=(a17*a04);
+  a12=(a35*a12);
+  a04=(a04+a12);
+  a12=(a04/a02);
+  if (res[0]!=0) res[0][17]=a12;
+  a02=(a02*a09);
+  if (res[0]!=0) res[0][18]=a02;
+  a09=casadi_sign(a09);
+  if (res[0]!=0) res[0][19]=a09;
+  a09=0.;
+  if (res[0]!=0) res[0][20]=a09;
+  if (res[0]!=0) res[0][21]=a09;
+  if (res[0]!=0) res[0][22]=a09;
+  if (res[0]!=0) res[0][23]=a09;
+  if (res[0]!=0) res[0][24]=a09;
+  if (res[0]!=0) res[0][25]=a09;
+  if (res[0]!=0) res[0][26]=a09;
+  if (res[0]!=0) res[0][27]=a09;
+  if (res[0]!=0) res[0][28]=a09;
+  if (res[0]!=0) res[0][29]=a13;
+  if (res[0]!=0) res[0][30]=a05;
+  if (res[0]!=0) res[0][31]=a03;
+  a20=(-a20);
+  if (res[0]!=0) res[0][32]=a20;
+  if (res[0]!=0) res[0][33]=a18;
+  if (res[0]!=0) res[0][34]=a22;
+  if (res[0]!=0) res[0][35]=a25;
+  if (res[0]!=0) res[0][36]=a26;
+  if (res[0]!=0) res[0][37]=a27;
+  if (res[0]!=0) res[0][38]=a28;
+  a42=(a42-a40);
+  if (res[0]!=0) res[0][39]=a42;
+  a30=(a30-a01);
+  if (res[0]!=0) res[0][40]=a30;
+  if (res[0]!=0) res[0][41]=a31;
+  if (res[0]!=0) res[0][42]=a44;
+  if (res[0]!=0) res[0][43]=a45;
+  if (res[0]!=0) res[0][44]=a06;
+  if (res[0]!=0) res[0][45]=a04;
+  if (res[0]!=0) res[0][46]=a09;
+  if (res[0]!=0) res[0][47]=a09;
+  if (res[0]!=0) res[0][48]=a00;
+  if (res[0]!=0) res[0][49]=a10;
+  a10=casadi_sign(a10);
+  if (res[0]!=0) res[0][50]=a10;
+  if (res[0]!=0) res[0][51]=a09;
+  if (res[0]!=0) res[0][52]=a09;
+  if (res[0]!=0) res[0][53]=a09;
+  if (res[0]!=0) res[0][54]=a09;
+  if (res[0]!=0) res[0][55]=a09;
+  if (res[0]!=0) res[0][56]=a09;
+  if (res[0]!=0) res[0][57]=a09;
+  if (res[0]!=0) res[0][58]=a09;
+  if (res[0]!=0) res[0][59]=a09;
+  a10=(-a38);
+  if (res[0]!=0) res[0][60]=a10;
+  if (res[0]!=0) res[0][61]=a39;
+  a39=(a15*a11);
+  if (res[0]!=0) res[0][62]=a39;
+  if (res[0]!=0) res[0][63]=a14;
+  if (res[0]!=0) res[0][64]=a19;
+  a11=casadi_sq(a11);
+  a15=casadi_sq(a15);
+  a11=(a11-a15);
+  if (res[0]!=0) res[0][65]=a11;
+  if (res[0]!=0) res[0][66]=a16;
+  a16=(a38*a24);
+  a16=(-a16);
+  if (res[0]!=0) res[0][67]=a16;
+  a38=(a38*a29);
+  if (res[0]!=0) res[0][68]=a38;
+  a38=(a35*a24);
+  a16=(a33*a38);
+  a11=(a21*a29);
+  a16=(a16+a11);
+  if (res[0]!=0) res[0][69]=a16;
+  a16=(a36*a38);
+  a11=(a21*a24);
+  a16=(a16+a11);
+  a11=(a35*a29);
+  a15=(a33*a11);
+  a16=(a16-a15);
+  a15=(a32*a29);
+  a16=(a16+a15);
+  if (res[0]!=0) res[0][70]=a16;
+  a38=(a35*a38);
+  a16=(a36*a29);
+  a15=(a33*a24);
+  a16=(a16-a15);
+  a15=(a33*a16);
+  a38=(a38+a15);
+  a29=(a17*a29);
+  a38=(a38+a29);
+  if (res[0]!=0) res[0][71]=a38;
+  a24=(a17*a24);
+  a11=(a35*a11);
+  a24=(a24-a11);
+  a11=(a36*a16);
+  a24=(a24+a11);
+  if (res[0]!=0) res[0][72]=a24;
+  a16=(a35*a16);
+  if (res[0]!=0) res[0][73]=a16;
+  if (res[0]!=0) res[0][74]=a09;
+  if (res[0]!=0) res[0][75]=a09;
+  if (res[0]!=0) res[0][76]=a09;
+  if (res[0]!=0) res[0][77]=a09;
+  if (res[0]!=0) res[0][78]=a09;
+  if (res[0]!=0) res[0][79]=a08;
+  a08=casadi_sign(a08);
+  if (res[0]!=0) res[0][80]=a08;
+  if (res[0]!=0) res[0][81]=a09;
+  if (res[0]!=0) res[0][82]=a09;
+  if (res[0]!=0) res[0][83]=a09;
+  if (res[0]!=0) res[0][84]=a09;
+  if (res[0]!=0) res[0][85]=a09;
+  if (res[0]!=0) res[0][86]=a09;
+  if (res[0]!=0) res[0][87]=a09;
+  if (res[0]!=0) res[0][88]=a09;
+  if (res[0]!=0) res[0][89]=a09;
+  if (res[0]!=0) res[0][90]=a09;
+  if (res[0]!=0) res[0][91]=a09;
+  if (res[0]!=0) res[0][92]=a09;
+  if (res[0]!=0) res[0][93]=a09;
+  if (res[0]!=0) res[0][94]=a09;
+  a37=(-a37);
+  if (res[0]!=0) res[0][95]=a37;
+  a07=(-a07);
+  if (res[0]!=0) res[0][96]=a07;
+  a07=(a33*a36);
+  a07=(-a07);
+  if (res[0]!=0) res[0][97]=a07;
+  a07=casadi_sq(a33);
+  a37=casadi_sq(a36);
+  a07=(a07-a37);
+  if (res[0]!=0) res[0][98]=a07;
+  a36=(a35*a36);
+  a21=(a21-a36);
+  if (res[0]!=0) res[0][99]=a21;
+  a35=(a35*a33);
+  a32=(a32+a35);
+  if (res[0]!=0) res[0][100]=a32;
+  if (res[0]!=0) res[0][101]=a17;
+  if (res[0]!=0) res[0][102]=a09;
+  if (res[0]!=0) res[0][103]=a09;
+  if (res[0]!=0) res[0][104]=a09;
+  if (res[0]!=0) res[0][105]=a09;
+  if (res[0]!=0) res[0][106]=a09;
+  if (res[0]!=0) res[0][107]=a09;
+  if (res[0]!=0) res[0][108]=a09;
+  if (res[0]!=0) res[0][109]=a23;
+  if (res[0]!=0) res[0][110]=a34;
+  a34=casadi_sign(a34);
+  if (res[0]!=0) res[0][111]=a34;
+  return 0;
+}
+
+int sdt_cs_base_regressor(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f3(arg, res, iw, w, mem);
+}
+
+int sdt_cs_base_regressor_checkout(void) {
+  return 0;
+}
+
+void sdt_cs_base_regressor_release(int mem) {
+  (void)mem;
+}
+
+void sdt_cs_base_regressor_incref(void) {
+}
+
+void sdt_cs_base_regressor_decref(void) {
+}
+
+casadi_int sdt_cs_base_regressor_n_in(void) { return 3;}
+
+casadi_int sdt_cs_base_regressor_n_out(void) { return 1;}
+
+casadi_real sdt_cs_base_regressor_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* sdt_cs_base_regressor_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    default: return 0;
+  }
+}
+
+const char* sdt_cs_base_regressor_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "Y_b";
+    default: return 0;
+  }
+}
+
+const casadi_int* sdt_cs_base_regressor_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+const casadi_int* sdt_cs_base_regressor_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    default: return 0;
+  }
+}
+
+int sdt_cs_base_regressor_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int sdt_cs_base_regressor_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);

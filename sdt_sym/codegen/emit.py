@@ -111,8 +111,10 @@ _CASADI_RELEASE = re.compile(r"^(void \w+_release\(int mem\)\s*\{)$", re.M)
 
 
 #: Functions emitted into ``<name>_casadi_cold.c``, compiled with
-#: :data:`sdt_sym.runtime.build.COLD_FLAGS`: n^3 outputs, not on a control path.
-COLD_FUNCTIONS = ("coriolis_coefficients",)
+#: :data:`sdt_sym.runtime.build.COLD_FLAGS`: n^3 or 10 n^2 outputs, not on a control path (the
+#: regressors run as fast at -O1 as at -O3: arm7's 0.86 us against 0.84 us, and cost GCC's
+#: -O3 passes seconds per model).
+COLD_FUNCTIONS = ("coriolis_coefficients", "regressor", "motor_regressor", "base_regressor")
 
 
 def casadi_c_body(model: RobotModel, specs: list[FunctionSpec], file_name: str) -> str:
