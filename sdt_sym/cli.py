@@ -843,6 +843,11 @@ def _stretch_and_cues(args, model, prog, traj, dyn, log, plan=None, label=None):
     _check_head_frame(args, model)
     if args.stretch and args.time_optimal:
         raise ValueError("--stretch and --time-optimal are two timings: give one")
+    fourier = [jp.name for jp in getattr(prog, "joints", ()) if getattr(jp, "fourier", None) is not None]
+    if fourier and (args.stretch or args.time_optimal):
+        raise CommandError(f"{prog.source}: joint '{fourier[0]}' follows a Fourier series: "
+                           f"{'--stretch' if args.stretch else '--time-optimal'} retimes segments; lengthen the "
+                           "series' period instead (docs/motion-format.md, \"Fourier joints\")")
     if args.time_optimal:
         from sdt_sym.control.timing import CABIN_WINDOW, loop_settings, time_optimal_cabin, time_optimal_program
 

@@ -129,6 +129,9 @@ def test_excite_improves_the_condition_number_within_every_limit(tmp_path):
     start = float(header.split("(start ")[1].split(")")[0])
     assert cond < start / 10, (cond, start)
     assert abs(cond - stated) < 0.05 * stated        # every 10th sample here, every sample in the file
+    # trajectory takes it; its timings that retime segments refuse it in one line (exit 2)
+    assert main(["trajectory", "--model", "planar_2r", "--motion", str(out), "--strict", "-q"]) == 0
+    assert main(["trajectory", "--model", "planar_2r", "--motion", str(out), "--time-optimal", "-q"]) == 2
     # an existing file is not replaced without --force (exit 2, file unchanged)
     before = out.read_bytes()
     assert main(["excite", "--model", "planar_2r", "--duration", "6", "--out", str(out), "-q"]) == 2
