@@ -241,21 +241,38 @@ class GeneratedDynamics:
         self.backend = backend
         par, base = manifest.get("parameters"), manifest.get("base_parameters")
         if par is not None and base is not None:
-            self.parameter_names: tuple[str, ...] = tuple(par["names"])
-            self.parameters = np.array(par["values"], dtype=float)
-            index = {nm: i for i, nm in enumerate(self.parameter_names)}
-            P = np.zeros((len(base["names"]), len(self.parameter_names)))
-            for row, coefficients in zip(P, base["coefficients"]):
-                for nm, x in coefficients.items():
-                    row[index[nm]] = x
-            self.base_parameter_names: tuple[str, ...] = tuple(base["names"])
-            self.base_combination = P
-            self.base_parameters = P @ self.parameters
-            for a in (self.parameters, self.base_combination, self.base_parameters):
-                a.setflags(write=False)
+            try:
+                self._read_parameters(par, base)
+            except (KeyError, TypeError, ValueError, AttributeError) as exc:
+                raise GeneratedCodeError(f"{gen_dir}/manifest.json: parameters or base_parameters are malformed "
+                                         f"({exc!r:.200})") from None
         for key in manifest["functions"]:
             # bound straight to the C entry point: no Python frame per call
             setattr(self, key, getattr(impl, key) if backend == "c" else impl.make(key))
+
+    def _read_parameters(self, par: dict, base: dict) -> None:
+        """pi, its names and the base parameters' matrix from the manifest (docs/identification.md)."""
+        names, values = par["names"], par["values"]
+        if not (isinstance(names, list) and all(isinstance(x, str) for x in names) and len(names) == 13 * self.n
+                and isinstance(values, list) and len(values) == len(names)):
+            raise ValueError(f"parameters: {13 * self.n} names and values expected")
+        self.parameter_names: tuple[str, ...] = tuple(names)
+        self.parameters = np.array(values, dtype=float)
+        index = {nm: i for i, nm in enumerate(self.parameter_names)}
+        rows = base["coefficients"]
+        if not (isinstance(rows, list) and isinstance(base["names"], list) and len(rows) == len(base["names"])):
+            raise ValueError("base_parameters: one row of coefficients per name expected")
+        P = np.zeros((len(rows), len(names)))
+        for row, coefficients in zip(P, rows):
+            for nm, x in coefficients.items():
+                row[index[nm]] = float(x)
+        if not (np.all(np.isfinite(self.parameters)) and np.all(np.isfinite(P))):
+            raise ValueError("a parameter or coefficient is not finite")
+        self.base_parameter_names: tuple[str, ...] = tuple(str(x) for x in base["names"])
+        self.base_combination = P
+        self.base_parameters = P @ self.parameters
+        for a in (self.parameters, self.base_combination, self.base_parameters):
+            a.setflags(write=False)
 
     def point(self, name: str, q, qd, qdd):
         """Base-frame position [m], velocity [m/s] and acceleration [m/s^2] of a named point."""

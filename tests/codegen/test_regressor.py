@@ -10,6 +10,7 @@ Pinocchio's regressor stacked over random states (its own states and seed, numpy
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -201,3 +202,24 @@ def test_base_parameter_expressions_are_the_combination():
     zero = np.nonzero(np.linalg.norm(W, axis=0) == 0.0)[0]
     assert np.all(P[:, zero] == 0.0)
     assert zero.size > 0         # e.g. mz of both links: the arm moves in a plane normal to z
+
+
+@pytest.mark.parametrize("change", [
+    lambda m: m["parameters"].update(values=m["parameters"]["values"][:-1]),
+    lambda m: m["parameters"].update(values=["x"] * len(m["parameters"]["values"])),
+    lambda m: m["base_parameters"]["coefficients"][0].update(nope=1.0),
+    lambda m: m["base_parameters"].update(coefficients=7),
+])
+def test_a_malformed_parameter_record_is_one_line(tmp_path, change):
+    """A manifest whose parameters do not fit the model is refused when loaded, not at first use."""
+    import shutil
+
+    from sdt_sym.runtime.loader import GeneratedCodeError, load_dynamics
+
+    gen = tmp_path / "sdt"
+    shutil.copytree(Path(__file__).resolve().parents[2] / "generated" / "sdt", gen)
+    manifest = json.loads((gen / "manifest.json").read_text())
+    change(manifest)
+    (gen / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(GeneratedCodeError, match="manifest.json: parameters or base_parameters are malformed"):
+        load_dynamics(gen, backend="casadi")
