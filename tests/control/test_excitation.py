@@ -136,3 +136,22 @@ def test_excite_improves_the_condition_number_within_every_limit(tmp_path):
     before = out.read_bytes()
     assert main(["excite", "--model", "planar_2r", "--duration", "6", "--out", str(out), "-q"]) == 2
     assert out.read_bytes() == before
+
+
+@needs_cc
+@pytest.mark.slow
+def test_excite_a_chain_with_a_prismatic_joint():
+    """A generic 4-DoF chain, its second joint prismatic, with no limits in its model: the
+    defaults bound the motion (docs/identification.md), which starts and ends at rest and
+    leaves the base regressor better conditioned than the start."""
+    from helpers import chain_model
+    from sdt_sym.control.excitation import DEFAULT_ACCELERATION, DEFAULT_SPEED, excite
+    from sdt_sym.control.generated import dynamics_for
+
+    model = chain_model(4, 21, "modified", prismatic=(1,))
+    ex = excite(model, dynamics_for(model), 4.0, harmonics=3, max_iter=80)
+    traj = sample(ex.program, model.joint_names)
+    assert np.max(np.abs(traj.qd)) <= DEFAULT_SPEED and np.max(np.abs(traj.qdd)) <= DEFAULT_ACCELERATION
+    assert np.max(np.abs(traj.q[:, 1])) <= 0.5 + 1e-12          # the prismatic joint's default range, m
+    assert np.max(np.abs(traj.qd[[0, -1]])) < 1e-9 and np.max(np.abs(traj.qdd[[0, -1]])) < 1e-9
+    assert ex.cond < ex.cond_start / 5
