@@ -54,7 +54,7 @@ from sdt_sym.model.kinematics import inertia_about, shift_body
 from sdt_sym.model.robot import RobotModel
 
 __all__ = ["BaseParameters", "DRIVE_PARAMETERS", "LINK_PARAMETERS", "RANK_TOLERANCE", "base_parameters",
-           "parameter_names", "regressors", "standard_parameters"]
+           "least_squares", "parameter_names", "regressors", "standard_parameters"]
 
 #: A link's standard parameters, in Pinocchio's order (link frame L_i, inertia about its origin).
 LINK_PARAMETERS = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
@@ -188,12 +188,12 @@ _ZERO = 1e-12
 
 
 def _snap(x: float) -> float:
-    """A least-squares coefficient with near-integers made exact (the least squares' noise is
-    ~1e-11 relative on the bundled models; the readable text shows 10 digits)."""
+    """A least-squares coefficient with near-integers made exact, to 12 digits (the least squares'
+    noise is ~1e-11 relative on the bundled models; the readable text shows 10 digits)."""
     k = round(x)
     if k != 0 and abs(x - k) < 1e-10 * abs(k):
         return float(k)
-    return float(x)
+    return float(f"{x:.12g}")
 
 
 def random_states(model: RobotModel, count: int, seed: int = BASE_SEED) -> tuple[np.ndarray, ...]:
@@ -204,7 +204,9 @@ def random_states(model: RobotModel, count: int, seed: int = BASE_SEED) -> tuple
     return q, rng.standard_normal((count, model.n)), rng.standard_normal((count, model.n))
 
 
+#: The last models' base parameters, by the model object (held, so its id is not reused).
 _CACHE: dict[int, tuple[RobotModel, BaseParameters]] = {}
+_CACHE_SIZE = 16
 
 
 def base_parameters(model: RobotModel, Ym_function: ca.Function | None = None) -> BaseParameters:
@@ -226,15 +228,15 @@ def base_parameters(model: RobotModel, Ym_function: ca.Function | None = None) -
     W = np.vstack([Yms[:, s * cols:(s + 1) * cols] for s in range(states)])
     WL = np.vstack([Ys[:, s * 10 * n:(s + 1) * 10 * n] for s in range(states)])
     independent = _independent_columns(W)
-    norms = np.linalg.norm(W, axis=0)
+    norms = np.array([_norm(W[:, c]) for c in range(cols)])
     K = np.zeros((len(independent), cols))
     for a, c in enumerate(independent):
         K[a, c] = 1.0
     dependent = [c for c in range(cols) if c not in independent and norms[c] > _ZERO * float(np.max(norms))]
     if dependent:
-        # in unit-norm columns, where the coefficients are of order one and their noise is ~1e-14
+        # in unit-norm columns, where the coefficients are of order one
         Wi = W[:, independent] / norms[independent]
-        Kn, *_ = np.linalg.lstsq(Wi, W[:, dependent] / norms[dependent], rcond=None)
+        Kn = least_squares(Wi, W[:, dependent] / norms[dependent])
         Kn[np.abs(Kn) < 1e-9] = 0.0
         for b, c in enumerate(dependent):
             K[:, c] = Kn[:, b] * norms[c] / norms[independent]
@@ -243,16 +245,54 @@ def base_parameters(model: RobotModel, Ym_function: ca.Function | None = None) -
     names = tuple(f"b{a + 1}_{std[c]}" for a, c in enumerate(independent))
     out = BaseParameters(names, tuple(independent), tuple(tuple(float(x) for x in row) for row in K),
                          len(_independent_columns(WL)), states, BASE_SEED)
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
     _CACHE[id(model)] = (model, out)
     return out
 
 
+def _norm(x: np.ndarray) -> float:
+    return math.sqrt(math.fsum(x * x))
+
+
+def _householder(A: np.ndarray, B: np.ndarray) -> None:
+    """Householder QR of ``A`` in place (R in its upper triangle), the same reflections applied to
+    ``B``; every sum is :func:`math.fsum` (correctly rounded) and every other operation
+    elementwise, so the bits are the same on any IEEE machine whatever BLAS numpy has."""
+    m, p = A.shape
+    for k in range(min(m, p)):
+        x = A[k:, k]
+        alpha = -math.copysign(_norm(x), x[0])
+        v = x.copy()
+        v[0] -= alpha
+        vv = math.fsum(v * v)
+        if vv == 0.0:
+            continue
+        for sub in (A[k:, k:], B[k:, :]):
+            scale = np.array([2.0 * math.fsum(v * sub[:, j]) / vv for j in range(sub.shape[1])])
+            sub -= v[:, None] * scale[None, :]
+
+
+def least_squares(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``X`` minimising ``|A X - B|`` for ``A`` of full column rank (:func:`_householder`): the
+    manifest's coefficients do not depend on the machine that generated it."""
+    A = np.array(A, dtype=float)
+    B = np.array(B, dtype=float)
+    p = A.shape[1]
+    _householder(A, B)
+    X = np.zeros((p, B.shape[1]))
+    for i in reversed(range(p)):
+        for j in range(B.shape[1]):
+            X[i, j] = (B[i, j] - math.fsum(A[i, i + 1:p] * X[i + 1:, j])) / A[i, i]
+    return X
+
+
 def _independent_columns(W: np.ndarray) -> list[int]:
     """Columns of ``W`` independent of those before them (unit-norm columns, QR in order)."""
-    norms = np.linalg.norm(W, axis=0)
+    norms = np.array([_norm(W[:, c]) for c in range(W.shape[1])])
     if not norms.size or float(np.max(norms)) == 0.0:
         return []
     nonzero = np.nonzero(norms > _ZERO * float(np.max(norms)))[0]
     Wn = W[:, nonzero] / norms[nonzero]
-    R = np.linalg.qr(Wn, mode="r")
-    return [int(c) for c, d in zip(nonzero, np.abs(np.diag(R))) if d > RANK_TOLERANCE]
+    _householder(Wn, np.zeros((W.shape[0], 0)))
+    return [int(c) for c, d in zip(nonzero, np.abs(np.diag(Wn))) if d > RANK_TOLERANCE]

@@ -223,3 +223,13 @@ def test_a_malformed_parameter_record_is_one_line(tmp_path, change):
     (gen / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(GeneratedCodeError, match="manifest.json: parameters or base_parameters are malformed"):
         load_dynamics(gen, backend="casadi")
+
+
+def test_the_machine_independent_least_squares_is_numpy_s():
+    """``least_squares`` (fsum Householder, used for the manifest's coefficients) against numpy's
+    LAPACK ``lstsq`` on a random tall system."""
+    from sdt_sym.codegen.regressor import least_squares
+
+    rng = np.random.default_rng(4)
+    A, B = rng.normal(size=(120, 15)), rng.normal(size=(120, 4))
+    assert_rel(least_squares(A, B), np.linalg.lstsq(A, B, rcond=None)[0], 1e-12, "least squares")
