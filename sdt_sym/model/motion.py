@@ -109,15 +109,18 @@ class Fourier:
 
     def evaluate(self, t: np.ndarray, start: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, qd, qdd at times ``t``; after the last period the joint holds ``start`` at rest."""
-        t = np.asarray(t, dtype=float)
+        t = np.asarray(t, dtype=float).reshape(-1)
         w = 2.0 * math.pi / self.period
-        tt = np.minimum(t, self.duration)[..., None]
         lw = w * np.arange(1, len(self.sine) + 1)
         a, b = np.asarray(self.sine), np.asarray(self.cosine)
-        s, c = np.sin(lw * tt), np.cos(lw * tt)
-        q = start + (a / lw * s + b / lw * (1.0 - c)).sum(-1)
-        qd = (a * c + b * s).sum(-1)
-        qdd = (lw * (b * c - a * s)).sum(-1)
+        q, qd, qdd = (np.empty(t.shape) for _ in range(3))
+        step = max(1, (1 << 20) // len(lw))            # bounded memory: at most 2^20 terms at once
+        for k in range(0, t.size, step):
+            tt = np.minimum(t[k:k + step], self.duration)[:, None]
+            s, c = np.sin(lw * tt), np.cos(lw * tt)
+            q[k:k + step] = start + (a / lw * s + b / lw * (1.0 - c)).sum(-1)
+            qd[k:k + step] = (a * c + b * s).sum(-1)
+            qdd[k:k + step] = (lw * (b * c - a * s)).sum(-1)
         done = t >= self.duration
         q[done], qd[done], qdd[done] = start, 0.0, 0.0
         return q, qd, qdd

@@ -137,6 +137,10 @@ def test_generated_regressors_against_pinocchio(generated, name):
         assert batch.shape[0] == 6
         for s in range(6):
             assert np.array_equal(batch[s], getattr(dyn, key)(Q[s], QD[s], QDD[s])), key
+    # the CasADi fallback gives the same matrices
+    fallback = load_dynamics(generated(name), backend="casadi")
+    for key in ("regressor", "motor_regressor", "base_regressor"):
+        assert_rel(getattr(fallback, key)(Q, QD, QDD), getattr(dyn, key)(Q, QD, QDD), 1e-13, f"{key}: CasADi and C")
     # the model's own pi on the loaded library, and the base parameters of the manifest
     assert np.array_equal(dyn.parameters, standard_parameters(model))
     q, qd, qdd = Q[0], QD[0], QDD[0]
