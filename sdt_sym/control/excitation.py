@@ -220,7 +220,7 @@ def excite(model, dynamics, duration: float, harmonics: int = DEFAULT_HARMONICS,
                 y[i * m:i * m + 2 * L] *= shrink
             prog = _program(model, name, duration, L, y, period, source)
             traj = sample(prog, model.joint_names)
-            if not check_limits(traj, model, dynamics) and _inside(traj, model):
+            if not check_limits(traj, model, dynamics) and _inside(prog, model):
                 best = (prog, traj, shrink)
                 break
             shrink *= 0.97
@@ -236,13 +236,12 @@ def excite(model, dynamics, duration: float, harmonics: int = DEFAULT_HARMONICS,
                       shrink)
 
 
-def _inside(traj, model) -> bool:
-    for i, j in enumerate(model.joints):
-        if j.q_limits is not None:
-            lo, hi = j.q_limits
-            if np.min(traj.q[:, i]) < lo or np.max(traj.q[:, i]) > hi:
-                return False
-    return True
+def _inside(prog: MotionProgram, model) -> bool:
+    """Every joint's series within its q_limits at every instant, as the motion reader checks it."""
+    from sdt_sym.model.motion import fourier_limit_problem
+
+    return all(fourier_limit_problem(jp.fourier, jp.start, j.q_limits) is None
+               for jp, j in zip(prog.joints, model.joints))
 
 
 def motion_text(ex: Excitation) -> str:

@@ -45,7 +45,7 @@ from sdt_sym.model.io import parse_toml, read_limited
 from sdt_sym.model.reader import InputError, ModelError, Reader
 from sdt_sym.model.robot import MAX_JOINTS
 
-__all__ = ["Fourier", "MotionError", "MotionProgram", "Scenario", "SCENARIOS", "Segment", "Trajectory",
+__all__ = ["Fourier", "fourier_limit_problem", "MotionError", "MotionProgram", "Scenario", "SCENARIOS", "Segment", "Trajectory",
            "joint_pieces", "load_motion", "sample", "scurve_pieces", "trapezoid_pieces"]
 
 
@@ -384,15 +384,35 @@ def _read_fourier(rd: Reader, where: str, tf: Any, start: float, lim: tuple[floa
         rd.err(where, "cosine: sum of l b_l is not 0: the joint would not start at rest (qdd)")
         return None
     f = Fourier(period, a, b, periods)
-    if math.isfinite(lim[0]) or math.isfinite(lim[1]):
-        t = np.linspace(0.0, period, LIMIT_SAMPLES * len(a) + 1)
-        q = f.evaluate(t, start)[0]
-        k = int(np.argmax(np.maximum(lim[0] - q, q - lim[1])))
-        if not lim[0] <= q[k] <= lim[1]:
-            rd.err(where, f"q reaches {q[k]:.6g} at t = {t[k]:.6g} s, outside the joint's q_limits "
-                          f"[{lim[0]}, {lim[1]}]")
-            return None
+    problem = fourier_limit_problem(f, start, lim)
+    if problem:
+        rd.err(where, problem)
+        return None
     return f
+
+
+def fourier_limit_problem(f: Fourier, start: float, lim: tuple[float, float]) -> str | None:
+    """Why the series may leave ``q_limits`` at some instant, or None.
+
+    q is evaluated at :data:`LIMIT_SAMPLES` instants per period of the highest harmonic,
+    h apart; between two of them it exceeds the larger by at most ``max|qdd| h^2 / 8``, with
+    ``max|qdd| <= sum_l l omega (|a_l| + |b_l|)``, so every instant is within the limits when
+    the samples are that far inside them.
+    """
+    if not (math.isfinite(lim[0]) or math.isfinite(lim[1])):
+        return None
+    L = len(f.sine)
+    t = np.linspace(0.0, f.period, LIMIT_SAMPLES * L + 1)
+    h = f.period / (LIMIT_SAMPLES * L)
+    lw = 2.0 * math.pi / f.period * np.arange(1, L + 1)
+    room = float(np.sum(lw * (np.abs(f.sine) + np.abs(f.cosine)))) * h * h / 8.0
+    q = f.evaluate(t, start)[0]
+    k = int(np.argmax(np.maximum(lim[0] - q, q - lim[1])))
+    if not lim[0] + room <= q[k] <= lim[1] - room:
+        return (f"q reaches {q[k]:.6g} at t = {t[k]:.6g} s, outside the joint's q_limits [{lim[0]}, {lim[1]}]"
+                + (f" or within {room:.3g} of them (the bound between the {LIMIT_SAMPLES * L + 1} instants "
+                   "checked)" if lim[0] <= q[k] <= lim[1] else ""))
+    return None
 _SEG = {"target", "qd_max", "qdd_max", "jerk_max", "delay", "dwell", "profile"}
 
 

@@ -155,3 +155,27 @@ def test_excite_a_chain_with_a_prismatic_joint():
     assert np.max(np.abs(traj.q[:, 1])) <= 0.5 + 1e-12          # the prismatic joint's default range, m
     assert np.max(np.abs(traj.qd[[0, -1]])) < 1e-9 and np.max(np.abs(traj.qdd[[0, -1]])) < 1e-9
     assert ex.cond < ex.cond_start / 5
+
+
+def test_the_limit_check_of_a_series_bounds_every_instant():
+    """``fourier_limit_problem`` accepts a series only if q, sampled 50 times finer than it
+    checks, stays within the limits; and it accepts series that keep well inside them."""
+    from sdt_sym.model.motion import Fourier, fourier_limit_problem
+
+    rng = np.random.default_rng(8)
+    accepted = 0
+    for _ in range(200):
+        L = int(rng.integers(1, 6))
+        a, b = rng.normal(size=L), rng.normal(size=L)
+        a -= a.mean()
+        lw = np.arange(1, L + 1)
+        b -= lw * (lw @ b) / (lw @ lw)
+        f = Fourier(3.0, tuple(a), tuple(b))
+        q = f.evaluate(np.linspace(0, 3.0, 64 * 50 * L + 1), 0.0)[0]
+        lim = (float(q.min()) - rng.uniform(0, 0.05), float(q.max()) + rng.uniform(0, 0.05))
+        if fourier_limit_problem(f, 0.0, lim) is None:
+            accepted += 1
+        # limits that a finely sampled instant crosses are refused
+        assert fourier_limit_problem(f, 0.0, (float(q.min()) + 1e-9, lim[1])) is not None
+        assert fourier_limit_problem(f, 0.0, (lim[0], float(q.max()) - 1e-9)) is not None
+    assert accepted > 150
