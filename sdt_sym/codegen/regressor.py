@@ -54,7 +54,7 @@ from sdt_sym.model.kinematics import inertia_about, shift_body
 from sdt_sym.model.robot import RobotModel
 
 __all__ = ["BaseParameters", "DRIVE_PARAMETERS", "LINK_PARAMETERS", "RANK_TOLERANCE", "base_parameters",
-           "least_squares", "parameter_names", "regressors", "standard_parameters"]
+           "least_squares", "parameter_names", "plant_parameters", "regressors", "standard_parameters"]
 
 #: A link's standard parameters, in Pinocchio's order (link frame L_i, inertia about its origin).
 LINK_PARAMETERS = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
@@ -84,6 +84,26 @@ def standard_parameters(model: RobotModel) -> list[float]:
     for j in model.joints:
         a = j.actuator
         out += [float(a.rotor_inertia), float(a.viscous_friction), 0.0]
+    return out
+
+
+def plant_parameters(model: RobotModel, pi) -> list[float]:
+    """The parametric plant's inputs (:func:`sdt_sym.codegen.casadi_export.parametric_functions`,
+    ``control/sweep_plant.py`` ``ParametricPlant``: 10 per link about each joint frame's origin, in
+    :func:`sdt_sym.codegen.trace.body_vector`'s order) from the links' part of ``pi`` (its first
+    ``10 n`` entries, link frames, Pinocchio's order): to simulate a model whose parameters are
+    ``pi`` (an identified set, say).  The plant's drive train stays the model's."""
+    from sdt_sym.codegen.trace import Body, Trace, body_vector
+
+    n = model.n
+    pi = [float(x) for x in list(pi)[:len(LINK_PARAMETERS) * n]]
+    if len(pi) != len(LINK_PARAMETERS) * n:
+        raise ValueError(f"{model.name}: pi needs at least {len(LINK_PARAMETERS) * n} entries, not {len(pi)}")
+    geometry = Trace(model)
+    out: list[float] = []
+    for i in range(n):
+        R, p = geometry.post[i]
+        out += [float(x) for x in body_vector(Body(*shift_body(*_link_body(pi[10 * i:10 * i + 10]), R, p)))]
     return out
 
 

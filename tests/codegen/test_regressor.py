@@ -237,3 +237,28 @@ def test_the_machine_independent_least_squares_is_numpy_s():
     rng = np.random.default_rng(4)
     A, B = rng.normal(size=(120, 15)), rng.normal(size=(120, 4))
     assert_rel(least_squares(A, B), np.linalg.lstsq(A, B, rcond=None)[0], 1e-12, "least squares")
+
+
+@pytest.mark.parametrize("name", ["sdt", "puma560"])
+def test_plant_parameters_drive_the_parametric_plant(name):
+    """``plant_parameters`` maps pi into the parametric plant's inputs: the model's own pi gives
+    the sweep's nominal vector, and any pi_L gives the plant whose accelerations are those
+    that tau_m = Y_m pi asks for (the drives the model's)."""
+    from sdt_sym.codegen.casadi_export import parametric_functions
+    from sdt_sym.codegen.regressor import plant_parameters
+    from sdt_sym.control.sweep_plant import body_parameters
+
+    model = load_model(name)
+    n = model.n
+    pi0 = np.array(standard_parameters(model))
+    assert_rel(plant_parameters(model, pi0), body_parameters(model), 1e-13, "the model's own parameters")
+    (plant,) = parametric_functions(model)
+    Ym = functions(model)["motor_regressor"]
+    rng = np.random.default_rng(6)
+    pi = pi0.copy()
+    pi[:10 * n] *= rng.uniform(0.7, 1.3, 10 * n)        # not physical, but the map is linear
+    for _ in range(3):
+        q, qd, qdd = rng.uniform(-np.pi, np.pi, n), rng.uniform(-1, 1, n), rng.uniform(-2, 2, n)
+        tau_m = np.asarray(Ym(q, qd, qdd)).reshape(n, 13 * n) @ pi
+        got = np.asarray(plant.function(q, qd, tau_m, plant_parameters(model, pi))).ravel()
+        assert_rel(got, qdd, 1e-8, "qdd of the parametric plant")
