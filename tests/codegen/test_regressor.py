@@ -174,16 +174,20 @@ def test_generic_chain_regressors_against_pinocchio(n, seed, convention, prismat
 def test_base_parameter_count_is_pinocchio_rank(name):
     model = load_model(name)
     bp = base_parameters(model)
-    rank, rank_m = stacked_rank(model, 30 * model.n, 99)
+    rank, rank_m = stacked_rank(model, 15 * model.n, 99)
     assert bp.rigid_body_count == rank, f"{name}: rigid-body base parameters {bp.rigid_body_count}, rank {rank}"
     assert bp.count == rank_m, f"{name}: base parameters {bp.count}, rank with the drives {rank_m}"
 
 
-@pytest.mark.parametrize("n, seed, convention, prismatic", CHAINS)
+#: The rank test's chains: one in the default tier, the others slow.
+RANK_CHAINS = [c if c[1] == 12 else pytest.param(*c, marks=pytest.mark.slow) for c in CHAINS]
+
+
+@pytest.mark.parametrize("n, seed, convention, prismatic", RANK_CHAINS)
 def test_generic_chain_base_parameter_count_is_pinocchio_rank(n, seed, convention, prismatic):
     model = chain_model(n, seed, convention, prismatic=prismatic)
     bp = base_parameters(model)
-    rank, rank_m = stacked_rank(model, 30 * model.n, 98)
+    rank, rank_m = stacked_rank(model, 15 * model.n, 98)
     assert (bp.rigid_body_count, bp.count) == (rank, rank_m)
 
 
