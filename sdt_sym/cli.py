@@ -18,6 +18,8 @@
     sdt-gen report --study DIR [--out DIR]                    its distributions, worst cases, sensitivities
     sdt-gen readings [--part ...] [--json F] [--out DIR]      every reading of the scaled runs, J_eff(q(t)), sensitivity
     sdt-gen motion --out F.toml [--model ...] [--fraction 0.5] [--period S] [--force]   a safe motion from the limits
+    sdt-gen identify --model M --data LOG.csv --out M_identified.toml [--cutoff HZ] [--json F]   fit the
+                     base parameters to a logged motion; a physically consistent model (docs/identify.md)
 
 ``--model robot.urdf`` reads a URDF, with ``--base LINK``, ``--tip LINK`` and
 ``--actuators FILE`` (the side file) wherever ``--model`` is accepted.
@@ -65,7 +67,7 @@ from sdt_sym.model.robot import InputError, bundled_models, load_model
 
 EXIT_STALE, EXIT_INPUT, EXIT_BUILD, EXIT_INTERNAL = 1, 2, 3, 4
 COMMANDS = ("generate", "check", "trajectory", "tune", "sil", "simulate", "report", "calibrate", "export", "sweep",
-            "readings", "motion")
+            "readings", "motion", "identify")
 #: Set to 1 to get the traceback with an error.
 DEBUG_ENV = "SDT_SYM_DEBUG"
 SUBSTEPS = (1, 1000)              # RK4 steps per interpolation period
@@ -428,6 +430,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--urdf", type=output_file(".urdf"), required=True, metavar="FILE",
                    help="the URDF to write; its side file is FILE's name with .actuators.toml for .urdf")
     p.add_argument("--force", action="store_true", help="overwrite files that sdt-gen export did not write")
+    p = sub.add_parser("identify", help="identify the base parameters from a logged motion and write the physically "
+                                        "consistent model (docs/identify.md)")
+    _common(p)
+    p.add_argument("--data", required=True, metavar="LOG.csv",
+                   help="the log: t, q_<joint> (qd_, qdd_ optional), tau_<joint> or tau_m_<joint> (docs/identify.md)")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE",
+                   help="the identified model: .toml for a TOML model (its comments and layout kept), .urdf for a "
+                        "URDF (with its side file)")
+    p.add_argument("--cutoff", type=float_in(0.0, 1e6), default=None, metavar="HZ",
+                   help="cut-off of the zero-phase low-pass filter, Hz (default 10; 0: no filter, the log must then "
+                        "give qd_ and qdd_)")
+    p.add_argument("--holdout", type=float_in(0.0, 0.9), default=None, metavar="F",
+                   help="share of the log's rows, its last ones, kept out of the fit to measure the prediction "
+                        "error (default 0.2)")
+    p.add_argument("--json", type=output_file(".json"), default=None, metavar="F",
+                   help="the estimates, standard deviations and held-out errors as JSON")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     p = sub.add_parser("motion", help="write a safe point-to-point motion file from the model's limits and ratings")
     _common(p)
     p.add_argument("--out", type=output_file(".toml"), required=True, metavar="FILE",
@@ -1127,6 +1146,73 @@ def cmd_motion(args) -> int:
     return 0
 
 
+def cmd_identify(args) -> int:
+    """``sdt-gen identify``: the base parameters from a log, the consistent model written atomically.
+
+    Every check and the whole fit come before any file is written; a bad log exits 2 with one line per
+    problem (file, row, column) and writes nothing."""
+    import json
+
+    from sdt_sym.control.identify import (DEFAULT_CUTOFF, DEFAULT_HOLDOUT, IdentificationError, identify, read_log,
+                                          write_identified)
+    from sdt_sym.files import atomic_write
+    from sdt_sym.model.robot import resolve_model_path
+
+    log = _log(args.quiet)
+    model = load(args)
+    urdf = model.convention == "urdf"
+    out = Path(args.out)
+    want = ".urdf" if urdf else ".toml"
+    outputs = [out]
+    if urdf:
+        from sdt_sym.model.urdf import export_side_file, export_urdf, side_file_path
+
+        outputs.append(side_file_path(out))
+    problem = output_file_problem(out, want)
+    if problem:
+        raise CommandError(f"--out {_shown(str(out))}: {problem} (a {'URDF' if urdf else 'TOML'} model gives a "
+                           f"{want} model)")
+    inputs = [Path(x) for x in (args.data, args.actuators) if x] + (
+        [resolve_model_path(args.model)[0]] if not urdf else [Path(args.model)])
+    for path in outputs:
+        if path.is_symlink():
+            raise CommandError(f"{_shown(str(path))}: is a symbolic link; nothing is written through a link")
+        for inp in inputs:
+            if inp.exists() and path.exists() and _same_file(path, inp):
+                raise CommandError(f"--out {_shown(str(path))}: is an input file, which would be overwritten")
+        if path.exists() and not args.force:
+            raise CommandError(f"{_shown(str(path))}: exists; --force overwrites it")
+    if args.json is not None and any(_same_file(args.json, p) for p in outputs + inputs if p.exists()):
+        raise CommandError(f"--json {_shown(str(args.json))}: is another input or output file")
+    data = read_log(args.data, model, display=args.data)
+    log(f"{args.data}: {len(data.t)} rows at {data.period:.6g} s, "
+        f"{'motor' if data.motor else 'joint'} torques")
+    result = identify(model, data, DEFAULT_CUTOFF if args.cutoff is None else args.cutoff,
+                      DEFAULT_HOLDOUT if args.holdout is None else args.holdout)
+    texts = {}
+    if urdf:
+        ident = result.identified_model()
+        from sdt_sym.control.identify import consistency_problems
+
+        bad = consistency_problems(ident)
+        if bad:
+            raise IdentificationError([f"{args.model}: {b}" for b in bad])
+        texts[out] = export_urdf(ident)
+        texts[outputs[1]] = export_side_file(ident)
+    else:
+        path, display = resolve_model_path(args.model)
+        texts[out] = write_identified(path, result, display)
+    print(result.table())
+    if args.json is not None:
+        doc = result.to_json()
+        atomic_write(args.json, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    for path, text in texts.items():
+        atomic_write(path, text)
+    log(f"wrote {' and '.join(str(p) for p in texts)}; run `sdt-gen --model {out}"
+        f"{f' --actuators {outputs[1]}' if urdf else ''}` to generate its code")
+    return 0
+
+
 def cmd_sweep(args) -> int:
     from sdt_sym.model.study import load_study
     from sdt_sym.control.sweep import run_sweep
@@ -1397,7 +1483,8 @@ def main(argv: list[str] | None = None) -> int:
     debug = os.environ.get(DEBUG_ENV, "").strip() not in ("", "0")
     handlers = {"generate": cmd_generate, "check": cmd_check, "trajectory": cmd_trajectory, "tune": cmd_tune,
                 "calibrate": cmd_calibrate, "sil": cmd_sil, "simulate": cmd_simulate, "report": cmd_report,
-                "export": cmd_export, "sweep": cmd_sweep, "readings": cmd_readings, "motion": cmd_motion}
+                "export": cmd_export, "sweep": cmd_sweep, "readings": cmd_readings, "motion": cmd_motion,
+                "identify": cmd_identify}
     with warnings.catch_warnings(), _terminate_as_interrupt():
         warnings.showwarning = _show_warning
         try:
