@@ -102,6 +102,9 @@ STEP_TOLERANCE = 0.01
 EDGE_PERIODS = 10
 #: At most this many problems of a log are listed.
 MAX_PROBLEMS = 20
+#: A joint whose filtered rate has an RMS below this over the fitted rows [rad/s, or m/s] does not move: its
+#: Coulomb column would be the sign of noise, and its parameters are not excited.
+REST_RATE = 1e-3
 #: Condition number of the column-scaled base regressor beyond which the excitation is refused.
 MAX_CONDITION = 1e8
 
@@ -605,6 +608,13 @@ def identify(model: RobotModel, log: LogData, cutoff: float | None = DEFAULT_CUT
             f"{src}: too few samples: {len(log.t)} rows give {K_fit} fitted samples of {n} torques after the "
             f"filter's edges and decimation by {D}; the {r} base parameters need at least {2 * r} torque samples "
             f"(about {need * D + min_rows} rows at this rate and cut-off)"])
+    still = [k for k in range(n) if np.sqrt(np.mean(qd[:K_fit, k] ** 2)) < REST_RATE]
+    if still:
+        raise IdentificationError([
+            f"{src}: column{'s' if len(still) > 1 else ''} {', '.join(f'q_{model.joint_names[k]}' for k in still)}: "
+            f"the joint does not move (RMS rate below {REST_RATE:g} {model.joints[still[0]].unit}/s over the fitted "
+            f"rows), so the parameters it moves cannot be identified: a rank-deficient excitation; log a motion of "
+            f"every joint (sdt-gen excite)"])
     Yb = np.asarray(dyn.base_regressor(q, qd, qdd), dtype=float).reshape(K, n, r)   # motor side
     fit, hold = slice(0, K_fit), slice(K_fit, K)
     A = Yb[fit].reshape(K_fit * n, r)
