@@ -19,7 +19,7 @@ Only some combinations of ``pi`` act on the torques: the base parameters ``beta 
    zero-phase Butterworth low-pass filter (``scipy.signal.filtfilt``, order 4 run forward and
    back, cut-off :data:`DEFAULT_CUTOFF`), so that the two sides of the equation see the same
    band; rates and accelerations not in the log are the central differences of the filtered
-   positions.  The filter's transients (:data:`EDGE_PERIODS` cut-off periods at either end) are dropped and the rows decimated to about four samples per
+   positions.  The filter's transients (:data:`EDGE_PERIODS` cut-off periods at either end) are dropped and the rows decimated to about two samples per
    cut-off period (Gautier's parallel filtering and decimation), which leaves residuals close to
    white so that the standard deviations below mean what they say.
 2. **Hold-out.**  The last :data:`DEFAULT_HOLDOUT` of the rows are not fitted; the torque
@@ -540,14 +540,17 @@ def model_with(model: RobotModel, pi: np.ndarray) -> RobotModel:
         jm, b = float(pi[10 * n + 3 * k]), float(pi[10 * n + 3 * k + 1])
         act = dataclasses.replace(j.actuator, rotor_inertia=jm, viscous_friction=b)
         joints.append(dataclasses.replace(j, link=link, actuator=act))
-    return dataclasses.replace(model, joints=tuple(joints))
+    import hashlib
+
+    digest = hashlib.sha256(model.sha256.encode() + np.asarray(pi, dtype="<f8").tobytes()).hexdigest()
+    return dataclasses.replace(model, joints=tuple(joints), sha256=digest)     # its own generated code
 
 
 def prepare(log: LogData, cutoff: float):
     """The signals the fit sees: ``(rows kept, q, qd, qdd, tau, decimation)``, every column through the
     same zero-phase filter (none with ``cutoff`` 0), rates and accelerations the log lacks by central
     differences of the filtered positions, the filter's edges (:data:`EDGE_PERIODS` cut-off periods) dropped, decimated to
-    about four samples per cut-off period."""
+    two samples per cut-off period (the new Nyquist frequency at the cut-off)."""
     fs = 1.0 / log.period
     if cutoff:
         from scipy.signal import butter, filtfilt
@@ -563,7 +566,7 @@ def prepare(log: LogData, cutoff: float):
     tau = filt(log.tau)
     if cutoff:
         edge = EDGE_PERIODS * int(math.ceil(fs / cutoff))
-        D = max(1, int(fs // (4 * cutoff)))
+        D = max(1, int(fs // (2 * cutoff)))
     else:
         edge, D = (0 if log.qd is not None and log.qdd is not None else 1), 1
     idx = np.arange(edge, len(log.t) - edge, D)
