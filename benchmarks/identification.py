@@ -5,7 +5,7 @@
 The pipeline is ``tests/sdt_identification.py`` (the slow test runs the same): a hidden
 "true" SDT (other masses and inertias, a heavier pilot off the gimbal centre) is the
 nonlinear plant of the design's generated controller (Table 1 gains, PD + T^_L, 1 kHz,
-2^20-count motor encoders, saturation), driven along a Fourier excitation; the log holds
+2^20-count motor encoders, saturation), driven along the excitation ``sdt-gen excite --duration 60`` makes; the log holds
 the encoder readings and the motor torques with white noise of 1 % of each rating; the
 bundled model file and the log are all ``identify`` sees.  Printed and written:
 
@@ -61,6 +61,7 @@ def _table1(model, dyn, typical):
 
 
 def main() -> int:
+    ex, _ = proof.excitation(load_model("sdt"), dynamics_for(load_model("sdt")))
     t0 = time.perf_counter()
     runs = [proof.run_proof(seed=s) for s in range(SEEDS)]
     seconds = (time.perf_counter() - t0) / SEEDS
@@ -76,8 +77,8 @@ def main() -> int:
            + "; inertias about the centres of mass x" + ", ".join(f"{v:g} ({k})" for k, v in
                                                                    proof.TRUTH['inertia'].items())
            + f"; a {proof.PAYLOAD:g} kg pilot offset at {proof.PAYLOAD_AT} m in the cabin's frame. Log: "
-           f"{len(p.log.t)} rows at {p.log.period * 1e3:g} ms ({proof.DURATION:g} s Fourier excitation, "
-           f"{proof.HARMONICS} harmonics of {proof.BASE_HZ:g} Hz), 2^20-count motor encoders, motor-torque noise "
+           f"{len(p.log.t)} rows at {p.log.period * 1e3:g} ms (`sdt-gen excite --duration {proof.DURATION:g}`: "
+           f"condition number {ex.cond:.3g}, IPOPT {ex.status}), 2^20-count motor encoders, motor-torque noise "
            f"{100 * proof.NOISE_SHARE:g} % of each rating (" + ", ".join(
                f"{s:g} N m" for s in p.noise) + f", motor side). Filter cut-off {ident.cutoff:g} Hz, decimation by "
            f"{ident.decimation}, {ident.fit_rows} fitted and {ident.holdout_rows} held-out rows (the last 20 %). "

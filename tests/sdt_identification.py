@@ -13,19 +13,15 @@
   reading 2^20-count motor encoders (:data:`COUNTS_PER_REV`).
 * **The log.**  :func:`sdt_sym.control.identify.closed_loop_log`: encoder readings and the motor
   torques with white noise of 1 % of each motor's rated torque (:data:`NOISE_SHARE`).
-* **The excitation.**  A Fourier motion per joint (Swevers, Ganseman, Tukel, De Schutter and
-  Van Brussel 1997: ``q_k(t) = sum_l a_kl / (l w_f) sin(l w_f t) - b_kl / (l w_f) cos(l w_f t)``,
-  five harmonics of 0.1 Hz, seeded coefficients) scaled per joint until it stays within half of
-  every joint's speed and acceleration limits and 60 % of each motor's rated torque by the design's
-  inverse dynamics.
+* **The excitation.**  ``sdt-gen excite --duration 60`` (:mod:`sdt_sym.control.excitation`): a Fourier
+  series per joint, rest to rest, optimised for the condition number of the stacked base regressor
+  within the joints' limits and 90 % of the motors' ratings (by the design's dynamics).
 * **The identification.**  From the log alone, with the bundled model file as the input (its masses
   are the prior of the consistent fit; the truth is never shown to it).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 import numpy as np
 
@@ -47,8 +43,8 @@ PAYLOAD_AT = (0.06, -0.04, 0.05)
 COUNTS_PER_REV = 2.0 ** 20
 #: Torque noise, the share of each motor's rated torque (standard deviation, motor side).
 NOISE_SHARE = 0.01
-#: The excitation: base frequency [Hz], harmonics, duration [s], period [s], seed.
-BASE_HZ, HARMONICS, DURATION, PERIOD, SEED = 0.1, 5, 60.0, 0.001, 11
+#: The excitation's duration (its base period) and the interpolation period [s].
+DURATION, PERIOD = 60.0, 0.001
 
 
 def truth_model(model):
@@ -56,45 +52,19 @@ def truth_model(model):
                            payload_position=PAYLOAD_AT)
 
 
-def fourier_excitation(model, dyn, duration=DURATION, period=PERIOD, base_hz=BASE_HZ, harmonics=HARMONICS,
-                       seed=SEED):
-    """The reference (t, q, qd, qdd) of the module docstring's excitation."""
-    rng = np.random.default_rng(seed)
-    n = model.n
-    t = np.arange(int(round(duration / period)) + 1) * period
-    wf = 2 * math.pi * base_hz
-    coef = rng.standard_normal((n, harmonics, 2)) / np.arange(1, harmonics + 1)[None, :, None]
+def excitation(model, dyn, duration=DURATION, period=PERIOD):
+    """The reference: ``sdt-gen excite --duration 60`` (:func:`sdt_sym.control.excitation.excite`), sampled at
+    ``period``; computed once per process."""
+    key = (model.sha256, duration, period)
+    if key not in _EXCITATIONS:
+        from sdt_sym.control.excitation import excite
 
-    def series(scale):
-        q = np.zeros((len(t), n))
-        qd, qdd = q.copy(), q.copy()
-        for k in range(n):
-            for l in range(1, harmonics + 1):
-                a, b = scale[k] * coef[k, l - 1]
-                w = l * wf
-                s, c = np.sin(w * t), np.cos(w * t)
-                q[:, k] += a / w * s - b / w * c
-                qd[:, k] += a * c + b * s
-                qdd[:, k] += -a * w * s + b * w * c
-        return q, qd, qdd
+        ex = excite(model, dyn, duration, period=period)
+        _EXCITATIONS[key] = (ex, sample(ex.program, model.joint_names))
+    return _EXCITATIONS[key]
 
-    scale = np.ones(n)
-    q, qd, qdd = series(scale)
-    for k, j in enumerate(model.joints):
-        lim = [0.5 * j.qd_max / np.max(np.abs(qd[:, k])) if j.qd_max else math.inf,
-               0.5 * j.qdd_max / np.max(np.abs(qdd[:, k])) if j.qdd_max else math.inf]
-        scale[k] = min(lim)
-    r = np.array([j.actuator.gear_ratio for j in model.joints])
-    jm = np.array([j.actuator.rotor_inertia for j in model.joints])
-    rated = np.array([j.actuator.rated_torque for j in model.joints])
-    for _ in range(60):
-        q, qd, qdd = series(scale)
-        tau_m = np.asarray(dyn.inverse_dynamics(q[::10], qd[::10], qdd[::10])) / r + jm * r * qdd[::10]
-        ratio = np.max(np.abs(tau_m), axis=0) / (0.6 * rated)
-        if np.all(ratio <= 1):
-            break
-        scale = np.where(ratio > 1, scale * 0.9, scale)
-    return SimpleNamespace(t=t, q=q, qd=qd, qdd=qdd, period=period, motion="fourier", scale=scale)
+
+_EXCITATIONS: dict = {}
 
 
 @dataclass
@@ -113,7 +83,7 @@ class Proof:
     kd: list
 
 
-def run_proof(seed: int = 0, excitation=None, identify_kwargs=None) -> Proof:
+def run_proof(seed: int = 0, reference=None, identify_kwargs=None) -> Proof:
     model = load_model("sdt")
     dyn = dynamics_for(model)
     truth = truth_model(model)
@@ -122,7 +92,7 @@ def run_proof(seed: int = 0, excitation=None, identify_kwargs=None) -> Proof:
     typical = sample(load_motion("typical", model.joint_names), model.joint_names)
     rows = tune(dyn.effective_inertia(typical.q), typical.t, model.joint_names, model.lowest_natural_frequency)
     kp, kd = [x.kp for x in rows], [x.kd for x in rows]
-    exc = excitation or fourier_excitation(model, dyn)
+    exc = reference if reference is not None else excitation(model, dyn)[1]
     sigma = NOISE_SHARE * np.array([j.actuator.rated_torque for j in model.joints])
     kw = dict(plant=plant, counts_per_rev=COUNTS_PER_REV)
     log, run = closed_loop_log(model, dyn, exc, kp, kd, Feedforward.LOAD_TORQUE, torque_noise=sigma, seed=seed,
