@@ -93,8 +93,9 @@ def _unit(name: str) -> str:
 DEFAULT_CUTOFF = 10.0
 #: Default share of the rows (the last ones) held out of the fit for the prediction error.
 DEFAULT_HOLDOUT = 0.2
-#: Largest log file read [bytes]; a log at 1 kHz of a 6-joint arm is ~0.2 MB per second.
-MAX_LOG_BYTES = 256 * 1024 * 1024
+#: Largest log file read [bytes]: about 6 s and 0.3 GB to read; at 1 kHz the SDT's log (9 columns at full
+#: precision) takes 0.18 MB a second, so this is about 6 minutes (decimate a longer log first).
+MAX_LOG_BYTES = 64 * 1024 * 1024
 #: Sampling steps may differ from the log's median step by this share at most (the filter needs a constant rate).
 STEP_TOLERANCE = 0.01
 #: The filter's transient: this many cut-off periods at each end of the log are padded (odd extension) and

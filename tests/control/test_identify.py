@@ -42,7 +42,7 @@ def _truth(model):
                                               dataclasses.replace(j2, link=l2, actuator=a2)))
 
 
-def _motion(n, duration=12.0, period=0.001, seed=4):
+def _motion(n, duration=12.0, period=0.002, seed=4):
     rng = np.random.default_rng(seed)
     t = np.arange(int(round(duration / period)) + 1) * period
     q, qd, qdd = (np.zeros((len(t), n)) for _ in range(3))
@@ -103,10 +103,29 @@ def test_least_squares_recover_the_hidden_base_parameters_within_their_standard_
 
 
 def test_held_out_torque_error_is_the_injected_noise(case):
-    """No filter here (the log gives qd, qdd): the held-out RMS is the injected noise's (joint side)."""
+    """No filter here (the log gives qd, qdd): the held-out RMS and the fitted rows' residual standard
+    deviation are the injected noise's (joint side)."""
     res = _fit(case)
-    assert np.all(res.holdout_rms["wls"] <= 1.2 * SIGMA), (res.holdout_rms, SIGMA)
-    assert np.all(res.holdout_rms["wls"] >= 0.8 * SIGMA)
+    for key in ("ols", "wls", "physical"):
+        assert np.all(res.holdout_rms[key] <= 1.2 * SIGMA), (key, res.holdout_rms, SIGMA)
+        assert np.all(res.holdout_rms[key] >= 0.8 * SIGMA)
+    assert np.allclose(res.sigma, SIGMA, rtol=0.1)
+
+
+def test_the_output_may_not_be_an_input_nor_overwrite_without_force(case, tmp_path, capsys):
+    src = tmp_path / "planar_2r.toml"
+    shutil.copy(MODEL_FILE, src)
+    before = src.read_bytes()
+    data = _write_log(tmp_path / "log.csv", case, rows=4000)
+    code, _, err = _run(["identify", "--model", str(src), "--data", str(data), "--out", str(src), "-q"], capsys)
+    assert code == 2 and "input file" in err and src.read_bytes() == before
+    other = tmp_path / "old.toml"
+    other.write_text("# mine\n")
+    code, _, err = _run(["identify", "--model", str(src), "--data", str(data), "--out", str(other), "-q"], capsys)
+    assert code == 2 and "--force" in err and other.read_text() == "# mine\n"
+    code, _, err = _run(["identify", "--model", str(src), "--data", str(data), "--out", str(tmp_path / "x.urdf"),
+                         "-q"], capsys)
+    assert code == 2 and ".toml" in err and not (tmp_path / "x.urdf").exists()
 
 
 def test_consistency_is_the_pseudo_inertia_being_positive_definite():
@@ -256,8 +275,8 @@ def test_a_rank_deficient_excitation_is_refused_naming_the_joint(case, tmp_path,
     qd, qdd = case["qd"].copy(), case["qdd"].copy()
     qd[:, 1] = qdd[:, 1] = 0.0
     tau = _torques(case["truth"], q, qd, qdd)
-    log = LogData("x", case["t"], q, None, None, tau, False)
-    lines = _bad(tmp_path, capsys, log_csv(log, case["model"]))
+    log = LogData("x", case["t"], q, qd, qdd, tau, False)
+    lines = _bad(tmp_path, capsys, log_csv(log, case["model"]), extra=("--cutoff", "0"))
     assert len(lines) == 1 and "q_elbow" in lines[0] and "rank-deficient" in lines[0]
 
 
