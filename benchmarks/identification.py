@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import statistics
 import sys
 import tempfile
 import time
@@ -39,7 +38,7 @@ import numpy as np
 from sdt_sym.cli import main as cli_main
 from sdt_sym.control.closedloop import run_scenario
 from sdt_sym.control.generated import dynamics_for
-from sdt_sym.control.identify import consistency_problems, log_csv
+from sdt_sym.control.identify import consistency_problems, log_csv, parameter_unit
 from sdt_sym.control.tuning import tune
 from sdt_sym.files import atomic_write
 from sdt_sym.model.motion import load_motion, sample
@@ -88,10 +87,8 @@ def main() -> int:
            "## Base parameters (seed 0; motor side, the generated base regressor's)", "",
            "| base parameter | unit | true | OLS | std | WLS | std | consistent | (WLS - true) / std | "
            f"RMS of that over {SEEDS} seeds |", "|---|---|---|---|---|---|---|---|---|---|"]
-    from sdt_sym.control.identify import _unit  # the unit text of the table   # noqa: E402
-
     for i, nm in enumerate(names):
-        out.append(f"| `{nm}` | {_unit(nm)} | {p.beta_true[i]:.6g} | {ident.ols[i]:.6g} | {ident.ols_std[i]:.3g} | "
+        out.append(f"| `{nm}` | {parameter_unit(nm)} | {p.beta_true[i]:.6g} | {ident.ols[i]:.6g} | {ident.ols_std[i]:.3g} | "
                    f"{ident.wls[i]:.6g} | {ident.wls_std[i]:.3g} | {ident.physical[i]:.6g} | {z[0, i]:+.2f} | "
                    f"{z_rms[i]:.2f} |")
     out += ["", f"Over all {SEEDS} seeds and {len(names)} base parameters: RMS of (WLS - true) / std = "

@@ -66,9 +66,9 @@ from sdt_sym.model.kinematics import inertia_about, inertia_about_com
 from sdt_sym.version import require
 
 __all__ = ["BaseParameters", "DEFAULT_CUTOFF", "DEFAULT_HOLDOUT", "Identification", "IdentificationError",
-           "JOINT_PARAMETERS", "LINK_PARAMETERS", "LogData", "MAX_LOG_BYTES",
-           "closed_loop_log", "consistency_problems", "full_parameters", "identify", "log_csv", "model_with", "parameter_names", "prepare", "pseudo_inertia",
-           "read_log", "write_identified"]
+           "JOINT_PARAMETERS", "LINK_PARAMETERS", "LogData", "MAX_LOG_BYTES", "closed_loop_log",
+           "consistency_problems", "full_parameters", "identify", "log_csv", "model_with", "parameter_names",
+           "parameter_unit", "prepare", "pseudo_inertia", "read_log", "write_identified"]
 
 #: A link's inertial parameters in the regressor, in Pinocchio's order, about the origin of the link frame
 #: (:data:`sdt_sym.codegen.regressor.LINK_PARAMETERS`).
@@ -79,10 +79,10 @@ JOINT_PARAMETERS = ("Jm", "B", "Fc")
 #: Their units (a revolute joint; for a prismatic joint m becomes the length unit as usual).
 PARAMETER_UNITS = {"m": "kg", "mx": "kg m", "my": "kg m", "mz": "kg m", "Ixx": "kg m^2", "Ixy": "kg m^2",
                    "Iyy": "kg m^2", "Ixz": "kg m^2", "Iyz": "kg m^2", "Izz": "kg m^2", "Jm": "kg m^2",
-                   "B": "N m s", "Fc": "N m"}
+                   "B": "N m s/rad", "Fc": "N m"}
 
 
-def _unit(name: str) -> str:
+def parameter_unit(name: str) -> str:
     """The unit of a standard parameter (``Izz_yaw``) or of a base parameter named after one (``b4_Iyy_yaw``)."""
     parts = name.split("_")
     if parts[0] not in PARAMETER_UNITS and len(parts) > 1:
@@ -485,7 +485,7 @@ class Identification:
                 + ("  (WLS-true)/std" if true is not None else ""))
         lines = [head]
         for i, name in enumerate(self.base.names):
-            unit = _unit(name)
+            unit = parameter_unit(name)
             cells = f"{name:{w}s}  {unit:7s}"
             if true is not None:
                 cells += f"  {true[i]:12.6g}"
@@ -519,7 +519,7 @@ class Identification:
                 "holdout_rows": self.holdout_rows, "condition_number": self.condition,
                 "joints": list(self.model.joint_names),
                 "base_parameters": [
-                    {"name": nm, "grouping": g, "unit": _unit(nm), "ols": float(a),
+                    {"name": nm, "grouping": g, "unit": parameter_unit(nm), "ols": float(a),
                      "ols_std": float(b), "wls": float(c), "wls_std": float(d), "consistent": float(e)}
                     for nm, g, a, b, c, d, e in zip(self.base.names, self.base.groupings, self.ols, self.ols_std,
                                                     self.wls, self.wls_std, self.physical)],

@@ -143,6 +143,20 @@ def test_consistency_is_the_pseudo_inertia_being_positive_definite():
         assert (consistency_problems(m) == []) == ok
 
 
+def test_parameters_are_the_generated_codes(case):
+    """pi's names and the model's own values as the code generator records them (manifest.json)."""
+    from sdt_sym.codegen.regressor import DRIVE_PARAMETERS, LINK_PARAMETERS as GEN_LINK, standard_parameters
+    from sdt_sym.control.identify import JOINT_PARAMETERS, LINK_PARAMETERS, parameter_names
+
+    assert (LINK_PARAMETERS, JOINT_PARAMETERS) == (GEN_LINK, DRIVE_PARAMETERS)
+    for name in ("planar_2r", "sdt"):
+        model = load_model(name)
+        dyn = dynamics_for(model)
+        assert tuple(parameter_names(model)) == tuple(dyn.parameter_names)
+        assert np.allclose(full_parameters(model), standard_parameters(model), rtol=1e-15, atol=0)
+        assert np.allclose(full_parameters(model), dyn.parameters, rtol=1e-12, atol=1e-12)
+
+
 # ----------------------------------------------------------------------------- the command line
 def _write_log(path, case, derivatives=False, motor=False, rows=None):
     model = case["model"]
