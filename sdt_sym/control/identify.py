@@ -101,6 +101,8 @@ STEP_TOLERANCE = 0.01
 #: The filter's transient: this many cut-off periods at each end of the log are padded (odd extension) and
 #: then dropped (at 10 Hz, 1 s of either end).
 EDGE_PERIODS = 10
+#: Largest magnitude of a number in a log (s, rad, m, N m and their rates): beyond it the dynamics overflow.
+MAX_VALUE = 1e9
 #: At most this many problems of a log are listed.
 MAX_PROBLEMS = 20
 #: A joint whose filtered rate has an RMS below this over the fitted rows [rad/s, or m/s] does not move: its
@@ -205,7 +207,7 @@ def read_log(path: str | Path, model: RobotModel, display: str | None = None) ->
     except ModelError as exc:
         raise IdentificationError(exc.problems) from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")                 # a spreadsheet's byte-order mark is not part of the header
     except UnicodeDecodeError as exc:
         raise IdentificationError([f"{display}: not UTF-8 text ({exc.reason} at byte {exc.start})"]) from None
     problems: list[str] = []
@@ -270,6 +272,9 @@ def read_log(path: str | Path, model: RobotModel, display: str | None = None) ->
             else:
                 if not math.isfinite(x):
                     err(f"row {line_no}, column '{name}': {cell[:40]} is not a finite number")
+                elif abs(x) > MAX_VALUE:
+                    err(f"row {line_no}, column '{name}': {x:.6g} is out of range (at most {MAX_VALUE:g} in "
+                        f"magnitude)")
             data[r, a] = x
         if len(problems) >= MAX_PROBLEMS:
             break

@@ -275,6 +275,10 @@ def test_bad_logs_get_one_line_per_problem_naming_file_row_and_column(case, tmp_
     assert len(lines) == 1 and "row 4, column 't'" in lines[0] and "not after" in lines[0]
     lines = _bad(tmp_path, capsys, HEAD + "0,0,0,0,0\n0.001,nan,0,0,0\n0.002,0,0,x,0\n")
     assert len(lines) == 2 and "row 3, column 'q_shoulder'" in lines[0] and "row 4, column 'tau_shoulder'" in lines[1]
+    lines = _bad(tmp_path, capsys, HEAD + "0,0,0,0,0\n0.001,1e300,0,0,0\n")
+    assert len(lines) == 1 and "row 3, column 'q_shoulder'" in lines[0] and "out of range" in lines[0]
+    lines = _bad(tmp_path, capsys, HEAD + "0,0,0,0\n")
+    assert len(lines) == 1 and "row 2: 4 fields, the header has 5" in lines[0]
     rows = "".join(f"{i * 0.001},0.1,0.2,0,0\n" for i in range(30))
     lines = _bad(tmp_path, capsys, HEAD + rows, extra=("--cutoff", "0"))
     assert len(lines) == 1 and "qd_<joint>" in lines[0]
@@ -292,6 +296,16 @@ def test_a_rank_deficient_excitation_is_refused_naming_the_joint(case, tmp_path,
     log = LogData("x", case["t"], q, qd, qdd, tau, False)
     lines = _bad(tmp_path, capsys, log_csv(log, case["model"]), extra=("--cutoff", "0"))
     assert len(lines) == 1 and "q_elbow" in lines[0] and "rank-deficient" in lines[0]
+
+
+def test_read_log_takes_a_byte_order_mark_comments_and_extra_columns(tmp_path):
+    model = load_model("planar_2r")
+    path = tmp_path / "log.csv"
+    path.write_bytes("\ufeff# from a spreadsheet\nt, q_shoulder ,q_elbow,tau_shoulder,tau_elbow,current\n"
+                     "0,1,2,3,4,9\n# a note\n0.001,1.5,2.5,3.5,4.5,9\n".encode("utf-8"))
+    log = read_log(path, model)
+    assert np.allclose(log.t, [0, 0.001]) and np.allclose(log.q, [[1, 2], [1.5, 2.5]])
+    assert np.allclose(log.tau, [[3, 4], [3.5, 4.5]]) and not log.motor and log.qd is None
 
 
 def test_read_log_motor_torques_are_joint_torques_over_r(case, tmp_path):
