@@ -38,7 +38,7 @@ import numpy as np
 from sdt_sym.cli import main as cli_main
 from sdt_sym.control.closedloop import run_scenario
 from sdt_sym.control.generated import dynamics_for
-from sdt_sym.control.identify import consistency_problems, log_csv, parameter_unit
+from sdt_sym.control.identify import consistency_problems, log_csv, parameter_unit, prepare
 from sdt_sym.control.tuning import tune
 from sdt_sym.files import atomic_write
 from sdt_sym.model.motion import load_motion, sample
@@ -104,6 +104,20 @@ def main() -> int:
         out.append(f"| {jn} | {p.noise[k]:.4g} | {p.filtered_noise_rms[k]:.4g} | {ident.holdout_rms['ols'][k]:.4g} | "
                    f"{ident.holdout_rms['wls'][k]:.4g} | {ident.holdout_rms['physical'][k]:.4g} | "
                    f"{p.true_holdout_rms[k]:.4g} | {ratios[0, k]:.3f} | {ratios[:, k].max():.3f} |")
+    # the same without the torque's filter: the logged torque at the held-out rows minus the consistent fit's
+    # prediction at the filtered states; the drives' own torque ripple from the quantised encoders is in it
+    idx, q, qd, qdd, _, _ = prepare(p.log, ident.cutoff)
+    hold = slice(ident.fit_rows, ident.fit_rows + ident.holdout_rows)
+    pred = np.asarray(dynamics_for(model).base_regressor(q[hold], qd[hold], qdd[hold])) @ ident.physical
+    raw = np.sqrt(np.mean((p.log.tau[idx][hold] - pred) ** 2, axis=0))
+    clean_ripple = np.sqrt(np.mean((p.clean.tau[idx][hold] - pred) ** 2, axis=0))
+    out += ["", "Without the filter on the torque (the logged torque at the held-out rows minus the consistent fit's "
+            "prediction at the filtered states), RMS per joint: " + ", ".join(
+                f"{jn} {x:.4g} N m" for jn, x in zip(model.joint_names, raw)) + " against the raw noise "
+            + ", ".join(f"{x:.4g}" for x in p.noise) + " N m: the rest is the torque ripple the PD loop makes from "
+            "the quantised encoders (backward-difference rates), a real torque above the filter's band that the "
+            "positions do not resolve; the fit therefore compares both sides in the filter's band. (The "
+            "same residual of the noise-free log: " + ", ".join(f"{x:.4g}" for x in clean_ripple) + " N m.)"]
     bad = [(s, consistency_problems(r.ident.identified_model())) for s, r in enumerate(runs)]
     out += ["", "Physically consistent (mass > 0, inertia about the centre of mass positive definite, triangle "
             "inequalities): " + ("every identified model, all seeds." if not any(b for _, b in bad) else

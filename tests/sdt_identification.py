@@ -81,6 +81,7 @@ class Proof:
     excitation: object
     kp: list
     kd: list
+    clean: LogData                        # the same log without the noise
 
 
 def run_proof(seed: int = 0, reference=None, identify_kwargs=None) -> Proof:
@@ -108,4 +109,4 @@ def run_proof(seed: int = 0, reference=None, identify_kwargs=None) -> Proof:
     _, q, qd, qdd, tau, _ = prepare(log, ident.cutoff)
     Yb = np.asarray(dyn.base_regressor(q[hold], qd[hold], qdd[hold]))
     true_rms = np.sqrt(np.mean((tau[hold] - Yb @ beta_true) ** 2, axis=0))
-    return Proof(model, truth, ident, log, run, beta_true, sigma, filtered, true_rms, exc, kp, kd)
+    return Proof(model, truth, ident, log, run, beta_true, sigma, filtered, true_rms, exc, kp, kd, clean)
