@@ -488,7 +488,8 @@ class Identification:
         head = (f"{'base parameter':{w}s}  {'unit':7s}" + (f"  {'true':>12s}" if true is not None else "")
                 + f"  {'OLS':>12s}  {'std':>10s}  {'WLS':>12s}  {'std':>10s}  {'consistent':>12s}"
                 + ("  (WLS-true)/std" if true is not None else ""))
-        lines = [head]
+        lines = [f"base parameters of {self.model.name} (motor side, tau_m = Y_b pi_b; link parameters in each link's "
+                 f"frame, inertias about its origin), standard deviations from the fitted rows' residuals:", head]
         for i, name in enumerate(self.base.names):
             unit = parameter_unit(name)
             cells = f"{name:{w}s}  {unit:7s}"
@@ -520,6 +521,9 @@ class Identification:
 
     def to_json(self) -> dict:
         return {"model": self.model.name, "log": self.source, "torque_side": self.torque_side,
+                "torque_unit": "N m (N for a prismatic joint's joint torque)",
+                "parameters": "motor side, tau_m = Y_b pi_b; links in their own frames, inertias about the frame's "
+                              "origin (docs/identification.md)",
                 "cutoff_hz": self.cutoff, "decimation": self.decimation, "fit_rows": self.fit_rows,
                 "holdout_rows": self.holdout_rows, "condition_number": self.condition,
                 "joints": list(self.model.joint_names),
