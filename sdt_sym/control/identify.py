@@ -643,12 +643,14 @@ def identify(model: RobotModel, log: LogData, cutoff: float | None = DEFAULT_CUT
         else:
             _, _, Vt = np.linalg.svd(A / scale)
             v = Vt[-1]
-            weak = [base.names[i] for i in np.argsort(-np.abs(v))[:3] if abs(v[i]) > 0.2]
+            order = np.argsort(-np.abs(v))
+            weak = [base.names[i] for i in order[:3] if abs(v[i]) > 0.2] or [base.names[order[0]]]
         owner = {nm: (i // 10 if i < 10 * n else (i - 10 * n) // 3) for nm, i in zip(base.names, base.indices)}
         joints = sorted({model.joint_names[owner[w]] for w in weak}, key=model.joint_names.index)
         cols = ", ".join(f"q_{j}" for j in joints)
         raise IdentificationError([
-            f"{src}: columns {cols}: the motion does not excite the base parameters {', '.join(weak)} "
+            f"{src}: column{'s' if len(joints) > 1 else ''} {cols}: the motion does not excite the base "
+            f"parameter{'s' if len(weak) > 1 else ''} {', '.join(weak)} "
             f"(condition number of the scaled regressor {cond:.3g}, at most {MAX_CONDITION:g}): a rank-deficient "
             f"excitation; log a richer motion of these joints (sdt-gen excite)"])
     # ordinary least squares

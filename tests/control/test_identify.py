@@ -298,6 +298,21 @@ def test_a_rank_deficient_excitation_is_refused_naming_the_joint(case, tmp_path,
     assert len(lines) == 1 and "q_elbow" in lines[0] and "rank-deficient" in lines[0]
 
 
+def test_a_single_sine_of_both_joints_is_refused_by_its_condition_number(case):
+    """Both joints on one sine, in phase: every joint moves, yet the regressor's columns are dependent."""
+    model = case["model"]
+    t = case["t"]
+    s = np.sin(2 * math.pi * 0.2 * t)
+    q = np.column_stack([0.5 * s, 0.3 + 0.05 * s])
+    qd, qdd = np.gradient(q, t, axis=0), None
+    qdd = np.gradient(qd, t, axis=0)
+    log = LogData("sine.csv", t, q, qd, qdd, _torques(case["truth"], q, qd, qdd), False)
+    with pytest.raises(IdentificationError) as exc:
+        identify(model, log, cutoff=0, dyn=case["dyn"])
+    (line,) = exc.value.problems
+    assert line.startswith("sine.csv: columns q_shoulder, q_elbow:") and "condition number" in line, line
+
+
 def test_read_log_takes_a_byte_order_mark_comments_and_extra_columns(tmp_path):
     model = load_model("planar_2r")
     path = tmp_path / "log.csv"
