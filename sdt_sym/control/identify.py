@@ -641,7 +641,7 @@ def identify(model: RobotModel, log: LogData, cutoff: float | None = DEFAULT_CUT
         if len(dead):
             weak = [base.names[i] for i in dead]
         else:
-            _, _, Vt = np.linalg.svd(A / scale)
+            _, _, Vt = np.linalg.svd(A / scale, full_matrices=False)
             v = Vt[-1]
             order = np.argsort(-np.abs(v))
             weak = [base.names[i] for i in order[:3] if abs(v[i]) > 0.2] or [base.names[order[0]]]
