@@ -103,6 +103,8 @@ STEP_TOLERANCE = 0.01
 EDGE_PERIODS = 10
 #: Largest magnitude of a number in a log (s, rad, m, N m and their rates): beyond it the dynamics overflow.
 MAX_VALUE = 1e9
+#: The rows kept are decimated further if their base regressor would hold more numbers than this (160 MB).
+MAX_REGRESSOR_ENTRIES = 20_000_000
 #: At most this many problems of a log are listed.
 MAX_PROBLEMS = 20
 #: A joint whose filtered rate has an RMS below this over the fitted rows [rad/s, or m/s] does not move: its
@@ -556,7 +558,7 @@ def model_with(model: RobotModel, pi: np.ndarray) -> RobotModel:
     return dataclasses.replace(model, joints=tuple(joints), sha256=digest)     # its own generated code
 
 
-def prepare(log: LogData, cutoff: float):
+def prepare(log: LogData, cutoff: float, least_decimation: int = 1):
     """The signals the fit sees: ``(rows kept, q, qd, qdd, tau, decimation)``, every column through the
     same zero-phase filter (none with ``cutoff`` 0), rates and accelerations the log lacks by central
     differences of the filtered positions, the filter's edges (:data:`EDGE_PERIODS` cut-off periods) dropped, decimated to
@@ -579,6 +581,7 @@ def prepare(log: LogData, cutoff: float):
         D = max(1, int(fs // (2 * cutoff)))
     else:
         edge, D = (0 if log.qd is not None and log.qdd is not None else 1), 1
+    D = max(D, int(least_decimation))
     idx = np.arange(edge, len(log.t) - edge, D)
     return idx, q[idx], qd[idx], qdd[idx], tau[idx], D
 
@@ -612,7 +615,9 @@ def identify(model: RobotModel, log: LogData, cutoff: float | None = DEFAULT_CUT
     filter_len = 27                                      # scipy's filtfilt pad length for order 4
     min_rows = (2 * EDGE_PERIODS * int(math.ceil(fs / cutoff)) + filter_len + 1) if cutoff else 0
     D = max(1, int(fs // (2 * cutoff))) if cutoff else 1
-    idx, q, qd, qdd, tau, D = prepare(log, cutoff) if len(log.t) > min_rows else ((), None, None, None, None, D)
+    # the base regressor of every kept row is held at once: at most MAX_REGRESSOR_ENTRIES numbers
+    D = max(D, int(math.ceil(len(log.t) * n * r / MAX_REGRESSOR_ENTRIES)))
+    idx, q, qd, qdd, tau, D = prepare(log, cutoff, D) if len(log.t) > min_rows else ((), None, None, None, None, D)
     K = len(idx)
     K_hold = int(round(holdout * K))
     K_fit = K - K_hold
