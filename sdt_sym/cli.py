@@ -1218,7 +1218,7 @@ def cmd_identify(args) -> int:
         texts[outputs[1]] = export_side_file(ident)
     else:
         path, display = resolve_model_path(args.model)
-        texts[out] = write_identified(path, result, display)
+        texts[out] = write_identified(path, result, display, out_display=str(out))
     print(result.table())
     if args.json is not None:
         doc = result.to_json()

@@ -761,7 +761,8 @@ def _number(x: float) -> float:
     return float(f"{x:.9g}") + 0.0                       # + 0.0: no -0.0 in the file
 
 
-def write_identified(path: str | Path, ident: Identification, display: str | None = None) -> str:
+def write_identified(path: str | Path, ident: Identification, display: str | None = None,
+                     out_display: str | None = None) -> str:
     """The model file's text with the identified masses, centres of mass, inertias, rotor inertias and
     viscous frictions; every comment and the layout of the rest kept (``tomlkit``).  The text is read back
     by the model reader, which must see exactly the identified model; else :class:`IdentificationError`."""
@@ -820,12 +821,17 @@ def write_identified(path: str | Path, ident: Identification, display: str | Non
                                     viscous_friction=_number(j.actuator.viscous_friction))
         expect.append(dataclasses.replace(j, link=link_w, actuator=act_w))
     text = tomlkit.dumps(doc)
+    out_display = out_display or display                 # the read-back's warnings name the file to be written
     try:
-        after = parse_model(parse_toml(text.encode("utf-8"), display), source=display)
+        after = parse_model(parse_toml(text.encode("utf-8"), out_display), source=out_display)
     except ModelError as exc:
         raise IdentificationError([f"{display}: the identified model would not be a valid model file: "
                                    f"{exc.problems[0]}"]) from None
-    before = parse_model(parse_toml(raw, display), source=display)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")                  # the input's own warnings were shown when it was loaded
+        before = parse_model(parse_toml(raw, display), source=out_display)
     if dataclasses.replace(after, sha256="") != dataclasses.replace(before, joints=tuple(expect), sha256=""):
         raise IdentificationError([f"{display}: the edited file does not read back as the identified model"])
     problems = consistency_problems(after)
