@@ -249,6 +249,19 @@ def test_identify_from_a_urdf_writes_a_urdf_and_its_side_file(case, tmp_path, ca
     assert again.joints[1].actuator.viscous_friction > 0          # the truth's B = 0.3 comes back written
 
 
+def test_identify_never_writes_through_a_link(case, tmp_path, capsys):
+    victim = tmp_path / "victim.toml"
+    victim.write_text("precious\n")
+    out = tmp_path / "id.toml"
+    out.symlink_to(victim)
+    data = _write_log(tmp_path / "log.csv", case, rows=4000)
+    for force in ((), ("--force",)):
+        code, _, err = _run(["identify", "--model", "planar_2r", "--data", str(data), "--out", str(out), *force, "-q"],
+                            capsys)
+        assert code == 2 and "symbolic link" in err and len(err.strip().splitlines()) == 1
+        assert victim.read_text() == "precious\n" and out.is_symlink()
+
+
 def _bad(tmp_path, capsys, text, out_name="id.toml", extra=()):
     src = tmp_path / "planar_2r.toml"
     shutil.copy(MODEL_FILE, src)
