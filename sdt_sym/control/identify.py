@@ -558,6 +558,12 @@ def model_with(model: RobotModel, pi: np.ndarray) -> RobotModel:
     return dataclasses.replace(model, joints=tuple(joints), sha256=digest)     # its own generated code
 
 
+def _decimation(fs: float, cutoff: float) -> int:
+    """Rows per kept row: two kept per cut-off period (a rate read from rounded times, 999.9999 Hz, counts
+    as 1000 Hz)."""
+    return max(1, int(math.floor(fs / (2 * cutoff) * (1 + 1e-9))))
+
+
 def prepare(log: LogData, cutoff: float, least_decimation: int = 1):
     """The signals the fit sees: ``(rows kept, q, qd, qdd, tau, decimation)``, every column through the
     same zero-phase filter (none with ``cutoff`` 0), rates and accelerations the log lacks by central
@@ -578,7 +584,7 @@ def prepare(log: LogData, cutoff: float, least_decimation: int = 1):
     tau = filt(log.tau)
     if cutoff:
         edge = EDGE_PERIODS * int(math.ceil(fs / cutoff))
-        D = max(1, int(fs // (2 * cutoff)))
+        D = _decimation(fs, cutoff)
     else:
         edge, D = (0 if log.qd is not None and log.qdd is not None else 1), 1
     D = max(D, int(least_decimation))
@@ -614,7 +620,7 @@ def identify(model: RobotModel, log: LogData, cutoff: float | None = DEFAULT_CUT
     r, n = base.count, model.n
     filter_len = 27                                      # scipy's filtfilt pad length for order 4
     min_rows = (2 * EDGE_PERIODS * int(math.ceil(fs / cutoff)) + filter_len + 1) if cutoff else 0
-    D = max(1, int(fs // (2 * cutoff))) if cutoff else 1
+    D = _decimation(fs, cutoff) if cutoff else 1
     # the base regressor of every kept row is held at once: at most MAX_REGRESSOR_ENTRIES numbers
     D = max(D, int(math.ceil(len(log.t) * n * r / MAX_REGRESSOR_ENTRIES)))
     idx, q, qd, qdd, tau, D = prepare(log, cutoff, D) if len(log.t) > min_rows else ((), None, None, None, None, D)

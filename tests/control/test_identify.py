@@ -128,6 +128,25 @@ def test_the_output_may_not_be_an_input_nor_overwrite_without_force(case, tmp_pa
     assert code == 2 and ".toml" in err and not (tmp_path / "x.urdf").exists()
 
 
+def test_the_filter_is_zero_phase_and_the_derivatives_are_the_analytic_ones():
+    """A 0.5 Hz motion through the 10 Hz filter: positions unchanged and undelayed, rates and accelerations by
+    differences equal to the closed forms (a delay of one sample would show as 3e-3 of the rate)."""
+    from sdt_sym.control.identify import prepare
+
+    t = np.arange(0, 8, 0.001)
+    w = 2 * math.pi * 0.5
+    q = np.column_stack([np.sin(w * t), 0.5 * np.cos(2 * w * t)])
+    qd = np.column_stack([w * np.cos(w * t), -w * np.sin(2 * w * t)])
+    qdd = np.column_stack([-w * w * np.sin(w * t), -2 * w * w * np.cos(2 * w * t)])
+    log = LogData("x", t, q, None, None, qdd.copy(), True)
+    idx, qf, qdf, qddf, tauf, D = prepare(log, 10.0)
+    assert D == 50 and idx[0] == 1000 and idx[-1] <= len(t) - 1000
+    assert np.allclose(qf, q[idx], atol=1e-6)
+    assert np.allclose(qdf, qd[idx], atol=1e-5 * w)
+    assert np.allclose(qddf, qdd[idx], atol=1e-4 * w * w)
+    assert np.allclose(tauf, qdd[idx], atol=1e-4 * w * w)
+
+
 def test_consistency_is_the_pseudo_inertia_being_positive_definite():
     """Wensing, Kim and Slotine (2017): J > 0 exactly when m > 0, I_c > 0 and the triangle inequalities
     hold; here checked against principal moments chosen on either side of the triangle inequality."""
