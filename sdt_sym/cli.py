@@ -65,7 +65,7 @@ from sdt_sym.model.robot import InputError, bundled_models, load_model
 
 EXIT_STALE, EXIT_INPUT, EXIT_BUILD, EXIT_INTERNAL = 1, 2, 3, 4
 COMMANDS = ("generate", "check", "trajectory", "tune", "sil", "simulate", "report", "calibrate", "export", "sweep",
-            "readings", "motion")
+            "readings", "motion", "cue")
 #: Set to 1 to get the traceback with an error.
 DEBUG_ENV = "SDT_SYM_DEBUG"
 SUBSTEPS = (1, 1000)              # RK4 steps per interpolation period
@@ -414,6 +414,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="overwrite files in --out that sdt-gen did not write, or that changed since")
     p.add_argument("--study", type=Path, default=None, metavar="DIR",
                    help="report on the sweep in DIR instead: study.md and PNGs in --out")
+    p.add_argument("--flight", default=None, metavar="FILE_OR_NAME",
+                   help="add a motion-cueing section: the classical washout of this flight (docs/flight-format.md), "
+                        "its perception score and closed loop")
+    p = sub.add_parser("cue", help="motion cueing: a flight (docs/flight-format.md) to an SDT trajectory, its "
+                                   "perception score and its nonlinear closed loop")
+    _common(p)
+    p.add_argument("flight", metavar="FLIGHT", help="flight file (.csv) or bundled flight name")
+    p.add_argument("--method", default="washout", choices=["washout", "optimal", "mpc"],
+                   help="classical washout (default), optimal or model-predictive cueing")
+    p.add_argument("--washout", default=None, metavar="FILE",
+                   help="washout parameters (TOML, the keys of sdt_sym.control.cueing.WashoutParameters)")
+    p.add_argument("--out", type=output_folder, required=True,
+                   help="write trajectory.csv, the perceived-against-flight plots (PNG) and score.json here: a new "
+                        f"folder or one sdt-gen wrote results into (it records them in {RESULT_RECORD})")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite files in --out that sdt-gen did not write, or that changed since")
     p = sub.add_parser("calibrate", help="fit the link masses and inertias to target J_eff,max (the SDT: Table 1)")
     _common(p)
     _motion_arg(p)
@@ -1187,6 +1203,103 @@ def cmd_report(args) -> int:
     return 0
 
 
+def _cue_run(model, dyn, flight, method: str, params, log):
+    """Cue ``flight`` with ``method``, check its limits and ratings and run its closed loop: (result, score,
+    closed loop); a trajectory beyond a rating or a saturated or unsettled closed loop is an error (exit 2)."""
+    from sdt_sym.control.cueing import check_trajectory, closed_loop, cue, flight_perception, score, sdt_perception
+
+    res = cue(model, dyn, flight, method, params)
+    for note in res.notes:
+        log(f"{method}: {note}")
+    where = f"{flight.source}: {method}"
+    violations = check_trajectory(model, dyn, res.traj)
+    if violations:
+        raise CommandError(*(f"{where}: {v}" for v in violations))
+    sc = score(flight_perception(flight), sdt_perception(model, dyn, res.traj))
+    loop = closed_loop(model, dyn, res.traj)
+    if loop.saturated or loop.status != "settled":
+        raise CommandError(f"{where}: the nonlinear closed loop is {loop.status}"
+                           + "".join(f"; {p}" for p in loop.problems))
+    return res, sc, loop
+
+
+def cue_document(model, flight, res, sc, loop) -> dict:
+    """What ``sdt-gen cue`` writes to score.json (units in the keys' names and in ``frame``)."""
+    import numpy as np
+
+    return {
+        "flight": {"name": flight.name, "source": flight.source, "title": flight.title, "kind": flight.kind,
+                   "duration_s": flight.duration, "samples": int(len(flight.t))},
+        "method": res.method, "notes": list(res.notes),
+        "frame": "head frame H: x forward, y right, z head to seat; rates [deg/s], tilt [deg], G vector [g] "
+                 "(+1 Gz at rest); errors are SDT minus flight",
+        "score": sc.as_dict(),
+        "trajectory": {"duration_s": float(res.traj.t[-1]), "period_s": float(res.traj.period),
+                       "samples": int(len(res.traj.t)), "peak_g_level": float(np.max(res.traj.g_level))},
+        "closed_loop": {"controller": "generated PD + inverse-dynamics feedforward, discrete, torque held, saturation "
+                                      "at the rated torques; nonlinear plant with the load error of the cabin "
+                                      "scenario",
+                        "status": loop.status,
+                        "joints": {n: {"max_abs_error_rad": e, "rms_error_rad": r, "peak_motor_torque": pk,
+                                       "torque_margin": m, "kp": kp, "kd": kd}
+                                   for n, e, r, pk, m, kp, kd in zip(model.joint_names, loop.max_error, loop.rms_error,
+                                                                    loop.peak_torque, loop.torque_margin, loop.kp,
+                                                                    loop.kd)}},
+    }
+
+
+def cmd_cue(args) -> int:
+    import json
+
+    from sdt_sym.control.cueing import load_washout, trajectory_csv
+    from sdt_sym.control.generated import dynamics_for
+    from sdt_sym.files import FolderError, check_result_folder, write_result_folder
+    from sdt_sym.model.flight import load_flight
+    from sdt_sym.report.plots import CUEING_FIGURES, plot_cueing
+
+    log = _log(args.quiet)
+    names = ["trajectory.csv", "score.json"] + [f"{stem}.png" for stem, _ in CUEING_FIGURES]
+    try:
+        check_result_folder(args.out, names, args.force, "sdt-gen cue")
+    except FolderError as exc:
+        raise CommandError(f"{exc}")
+    if args.washout is not None and args.method != "washout":
+        raise CommandError(f"--washout sets the classical washout's parameters; --method {args.method} does not use "
+                           "them")
+    params = load_washout(args.washout) if args.washout is not None else None
+    flight = load_flight(args.flight)
+    require_compiler("cue")
+    model = load(args)
+    from sdt_sym.control.cabin import gimbal_chain
+
+    gimbal_chain(model)                      # the SDT's structure, or one line (exit 2)
+    dyn = dynamics_for(model)
+    res, sc, loop = _cue_run(model, dyn, flight, args.method, params, log)
+    print(f"{flight.name or flight.source}: {args.method}, {flight.duration:.3f} s of flight, trajectory "
+          f"{res.traj.t[-1]:.3f} s (run-out included); perceived in the SDT against the flight (head frame H)")
+    print(f"  {'channel':30s} {'RMS':>9s} {'peak':>9s} {'threshold':>10s} {'within [%]':>10s}")
+    for c in sc.channels:
+        print(f"  {c.label + ' [' + c.unit + ']':30s} {c.rms:9.4g} {c.peak:9.4g} {c.threshold:10.3g} "
+              f"{100 * c.within:10.1f}")
+    print(f"  nonlinear closed loop: {loop.status}; per joint ({', '.join(model.joint_names)}):")
+    print(f"    {'max |e| [mrad]':24s} " + " ".join(f"{1e3 * e:9.4f}" for e in loop.max_error))
+    print(f"    {'torque margin [%]':24s} " + " ".join(f"{'n/a':>9s}" if m is None else f"{100 * m:9.1f}"
+                                                       for m in loop.torque_margin))
+    doc = cue_document(model, flight, res, sc, loop)
+    title = f"{flight.name or 'flight'}: {args.method}"
+    files = {"trajectory.csv": trajectory_csv(model, res.traj), "score.json": json.dumps(doc, indent=2) + "\n"}
+    for stem, keys in CUEING_FIGURES:
+        files[f"{stem}.png"] = plot_cueing(sc, keys, f"{title}: perceived in the SDT against the flight (head frame H)")
+    try:
+        write_result_folder(args.out, files, args.force, "sdt-gen cue")
+    except FolderError as exc:
+        raise CommandError(f"{exc}")
+    except OSError as exc:
+        raise CommandError(f"{exc.filename or args.out}: cannot write ({exc.strerror or exc})")
+    log(f"wrote {len(files)} files to {args.out}")
+    return 0
+
+
 def cmd_calibrate(args) -> int:
     from sdt_sym.paper.calibrate import CalibrationError, calibrate, read_targets, write_calibrated
     from sdt_sym.model.robot import resolve_model_path
@@ -1255,13 +1368,17 @@ def check_inputs(args) -> str | None:
     from sdt_sym.model.robot import MAX_FILE_BYTES
     from sdt_sym.model.urdf import MAX_BYTES as URDF_BYTES
 
+    from sdt_sym.model.flight import MAX_FLIGHT_BYTES
+
     for attr, what in (("model", "model file"), ("plant_model", "model file"), ("motion", "motion file"),
-                       ("actuators", "side file"), ("cabin", "cabin program")):
+                       ("actuators", "side file"), ("cabin", "cabin program"), ("flight", "flight file"),
+                       ("washout", "washout file")):
         value = getattr(args, attr, None)
         if not (isinstance(value, str) and value):
             continue
         urdf = attr in ("model", "plant_model") and value.lower().endswith(".urdf")
-        problem = input_file_problem(Path(value), "URDF" if urdf else what, URDF_BYTES if urdf else MAX_FILE_BYTES)
+        limit = URDF_BYTES if urdf else MAX_FLIGHT_BYTES if attr == "flight" else MAX_FILE_BYTES
+        problem = input_file_problem(Path(value), "URDF" if urdf else what, limit)
         if problem:
             return f"--{attr.replace('_', '-')} {_shown(value)}: {problem}"
     return None
@@ -1278,7 +1395,8 @@ def _same_file(a: Path, b: Path) -> bool:
 
 def check_outputs(args) -> str | None:
     """Why the output files of ``args`` would overwrite an input file or each other (None if they do not)."""
-    inputs = [(f"--{attr.replace('_', '-')}", Path(v)) for attr in ("model", "plant_model", "motion", "actuators", "cabin")
+    inputs = [(f"--{attr.replace('_', '-')}", Path(v)) for attr in ("model", "plant_model", "motion", "actuators", "cabin",
+                                                                    "flight", "washout")
               if isinstance(v := getattr(args, attr, None), str) and Path(v).is_file()]
     outputs = [(f"--{attr.replace('_', '-')}", v) for attr in ("csv", "plot", "json", "urdf", "cues_csv", "cues_plot",
                                                            "perception_csv")
@@ -1397,7 +1515,8 @@ def main(argv: list[str] | None = None) -> int:
     debug = os.environ.get(DEBUG_ENV, "").strip() not in ("", "0")
     handlers = {"generate": cmd_generate, "check": cmd_check, "trajectory": cmd_trajectory, "tune": cmd_tune,
                 "calibrate": cmd_calibrate, "sil": cmd_sil, "simulate": cmd_simulate, "report": cmd_report,
-                "export": cmd_export, "sweep": cmd_sweep, "readings": cmd_readings, "motion": cmd_motion}
+                "export": cmd_export, "sweep": cmd_sweep, "readings": cmd_readings, "motion": cmd_motion,
+                "cue": cmd_cue}
     with warnings.catch_warnings(), _terminate_as_interrupt():
         warnings.showwarning = _show_warning
         try:

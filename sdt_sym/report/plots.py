@@ -7,7 +7,7 @@ import numpy as np
 
 from sdt_sym.version import require
 
-__all__ = ["figure", "plot_cues", "plot_errors", "plot_structural", "plot_tracking", "plot_trajectory", "png",
+__all__ = ["CUEING_FIGURES", "figure", "plot_cues", "plot_cueing", "plot_errors", "plot_structural", "plot_tracking", "plot_trajectory", "png",
            "scenario_files"]
 
 
@@ -158,4 +158,32 @@ def plot_cues(cues, segment_cues, thresholds, title: str = "") -> bytes:
         ax.legend(fontsize=7, loc="upper right", ncol=3)
     axes[0, 0].set_title((title or f"Pilot cues at '{cues.point}'") + " (head frame H)")
     axes[-1, 0].set_xlabel("t [s]")
+    return png(plt, fig)
+
+
+#: The figures of :func:`plot_cueing`: file stem, the score's channel keys on its panels.
+CUEING_FIGURES = (("perceived_roll", ("perceived_roll_rate", "perceived_roll")),
+                  ("perceived_pitch", ("perceived_pitch_rate", "perceived_pitch")),
+                  ("perceived_yaw", ("perceived_yaw_rate",)),
+                  ("specific_force", ("Gx", "Gy", "Gz")))
+
+
+def plot_cueing(score, keys, title: str = "") -> bytes:
+    """The SDT's perception against the flight's along one axis (a :class:`sdt_sym.control.cueing.Score`):
+    per channel in ``keys`` one panel, the flight's perception (black) with its detection band (+- the
+    threshold, shaded) and the SDT's (blue), head frame H (x forward, y right, z head to seat)."""
+    by_key = {c.key: c for c in score.channels}
+    plt, fig, axes = figure(len(keys), height=2.4)
+    for ax, key in zip(axes[:, 0], keys):
+        c = by_key[key]
+        a, b = score.flight[key], score.sdt[key]
+        ax.fill_between(score.t, a - c.threshold, a + c.threshold, color="0.8", lw=0,
+                        label=f"flight +- threshold {c.threshold:.3g} {c.unit}")
+        ax.plot(score.t, a, color="k", lw=1.3, label="flight")
+        ax.plot(score.t, b, color="tab:blue", lw=1.1, label=f"SDT (within {100 * c.within:.0f} % of the time)")
+        ax.set_ylabel(f"{c.label}, H [{c.unit}]", fontsize=8)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[0, 0].set_title(title or "Perceived in the SDT against the flight (head frame H)")
+    axes[-1, 0].set_xlabel("t from the flight's first sample [s]")
     return png(plt, fig)
