@@ -346,7 +346,7 @@ def washout(model, dynamics, flight, params: WashoutParameters | None = None) ->
     R, g0 = chain.radius, chain.g0
     alpha_max = p.arm_accel_max if p.arm_accel_max is not None else arm_acceleration_limit(model, dynamics)
     T = float(flight.t[-1] - flight.t[0])
-    tail = 40.0
+    tail = 10.0
     while True:
         tc, att, w, glev, g_max = _filtered(flight, p, chain, alpha_max, tail)
         sp, w_spline = CubicSpline(tc, att, axis=0), CubicSpline(tc, w)

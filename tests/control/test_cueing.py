@@ -165,3 +165,22 @@ def test_unknown_or_missing_method(sdt):
     fl = synthetic(2.0, lambda t: np.column_stack([0 * t, 0 * t, -np.ones_like(t)]))
     with pytest.raises(CueingError, match="unknown cueing method 'wash'"):
         cue(model, dyn, fl, "wash")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["level_turn", "climbing_turn", "graveyard_spiral", "takeoff", "leans"])
+def test_every_bundled_flight_is_cued_within_every_rating(sdt, name):
+    """The washout of each bundled flight keeps every joint limit and motor rating, and the nonlinear closed
+    loop (generated controller, saturation at the ratings, the cabin scenario's load error) never saturates
+    and settles; the perception score covers the whole flight."""
+    from sdt_sym.model.flight import load_flight
+
+    model, dyn = sdt
+    fl = load_flight(name)
+    tr = washout(model, dyn, fl).traj
+    assert check_trajectory(model, dyn, tr) == []
+    loop = closed_loop(model, dyn, tr)
+    assert not loop.saturated and loop.status == "settled", loop.problems
+    assert all(m is not None and m > 0.05 for m in loop.torque_margin)
+    sc = score(flight_perception(fl), sdt_perception(model, dyn, tr))
+    assert len(sc.t) == len(fl.t)
