@@ -1175,6 +1175,8 @@ def cmd_report(args) -> int:
     from sdt_sym.runtime.engine import SimulationError
     from sdt_sym.paper.report import write_report
 
+    if args.study is not None and args.flight is not None:
+        raise CommandError("--flight adds a cueing section to the model's report; a study's report (--study) has none")
     if args.study is not None:
         from sdt_sym.report.study import write_study_report
 
@@ -1182,8 +1184,17 @@ def cmd_report(args) -> int:
             print(p)
         return 0
 
+    flight = None
+    if args.flight is not None:                  # a bad flight file: one line per problem before any work
+        from sdt_sym.model.flight import load_flight
+
+        flight = load_flight(args.flight)
     require_compiler("report")
     model = load(args)
+    if flight is not None:
+        from sdt_sym.control.cabin import gimbal_chain
+
+        gimbal_chain(model)                      # the cueing section needs the SDT's structure
     prog = _load_program(args, model)            # a model without a motion: the one-line hint
     if args.natural_frequency is not None or model.lowest_natural_frequency is None:
         from sdt_sym.control.generated import dynamics_for
@@ -1193,7 +1204,8 @@ def cmd_report(args) -> int:
     try:
         source = getattr(args, "omega_r_source", None)
         paths = write_report(model, args.motion, args.out, log=_log(args.quiet), force=args.force,
-                             omega_r_source=None if source is None or source.startswith("the model's") else source)
+                             omega_r_source=None if source is None or source.startswith("the model's") else source,
+                             flight=flight)
     except (SimulationError, ValueError) as exc:
         raise CommandError(f"{exc}")
     except OSError as exc:             # a parent that is a file, no permission, a full disk

@@ -201,8 +201,10 @@ def tune_header(model, traj, doc: dict, rule: str) -> str:
             f"omega_r = {wr:g} rad/s; K_P = J_eff omega_r^2 / 4 at {kp}, K_D = 2 sqrt(K_P J_eff,max)")
 
 
-def write_report(model, motion: str, out, log=None, force: bool = False, omega_r_source: str | None = None):
-    """:func:`sdt_sym.report.document.write_report` with the commentary this model gets."""
+def write_report(model, motion: str, out, log=None, force: bool = False, omega_r_source: str | None = None,
+                 flight=None):
+    """:func:`sdt_sym.report.document.write_report` with the commentary this model gets (``flight``: a flight
+    for the motion-cueing section)."""
     return document.write_report(model, motion, out, log=log, force=force, commentary=commentary_for(model),
-                                 omega_r_source=omega_r_source)
+                                 omega_r_source=omega_r_source, flight=flight)
 

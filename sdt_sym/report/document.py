@@ -33,8 +33,8 @@ from sdt_sym.report.plots import plot_errors, plot_structural, plot_tracking, pl
 from sdt_sym.files import check_result_folder, write_result_folder
 from sdt_sym.model.motion import SCENARIOS, load_motion, sample
 
-__all__ = ["Commentary", "Document", "Runs", "build_report", "compute", "findings", "literal", "md_literal", "plain",
-           "write_report"]
+__all__ = ["Commentary", "Document", "Runs", "build_report", "compute", "cueing_runs", "cueing_section", "findings",
+           "literal", "md_literal", "plain", "write_report"]
 
 #: The payload of the model-mismatch section: mass [kg] on the last joint's link, and its offset [m].
 PAYLOAD_MASS, PAYLOAD_OFFSET = 25.0, (0.0, 0.10, 0.0)
@@ -83,6 +83,7 @@ class Runs:
     structural: list                  # :func:`sdt_sym.control.closedloop.structural_study`
     substepped: object                # nominal nonlinear with 8 RK4 steps per period
     started: float = field(default_factory=time.perf_counter)
+    cueing: dict | None = None        # :func:`cueing_runs` of a flight, or None (no cueing section)
 
     @property
     def names(self) -> list[str]:
@@ -113,9 +114,22 @@ def _quantised_runs(model, dyn, prog, exact) -> dict:
                                                        counts_per_rev=2.0**bits) for bits in ENCODER_BITS}
 
 
-def compute(model, motion: str = "typical", log=None, omega_r_source: str | None = None) -> Runs:
+def cueing_runs(model, dyn, flight) -> dict:
+    """The motion cueing the report states for ``flight`` (a :class:`sdt_sym.model.flight.Flight`): the
+    classical washout (:func:`sdt_sym.control.cueing.washout`), the limits and ratings its trajectory
+    exceeds, its perception score against the flight's and its nonlinear closed loop."""
+    from sdt_sym.control.cueing import check_trajectory, closed_loop, flight_perception, score, sdt_perception, washout
+
+    res = washout(model, dyn, flight)
+    return {"flight": flight, "result": res, "violations": [str(v) for v in check_trajectory(model, dyn, res.traj)],
+            "score": score(flight_perception(flight), sdt_perception(model, dyn, res.traj)),
+            "loop": closed_loop(model, dyn, res.traj)}
+
+
+def compute(model, motion: str = "typical", log=None, omega_r_source: str | None = None, flight=None) -> Runs:
     """Run every tuning and simulation the report states (``omega_r_source``: where the model's
-    omega_r came from when not from its own file, e.g. an estimate and its basis)."""
+    omega_r came from when not from its own file, e.g. an estimate and its basis; ``flight``: a flight
+    to cue, for the motion-cueing section)."""
     from sdt_sym.control.tuning import tuning_result
 
     say = log or (lambda msg: None)
@@ -140,7 +154,12 @@ def compute(model, motion: str = "typical", log=None, omega_r_source: str | None
     say("structural mode")
     study = structural_study(model, dyn, prog)
     fine = run_scenario(model, dyn, prog, "nominal", plant="nonlinear", substeps=8)
-    return Runs(model, dyn, prog, traj, tun, lti, findings(lti), nl, scaled, payload, quant, study, fine, started)
+    cueing = None
+    if flight is not None:
+        say(f"motion cueing of {flight.name or flight.source}")
+        cueing = cueing_runs(model, dyn, flight)
+    return Runs(model, dyn, prog, traj, tun, lti, findings(lti), nl, scaled, payload, quant, study, fine, started,
+                cueing)
 
 
 # ------------------------------------------------------------------ the document
@@ -523,18 +542,62 @@ def _engine(w: _Writer):
                            f"{1e3 * float(np.min(nl['nominal'].runs['pd'].max_abs_error)):.2f} mrad and more.")
 
 
+def cueing_section(w, model, cueing: dict) -> None:
+    """The motion-cueing section (``w``: a writer with ``h``, ``p``, ``fig`` and ``doc``): the flight, the
+    washout's settings, the perception score per channel, the limits and the nonlinear closed loop."""
+    from sdt_sym.report.plots import CUEING_FIGURES, plot_cueing
+
+    fl, res, sc, loop = cueing["flight"], cueing["result"], cueing["score"], cueing["loop"]
+    name = fl.name or fl.source
+    w.h(2, "cueing", f"Motion cueing: flight {literal(name)}")
+    w.p("cueing", f"Flight {literal(name)}" + (f" ({literal(fl.title)})" if fl.title else "")
+        + f", {fl.duration:.3g} s, {len(fl.t)} samples"
+        + (" (an aircraft state log converted to the head frame)" if fl.kind == "aircraft" else "")
+        + ", cued on this model by the classical washout (`sdt-gen cue`; docs/flight-format.md). "
+        + " ".join(f"{literal(n[0].upper() + n[1:])}." for n in res.notes)
+        + " The perception model (docs/perception.md) runs on the flight's own cues and on the SDT's (the "
+          "specific force and rates at the head from the generated point kinematics); per channel the RMS and "
+          "peak of the SDT's minus the flight's, in the head frame H, and the share of the flight's samples "
+          "where the difference is within the channel's detection threshold.")
+    w.doc.table(["channel", "unit", "RMS", "peak", "threshold", "within threshold [%]"],
+                [[c.label, c.unit, f"{c.rms:.4g}", f"{c.peak:.4g}", f"{c.threshold:.3g}", f"{100 * c.within:.1f}"]
+                 for c in sc.channels])
+    if cueing["violations"]:
+        w.p("cueing:limits", "The trajectory exceeds: " + "; ".join(cueing["violations"]) + ".")
+    else:
+        w.p("cueing:limits", "The trajectory keeps every joint limit and motor rating.")
+    margins = ", ".join(f"`{n}` " + ("n/a" if m is None else f"{100 * m:.1f} %")
+                        for n, m in zip(model.joint_names, loop.torque_margin))
+    w.p("cueing:loop", f"Nonlinear closed loop (the generated controller with the inverse dynamics fed forward, "
+                       f"discrete, saturation at the rated torques, the cabin scenario's load error): "
+                       f"{loop.status}; max |e| {_joined(model.joint_names, [1e3 * e for e in loop.max_error], '.4f')} "
+                       f"mrad; torque margins (1 - peak / rated) {margins}."
+                       + ("" if not loop.problems else " " + "; ".join(loop.problems) + "."))
+    for stem, keys in CUEING_FIGURES:
+        w.fig(f"cueing_{stem}", lambda title, keys=keys: plot_cueing(sc, keys, plain(title)),
+              f"{literal(name)}: perceived in the SDT against the flight (head frame H)",
+              f"Perceived in the SDT (blue) against the flight (black, its detection band shaded): "
+              f"{', '.join(k.replace('_', ' ') for k in keys)}.")
+
+
+def _cueing(w: _Writer):
+    if w.runs.cueing is not None:
+        cueing_section(w, w.runs.model, w.runs.cueing)
+
+
 #: The sections in order, each ``(name, writer)``; :meth:`Commentary.after` runs after each.
 SECTIONS = (("intro", _intro), ("tuning", _tuning), ("motion", _motion), ("lti", _lti), ("nonlinear", _nonlinear),
             ("mass_scale", _mass_mismatch), ("payload", _payload), ("quantisation", _quantisation),
-            ("structural", _structural), ("engine", _engine))
+            ("structural", _structural), ("engine", _engine), ("cueing", _cueing))
 
 
 def build_report(model, motion: str = "typical", log=None, commentary: Commentary | None = None,
-                 omega_r_source: str | None = None):
+                 omega_r_source: str | None = None, flight=None):
     """Compute everything and return ``(blocks, figures, data)``; ``commentary``
-    (default: none) adds what a layer above has to say about this model."""
+    (default: none) adds what a layer above has to say about this model; ``flight`` adds the
+    motion-cueing section."""
     c = commentary or Commentary()
-    runs = compute(model, motion, log, omega_r_source)
+    runs = compute(model, motion, log, omega_r_source, flight)
     c.start(runs)
     doc = Document()
     w = _Writer(doc, runs, c)
@@ -544,6 +607,12 @@ def build_report(model, motion: str = "typical", log=None, commentary: Commentar
     doc.p(f"Report computed in {time.perf_counter() - runs.started:.1f} s.")
     data = {"tuning": runs.tuning, "findings": runs.findings, "structural": [
         {k: v for k, v in r.items() if k not in ("step_t", "step_load")} for r in runs.structural]}
+    if runs.cueing is not None:
+        loop = runs.cueing["loop"]
+        data["cueing"] = {"flight": runs.cueing["flight"].name, "method": runs.cueing["result"].method,
+                          "score": runs.cueing["score"].as_dict(), "violations": runs.cueing["violations"],
+                          "closed_loop": {"status": loop.status, "max_abs_error_rad": list(loop.max_error),
+                                          "torque_margin": list(loop.torque_margin)}}
     data.update(c.data(runs))
     return doc.blocks, doc.figs, data
 
@@ -637,7 +706,8 @@ def _html(blocks, figs: dict[str, bytes], title: str) -> str:
 
 
 def write_report(model, motion: str, out: Path, log=None, force: bool = False,
-                 commentary: Commentary | None = None, omega_r_source: str | None = None) -> list[Path]:
+                 commentary: Commentary | None = None, omega_r_source: str | None = None,
+                 flight=None) -> list[Path]:
     """Compute the report, then write ``report.md``, ``report.html``, ``report.json`` and
     ``figures/*.png`` into ``out`` (each file whole; nothing is written before all is computed).
 
@@ -645,14 +715,15 @@ def write_report(model, motion: str, out: Path, log=None, force: bool = False,
     that it did not write (its record, :data:`sdt_sym.files.RECORD`) or that
     changed since is overwritten only with ``force``; that is checked before the
     report is computed and again, for every file, before anything is written.
-    Raises :class:`sdt_sym.files.FolderError` (a ValueError) otherwise.  ``commentary``:
+    Raises :class:`sdt_sym.files.FolderError` (a ValueError) otherwise.  ``commentary``, ``flight``:
     as for :func:`build_report`.
     """
     import json
 
     names = ["report.md", "report.html", "report.json"]
     check_result_folder(out, names, force, "sdt-gen report")
-    blocks, figs, data = build_report(model, motion, log=log, commentary=commentary, omega_r_source=omega_r_source)
+    blocks, figs, data = build_report(model, motion, log=log, commentary=commentary, omega_r_source=omega_r_source,
+                                      flight=flight)
     out = Path(out)
     title = blocks[0][2]
     files: dict[str, bytes | str] = {f"figures/{key}.png": png for key, png in figs.items()}

@@ -184,6 +184,7 @@ def plot_cueing(score, keys, title: str = "") -> bytes:
         ax.set_ylabel(f"{c.label}, H [{c.unit}]", fontsize=8)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
-    axes[0, 0].set_title(title or "Perceived in the SDT against the flight (head frame H)")
+    # a title from a file name: "$" shown as it is, not as matplotlib's mathtext
+    axes[0, 0].set_title((title or "Perceived in the SDT against the flight (head frame H)").replace("$", r"\$"))
     axes[-1, 0].set_xlabel("t from the flight's first sample [s]")
     return png(plt, fig)
