@@ -28,7 +28,6 @@ agree with their own attitude and kinematics.  Plain Python and numpy.
 """
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,15 +145,14 @@ def flight_of(name: str) -> Flight:
                   source=f"flight '{name}'", name=name)
 
 
-def main(argv=None) -> int:
+def main() -> None:
     """Rewrite the bundled flight files from :data:`PROFILES`."""
     from sdt_sym.files import atomic_write
 
     for name in PROFILES:
         atomic_write(BUNDLED_FLIGHTS / f"{name}.csv", flight_csv(flight_of(name)))
         print(f"wrote {BUNDLED_FLIGHTS.name}/{name}.csv")
-    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
