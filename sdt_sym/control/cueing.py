@@ -27,13 +27,15 @@ comes from the arm, its tilt from the gimbals).  The flight (linear interpolatio
 filtered at ``step`` s:
 
 * **rotation**: the flight's roll, pitch and yaw rates through second-order high-passes
-  ``s^2 / (s^2 + 2 zeta w s + w^2)`` (``rate_highpass`` w per axis, ``rate_damping`` zeta; w = 0 passes
-  the rate unfiltered), integrated as Z-Y-X Euler rates of H relative to L to the onset angles;
+  ``s^2 / (s^2 + 2 zeta w s + w^2)`` (``rate_highpass`` w per axis, ``rate_damping`` zeta; w = 0
+  passes the rate's change from its first sample unfiltered), integrated as Z-Y-X Euler rates of H
+  relative to L to the onset angles;
 * **sustained G to the arm**: the flight's G level ``|f|`` through a first-order low-pass
   (``g_lowpass`` s), ``G_arm = 1 + g_scale max(0, G - 1 - g_deadband)`` within [1, ``g_max``] (default: the G of 95 % of the
   arm's speed limit), the arm rate ``w = sqrt(g0 sqrt(G_arm^2 - 1) / R)``, its acceleration limited to
   ``arm_accel_max`` and smoothed by a critically damped second-order low-pass (``arm_smoothing`` rad/s);
-  the SDT starts at rest (the low-pass starts from 1 G);
+  the SDT starts at rest (the low-pass starts from 1 G, the high-passes at rest on the flight's first
+  sample, as if it had held for ever: a flight that starts in a rotation gives no onset for it);
 * **run-out**: after the flight's last sample the input goes in a smooth step (``runout_blend`` s) to a
   pilot at rest (1 G, no rotation), until the machine is at rest (:data:`REST_RATE`), so that the trajectory ends where the closed
   loop can hold it; the score covers the flight's own time;
@@ -205,9 +207,10 @@ def _lsim(num, den, u, t):
 
 
 def _highpass2(u, t, w, zeta):
+    """Second-order high-pass, its state at rest on u[0] (the first sample held before: no output)."""
     if w == 0:
-        return u.copy()
-    return _lsim([1.0, 0.0, 0.0], [1.0, 2 * zeta * w, w * w], u, t)
+        return u - u[0]
+    return _lsim([1.0, 0.0, 0.0], [1.0, 2 * zeta * w, w * w], u - u[0], t)
 
 
 def _lowpass2(u, t, w, zeta, start=None):
@@ -340,6 +343,7 @@ def washout(model, dynamics, flight, params: WashoutParameters | None = None) ->
     from scipy.interpolate import CubicSpline
 
     from sdt_sym.control.cabin import CABIN_SCENARIO, CabinTrajectory, LOCK_MARGIN, gimbal_chain, solve_gimbals
+    from sdt_sym.model.motion import MAX_JOINT_SAMPLES
 
     p = params or WashoutParameters()
     chain = gimbal_chain(model)
@@ -348,6 +352,10 @@ def washout(model, dynamics, flight, params: WashoutParameters | None = None) ->
     T = float(flight.t[-1] - flight.t[0])
     tail = 10.0
     while True:
+        if ((T + tail) / p.period + 1) * model.n > MAX_JOINT_SAMPLES:
+            raise CueingError(f"washout: {T:.6g} s of flight and {tail:.3g} s of run-out at {p.period:g} s for "
+                              f"{model.n} joints is over the {MAX_JOINT_SAMPLES:.3g} joint samples a run may hold: "
+                              "cue a shorter part of the flight or raise period")
         tc, att, w, glev, g_max = _filtered(flight, p, chain, alpha_max, tail)
         sp, w_spline = CubicSpline(tc, att, axis=0), CubicSpline(tc, w)
         end = tc[-1]

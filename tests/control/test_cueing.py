@@ -160,11 +160,15 @@ def test_washout_file_errors(tmp_path):
     assert got.rate_highpass == (0.5, 0.5, 0.0) and got.g_deadband == 0.1 and got.tilt_max == 60.0
 
 
-def test_unknown_or_missing_method(sdt):
+def test_unknown_method_and_too_long_a_flight(sdt):
     model, dyn = sdt
     fl = synthetic(2.0, lambda t: np.column_stack([0 * t, 0 * t, -np.ones_like(t)]))
     with pytest.raises(CueingError, match="unknown cueing method 'wash'"):
         cue(model, dyn, fl, "wash")
+    long = Flight(t=np.array([0.0, 2500.0]), f_H=np.array([[0.0, 0.0, -1.0]] * 2), omega_H=np.zeros((2, 3)))
+    with pytest.raises(CueingError, match=r"^washout: 2500 s of flight and 10 s of run-out at 0.001 s for 4 joints "
+                                          r"is over the 8e\+06 joint samples"):
+        washout(model, dyn, long)
 
 
 @pytest.mark.slow
