@@ -51,7 +51,10 @@ filtered at ``step`` s:
 
 Limits: G and the arm's speed and acceleration are bounded by the filter; the gimbals' rates and
 accelerations, the motors' speed and torque are checked on the result (:func:`check_trajectory`, the
-same check as ``sdt-gen trajectory``) and in the nonlinear closed loop (:func:`closed_loop`).
+same check as ``sdt-gen trajectory``): while one is passed the onset gain and the arm's acceleration are
+scaled down and the washout run again (:func:`washout`), as a machine's limiter gives up motion rather
+than a limit; the nonlinear closed loop (:func:`closed_loop`) then checks the ratings with the
+controller in the loop.
 
 **Score** (:func:`score`): per channel, the perception model (:mod:`sdt_sym.control.perception`) on the
 flight's own cues and on the SDT's (the specific force and rates at the head from the generated point
@@ -277,7 +280,7 @@ def arm_acceleration_limit(model, dynamics, share: float = 0.5) -> float:
     return share * act.rated_torque / (jeff * act.gear_ratio)
 
 
-def _filtered(flight, p: WashoutParameters, chain, alpha_max: float, tail: float):
+def _filtered(flight, p: WashoutParameters, chain, alpha_max: float, tail: float, gain: float = 1.0):
     """The washout's filters on the step grid over the flight and ``tail`` s of run-out: (tc, attitude (K, 3),
     arm rate (K,), the flight's G level (K,), the G limit)."""
     from scipy.interpolate import CubicSpline
@@ -300,7 +303,7 @@ def _filtered(flight, p: WashoutParameters, chain, alpha_max: float, tail: float
 
     # rotation channel
     hp = np.column_stack([_highpass2(w_fl[:, [i]], tc, p.rate_highpass[i], p.rate_damping)[:, 0] for i in range(3)])
-    onset = _euler_integrate(tc, hp)
+    onset = _euler_integrate(tc, gain * hp)
 
     # sustained G: the arm
     om_max = 0.95 * chain.omega_max
@@ -336,19 +339,61 @@ REST_RATE = 1e-3
 MAX_TAIL = 600.0
 
 
+#: How the washout keeps the machine's limits: while the trajectory passes a limit or rating, the onset
+#: channel's gain and the arm's acceleration limit are multiplied by 0.95 / (the worst load, peak / rating),
+#: at most LIMIT_FACTOR, and the washout run again, at most LIMIT_ROUNDS times.
+LIMIT_FACTOR = 0.7
+LIMIT_ROUNDS = 6
+
+
 def washout(model, dynamics, flight, params: WashoutParameters | None = None) -> CueResult:
     """The classical washout (module docstring) of ``flight`` on ``model`` (the SDT's structure,
-    :func:`sdt_sym.control.cabin.gimbal_chain`); :class:`CueingError` when the result would reach gimbal
-    lock or does not come to rest within :data:`MAX_TAIL` s after the flight."""
-    from scipy.interpolate import CubicSpline
-
-    from sdt_sym.control.cabin import CABIN_SCENARIO, CabinTrajectory, LOCK_MARGIN, gimbal_chain, solve_gimbals
-    from sdt_sym.model.motion import MAX_JOINT_SAMPLES
+    :func:`sdt_sym.control.cabin.gimbal_chain`).  Limits as a machine handles them: while the trajectory
+    passes a joint limit or motor rating (:func:`check_trajectory`), the onset channel's gain and the arm's
+    acceleration limit are scaled down (:data:`LIMIT_FACTOR`) and the washout is run again (at most
+    :data:`LIMIT_ROUNDS` times; the gain is in the notes).  :class:`CueingError` (one line) when the result
+    would reach gimbal lock, does not come to rest within :data:`MAX_TAIL` s after the flight, or still passes
+    a limit."""
+    from sdt_sym.control.cabin import gimbal_chain
 
     p = params or WashoutParameters()
     chain = gimbal_chain(model)
-    R, g0 = chain.radius, chain.g0
     alpha_max = p.arm_accel_max if p.arm_accel_max is not None else arm_acceleration_limit(model, dynamics)
+    from sdt_sym.control.feasibility import margins
+
+    gain = 1.0
+    for round_ in range(LIMIT_ROUNDS + 1):
+        traj, g_max, glev = _washout_once(model, chain, flight, p, alpha_max, gain)
+        violations = check_trajectory(model, dynamics, traj)
+        if not violations:
+            break
+        if round_ == LIMIT_ROUNDS:
+            raise CueingError(f"washout: the trajectory still passes a limit with the onset gain at {gain:.3g} and "
+                              f"the arm's acceleration at {alpha_max:.3g} rad/s^2: {violations[0]}")
+        # accelerations and torques scale about linearly with the onset: aim at 95 % of the worst rating
+        load = max(m.load for m in margins(traj, model, dynamics))
+        factor = min(LIMIT_FACTOR, 0.95 / load) if load > 1 else LIMIT_FACTOR
+        gain *= factor
+        alpha_max *= factor
+    T = float(flight.t[-1] - flight.t[0])
+    notes = (f"classical washout: rate high-pass {', '.join(f'{x:g}' for x in p.rate_highpass)} rad/s (roll, pitch, "
+             f"yaw), damping {p.rate_damping:g}; tilt coordination low-pass {p.force_lowpass:g} rad/s, at most "
+             f"{p.tilt_rate_max:g} deg/s and {p.tilt_max:g} deg; G low-pass {p.g_lowpass:g} s, scale {p.g_scale:g}, "
+             f"dead band {p.g_deadband:g} g, at most {g_max:.4g} G; arm acceleration at most {alpha_max:.3g} rad/s^2",
+             f"peak G at the head {traj.g_level.max():.4g} (flight {glev.max():.4g}); run-out to rest "
+             f"{traj.t[-1] - T:.3g} s after the flight"
+             + ("" if gain == 1.0 else f"; onset gain {gain:.3g} to keep the limits and ratings"))
+    return CueResult("washout", traj, notes)
+
+
+def _washout_once(model, chain, flight, p: WashoutParameters, alpha_max: float, gain: float):
+    """One washout run: (CabinTrajectory, the G limit, the flight's G level on the filter grid)."""
+    from scipy.interpolate import CubicSpline
+
+    from sdt_sym.control.cabin import CABIN_SCENARIO, CabinTrajectory, LOCK_MARGIN, solve_gimbals
+    from sdt_sym.model.motion import MAX_JOINT_SAMPLES
+
+    R, g0 = chain.radius, chain.g0
     T = float(flight.t[-1] - flight.t[0])
     tail = 10.0
     while True:
@@ -356,7 +401,7 @@ def washout(model, dynamics, flight, params: WashoutParameters | None = None) ->
             raise CueingError(f"washout: {T:.6g} s of flight and {tail:.3g} s of run-out at {p.period:g} s for "
                               f"{model.n} joints is over the {MAX_JOINT_SAMPLES:.3g} joint samples a run may hold: "
                               "cue a shorter part of the flight or raise period")
-        tc, att, w, glev, g_max = _filtered(flight, p, chain, alpha_max, tail)
+        tc, att, w, glev, g_max = _filtered(flight, p, chain, alpha_max, tail, gain)
         sp, w_spline = CubicSpline(tc, att, axis=0), CubicSpline(tc, w)
         end = tc[-1]
         rates = np.concatenate([np.abs(sp(end, 1)), np.abs(sp(end, 2)), [abs(w[-1]), abs(w_spline(end, 1))]])
@@ -390,13 +435,7 @@ def washout(model, dynamics, flight, params: WashoutParameters | None = None) ->
                            motion=flight.name or "flight", scenario=CABIN_SCENARIO,
                            segments=[(0, "flight", 0.0, T, "cue"), (1, "run-out", T, float(t[-1]), "cue")],
                            attitude=sp(t), g_command=g_cmd, g_level=g_lev, branch=1, radius=R)
-    notes = (f"classical washout: rate high-pass {', '.join(f'{x:g}' for x in p.rate_highpass)} rad/s (roll, pitch, "
-             f"yaw), damping {p.rate_damping:g}; tilt coordination low-pass {p.force_lowpass:g} rad/s, at most "
-             f"{p.tilt_rate_max:g} deg/s and {p.tilt_max:g} deg; G low-pass {p.g_lowpass:g} s, scale {p.g_scale:g}, "
-             f"dead band {p.g_deadband:g} g, at most {g_max:.4g} G; arm acceleration at most {alpha_max:.3g} rad/s^2",
-             f"peak G at the head {g_lev.max():.4g} (flight {glev.max():.4g}); run-out to rest "
-             f"{t[-1] - T:.3g} s after the flight")
-    return CueResult("washout", traj, notes)
+    return traj, g_max, glev
 
 
 #: The cueing methods by name: a function or "module:function", looked up when asked for.

@@ -188,3 +188,19 @@ def test_every_bundled_flight_is_cued_within_every_rating(sdt, name):
     assert all(m is not None and m > 0.05 for m in loop.torque_margin)
     sc = score(flight_perception(fl), sdt_perception(model, dyn, tr))
     assert len(sc.t) == len(fl.t)
+
+
+def test_limits_are_kept_by_scaling_the_onset_down(sdt):
+    """A brisk yaw of 60 deg/s reached in 0.6 s: the high-passed onset asks the yaw gimbal for more than its
+    0.8 rad/s^2; the washout scales its onset gain down until every limit and rating holds, and says so."""
+    model, dyn = sdt
+    h = 1e-4
+    yaw = lambda t: math.radians(60.0) * (smooth(t, 1.0, 0.6) - smooth(t, 3.0, 0.6))   # noqa: E731
+    fl = synthetic(5.0, lambda t: np.column_stack([0 * t, 0 * t, -np.ones_like(t)]),
+                   lambda t: np.column_stack([0 * t, 0 * t, yaw(t)]))
+    res = washout(model, dyn, fl, WashoutParameters(rate_highpass=(0.3, 0.3, 0.5)))    # a short run-out
+    assert "onset gain" in res.notes[1]
+    gain = float(res.notes[1].split("onset gain ")[1].split()[0])
+    assert 0 < gain < 1
+    assert check_trajectory(model, dyn, res.traj) == []
+    assert np.max(np.abs(res.traj.qdd[:, 1])) > 0.5 * model.joints[1].qdd_max       # the yaw gimbal works hard
