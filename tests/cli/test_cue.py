@@ -85,16 +85,17 @@ def test_bad_flight_is_one_line_per_problem_and_nothing_written(tmp_path):
 
 
 @pytest.mark.slow
-def test_beyond_a_rating_is_exit_2_and_nothing_written(tmp_path):
-    """Washout parameters that ask the arm for more than its motor gives: one line per limit, exit 2."""
+def test_washout_asking_beyond_a_rating_is_limited(tmp_path):
+    """Washout parameters that ask the arm for more than its motor gives: the washout scales the arm's
+    acceleration down until every rating holds, and says so; the closed loop settles."""
     flight = short_flight(tmp_path / "g.csv", g_peak=2.5, seconds=6.0)
     (tmp_path / "w.toml").write_text("arm_accel_max = 3.0\ng_deadband = 0.0\narm_smoothing = 20.0\n")
     proc = sdt_gen("cue", str(flight), "--washout", "w.toml", "--out", "out", cwd=tmp_path)
-    assert proc.returncode == 2, proc.stdout + proc.stderr
-    errors = [line for line in proc.stderr.splitlines() if not line.startswith("sdt-gen: washout: ")]
-    assert errors and all(line.startswith(f"sdt-gen: {flight}: washout: joint '") for line in errors), errors
-    assert any("planetary" in line and "rated torque" in line for line in errors)
-    assert not (tmp_path / "out").exists()
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "onset gain" in proc.stderr and "to keep the limits and ratings" in proc.stderr
+    doc = json.loads((tmp_path / "out" / "score.json").read_text())
+    assert doc["closed_loop"]["status"] == "settled"
+    assert all(j["torque_margin"] > 0 for j in doc["closed_loop"]["joints"].values())
 
 
 def test_option_errors(tmp_path):

@@ -204,3 +204,19 @@ def test_limits_are_kept_by_scaling_the_onset_down(sdt):
     assert 0 < gain < 1
     assert check_trajectory(model, dyn, res.traj) == []
     assert np.max(np.abs(res.traj.qdd[:, 1])) > 0.5 * model.joints[1].qdd_max       # the yaw gimbal works hard
+
+
+def test_limits_still_passed_after_the_last_round_is_one_line(sdt, monkeypatch):
+    """No round left to scale the onset down: one line naming the gain and the first limit passed."""
+    import sdt_sym.control.cueing as cueing
+
+    model, dyn = sdt
+    monkeypatch.setattr(cueing, "LIMIT_ROUNDS", 0)
+    g = lambda t: 1 + 1.5 * smooth(t, 0.5, 1.0)                                     # noqa: E731
+    fl = synthetic(3.0, lambda t: np.column_stack([0 * t, 0 * t, -g(t)]))
+    p = WashoutParameters(arm_accel_max=3.0, g_deadband=0.0, arm_smoothing=20.0, rate_highpass=(0.3, 0.3, 0.5))
+    with pytest.raises(CueingError) as exc:
+        washout(model, dyn, fl, p)
+    msg = str(exc.value)
+    assert msg.startswith("washout: the trajectory still passes a limit with the onset gain at 1 and the arm's "
+                          "acceleration at 3 rad/s^2: joint 'planetary': ") and "\n" not in msg
