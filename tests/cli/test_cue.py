@@ -105,6 +105,10 @@ def test_option_errors(tmp_path):
     assert proc.returncode == 2 and proc.stderr.splitlines() == ["w.toml: tilt_max: 99 is outside 0 to 80 deg"]
     proc = sdt_gen("cue", str(flight), "--method", "mpc", "--washout", "w.toml", "--out", "out", cwd=tmp_path)
     assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1 and "--washout" in proc.stderr
+    proc = sdt_gen("cue", str(flight), "--model", "planar_2r", "--out", "out", cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.splitlines() == [
+        "planar_2r: not a planetary arm with a yaw-roll-pitch gimbal (the SDT's structure): 2 joints (revolute, "
+        "revolute); four revolute joints are needed"], proc.stderr
     proc = sdt_gen("cue", "nosuchflight", "--out", "out", cwd=tmp_path)
     assert proc.returncode == 2 and "no bundled flight" in proc.stderr and len(proc.stderr.splitlines()) == 1
     if importlib.util.find_spec("sdt_sym.control.optimal_cueing") is None:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -158,6 +159,20 @@ def test_washout_file_errors(tmp_path):
     p.write_text("rate_highpass = [0.5, 0.5, 0.0]\ng_deadband = 0.1\n")
     got = load_washout(p)
     assert got.rate_highpass == (0.5, 0.5, 0.0) and got.g_deadband == 0.1 and got.tilt_max == 60.0
+    # the example of docs/flight-format.md, and its table's defaults
+    from pathlib import Path
+
+    doc = (Path(__file__).parents[2] / "docs" / "flight-format.md").read_text()
+    p.write_text(doc.split("```toml\n")[1].split("```")[0])
+    assert load_washout(p) == WashoutParameters(rate_highpass=(0.5, 0.5, 0.1), g_deadband=0.0)
+    table = {line.split("|")[1].strip(" `"): line.split("|")[2].strip() for line in doc.splitlines()
+             if line.startswith("| `")}
+    for f in fields(WashoutParameters):
+        default = getattr(WashoutParameters(), f.name)
+        if default is not None:
+            shown = table[f.name]
+            want = [float(x) for x in shown.strip("[]").split(",")]
+            assert want == (list(default) if isinstance(default, tuple) else [default]), f.name
 
 
 def test_unknown_method_and_too_long_a_flight(sdt):
