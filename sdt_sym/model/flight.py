@@ -163,6 +163,8 @@ def parse_flight(text: str, source: str = "<flight>", name: str = "") -> Flight:
     header: list[str] | None = None
     header_line = 0
     rows: list[tuple[int, list[str]]] = []
+    if text.startswith("\ufeff"):                  # a byte-order mark some spreadsheets write
+        text = text[1:]
     for number, line in enumerate(text.splitlines(), start=1):
         stripped = line.strip()
         if not stripped:

@@ -87,7 +87,7 @@ def test_aircraft_state_log_is_converted():
 
 def test_round_trip():
     fl = flight_of("leans")
-    back = parse_flight(flight_csv(fl), "x.csv")
+    back = parse_flight("\ufeff" + flight_csv(fl).replace("\n", "\r\n"), "x.csv")    # a BOM and CRLF, as spreadsheets write
     assert back.title == fl.title
     for a, b in ((back.t, fl.t), (back.f_H, fl.f_H), (back.omega_H, fl.omega_H), (back.attitude, fl.attitude)):
         assert np.allclose(a, b, rtol=1e-10, atol=1e-12)
