@@ -125,9 +125,15 @@ def test_sustained_g_comes_from_the_arm_with_the_vertical_kept_along_the_pilot(s
     tr = washout(model, dyn, fl, p).traj
     k = np.searchsorted(tr.t, 59.0)
     assert abs(tr.g_level[k] - (2 - p.g_deadband)) < 1e-3
-    f = pilot_cues(model, dyn, tr).specific_force[k]
+    cues = pilot_cues(model, dyn, tr)
+    f = cues.specific_force[k]
     assert abs(np.linalg.norm(f) - (2 - p.g_deadband)) < 1e-3
     assert np.hypot(f[0], f[1]) / abs(f[2]) < 1e-3
+    # the g_level column is the G at the head of the generated point kinematics at every sample (the gimbals
+    # at the gimbal centre add none), g_command that of the arm rate alone: sqrt(1 + (w^2 R / g0)^2)
+    assert np.max(np.abs(tr.g_level - cues.g_level)) < 1e-9
+    R, g0 = gimbal_chain(model).radius, float(np.linalg.norm(model.gravity))
+    assert np.max(np.abs(tr.g_command - np.sqrt(1 + (tr.qd[:, 0] ** 2 * R / g0) ** 2))) < 1e-12
     assert check_trajectory(model, dyn, tr) == []
 
 
