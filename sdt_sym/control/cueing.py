@@ -16,7 +16,8 @@ CueResult`` (``METHODS`` names them: ``"washout"`` here; ``"optimal"`` and ``"mp
 :class:`sdt_sym.control.cabin.CabinTrajectory` sampled from t = 0, the flight's first sample, at
 ``period`` s; its ``attitude`` is the commanded roll, pitch, heading of the head frame H relative to the
 arm's level frame L, rad; ``g_command`` the arm's sustained G, ``g_level`` with its tangential part) and
-``notes`` (one-line facts the CLI prints and the report quotes: filter settings, solver status).  A
+``notes`` (one-line facts the CLI prints and the report quotes: filter settings, solver status).
+:func:`cabin_trajectory` builds that trajectory from samples of the attitude and the arm rate.  A
 method that cannot give a trajectory (an infeasible or diverging solve) raises :class:`CueingError` with
 one line giving the solver's reason.
 
@@ -73,7 +74,7 @@ import numpy as np
 from sdt_sym.model.reader import InputError, Reader
 
 __all__ = ["CHANNELS", "METHODS", "ChannelScore", "CueResult", "CueingError", "LoopCheck", "Score",
-           "WashoutError", "WashoutParameters", "arm_acceleration_limit", "check_trajectory", "closed_loop", "cue", "flight_perception",
+           "WashoutError", "WashoutParameters", "arm_acceleration_limit", "cabin_trajectory", "check_trajectory", "closed_loop", "cue", "flight_perception",
            "load_washout", "score", "sdt_perception", "tilt_for", "trajectory_csv", "washout"]
 
 #: Standard gravity, m/s^2 (the flight's unit g).
@@ -390,10 +391,8 @@ def _washout_once(model, chain, flight, p: WashoutParameters, alpha_max: float, 
     """One washout run: (CabinTrajectory, the G limit, the flight's G level on the filter grid)."""
     from scipy.interpolate import CubicSpline
 
-    from sdt_sym.control.cabin import CABIN_SCENARIO, CabinTrajectory, LOCK_MARGIN, solve_gimbals
     from sdt_sym.model.motion import MAX_JOINT_SAMPLES
 
-    R, g0 = chain.radius, chain.g0
     T = float(flight.t[-1] - flight.t[0])
     tail = 10.0
     while True:
@@ -412,30 +411,54 @@ def _washout_once(model, chain, flight, p: WashoutParameters, alpha_max: float, 
                               f"{rates.max():.3g} rad/s or rad/s^2 remains): raise the high-pass frequencies")
         tail = min(2 * tail, MAX_TAIL)
 
-    # C2 joint trajectory at the controller's period
-    K = int(math.ceil(end / p.period - 1e-9)) + 1
-    t = np.arange(K) * p.period
-    t[-1] = min(t[-1], end)
-    series = [np.stack([sp(t)[:, i], sp(t, 1)[:, i], 0.5 * sp(t, 2)[:, i]]) for i in range(3)]
+    try:                                     # the splines again, sampled at the controller's period
+        traj = cabin_trajectory(model, tc, att, w, p.period, flight.name or "flight", T, chain=chain)
+    except CueingError as exc:
+        raise CueingError(f"washout: {exc}: lower tilt_max or the rate high-pass frequencies") from None
+    return traj, g_max, glev
+
+
+def cabin_trajectory(model, t, attitude, arm_rate, period: float = 0.001, name: str = "flight",
+                     flight_end: float | None = None, chain=None):
+    """The joint trajectory of the SDT (a :class:`sdt_sym.control.cabin.CabinTrajectory`) from samples of the
+    attitude of H relative to the arm's level frame L (``attitude`` (K, 3): roll, pitch, heading, rad) and of
+    the arm rate (``arm_rate`` (K,), rad/s) at times ``t`` (K,) from 0: both made C2 by cubic splines
+    (scipy), sampled every ``period`` s; the gimbal angles their closed form on branch 1
+    (:func:`sdt_sym.control.cabin.solve_gimbals`, with their rates and accelerations), the arm angle the
+    spline's integral from 0.  ``g_command`` is the arm rate's sustained G, ``g_level`` with its tangential
+    part.  Segments: "flight" up to ``flight_end`` (default: the end), then "run-out".  :class:`CueingError`
+    (one line) at gimbal lock.  A cueing method builds its result with it."""
+    from scipy.interpolate import CubicSpline
+
+    from sdt_sym.control.cabin import CABIN_SCENARIO, CabinTrajectory, LOCK_MARGIN, gimbal_chain, solve_gimbals
+
+    chain = chain or gimbal_chain(model)
+    R, g0 = chain.radius, chain.g0
+    tc = np.asarray(t, dtype=float)
+    sp, w_spline = CubicSpline(tc, np.asarray(attitude, dtype=float), axis=0), CubicSpline(tc, arm_rate)
+    end = float(tc[-1])
+    K = int(math.ceil(end / period - 1e-9)) + 1
+    ts = np.arange(K) * period
+    ts[-1] = min(ts[-1], end)
+    series = [np.stack([sp(ts)[:, i], sp(ts, 1)[:, i], 0.5 * sp(ts, 2)[:, i]]) for i in range(3)]
     (q2, q3, q4), cosq3 = solve_gimbals(chain, series, branch=1)
     locked = np.nonzero(cosq3 < math.sin(LOCK_MARGIN))[0]
     if locked.size:
         k = locked[0]
-        raise CueingError(f"washout: the attitude reaches gimbal lock at t = {t[k]:.6g} s (roll "
-                          f"{math.degrees(series[0][0][k]):.4g} deg, pitch {math.degrees(series[1][0][k]):.4g} deg): "
-                          "lower tilt_max or the rate high-pass frequencies")
-    q1 = w_spline.antiderivative()(t)
-    wq, aq = w_spline(t), w_spline(t, 1)
+        raise CueingError(f"the attitude reaches gimbal lock at t = {ts[k]:.6g} s (roll "
+                          f"{math.degrees(series[0][0][k]):.4g} deg, pitch {math.degrees(series[1][0][k]):.4g} deg)")
+    q1 = w_spline.antiderivative()(ts)
+    wq, aq = w_spline(ts), w_spline(ts, 1)
     q = np.column_stack([q1, q2[0], q3[0], q4[0]])
     qd = np.column_stack([wq, q2[1], q3[1], q4[1]])
     qdd = np.column_stack([aq, 2 * q2[2], 2 * q3[2], 2 * q4[2]])
     g_cmd = np.sqrt(1.0 + (wq**2 * R / g0) ** 2)
     g_lev = np.sqrt(g_cmd**2 + (aq * R / g0) ** 2)
-    traj = CabinTrajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=model.joint_names, period=p.period,
-                           motion=flight.name or "flight", scenario=CABIN_SCENARIO,
-                           segments=[(0, "flight", 0.0, T, "cue"), (1, "run-out", T, float(t[-1]), "cue")],
-                           attitude=sp(t), g_command=g_cmd, g_level=g_lev, branch=1, radius=R)
-    return traj, g_max, glev
+    fe = end if flight_end is None else float(flight_end)
+    segments = [(0, "flight", 0.0, fe, "cue")] + ([(1, "run-out", fe, float(ts[-1]), "cue")] if fe < ts[-1] else [])
+    return CabinTrajectory(t=ts, q=q, qd=qd, qdd=qdd, joint_names=model.joint_names, period=period, motion=name,
+                           scenario=CABIN_SCENARIO, segments=segments, attitude=sp(ts), g_command=g_cmd,
+                           g_level=g_lev, branch=1, radius=R)
 
 
 #: The cueing methods by name: a function or "module:function", looked up when asked for.
