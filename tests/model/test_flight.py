@@ -140,3 +140,62 @@ def test_unknown_column_hint_and_bundled_name(tmp_path):
     with pytest.raises(FlightError) as exc:
         load_flight(tmp_path)                       # a folder
     assert str(exc.value).startswith(f"{tmp_path}: the flight file is a folder")
+
+
+# ----------------------------------------------------------------------------- hostile flight files (hypothesis)
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from sdt_sym.model.flight import LIMITS, MAX_STEP  # noqa: E402
+
+_SMALL = "\n".join((BUNDLED_FLIGHTS / "leans.csv").read_text().splitlines()[:60]) + "\n"
+
+
+@st.composite
+def _mutated(draw):
+    """The first rows of a bundled flight with a few cells or bytes replaced, inserted or deleted."""
+    text = _SMALL
+    for _ in range(draw(st.integers(1, 4))):
+        kind = draw(st.sampled_from(["cell", "byte", "cut", "line"]))
+        if kind == "cell":
+            lines = text.splitlines()
+            if len(lines) < 4:
+                continue
+            i = draw(st.integers(3, len(lines) - 1))
+            cells = lines[i].split(",")
+            j = draw(st.integers(0, len(cells) - 1))
+            cells[j] = draw(st.sampled_from(["nan", "inf", "-inf", "1e308", "-1e400", "", "x", "1" * 400, "0x10",
+                                             "1e-320", "16", "-16", "721", "100", "-91", "0", "1e5"]))
+            lines[i] = ",".join(cells)
+            text = "\n".join(lines) + "\n"
+        elif kind == "byte" and text:
+            k = draw(st.integers(0, len(text) - 1))
+            text = text[:k] + draw(st.sampled_from([",", "\n", "#", "\x00", "é", "-", ".", "9", ""])) + text[k + 1:]
+        elif kind == "cut":
+            text = text[:draw(st.integers(0, len(text)))]
+        else:
+            lines = text.splitlines()
+            if len(lines) > 3:
+                i = draw(st.integers(3, len(lines) - 1))
+                lines.insert(i, lines[i])                      # a row twice: time does not increase
+                text = "\n".join(lines) + "\n"
+    return text
+
+
+@settings(max_examples=40, derandomize=True, database=None, deadline=2000,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(_mutated())
+def test_mutated_flight_is_refused_in_lines_or_valid(text):
+    """Either one line per problem, each naming the file, or a flight that keeps every promise of the
+    format: finite, time increasing by steps of at most 1 s, every value within its limits."""
+    try:
+        fl = parse_flight(text, "m.csv")
+    except FlightError as exc:
+        assert exc.problems and all(p.startswith("m.csv: ") and "\n" not in p for p in exc.problems)
+        return
+    assert len(fl.t) >= 2 and np.all(np.diff(fl.t) > 0) and np.all(np.diff(fl.t) <= MAX_STEP)
+    for a in (fl.f_H, fl.omega_H) + ((fl.attitude,) if fl.attitude is not None else ()):
+        assert np.all(np.isfinite(a))
+    assert np.all(np.abs(fl.g_vector) <= LIMITS["Gx_H_g"][1])
+    assert np.all(np.abs(np.degrees(fl.omega_H)) <= LIMITS["roll_rate_H_deg_s"][1] * (1 + 1e-12))
+    assert np.all(np.linalg.norm(fl.f_H, axis=1) >= 1e-3)
