@@ -32,20 +32,21 @@ filtered at ``step`` s:
   passes the rate's change from its first sample unfiltered), integrated as Z-Y-X Euler rates of H
   relative to L to the onset angles;
 * **sustained G to the arm**: the flight's G level ``|f|`` through a first-order low-pass
-  (``g_lowpass`` s), ``G_arm = 1 + g_scale max(0, G - 1 - g_deadband)`` within [1, ``g_max``] (default: the G of 95 % of the
-  arm's speed limit), the arm rate ``w = sqrt(g0 sqrt(G_arm^2 - 1) / R)``, its acceleration limited to
-  ``arm_accel_max`` and smoothed by a critically damped second-order low-pass (``arm_smoothing`` rad/s);
+  (``g_lowpass`` s), ``G_arm = 1 + g_scale max(0, G - 1 - g_deadband)`` within [1, ``g_max``]
+  (default: the G of 95 % of the arm's speed limit), the arm rate ``w = sqrt(g0 sqrt(G_arm^2 - 1) / R)``,
+  its acceleration limited to ``arm_accel_max`` and smoothed by a critically damped second-order
+  low-pass (``arm_smoothing`` rad/s);
   the SDT starts at rest (the low-pass starts from 1 G, the high-passes at rest on the flight's first
   sample, as if it had held for ever: a flight that starts in a rotation gives no onset for it);
-* **run-out**: after the flight's last sample the input goes in a smooth step (``runout_blend`` s) to a
-  pilot at rest (1 G, no rotation), until the machine is at rest (:data:`REST_RATE`), so that the trajectory ends where the closed
-  loop can hold it; the score covers the flight's own time;
 * **tilt coordination through the gimbals**: the direction of the flight's low-passed gravito-inertial
   vector ``-f`` (second-order, ``force_lowpass`` rad/s, ``rate_damping``) as a roll and pitch in H, each
   rate-limited to ``tilt_rate_max`` (below the canals' threshold, so that the tilting goes unnoticed) and
-  clipped to ``tilt_max``, then smoothed (``tilt_smoothing``); the gimbals then turn the pilot, at the heading of the rotation channel, so
-  that the arm's own gravito-inertial vector ``(-alpha R, w^2 R, g0)`` in L points along that
-  direction in H (closed form, :func:`tilt_for`);
+  clipped to ``tilt_max``, then smoothed (``tilt_smoothing``); the gimbals then turn the pilot, at the
+  heading of the rotation channel, so that the arm's own gravito-inertial vector ``(-alpha R, w^2 R, g0)``
+  in L points along that direction in H (closed form, :func:`tilt_for`);
+* **run-out**: after the flight's last sample the input goes in a smooth step (``runout_blend`` s) to
+  a pilot at rest (1 G, no rotation), until the machine is at rest (:data:`REST_RATE`), so that the
+  trajectory ends where the closed loop can hold it; the score covers the flight's own time;
 * the attitude is the tilt plus the onset angles, the heading that of the rotation channel; both are
   made C2 (cubic splines through the filtered samples) and the gimbal angles are their closed form
   (:func:`sdt_sym.control.cabin.solve_gimbals`, branch 1), the arm angle the spline's integral.
@@ -74,8 +75,9 @@ import numpy as np
 from sdt_sym.model.reader import InputError, Reader
 
 __all__ = ["CHANNELS", "METHODS", "ChannelScore", "CueResult", "CueingError", "LoopCheck", "Score",
-           "WashoutError", "WashoutParameters", "arm_acceleration_limit", "cabin_trajectory", "check_trajectory", "closed_loop", "cue", "flight_perception",
-           "load_washout", "score", "sdt_perception", "tilt_for", "trajectory_csv", "washout"]
+           "WashoutError", "WashoutParameters", "arm_acceleration_limit", "cabin_trajectory", "check_trajectory",
+           "closed_loop", "cue", "flight_perception", "load_washout", "score", "sdt_perception", "tilt_for",
+           "trajectory_csv", "washout"]
 
 #: Standard gravity, m/s^2 (the flight's unit g).
 G0 = 9.80665
@@ -104,10 +106,10 @@ class WashoutParameters:
     0.93 rad/s for 1.035 G at R = 3 m, which the canals sense far above their threshold), ``g_max`` None
     (95 % of the arm's speed limit).  ``arm_accel_max`` None: half the arm motor's rated torque over the
     arm's largest effective inertia (gimbals at 0 and +-90 deg), the rest left to the load error and the
-    tracking (0.07 rad/s^2 on the SDT).  ``arm_smoothing`` and ``tilt_smoothing`` 2 rad/s: critically
+    tracking (0.076 rad/s^2 on the SDT).  ``arm_smoothing`` and ``tilt_smoothing`` 2 rad/s: critically
     damped second-order low-passes after the rate limits, so that the accelerations stay bounded.
-    ``runout_blend`` 5 s: the run-out's smooth step from the flight's last sample to rest.  ``step`` 0.01 s: the filters' sample
-    step; ``period`` 0.001 s: the trajectory's, the controller's period.
+    ``runout_blend`` 5 s: the run-out's smooth step from the flight's last sample to rest.  ``step``
+    0.01 s: the filters' sample step; ``period`` 0.001 s: the trajectory's, the controller's period.
     """
 
     rate_highpass: tuple[float, float, float] = (0.3, 0.3, 0.1)
@@ -629,7 +631,8 @@ def closed_loop(model, dynamics, traj) -> LoopCheck:
         hold = None
     chk = check_run(run, hold, model)
     err = np.abs(run.error)
-    return LoopCheck(tuple(float(x) for x in err.max(axis=0)), tuple(float(x) for x in np.sqrt(np.mean(err**2, axis=0))),
+    return LoopCheck(tuple(float(x) for x in err.max(axis=0)),
+                     tuple(float(x) for x in np.sqrt(np.mean(err**2, axis=0))),
                      tuple(chk.torque_margin), tuple(float(x) for x in chk.peak_torque), chk.status, chk.saturated,
                      tuple(chk.problems), tuple(kp), tuple(kd))
 

@@ -83,7 +83,8 @@ PROFILES: dict[str, Profile] = {
     "graveyard_spiral": Profile("graveyard spiral: unnoticed 40 deg bank, descent to -15 deg, speed 90 to 140 m/s",
                                 60.0, speed=(90.0, (15.0, 40.0, 140.0)), gamma=(0.0, (15.0, 25.0, -15.0)),
                                 bank=(0.0, (3.0, 25.0, 40.0), (30.0, 20.0, 55.0)), alpha=(4.0,)),
-    # Take-off: about 0.3 g on average (0.5 g peak) along the runway to 70 m/s (about 24 s), rotation to 8 deg alpha, a 7 deg climb
+    # Take-off: about 0.3 g on average (0.5 g peak) along the runway to 70 m/s (26 s), rotation to 8 deg
+    # alpha, a 7 deg climb
     # with the acceleration going on: the somatogravic pitch-up.
     "takeoff": Profile("take-off acceleration: 0.3 g ground roll to 70 m/s, rotation, climb while accelerating",
                        45.0, speed=(0.0, (2.0, 26.0, 70.0), (28.0, 17.0, 95.0)), gamma=(0.0, (28.0, 8.0, 7.0)),

@@ -7,8 +7,8 @@ import numpy as np
 
 from sdt_sym.version import require
 
-__all__ = ["CUEING_FIGURES", "figure", "plot_cues", "plot_cueing", "plot_errors", "plot_structural", "plot_tracking", "plot_trajectory", "png",
-           "scenario_files"]
+__all__ = ["CUEING_FIGURES", "figure", "plot_cues", "plot_cueing", "plot_errors", "plot_structural", "plot_tracking",
+           "plot_trajectory", "png", "scenario_files"]
 
 
 def figure(rows: int, cols: int = 1, height: float = 2.4, sharex: bool = True):
