@@ -523,7 +523,7 @@ class ChannelScore:
     threshold: float
     rms: float
     peak: float
-    within: float                 # share of the flight's samples with |SDT - flight| <= threshold
+    within: float                 # share of the flight's time with |SDT - flight| <= threshold
 
 
 @dataclass(frozen=True)
@@ -553,8 +553,9 @@ def _channels(per) -> dict:
 
 def score(flight_perception, sdt_perception) -> Score:
     """The SDT's perception against the flight's (both :class:`sdt_sym.control.perception.Perception`, time
-    from 0), the SDT's interpolated onto the flight's samples within the SDT's run: per channel the RMS and
-    peak of the difference and the share of samples within the detection threshold."""
+    from 0), the SDT's interpolated onto the flight's samples within the SDT's run: per channel the RMS (over
+    time) and peak of the difference and the share of the time within the detection threshold (each sample
+    standing for the time half-way to its neighbours, so that a flight sampled unevenly is scored by time)."""
     pf, ps = flight_perception, sdt_perception
     th = dict(zip(("perceived_roll_rate", "perceived_pitch_rate", "perceived_yaw_rate"),
                   np.degrees(pf.params.rotation_threshold)))
@@ -562,6 +563,12 @@ def score(flight_perception, sdt_perception) -> Score:
     th.update(zip(("Gx", "Gy", "Gz"), FORCE_THRESHOLDS))
     inside = pf.t <= ps.t[-1] + 1e-9
     t = pf.t[inside]
+    # each sample stands for the time half-way to its neighbours: shares and RMS are of time, not of samples
+    if len(t) > 1:
+        mid = np.concatenate([[t[0]], 0.5 * (t[1:] + t[:-1]), [t[-1]]])
+        weight = np.diff(mid) / (t[-1] - t[0])
+    else:
+        weight = np.ones(1)
     cf, cs = _channels(pf), _channels(ps)
     out, fl, sd = [], {}, {}
     for key, label, unit in CHANNELS:
@@ -569,8 +576,8 @@ def score(flight_perception, sdt_perception) -> Score:
         b = np.interp(t, ps.t, cs[key])
         e = b - a
         fl[key], sd[key] = a, b
-        out.append(ChannelScore(key, label, unit, float(th[key]), float(np.sqrt(np.mean(e**2))),
-                                float(np.max(np.abs(e))), float(np.mean(np.abs(e) <= th[key]))))
+        out.append(ChannelScore(key, label, unit, float(th[key]), float(np.sqrt(np.sum(weight * e**2))),
+                                float(np.max(np.abs(e))), float(np.sum(weight * (np.abs(e) <= th[key])))))
     return Score(tuple(out), t, fl, sd)
 
 

@@ -153,6 +153,15 @@ def test_score_against_an_offset_copy(sdt):
     assert sc["perceived_roll_rate"].rms == pytest.approx(1.0) and sc["perceived_roll_rate"].within == 1.0
     assert sc["perceived_pitch_rate"].peak == pytest.approx(3.0) and sc["perceived_pitch_rate"].within == 0.0
     assert sc["perceived_yaw_rate"].rms == pytest.approx(0.0, abs=1e-12)
+    # scored by time: a flight sampled every 0.05 s over its first second and every 0.5 s after, off by 3 deg/s
+    # in roll at the 21 samples of that second, which stand for 0 to 1.25 s (half-way to the next sample): within
+    # for 8.75 s of 10, not for 18 samples of 39
+    t = np.concatenate([np.linspace(0, 1, 21), np.linspace(1.5, 10, 18)])
+    uneven = Flight(t=t, f_H=np.tile([0.0, 0.0, -1.0], (len(t), 1)), omega_H=np.zeros((len(t), 3)))
+    pu = flight_perception(uneven)
+    off = replace(pu, perceived_velocity=pu.perceived_velocity + np.radians(3.0) * (pu.t <= 1.0)[:, None] * [1, 0, 0])
+    roll = next(c for c in score(pu, off).channels if c.key == "perceived_roll_rate")
+    assert roll.within == pytest.approx(1 - 1.25 / 10)
 
 
 def test_washout_file_errors(tmp_path):
