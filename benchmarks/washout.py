@@ -1,6 +1,6 @@
 """The classical washout of every bundled flight: perception score, limits and closed loop.
 
-    python -m benchmarks.cueing          # writes benchmarks/cueing_results.md
+    python -m benchmarks.washout         # writes benchmarks/washout_results.md
 
 Per bundled flight (docs/flight-format.md): the flight's peak G and the SDT's, per channel the share of
 the flight's time the SDT's perception is within the detection threshold of the flight's
@@ -46,11 +46,11 @@ def main() -> int:
                     f"{100 * loop.torque_margin[k]:.1f} ({model.joint_names[k]}) | {1e3 * max(loop.max_error):.4f} | "
                     f"{gain} | {took:.1f} |")
         print(rows[-1], flush=True)
-    text = ("# Classical washout of the bundled flights\n\n`python -m benchmarks.cueing` (the machine may have been "
+    text = ("# Classical washout of the bundled flights\n\n`python -m benchmarks.washout` (the machine may have been "
             "loaded: the wall times are indicative).\n\n" + "\n".join(rows) + "\n")
     from sdt_sym.files import atomic_write
 
-    atomic_write(HERE / "cueing_results.md", text)
+    atomic_write(HERE / "washout_results.md", text)
     return 0
 
 
