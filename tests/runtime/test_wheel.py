@@ -146,6 +146,8 @@ def test_the_wheel_ships_the_generated_code_and_needs_only_numpy(wheel):
         shipped = {n.split("/")[-1] for n in names if n.startswith(f"sdt_sym/generated/{name}/")}
         assert shipped == set(manifest["files"]) | {"manifest.json"}, name
     assert {"sdt_sym/templates/dynamics.c.j2", "sdt_sym/models/sdt.toml"} <= names
+    flights = sorted(p.name for p in (ROOT / "sdt_sym" / "flights").glob("*.csv"))
+    assert flights and {f"sdt_sym/flights/{f}" for f in flights} <= names      # the bundled flights
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
     core = [line for line in meta.splitlines() if line.startswith("Requires-Dist:") and "extra ==" not in line]
     assert [re.split(r"[<>=;\s]", line.split(":", 1)[1].strip())[0] for line in core] == ["numpy"]
