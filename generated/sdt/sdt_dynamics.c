@@ -15,6 +15,10 @@ int sdt_cs_motor_forward_dynamics(const double **arg, double **res, int *iw, dou
 int sdt_cs_drive_terms(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_load_torque(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_effective_inertia(const double **arg, double **res, int *iw, double *w, int mem);
+int sdt_cs_inverse_dynamics_derivatives(const double **arg, double **res, int *iw, double *w, int mem);
+int sdt_cs_forward_dynamics_derivatives(const double **arg, double **res, int *iw, double *w, int mem);
+int sdt_cs_motor_inverse_dynamics_derivatives(const double **arg, double **res, int *iw, double *w, int mem);
+int sdt_cs_motor_forward_dynamics_derivatives(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_point_pilot_head(const double **arg, double **res, int *iw, double *w, int mem);
 
 /* acc with bit 63 set when some x[k] is not finite: the exponent field of an IEEE 754
@@ -612,6 +616,278 @@ int sdt_effective_inertia_batch(int count, const double *q, double *jeff) {
     if (rc == SDT_OK) return rc;
   }
   if (jeff) Fill_nan(jeff + (long)s * 4, (long)(count - s) * 4);
+  return rc;
+}
+
+int sdt_inverse_dynamics_derivatives(const double *q, const double *qd, const double *qdd, double *dtau_dq, double *dtau_dqd) {
+  const double *arg[3];
+  double *res[2];
+  int iw[1];
+  double w[39];
+  int rc;
+  if (!q || !qd || !qdd || !dtau_dq || !dtau_dqd) {
+    rc = SDT_ERR_NULL;
+    goto fail;
+  }
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), qdd, 4) >> 63) {
+    rc = SDT_ERR_NOT_FINITE;
+    goto fail;
+  }
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = dtau_dq;
+  res[1] = dtau_dqd;
+  if (sdt_cs_inverse_dynamics_derivatives(arg, res, iw, w, 0) != 0) {
+    rc = SDT_ERR_INTERNAL;
+    goto fail;
+  }
+  return SDT_OK;
+fail:
+  Fill_nan(dtau_dq, 16);
+  Fill_nan(dtau_dqd, 16);
+  return rc;
+}
+
+int sdt_inverse_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *qdd, double *dtau_dq, double *dtau_dqd) {
+  const double *arg[3];
+  double *res[2];
+  int iw[1];
+  double w[39];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = dtau_dq;
+  res[1] = dtau_dqd;
+  return sdt_cs_inverse_dynamics_derivatives(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
+}
+
+int sdt_inverse_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *qdd, double *dtau_dq, double *dtau_dqd) {
+  int s, rc = SDT_OK;
+  if (count < 0) return SDT_ERR_COUNT;
+  if (!q || !qd || !qdd || !dtau_dq || !dtau_dqd) {
+    rc = SDT_ERR_NULL;
+    s = 0;
+  } else {
+    for (s = 0; s < count; ++s) {
+      rc = sdt_inverse_dynamics_derivatives(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, dtau_dq + (long)s * 16, dtau_dqd + (long)s * 16);
+      if (rc != SDT_OK) break;
+    }
+    if (rc == SDT_OK) return rc;
+  }
+  if (dtau_dq) Fill_nan(dtau_dq + (long)s * 16, (long)(count - s) * 16);
+  if (dtau_dqd) Fill_nan(dtau_dqd + (long)s * 16, (long)(count - s) * 16);
+  return rc;
+}
+
+int sdt_forward_dynamics_derivatives(const double *q, const double *qd, const double *tau, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtau) {
+  const double *arg[3];
+  double *res[4];
+  int iw[1];
+  double w[82];
+  double pivots[4];
+  int rc;
+  if (!q || !qd || !tau || !dqdd_dq || !dqdd_dqd || !dqdd_dtau) {
+    rc = SDT_ERR_NULL;
+    goto fail;
+  }
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), tau, 4) >> 63) {
+    rc = SDT_ERR_NOT_FINITE;
+    goto fail;
+  }
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = tau;
+  res[0] = dqdd_dq;
+  res[1] = dqdd_dqd;
+  res[2] = dqdd_dtau;
+  res[3] = pivots;
+  if (sdt_cs_forward_dynamics_derivatives(arg, res, iw, w, 0) != 0) {
+    rc = SDT_ERR_INTERNAL;
+    goto fail;
+  }
+  if (!All_positive(pivots, 4)) {
+    rc = SDT_ERR_NOT_POSITIVE_DEFINITE;
+    goto fail;
+  }
+  return SDT_OK;
+fail:
+  Fill_nan(dqdd_dq, 16);
+  Fill_nan(dqdd_dqd, 16);
+  Fill_nan(dqdd_dtau, 16);
+  return rc;
+}
+
+int sdt_forward_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *tau, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtau) {
+  const double *arg[3];
+  double *res[4];
+  int iw[1];
+  double w[82];
+  double pivots[4];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = tau;
+  res[0] = dqdd_dq;
+  res[1] = dqdd_dqd;
+  res[2] = dqdd_dtau;
+  res[3] = pivots;
+  return sdt_cs_forward_dynamics_derivatives(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
+}
+
+int sdt_forward_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *tau, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtau) {
+  int s, rc = SDT_OK;
+  if (count < 0) return SDT_ERR_COUNT;
+  if (!q || !qd || !tau || !dqdd_dq || !dqdd_dqd || !dqdd_dtau) {
+    rc = SDT_ERR_NULL;
+    s = 0;
+  } else {
+    for (s = 0; s < count; ++s) {
+      rc = sdt_forward_dynamics_derivatives(q + (long)s * 4, qd + (long)s * 4, tau + (long)s * 4, dqdd_dq + (long)s * 16, dqdd_dqd + (long)s * 16, dqdd_dtau + (long)s * 16);
+      if (rc != SDT_OK) break;
+    }
+    if (rc == SDT_OK) return rc;
+  }
+  if (dqdd_dq) Fill_nan(dqdd_dq + (long)s * 16, (long)(count - s) * 16);
+  if (dqdd_dqd) Fill_nan(dqdd_dqd + (long)s * 16, (long)(count - s) * 16);
+  if (dqdd_dtau) Fill_nan(dqdd_dtau + (long)s * 16, (long)(count - s) * 16);
+  return rc;
+}
+
+int sdt_motor_inverse_dynamics_derivatives(const double *q, const double *qd, const double *qdd, double *dtaum_dq, double *dtaum_dqd, double *dtaum_dqdd) {
+  const double *arg[3];
+  double *res[3];
+  int iw[1];
+  double w[42];
+  int rc;
+  if (!q || !qd || !qdd || !dtaum_dq || !dtaum_dqd || !dtaum_dqdd) {
+    rc = SDT_ERR_NULL;
+    goto fail;
+  }
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), qdd, 4) >> 63) {
+    rc = SDT_ERR_NOT_FINITE;
+    goto fail;
+  }
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = dtaum_dq;
+  res[1] = dtaum_dqd;
+  res[2] = dtaum_dqdd;
+  if (sdt_cs_motor_inverse_dynamics_derivatives(arg, res, iw, w, 0) != 0) {
+    rc = SDT_ERR_INTERNAL;
+    goto fail;
+  }
+  return SDT_OK;
+fail:
+  Fill_nan(dtaum_dq, 16);
+  Fill_nan(dtaum_dqd, 16);
+  Fill_nan(dtaum_dqdd, 16);
+  return rc;
+}
+
+int sdt_motor_inverse_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *qdd, double *dtaum_dq, double *dtaum_dqd, double *dtaum_dqdd) {
+  const double *arg[3];
+  double *res[3];
+  int iw[1];
+  double w[42];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = qdd;
+  res[0] = dtaum_dq;
+  res[1] = dtaum_dqd;
+  res[2] = dtaum_dqdd;
+  return sdt_cs_motor_inverse_dynamics_derivatives(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
+}
+
+int sdt_motor_inverse_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *qdd, double *dtaum_dq, double *dtaum_dqd, double *dtaum_dqdd) {
+  int s, rc = SDT_OK;
+  if (count < 0) return SDT_ERR_COUNT;
+  if (!q || !qd || !qdd || !dtaum_dq || !dtaum_dqd || !dtaum_dqdd) {
+    rc = SDT_ERR_NULL;
+    s = 0;
+  } else {
+    for (s = 0; s < count; ++s) {
+      rc = sdt_motor_inverse_dynamics_derivatives(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, dtaum_dq + (long)s * 16, dtaum_dqd + (long)s * 16, dtaum_dqdd + (long)s * 16);
+      if (rc != SDT_OK) break;
+    }
+    if (rc == SDT_OK) return rc;
+  }
+  if (dtaum_dq) Fill_nan(dtaum_dq + (long)s * 16, (long)(count - s) * 16);
+  if (dtaum_dqd) Fill_nan(dtaum_dqd + (long)s * 16, (long)(count - s) * 16);
+  if (dtaum_dqdd) Fill_nan(dtaum_dqdd + (long)s * 16, (long)(count - s) * 16);
+  return rc;
+}
+
+int sdt_motor_forward_dynamics_derivatives(const double *q, const double *qd, const double *tau_m, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtaum) {
+  const double *arg[3];
+  double *res[4];
+  int iw[1];
+  double w[83];
+  double pivots[4];
+  int rc;
+  if (!q || !qd || !tau_m || !dqdd_dq || !dqdd_dqd || !dqdd_dtaum) {
+    rc = SDT_ERR_NULL;
+    goto fail;
+  }
+  if (Not_finite(Not_finite(Not_finite(0, q, 4), qd, 4), tau_m, 4) >> 63) {
+    rc = SDT_ERR_NOT_FINITE;
+    goto fail;
+  }
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = tau_m;
+  res[0] = dqdd_dq;
+  res[1] = dqdd_dqd;
+  res[2] = dqdd_dtaum;
+  res[3] = pivots;
+  if (sdt_cs_motor_forward_dynamics_derivatives(arg, res, iw, w, 0) != 0) {
+    rc = SDT_ERR_INTERNAL;
+    goto fail;
+  }
+  if (!All_positive(pivots, 4)) {
+    rc = SDT_ERR_NOT_POSITIVE_DEFINITE;
+    goto fail;
+  }
+  return SDT_OK;
+fail:
+  Fill_nan(dqdd_dq, 16);
+  Fill_nan(dqdd_dqd, 16);
+  Fill_nan(dqdd_dtaum, 16);
+  return rc;
+}
+
+int sdt_motor_forward_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *tau_m, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtaum) {
+  const double *arg[3];
+  double *res[4];
+  int iw[1];
+  double w[83];
+  double pivots[4];
+  arg[0] = q;
+  arg[1] = qd;
+  arg[2] = tau_m;
+  res[0] = dqdd_dq;
+  res[1] = dqdd_dqd;
+  res[2] = dqdd_dtaum;
+  res[3] = pivots;
+  return sdt_cs_motor_forward_dynamics_derivatives(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
+}
+
+int sdt_motor_forward_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *tau_m, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtaum) {
+  int s, rc = SDT_OK;
+  if (count < 0) return SDT_ERR_COUNT;
+  if (!q || !qd || !tau_m || !dqdd_dq || !dqdd_dqd || !dqdd_dtaum) {
+    rc = SDT_ERR_NULL;
+    s = 0;
+  } else {
+    for (s = 0; s < count; ++s) {
+      rc = sdt_motor_forward_dynamics_derivatives(q + (long)s * 4, qd + (long)s * 4, tau_m + (long)s * 4, dqdd_dq + (long)s * 16, dqdd_dqd + (long)s * 16, dqdd_dtaum + (long)s * 16);
+      if (rc != SDT_OK) break;
+    }
+    if (rc == SDT_OK) return rc;
+  }
+  if (dqdd_dq) Fill_nan(dqdd_dq + (long)s * 16, (long)(count - s) * 16);
+  if (dqdd_dqd) Fill_nan(dqdd_dqd + (long)s * 16, (long)(count - s) * 16);
+  if (dqdd_dtaum) Fill_nan(dqdd_dtaum + (long)s * 16, (long)(count - s) * 16);
   return rc;
 }
 

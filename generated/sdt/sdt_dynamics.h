@@ -92,6 +92,26 @@ int sdt_effective_inertia(const double *q, double *jeff);
 int sdt_effective_inertia_batch(int count, const double *q, double *jeff);
 int sdt_effective_inertia_unchecked(const double *q, double *jeff);
 
+/* Derivatives of the inverse dynamics, row-major n x n, entry (i, j) = d tau_i / d x_j: dtau/dq [N m per rad or m], dtau/dqd [N m per rad/s or m/s]; dtau/dqdd is D (mass_matrix). */
+int sdt_inverse_dynamics_derivatives(const double *q, const double *qd, const double *qdd, double *dtau_dq, double *dtau_dqd);
+int sdt_inverse_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *qdd, double *dtau_dq, double *dtau_dqd);
+int sdt_inverse_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *qdd, double *dtau_dq, double *dtau_dqd);
+
+/* Derivatives of forward_dynamics, row-major n x n, entry (i, j) = d qdd_i / d x_j: dqdd/dq [1/s^2], dqdd/dqd [1/s], dqdd/dtau = D^-1 [1/(kg m^2), 1/(kg m) or 1/kg]. */
+int sdt_forward_dynamics_derivatives(const double *q, const double *qd, const double *tau, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtau);
+int sdt_forward_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *tau, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtau);
+int sdt_forward_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *tau, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtau);
+
+/* Derivatives of the motor torques that drive the train of motor_forward_dynamics, tau_m = ((D + diag(J_m r^2)) qdd + tau_v + g + diag(B r^2) qd) / r, row-major n x n, entry (i, j) = d tau_m,i / d x_j [N m per rad, per rad/s, per rad/s^2 (or per m, m/s, m/s^2)]. */
+int sdt_motor_inverse_dynamics_derivatives(const double *q, const double *qd, const double *qdd, double *dtaum_dq, double *dtaum_dqd, double *dtaum_dqdd);
+int sdt_motor_inverse_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *qdd, double *dtaum_dq, double *dtaum_dqd, double *dtaum_dqdd);
+int sdt_motor_inverse_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *qdd, double *dtaum_dq, double *dtaum_dqd, double *dtaum_dqdd);
+
+/* Derivatives of motor_forward_dynamics, row-major n x n, entry (i, j) = d qdd_i / d x_j: dqdd/dq [1/s^2], dqdd/dqd [1/s], dqdd/dtau_m = (D + diag(J_m r^2))^-1 diag(r) [1/(kg m^2) or 1/(kg m)]. */
+int sdt_motor_forward_dynamics_derivatives(const double *q, const double *qd, const double *tau_m, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtaum);
+int sdt_motor_forward_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *tau_m, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtaum);
+int sdt_motor_forward_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *tau_m, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtaum);
+
 /* Position [m], velocity [m/s] and acceleration [m/s^2] of point 'pilot_head' in the base frame. */
 int sdt_point_pilot_head(const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc);
 int sdt_point_pilot_head_batch(int count, const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc);

@@ -105,6 +105,34 @@ static int Kernel_effective_inertia(int count, const double **in, double **out, 
   *where = s - 1;
   return rc;
 }
+static int Kernel_inverse_dynamics_derivatives(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_inverse_dynamics_derivatives(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 16, out[1] + (long)s * 16);
+  *where = s - 1;
+  return rc;
+}
+static int Kernel_forward_dynamics_derivatives(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_forward_dynamics_derivatives(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 16, out[1] + (long)s * 16, out[2] + (long)s * 16);
+  *where = s - 1;
+  return rc;
+}
+static int Kernel_motor_inverse_dynamics_derivatives(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_motor_inverse_dynamics_derivatives(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 16, out[1] + (long)s * 16, out[2] + (long)s * 16);
+  *where = s - 1;
+  return rc;
+}
+static int Kernel_motor_forward_dynamics_derivatives(int count, const double **in, double **out, int *where) {
+  int s, rc = 0;
+  for (s = 0; s < count && rc == 0; ++s)
+    rc = sdt_motor_forward_dynamics_derivatives(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 16, out[1] + (long)s * 16, out[2] + (long)s * 16);
+  *where = s - 1;
+  return rc;
+}
 static int Kernel_point_pilot_head(int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
@@ -164,6 +192,26 @@ static const Desc DESC[] = {
    1, { 1 },
    { { 4 } },
    { 4 }, Kernel_effective_inertia},
+  {"inverse_dynamics_derivatives", 3, { "q", "qd", "qdd" },
+   { 4, 4, 4 },
+   2, { 2, 2 },
+   { { 4, 4 }, { 4, 4 } },
+   { 16, 16 }, Kernel_inverse_dynamics_derivatives},
+  {"forward_dynamics_derivatives", 3, { "q", "qd", "tau" },
+   { 4, 4, 4 },
+   3, { 2, 2, 2 },
+   { { 4, 4 }, { 4, 4 }, { 4, 4 } },
+   { 16, 16, 16 }, Kernel_forward_dynamics_derivatives},
+  {"motor_inverse_dynamics_derivatives", 3, { "q", "qd", "qdd" },
+   { 4, 4, 4 },
+   3, { 2, 2, 2 },
+   { { 4, 4 }, { 4, 4 }, { 4, 4 } },
+   { 16, 16, 16 }, Kernel_motor_inverse_dynamics_derivatives},
+  {"motor_forward_dynamics_derivatives", 3, { "q", "qd", "tau_m" },
+   { 4, 4, 4 },
+   3, { 2, 2, 2 },
+   { { 4, 4 }, { 4, 4 }, { 4, 4 } },
+   { 16, 16, 16 }, Kernel_motor_forward_dynamics_derivatives},
   {"point_pilot_head", 3, { "q", "qd", "qdd" },
    { 4, 4, 4 },
    3, { 1, 1, 1 },
@@ -395,9 +443,25 @@ static PyObject *Method_effective_inertia(PyObject *self, PyObject *const *args,
   (void)self;
   return Call(&DESC[9], args, nargs);
 }
-static PyObject *Method_point_pilot_head(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *Method_inverse_dynamics_derivatives(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
   return Call(&DESC[10], args, nargs);
+}
+static PyObject *Method_forward_dynamics_derivatives(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+  (void)self;
+  return Call(&DESC[11], args, nargs);
+}
+static PyObject *Method_motor_inverse_dynamics_derivatives(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+  (void)self;
+  return Call(&DESC[12], args, nargs);
+}
+static PyObject *Method_motor_forward_dynamics_derivatives(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+  (void)self;
+  return Call(&DESC[13], args, nargs);
+}
+static PyObject *Method_point_pilot_head(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+  (void)self;
+  return Call(&DESC[14], args, nargs);
 }
 
 
@@ -720,6 +784,10 @@ static PyMethodDef Methods[] = {
   {"drive_terms", (PyCFunction)(void (*)(void))Method_drive_terms, METH_FASTCALL, "Inertia matrix D(q), row-major, and bias torques tau_v + g [N m], sharing one evaluation of the trigonometry: the terms a simulation's own solver needs."},
   {"load_torque", (PyCFunction)(void (*)(void))Method_load_torque, METH_FASTCALL, "Load torque of eq. (3), motor side: (tau_k - d_kk qdd_k) / r_k [N m]."},
   {"effective_inertia", (PyCFunction)(void (*)(void))Method_effective_inertia, METH_FASTCALL, "Effective inertia of eq. (4), motor side: J_m,k + d_kk / r_k^2 [kg m^2]."},
+  {"inverse_dynamics_derivatives", (PyCFunction)(void (*)(void))Method_inverse_dynamics_derivatives, METH_FASTCALL, "Derivatives of the inverse dynamics, row-major n x n, entry (i, j) = d tau_i / d x_j: dtau/dq [N m per rad or m], dtau/dqd [N m per rad/s or m/s]; dtau/dqdd is D (mass_matrix)."},
+  {"forward_dynamics_derivatives", (PyCFunction)(void (*)(void))Method_forward_dynamics_derivatives, METH_FASTCALL, "Derivatives of forward_dynamics, row-major n x n, entry (i, j) = d qdd_i / d x_j: dqdd/dq [1/s^2], dqdd/dqd [1/s], dqdd/dtau = D^-1 [1/(kg m^2), 1/(kg m) or 1/kg]."},
+  {"motor_inverse_dynamics_derivatives", (PyCFunction)(void (*)(void))Method_motor_inverse_dynamics_derivatives, METH_FASTCALL, "Derivatives of the motor torques that drive the train of motor_forward_dynamics, tau_m = ((D + diag(J_m r^2)) qdd + tau_v + g + diag(B r^2) qd) / r, row-major n x n, entry (i, j) = d tau_m,i / d x_j [N m per rad, per rad/s, per rad/s^2 (or per m, m/s, m/s^2)]."},
+  {"motor_forward_dynamics_derivatives", (PyCFunction)(void (*)(void))Method_motor_forward_dynamics_derivatives, METH_FASTCALL, "Derivatives of motor_forward_dynamics, row-major n x n, entry (i, j) = d qdd_i / d x_j: dqdd/dq [1/s^2], dqdd/dqd [1/s], dqdd/dtau_m = (D + diag(J_m r^2))^-1 diag(r) [1/(kg m^2) or 1/(kg m)]."},
   {"point_pilot_head", (PyCFunction)(void (*)(void))Method_point_pilot_head, METH_FASTCALL, "Position [m], velocity [m/s] and acceleration [m/s^2] of point 'pilot_head' in the base frame."},
   {"simulate", (PyCFunction)(void (*)(void))Method_simulate, METH_VARARGS | METH_KEYWORDS,
    "simulate(t, q_ref, qd_ref, qdd_ref, state, err, tau, sat, *, options...) -> (code, sample): "

@@ -23,7 +23,9 @@ PARAMETRIC_FUNCTIONS = ("parametric_motor_forward_dynamics",)
 
 #: The generated functions of every model, in order; ``point_<name>`` follow per point.
 API_FUNCTIONS = ("inverse_dynamics", "mass_matrix", "coriolis_coefficients", "velocity_terms", "gravity_torques",
-                 "forward_dynamics", "motor_forward_dynamics", "drive_terms", "load_torque", "effective_inertia")
+                 "forward_dynamics", "motor_forward_dynamics", "drive_terms", "load_torque", "effective_inertia",
+                 "inverse_dynamics_derivatives", "forward_dynamics_derivatives",
+                 "motor_inverse_dynamics_derivatives", "motor_forward_dynamics_derivatives")
 
 
 def function_keys(model) -> list[str]:
@@ -149,7 +151,16 @@ def _fn(prefix: str, key: str, ins: list[tuple[str, ca.SX]], outs: list[tuple[st
     outs = [(nm, _row_major(y, shape, f"{key}: {nm}"), shape) for nm, y, shape in outs]
     # densify: CasADi leaves structurally-zero entries of a sparse output unwritten
     name = f"{prefix}_cs_{key}"
-    f = ca.Function(name, [x for _, x in ins], [ca.densify(ca.cse(y)) for _, y, _ in outs],
+    if len(outs) > 1:
+        # one cse over every output, so what they share (a derivative's blocks) is computed once
+        joint = ca.cse(ca.vertcat(*[y for _, y, _ in outs]))
+        parts, at = [], 0
+        for _, y, _ in outs:
+            parts.append(joint[at:at + y.numel()])
+            at += y.numel()
+    else:
+        parts = [ca.cse(y) for _, y, _ in outs]
+    f = ca.Function(name, [x for _, x in ins], [ca.densify(p) for p in parts],
                     [nm for nm, _ in ins], [nm for nm, _, _ in outs])
     cf = None
     if pivots is not None:
@@ -287,6 +298,10 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
         "drive_terms": f"{form['M']} D, {form['bias']} tau_v + g",
         "load_torque": f"{form['tau']} tau, {form['M']} D", "effective_inertia": f"{form['M']} D",
     }
+    dspecs, dforms = _derivative_functions(model, q, qd, qdd, tau, taum, tau_id, rec["tau"], form["tau"], Mrows,
+                                           qdd_fd, qdd_motor, r, jm, bm, unit)
+    specs += dspecs
+    forms_out.update(dforms)
     frames = tr.frames(q, T=T)
     for pt in model.points:
         R, o = frames[model.joint_index(pt.link)]
@@ -300,6 +315,111 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
                          f"'{pt.name}' in the base frame."))
         forms_out[f"point_{pt.name}"] = "recursive"
     return specs, forms_out
+
+
+def _smallest(ins: list[ca.SX], candidates: dict[str, ca.SX]) -> tuple[str, ca.SX]:
+    """The candidate (name, expression) with the fewest instructions after CSE."""
+    counts = {nm: _instructions(ins, e) for nm, e in candidates.items()}
+    best = min(counts, key=counts.get)
+    return best, candidates[best]
+
+
+def _derivative_functions(model, q, qd, qdd, tau, taum, tau_id, tau_rec, tau_form, Mrows, qdd_fd, qdd_m, r, jm, bm,
+                          unit):
+    """The derivatives of the dynamics, each in the form of fewest instructions.
+
+    dtau/dq and dtau/dqd are CasADi's derivatives of the inverse dynamics, each block
+    in forward mode (``jacobian``) or reverse mode (one ``gradient`` per row), of
+    the closed form (SymPy's expansion converted) and of the traced Newton-Euler
+    pass, whichever of the four needs the fewest instructions.  The forward
+    dynamics' derivatives use the identity (Carpentier and Mansard 2018, eq. 26)
+
+    .. math::  \\frac{\\partial \\ddot q}{\\partial x} = -D^{-1}
+               \\frac{\\partial \\tau}{\\partial x}\\Big|_{\\ddot q = FD(q, \\dot q, \\tau)},
+               \\qquad \\frac{\\partial \\ddot q}{\\partial \\tau} = D^{-1}
+
+    with one ``L D L^T`` factorisation of D and two triangular solves per column;
+    the whole jacobian of the traced solve is the other candidate.  The motor side
+    (the drive train of ``motor_forward_dynamics``): ``D_m = D + diag(J_m r^2)``,
+    ``r tau_m = D_m qdd + tau_v + g + diag(B r^2) qd``.
+    """
+    from sdt_sym.codegen.trace import ldlt_factor, ldlt_substitute
+
+    n, name = model.n, model.name
+    x2 = [q, qd]
+
+    def blocks(t: ca.SX, ins) -> tuple[str, ca.SX, ca.SX]:
+        cand = {}
+        for label, expr in (("closed", t), ("recursive", tau_rec)) if t is not tau_rec else (("recursive", t),):
+            for mode in ("forward", "reverse"):
+                if mode == "forward":
+                    jq, jqd = ca.jacobian(expr, q), ca.jacobian(expr, qd)
+                else:
+                    gr = [ca.gradient(expr[k], ca.vertcat(q, qd)) for k in range(n)]
+                    jq = ca.vertcat(*[g_[:n].T for g_ in gr])
+                    jqd = ca.vertcat(*[g_[n:].T for g_ in gr])
+                cand[f"{label} {mode}"] = ca.vertcat(ca.vec(jq), ca.vec(jqd))
+        best, e = _smallest(ins, cand)
+        return best, ca.reshape(e[:n * n], n, n), ca.reshape(e[n * n:], n, n)
+
+    id_form, dq, dqd = blocks(tau_id, [q, qd, qdd])
+    Mm = [[Mrows[i][k] for k in range(n)] for i in range(n)]
+
+    def solved(Mx_rows, qdd_expr, extra_qd, scale):
+        """(dqdd/dq, dqdd/dqd, dqdd/dinput, pivots, form) of ``Mx qdd = scale u - ...``."""
+        L, piv = ldlt_factor(Mx_rows)
+        dq_at = ca.substitute(dq, qdd, qdd_expr)
+        dqd_at = ca.substitute(dqd, qdd, qdd_expr) + ca.diag(ca.SX(extra_qd))
+
+        def solve_cols(A, sign):
+            return ca.horzcat(*[_vec(ldlt_substitute(L, piv, [sign * A[k, c] for k in range(n)])) for c in range(n)])
+        ident = ca.SX(ca.DM.eye(n))
+        du = solve_cols(ident, 1.0)
+        du = ca.horzcat(*[du[:, c] * scale[c] for c in range(n)])
+        identity = (solve_cols(dq_at, -1.0), solve_cols(dqd_at, -1.0), du)
+        return identity, piv
+
+    # forward dynamics, joint side
+    (fq, fqd, ft), piv_fd = solved(Mm, qdd_fd, [0.0] * n, [1.0] * n)
+    cand_fd = {"identity": ca.vertcat(ca.vec(fq), ca.vec(fqd), ca.vec(ft)),
+               "jacobian": ca.vertcat(ca.vec(ca.jacobian(qdd_fd, q)), ca.vec(ca.jacobian(qdd_fd, qd)),
+                                      ca.vec(ca.jacobian(qdd_fd, tau)))}
+    fd_form, e = _smallest([q, qd, tau], cand_fd)
+    fq, fqd, ft = (ca.reshape(e[k * n * n:(k + 1) * n * n], n, n) for k in range(3))
+    # motor side
+    Mp = [[Mrows[i][k] + (jm[i] * r[i] ** 2 if i == k else 0.0) for k in range(n)] for i in range(n)]
+    Mpmat = ca.vertcat(*[ca.horzcat(*row) for row in Mp])
+    (mq, mqd, mt), piv_m = solved(Mp, qdd_m, [bm[k] * r[k] ** 2 for k in range(n)], r)
+    rinv = ca.diag(ca.SX([1.0 / x for x in r]))
+    tq, tqd = ca.mtimes(rinv, dq), ca.mtimes(rinv, dqd + ca.diag(ca.SX([bm[k] * r[k] ** 2 for k in range(n)])))
+    tqdd = ca.mtimes(rinv, Mpmat)
+    jform = f"{id_form} derivatives of tau"
+    specs = [
+        _fn(name, "inverse_dynamics_derivatives", [("q", q), ("qd", qd), ("qdd", qdd)],
+            [("dtau_dq", dq, (n, n)), ("dtau_dqd", dqd, (n, n))],
+            f"Derivatives of the inverse dynamics, row-major n x n, entry (i, j) = d tau_i / d x_j: "
+            f"dtau/dq [{unit} per rad or m], dtau/dqd [{unit} per rad/s or m/s]; dtau/dqdd is D "
+            "(mass_matrix)."),
+        _fn(name, "forward_dynamics_derivatives", [("q", q), ("qd", qd), ("tau", tau)],
+            [("dqdd_dq", fq, (n, n)), ("dqdd_dqd", fqd, (n, n)), ("dqdd_dtau", ft, (n, n))],
+            "Derivatives of forward_dynamics, row-major n x n, entry (i, j) = d qdd_i / d x_j: dqdd/dq [1/s^2], "
+            "dqdd/dqd [1/s], dqdd/dtau = D^-1 [1/(kg m^2), 1/(kg m) or 1/kg].", pivots=piv_fd),
+        _fn(name, "motor_inverse_dynamics_derivatives", [("q", q), ("qd", qd), ("qdd", qdd)],
+            [("dtaum_dq", tq, (n, n)), ("dtaum_dqd", tqd, (n, n)), ("dtaum_dqdd", tqdd, (n, n))],
+            "Derivatives of the motor torques that drive the train of motor_forward_dynamics, "
+            "tau_m = ((D + diag(J_m r^2)) qdd + tau_v + g + diag(B r^2) qd) / r, row-major n x n, entry (i, j) = "
+            "d tau_m,i / d x_j [N m per rad, per rad/s, per rad/s^2 (or per m, m/s, m/s^2)]."),
+        _fn(name, "motor_forward_dynamics_derivatives", [("q", q), ("qd", qd), ("tau_m", taum)],
+            [("dqdd_dq", mq, (n, n)), ("dqdd_dqd", mqd, (n, n)), ("dqdd_dtaum", mt, (n, n))],
+            "Derivatives of motor_forward_dynamics, row-major n x n, entry (i, j) = d qdd_i / d x_j: dqdd/dq "
+            "[1/s^2], dqdd/dqd [1/s], dqdd/dtau_m = (D + diag(J_m r^2))^-1 diag(r) [1/(kg m^2) or 1/(kg m)].",
+            pivots=piv_m),
+    ]
+    forms = {"inverse_dynamics_derivatives": f"{tau_form} tau, {id_form}",
+             "forward_dynamics_derivatives": f"{fd_form} ({jform})" if fd_form == "identity" else "jacobian of ldlt",
+             "motor_inverse_dynamics_derivatives": f"{tau_form} tau, {id_form}",
+             "motor_forward_dynamics_derivatives": f"identity ({jform})"}
+    return specs, forms
 
 
 def parametric_functions(model: RobotModel) -> list[FunctionSpec]:

@@ -34,7 +34,7 @@ from sdt_sym.model.kinematics import inertia_about, placement_matrix, shift_body
 from sdt_sym.model.robot import Angle, RobotModel, joint_placements
 from sdt_sym.symbolic.vec3 import Rotation, add as _add, cross as _cross, mtv as _mtv, mv as _mv
 
-__all__ = ["PARAMS_PER_LINK", "Trace", "body_vector", "christoffel", "ldlt_solve"]
+__all__ = ["PARAMS_PER_LINK", "Trace", "body_vector", "christoffel", "ldlt_factor", "ldlt_solve", "ldlt_substitute"]
 
 #: Inertial parameters of one link in a parametric :class:`Trace`, in this order:
 #: m, mc_x, mc_y, mc_z (the first moment of mass), I_xx, I_yy, I_zz, I_xy, I_xz, I_yz
@@ -261,19 +261,14 @@ class Trace:
         return out
 
 
-def ldlt_solve(M, b, pivots: bool = False):
-    """Solve ``M x = b`` for symmetric positive definite ``M`` by ``L D L^T``.
-
-    The factorisation's diagonal is called ``piv`` here (D is the inertia matrix):
+def ldlt_factor(M):
+    """``(L, piv)`` of ``M = L diag(piv) L^T`` for symmetric positive definite ``M``
+    (``L`` unit lower triangular, nested lists; entries above the diagonal None).
 
     .. math::  piv_j = M_{jj} - \\sum_{k<j} L_{jk}^2 piv_k, \\quad
                L_{ij} = (M_{ij} - \\sum_{k<j} L_{ik} L_{jk} piv_k) / piv_j
-
-    With ``pivots`` it returns ``(x, [piv_1 .. piv_n])``: ``M`` is positive definite
-    exactly when every pivot is positive, which is what the generated C checks
-    (the pivots are computed for the solve anyway).
     """
-    n = len(b)
+    n = len(M)
     L = [[None] * n for _ in range(n)]
     piv = [None] * n
     for j in range(n):
@@ -287,6 +282,13 @@ def ldlt_solve(M, b, pivots: bool = False):
             for k in range(j):
                 v = v - L[i][k] * L[j][k] * piv[k]
             L[i][j] = v * inv
+    return L, piv
+
+
+def ldlt_substitute(L, piv, b):
+    """``x`` with ``L diag(piv) L^T x = b``: the two triangular solves of a factorisation
+    from :func:`ldlt_factor`, for one right-hand side ``b``."""
+    n = len(b)
     y = list(b)
     for i in range(n):
         for k in range(i):
@@ -295,6 +297,20 @@ def ldlt_solve(M, b, pivots: bool = False):
     for i in reversed(range(n)):
         for k in range(i + 1, n):
             x[i] = x[i] - L[k][i] * x[k]
+    return x
+
+
+def ldlt_solve(M, b, pivots: bool = False):
+    """Solve ``M x = b`` for symmetric positive definite ``M`` by ``L D L^T``
+    (:func:`ldlt_factor`, then :func:`ldlt_substitute`).
+
+    The factorisation's diagonal is called ``piv`` here (D is the inertia matrix).
+    With ``pivots`` it returns ``(x, [piv_1 .. piv_n])``: ``M`` is positive definite
+    exactly when every pivot is positive, which is what the generated C checks
+    (the pivots are computed for the solve anyway).
+    """
+    L, piv = ldlt_factor(M)
+    x = ldlt_substitute(L, piv, b)
     return (x, piv) if pivots else x
 
 
