@@ -1,0 +1,166 @@
+"""The generated derivatives of the dynamics against Pinocchio and against differences.
+
+``inverse_dynamics_derivatives``, ``forward_dynamics_derivatives`` and the motor-side
+``motor_inverse_dynamics_derivatives`` and ``motor_forward_dynamics_derivatives`` are
+checked, entry by entry, against
+
+* Pinocchio's analytical derivatives (``computeRNEADerivatives``,
+  ``computeABADerivatives``; Carpentier and Mansard, RSS 2018) of a model built
+  from the same numbers; the motor side against Pinocchio with the rotors as its
+  ``armature`` (J_m r^2) and the viscous friction moved into the torque
+  (tau = r tau_m - B r^2 qd), so its derivatives follow by the chain rule;
+* fourth-order central differences of the generated dynamics themselves
+  (``inverse_dynamics``, ``forward_dynamics``, ``motor_forward_dynamics``),
+
+to 1e-9 relative (to the largest entry of the reference matrix), on the bundled
+models' compiled C and on generic chains with prismatic joints through the CasADi
+functions (whose C the joint-type tests compare with the CasADi over every function
+of the manifest).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import pinocchio as pin
+
+from helpers import MODELS, assert_rel, casadi_call, chain_model, needs_cc
+from references import pinocchio_model
+
+#: Step of the differences: a fourth-order stencil, truncation ~ h^4, rounding ~ eps / h.
+H = 1e-3
+REL = 1e-9
+
+
+def _differences(f, x, h=H):
+    """d f / d x by the five-point stencil (f(x-2h) - 8 f(x-h) + 8 f(x+h) - f(x+2h)) / 12h, column by column."""
+    cols = []
+    for j in range(x.size):
+        e = np.zeros_like(x)
+        e[j] = h
+        cols.append((f(x - 2 * e) - 8 * f(x - e) + 8 * f(x + e) - f(x + 2 * e)) / (12 * h))
+    return np.array(cols).T
+
+
+def _drive(model):
+    r = np.array([j.actuator.gear_ratio for j in model.joints])
+    jm = np.array([j.actuator.rotor_inertia for j in model.joints])
+    bm = np.array([j.actuator.viscous_friction for j in model.joints])
+    return r, jm, bm
+
+
+def _sym(upper):
+    """Pinocchio fills only the upper triangle of D^-1."""
+    a = np.array(upper)
+    return np.triu(a) + np.triu(a, 1).T
+
+
+def check_derivatives(model, call, count: int, seed: int, differences: bool = True):
+    """Every derivative function of ``call(key, *args)`` (flat outputs) at ``count`` seeded states."""
+    n = model.n
+    pm = pinocchio_model(model)
+    data = pm.createData()
+    r, jm, bm = _drive(model)
+    pa = pinocchio_model(model)
+    pa.armature[:] = jm * r ** 2
+    da = pa.createData()
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        q, qd, qdd = rng.uniform(-math.pi, math.pi, n), rng.uniform(-2, 2, n), rng.uniform(-5, 5, n)
+        tau = pin.rnea(pm, data, q, qd, qdd)
+        # joint side, against Pinocchio
+        dq, dqd = (x.reshape(n, n) for x in call("inverse_dynamics_derivatives", q, qd, qdd))
+        rq, rv, ra = (np.array(x) for x in pin.computeRNEADerivatives(pm, data, q, qd, qdd))
+        assert_rel(dq, rq, REL, "dtau/dq")
+        assert_rel(dqd, rv, REL, "dtau/dqd")
+        fq, fqd, ft = (x.reshape(n, n) for x in call("forward_dynamics_derivatives", q, qd, tau))
+        aq, av, at = (np.array(x) for x in pin.computeABADerivatives(pm, data, q, qd, tau))
+        assert_rel(fq, aq, REL, "dqdd/dq")
+        assert_rel(fqd, av, REL, "dqdd/dqd")
+        assert_rel(ft, _sym(at), REL, "dqdd/dtau")
+        # motor side: r tau_m = (D + diag(J_m r^2)) qdd + tau_v + g + diag(B r^2) qd
+        tq, tqd, tqdd = (x.reshape(n, n) for x in call("motor_inverse_dynamics_derivatives", q, qd, qdd))
+        assert_rel(tq, rq / r[:, None], REL, "dtau_m/dq")
+        assert_rel(tqd, (rv + np.diag(bm * r ** 2)) / r[:, None], REL, "dtau_m/dqd")
+        assert_rel(tqdd, (_sym(pin.crba(pm, data, q)) + np.diag(jm * r ** 2)) / r[:, None], REL, "dtau_m/dqdd")
+        taum = rng.uniform(-1, 1, n) * np.maximum(np.abs(tau) / r, 1e-3)
+        tau_j = r * taum - bm * r ** 2 * qd                   # the torque the joints see
+        assert_rel(call("motor_forward_dynamics", q, qd, taum), pin.aba(pa, da, q, qd, tau_j), REL, "armature")
+        mq, mqd, mt = (x.reshape(n, n) for x in call("motor_forward_dynamics_derivatives", q, qd, taum))
+        bq, bv, bt = (np.array(x) for x in pin.computeABADerivatives(pa, da, q, qd, tau_j))
+        bt = _sym(bt)
+        assert_rel(mq, bq, REL, "motor dqdd/dq")
+        assert_rel(mqd, bv - bt * (bm * r ** 2)[None, :], REL, "motor dqdd/dqd")
+        assert_rel(mt, bt * r[None, :], REL, "motor dqdd/dtau_m")
+        if not differences:
+            continue
+        # against differences of the generated dynamics themselves
+        assert_rel(dq, _differences(lambda x: call("inverse_dynamics", x, qd, qdd), q), REL, "dtau/dq, differences")
+        assert_rel(dqd, _differences(lambda x: call("inverse_dynamics", q, x, qdd), qd), REL, "dtau/dqd, differences")
+        for key, u, blocks in (("forward_dynamics", tau, (fq, fqd, ft)),
+                               ("motor_forward_dynamics", taum, (mq, mqd, mt))):
+            for k, (blk, what) in enumerate(zip(blocks, ("q", "qd", key.replace("forward_dynamics", "input")))):
+                x0 = (q, qd, u)[k]
+
+                def f(x, k=k):
+                    args = [q, qd, u]
+                    args[k] = x
+                    return call(key, *args)
+                assert_rel(blk, _differences(f, x0), REL, f"{key} d/d{what}, differences")
+
+
+@needs_cc
+@pytest.mark.cc
+@pytest.mark.parametrize("name", MODELS)
+def test_bundled_models_compiled_derivatives_against_pinocchio_and_differences_ref(name, generated):
+    from sdt_sym.runtime.loader import load_dynamics
+
+    dyn = load_dynamics(generated(name), backend="c")
+    model = __import__("sdt_sym").load_model(name)
+
+    def call(key, *args):
+        out = getattr(dyn, key)(*args)
+        return tuple(np.ravel(o) for o in out) if isinstance(out, tuple) else np.ravel(out)
+
+    check_derivatives(model, call, count=4, seed=11)
+
+
+@pytest.mark.parametrize("n, prismatic", [
+    (6, (1, 4)), (7, (2,)),
+    pytest.param(12, (0, 5, 9), marks=pytest.mark.slow)])
+def test_generic_chains_derivatives_against_pinocchio_and_differences_ref(n, prismatic):
+    model = chain_model(n, 300 + n, "standard" if n != 7 else "modified", prismatic)
+    call, forms = casadi_call(model)
+    assert "reverse" in forms["inverse_dynamics_derivatives"] or "forward" in forms["inverse_dynamics_derivatives"]
+    check_derivatives(model, call, count=3, seed=n)
+
+
+def test_batch_derivatives_equal_one_call_each_and_refuse_bad_input():
+    import sdt_sym
+
+    dyn = sdt_sym.load_dynamics("sdt")
+    n = dyn.n
+    rng = np.random.default_rng(5)
+    Q, QD, U = (rng.uniform(-2, 2, (6, n)) for _ in range(3))
+    for key in ("inverse_dynamics_derivatives", "forward_dynamics_derivatives",
+                "motor_inverse_dynamics_derivatives", "motor_forward_dynamics_derivatives"):
+        f = getattr(dyn, key)
+        batch = f(Q, QD, U)
+        assert all(b.shape == (6, n, n) for b in batch)
+        for s in range(6):
+            for got, one in zip(batch, f(Q[s], QD[s], U[s])):
+                np.testing.assert_array_equal(got[s], one)
+        keep = [a.copy() for a in (Q, QD, U)]
+        bad_q = Q.copy()
+        bad_q[2, 1] = np.inf
+        for args, err, text in (((Q[0, :-1], QD[0], U[0]), ValueError, f"q must have shape ({n},) or (N, {n})"),
+                                ((bad_q, QD, U), ValueError, "q[2, 1] is not finite"),
+                                ((Q, QD[:5], U), ValueError, "has 5 samples"),
+                                ((Q.astype(str), QD, U), TypeError, "must be real numbers"),
+                                ((Q, QD), TypeError, "takes 3 arguments")):
+            with pytest.raises(err, match=text.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
+                f(*args)
+        for a, k in zip((Q, QD, U), keep):
+            np.testing.assert_array_equal(a, k)
