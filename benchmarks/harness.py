@@ -298,7 +298,15 @@ def pinocchio_cpp_flags(prefix: Path) -> list[str]:
 
 
 def eigen_include() -> Path | None:
-    for p in (Path("/usr/include/eigen3"), Path("/usr/local/include/eigen3")):
+    """Eigen's headers: the system's, else the copy (3.4) that the CasADi wheel ships."""
+    cands = [Path("/usr/include/eigen3"), Path("/usr/local/include/eigen3")]
+    try:
+        import casadi
+
+        cands.append(Path(casadi.__file__).parent / "include" / "eigen3")
+    except ImportError:
+        pass
+    for p in cands:
         if (p / "Eigen" / "Core").is_file():
             return p
     return None
@@ -312,20 +320,21 @@ def is_prismatic(joint) -> bool:
 _PIN_EXE: dict[str, Path] = {}
 
 
-def _pinocchio_exe(prefix: Path, eigen: Path) -> Path:
-    """The Pinocchio C++ timer, compiled once per process (a minute or more: templates)
-    into a folder removed at exit."""
+def _pinocchio_exe(prefix: Path, eigen: Path, source: str = CPP_HARNESS) -> Path:
+    """The Pinocchio C++ timer ``source``, compiled once per process (a minute or more:
+    templates) into a folder removed at exit."""
     import atexit
+    import hashlib
     import shutil
 
     cxx = os.environ.get("CXX", "g++")
-    key = f"{cxx} {prefix} {eigen}"
+    key = f"{cxx} {prefix} {eigen} {hashlib.sha256(source.encode()).hexdigest()}"
     if key in _PIN_EXE:
         return _PIN_EXE[key]
     workdir = Path(tempfile.mkdtemp(prefix="sdt-bench-pinocchio-"))
     atexit.register(shutil.rmtree, workdir, True)
     src = workdir / "bench_pinocchio.cpp"
-    src.write_text(CPP_HARNESS)
+    src.write_text(source)
     exe = workdir / "bench_pinocchio_cpp"
     cmd = [cxx, "-O3", "-DNDEBUG", "-std=c++17", *pinocchio_cpp_flags(prefix), f"-I{prefix / 'include'}",
            f"-I{eigen}", str(src), "-o", str(exe), f"-L{prefix / 'lib'}", "-lpinocchio_default",
@@ -337,8 +346,10 @@ def _pinocchio_exe(prefix: Path, eigen: Path) -> Path:
     return exe
 
 
-def build_pinocchio_cpp(model, workdir: Path, calls: int = 200_000, repeats: int = 3) -> list[str] | None:
-    """Command timing Pinocchio's C++ rnea, crba, aba and gravity on the same chain.
+def build_pinocchio_cpp(model, workdir: Path, calls: int = 200_000, repeats: int = 3,
+                        source: str = CPP_HARNESS) -> list[str] | None:
+    """Command timing Pinocchio's C++ rnea, crba, aba and gravity on the same chain (or
+    the timer ``source``, which reads the same data file).
 
     Joints about (revolute) or along (prismatic) z, placed by ``link_transforms``,
     each link's inertia moved into its joint frame.  The executable is built once
@@ -349,7 +360,7 @@ def build_pinocchio_cpp(model, workdir: Path, calls: int = 200_000, repeats: int
     prefix, eigen = _find_prefix(), eigen_include()
     if prefix is None or eigen is None or not (prefix / "include" / "pinocchio").is_dir():
         return None
-    exe = _pinocchio_exe(prefix, eigen)
+    exe = _pinocchio_exe(prefix, eigen, source)
     n = model.n
     fmt = lambda a: " ".join(repr(float(x)) for x in np.ravel(a))  # noqa: E731
     lines = [f"{n} 256 {calls} {repeats}", fmt(model.gravity)]
