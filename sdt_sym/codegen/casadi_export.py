@@ -298,7 +298,7 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
         "drive_terms": f"{form['M']} D, {form['bias']} tau_v + g",
         "load_torque": f"{form['tau']} tau, {form['M']} D", "effective_inertia": f"{form['M']} D",
     }
-    dspecs, dforms = _derivative_functions(model, q, qd, qdd, tau, taum, tau_id, rec["tau"], form["tau"], Mrows,
+    dspecs, dforms = _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, rec["tau"], form["tau"], Mrows,
                                            qdd_fd, qdd_motor, r, jm, bm, unit)
     specs += dspecs
     forms_out.update(dforms)
@@ -324,14 +324,21 @@ def _smallest(ins: list[ca.SX], candidates: dict[str, ca.SX]) -> tuple[str, ca.S
     return best, candidates[best]
 
 
-def _derivative_functions(model, q, qd, qdd, tau, taum, tau_id, tau_rec, tau_form, Mrows, qdd_fd, qdd_m, r, jm, bm,
-                          unit):
+def _rows(rows) -> ca.SX:
+    """The SX matrix of nested lists of rows."""
+    return ca.vertcat(*[ca.horzcat(*row) for row in rows])
+
+
+def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, tau_form, Mrows, qdd_fd, qdd_m, r, jm,
+                          bm, unit):
     """The derivatives of the dynamics, each in the form of fewest instructions.
 
-    dtau/dq and dtau/dqd are CasADi's derivatives of the inverse dynamics, each block
+    dtau/dq and dtau/dqd are CasADi's derivatives of the inverse dynamics, both blocks
     in forward mode (``jacobian``) or reverse mode (one ``gradient`` per row), of
     the closed form (SymPy's expansion converted) and of the traced Newton-Euler
-    pass, whichever of the four needs the fewest instructions.  The forward
+    pass, or the analytical recursion of Carpentier and Mansard traced the same way
+    (:meth:`sdt_sym.codegen.trace.Trace.rnea_derivatives`), whichever needs the
+    fewest instructions.  The forward
     dynamics' derivatives use the identity (Carpentier and Mansard 2018, eq. 26)
 
     .. math::  \\frac{\\partial \\ddot q}{\\partial x} = -D^{-1}
@@ -359,6 +366,9 @@ def _derivative_functions(model, q, qd, qdd, tau, taum, tau_id, tau_rec, tau_for
                     jq = ca.vertcat(*[g_[:n].T for g_ in gr])
                     jqd = ca.vertcat(*[g_[n:].T for g_ in gr])
                 cand[f"{label} {mode}"] = ca.vertcat(ca.vec(jq), ca.vec(jqd))
+        # the analytical recursion of Carpentier and Mansard, traced like Newton-Euler
+        aq, aqd = tr.rnea_derivatives(q, qd, qdd, T=T)
+        cand["recursive analytical"] = ca.vertcat(ca.vec(_rows(aq)), ca.vec(_rows(aqd)))
         best, e = _smallest(ins, cand)
         return best, ca.reshape(e[:n * n], n, n), ca.reshape(e[n * n:], n, n)
 

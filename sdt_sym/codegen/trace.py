@@ -244,6 +244,167 @@ class Trace:
                     f = Rf
         return M
 
+    # ----------------------------------------------------------------- derivatives
+    def rnea_derivatives(self, q, qd, qdd, T=None):
+        """``(dtau/dq, dtau/dqd)`` (n x n nested lists, entry (i, j) = d tau_i / d x_j) by the
+        analytical recursion of Carpentier and Mansard (RSS 2018), in base-frame spatial
+        vectors (Featherstone 2008, ch. 2: motions (w, v), forces (n, f), at the base origin).
+
+        With S_j the joint's axis, v_j, a_j the bodies' velocities and accelerations (a_0 = -g),
+        f_k their net forces, and per joint the composites I^C_j = sum_{k>=j} I_k, F_j =
+        sum_{k>=j} f_k and B^C_j = sum_{k>=j} B_k, B_k x = v_k x* I_k x - I_k (v_k x x) + x x* I_k v_k:
+
+        .. math::  c_j = S_j \\times v_{j-1}, \\quad
+                   \\psi_j = S_j \\times a_{j-1} - c_j \\times v_{j-1}
+
+        .. math::  \\partial\\tau_i/\\partial q_j = -S_i^T (I^C_i \\psi_j + B^C_i c_j) \\ (j \\le i), \\quad
+                   S_i^T (S_j \\times^* F_j - I^C_j \\psi_j - B^C_j c_j) \\ (j > i)
+
+        .. math::  \\partial\\tau_i/\\partial \\dot q_j = S_i^T (B^C_i S_j - 2 I^C_i c_j) \\ (j \\le i), \\quad
+                   S_i^T (B^C_j S_j - 2 I^C_j c_j) \\ (j > i)
+
+        (the derivatives of the base-frame quantities of the bodies beyond joint j are their
+        spatial cross products with S_j; the terms of the moving frame j - 1 are what
+        remains).  ``qdd`` may be None (zero).
+        """
+        n = self.n
+        T = T or self.joint_transforms(q)
+        zero = [0.0, 0.0, 0.0]
+
+        def sub(a, b):
+            return [x - y for x, y in zip(a, b)]
+
+        def scale(a, k):
+            return [x * k for x in a]
+
+        def dot3(a, b):
+            return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+        def mcross(m1, m2):
+            return (_cross(m1[0], m2[0]), _add(_cross(m1[0], m2[1]), _cross(m1[1], m2[0])))
+
+        def fcross(m, f):
+            return (_add(_cross(m[0], f[0]), _cross(m[1], f[1])), _cross(m[0], f[1]))
+
+        def inert(I, m):
+            mass, h, Ib = I
+            return (_add(_mv(Ib, m[0]), _cross(h, m[1])), sub(scale(m[1], mass), _cross(h, m[0])))
+
+        def madd(a, b):
+            return (_add(a[0], b[0]), _add(a[1], b[1]))
+
+        def msub(a, b):
+            return (sub(a[0], b[0]), sub(a[1], b[1]))
+
+        def mscale(a, k):
+            return (scale(a[0], k), scale(a[1], k))
+
+        def dot(m, f):
+            return dot3(m[0], f[0]) + dot3(m[1], f[1])
+
+        def flat(x):
+            return list(x[0]) + list(x[1])
+
+        def matvec(cols, m):           # a 6x6 given by its columns (forces), applied to a motion
+            x = flat(m)
+            out = [0.0] * 6
+            for c in range(6):
+                if isinstance(x[c], float) and x[c] == 0.0:
+                    continue
+                out = [o + cols[c][r] * x[c] for r, o in enumerate(out)]
+            return (out[:3], out[3:])
+
+        # base-frame poses, axes, inertias, velocities and accelerations
+        Rw = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+        pw = [0.0, 0.0, 0.0]
+        S, I, v, a, f = [], [], [], [], []
+        vp, ap = (zero, zero), (zero, [-g for g in self.gravity])
+        vprev, aprev = [], []
+        for i in range(n):
+            Ri, pi = T[i]
+            pw = _add(pw, _mv(Rw, pi))
+            Rw = [[sum(Rw[r][k] * Ri.R[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+            z = [Rw[0][2], Rw[1][2], Rw[2][2]]
+            jt = self.types[i]
+            w = z if jt.rotates else zero
+            lin = _add(_cross(pw, z) if jt.rotates else zero, scale(z, jt.lead) if jt.lead != 0.0 else zero)
+            Si = (w, lin)
+            b = self.bodies[i]
+            hw = _add(scale(pw, b.m), _mv(Rw, b.mc))                # m c in base axes about the base origin
+            IJ = [[sum(Rw[r][k] * sum(b.I[k][l] * Rw[c][l] for l in range(3)) for k in range(3))
+                   for c in range(3)] for r in range(3)]           # R I_J R^T, about J's origin
+            # parallel axis from J's origin (at pw) to the base origin: I_O = I_J - [pw]x[hw]x - [hw]x[pw]x + m [pw]x[pw]x
+            def skew2(x, y):           # [x]x [y]x = y x^T - (x . y) E
+                d = dot3(x, y)
+                return [[y[r] * x[c] - (d if r == c else 0.0) for c in range(3)] for r in range(3)]
+            A1, A2, A3 = skew2(pw, hw), skew2(hw, pw), skew2(pw, pw)
+            Ib = [[IJ[r][c] - A1[r][c] - A2[r][c] + b.m * A3[r][c] for c in range(3)] for r in range(3)]
+            Ii = (b.m, hw, Ib)
+            vprev.append(vp)
+            aprev.append(ap)
+            vi = madd(vp, mscale(Si, qd[i])) if qd is not None else vp
+            ai = ap
+            if qdd is not None:
+                ai = madd(ai, mscale(Si, qdd[i]))
+            if qd is not None:
+                ai = madd(ai, mscale(mcross(vi, Si), qd[i]))
+            fi = madd(inert(Ii, ai), fcross(vi, inert(Ii, vi)))
+            S.append(Si)
+            I.append(Ii)
+            v.append(vi)
+            a.append(ai)
+            f.append(fi)
+            vp, ap = vi, ai
+        # composites, from the tip
+        unit = [((1.0 if k == 0 else 0.0, 1.0 if k == 1 else 0.0, 1.0 if k == 2 else 0.0),
+                 (1.0 if k == 3 else 0.0, 1.0 if k == 4 else 0.0, 1.0 if k == 5 else 0.0)) for k in range(6)]
+        unit = [(list(u[0]), list(u[1])) for u in unit]
+        # B_k = X_k + X_k^T + Hb(h_k), X_k = v_k x* I_k (so X_k^T = -I_k v_k x), Hb(h) x = x x* h,
+        # h_k = I_k v_k: the composites need X^C = sum X_k as a matrix, Hb only h^C = sum h_k
+        IC, XC, hC, F = [None] * n, [None] * n, [None] * n, [None] * n
+        for k in reversed(range(n)):
+            Ik, vk = I[k], v[k]
+            hv = inert(Ik, vk)
+            Xk = [flat(fcross(vk, inert(Ik, u))) for u in unit]          # columns
+            if k + 1 < n:
+                m2, h2, I2 = IC[k + 1]
+                IC[k] = (Ik[0] + m2, _add(Ik[1], h2), [[Ik[2][r][c] + I2[r][c] for c in range(3)] for r in range(3)])
+                XC[k] = [[x + y for x, y in zip(c1, c2)] for c1, c2 in zip(Xk, XC[k + 1])]
+                hC[k] = madd(hv, hC[k + 1])
+                F[k] = madd(f[k], F[k + 1])
+            else:
+                IC[k], XC[k], hC[k], F[k] = Ik, Xk, hv, f[k]
+        # symmetric part X^C + X^C^T, as columns
+        BC = [[[XC[m][c][r] + XC[m][r][c] for r in range(6)] for c in range(6)] for m in range(n)]
+
+        def bc_apply(m, x):            # B^C_m x
+            return madd(matvec(BC[m], x), fcross(x, hC[m]))
+
+        G = [inert(IC[i], S[i]) for i in range(n)]
+        Sf = [flat(S[i]) for i in range(n)]
+        # H_i = B^C_i^T S_i: the symmetric part's columns dotted with S_i, and Hb(h)^T S = -(S x* h)
+        H = [[sum(BC[i][c][r] * Sf[i][r] for r in range(6)) for c in range(6)] for i in range(n)]
+        H = [[x - y for x, y in zip(H[i], flat(fcross(S[i], hC[i])))] for i in range(n)]
+        c_, psi = [], []
+        for j in range(n):
+            cj = mcross(S[j], vprev[j])
+            c_.append(cj)
+            psi.append(msub(mcross(S[j], aprev[j]), mcross(cj, vprev[j])))
+        dq = [[None] * n for _ in range(n)]
+        dqd = [[None] * n for _ in range(n)]
+        for j in range(n):
+            Dj = msub(msub(fcross(S[j], F[j]), inert(IC[j], psi[j])), bc_apply(j, c_[j]))
+            Dpj = msub(bc_apply(j, S[j]), mscale(inert(IC[j], c_[j]), 2.0))
+            cjf, Sjf = flat(c_[j]), Sf[j]
+            for i in range(n):
+                if j <= i:
+                    dq[i][j] = -(dot(psi[j], G[i]) + sum(H[i][r] * cjf[r] for r in range(6)))
+                    dqd[i][j] = sum(H[i][r] * Sjf[r] for r in range(6)) - 2.0 * dot(c_[j], G[i])
+                else:
+                    dq[i][j] = dot(S[i], Dj)
+                    dqd[i][j] = dot(S[i], Dpj)
+        return dq, dqd
+
     # ----------------------------------------------------------------- points
     def frames(self, q, T=None):
         """Base-frame ``(R, p)`` of the link frames L_i at ``q``."""

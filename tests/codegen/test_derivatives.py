@@ -26,7 +26,7 @@ import pytest
 
 import pinocchio as pin
 
-from helpers import MODELS, assert_rel, casadi_call, chain_model, needs_cc
+from helpers import MODELS, assert_rel, casadi_call, chain_dict, chain_model, needs_cc
 from references import pinocchio_model
 
 #: Step of the differences: a fourth-order stencil, truncation ~ h^4, rounding ~ eps / h.
@@ -133,8 +133,39 @@ def test_bundled_models_compiled_derivatives_against_pinocchio_and_differences_r
 def test_generic_chains_derivatives_against_pinocchio_and_differences_ref(n, prismatic):
     model = chain_model(n, 300 + n, "standard" if n != 7 else "modified", prismatic)
     call, forms = casadi_call(model)
-    assert "reverse" in forms["inverse_dynamics_derivatives"] or "forward" in forms["inverse_dynamics_derivatives"]
+    # the generic chains' smallest form is the analytical recursion (instruction counts; benchmarks/derivatives.py)
+    assert forms["inverse_dynamics_derivatives"] == "recursive tau, recursive analytical"
     check_derivatives(model, call, count=3, seed=n)
+
+
+@pytest.mark.parametrize("quarter", [False, True])
+def test_the_analytical_recursion_on_every_joint_kind_against_pinocchio_ref(quarter):
+    # Trace.rnea_derivatives alone (whatever form the generator picks): revolute, prismatic and
+    # helical joints of both pitches, generic and quarter-turn geometry
+    import casadi as ca
+
+    from sdt_sym.codegen.trace import Trace
+    from sdt_sym.model.robot import parse_model
+
+    d = chain_dict(5, 41, "modified", prismatic=(1,), quarter=quarter)
+    for i, pitch in {2: 0.04, 4: -0.2}.items():
+        d["joint"][i]["type"] = "helical"
+        d["joint"][i]["pitch"] = pitch
+    model = parse_model(d, source="kinds.toml", sha256=f"kinds{quarter}")
+    n = model.n
+    q, qd, qdd = (ca.SX.sym(s_, n) for s_ in ("q", "qd", "qdd"))
+    dq, dqd = Trace(model).rnea_derivatives(q, qd, qdd)
+    f = ca.Function("d", [q, qd, qdd], [ca.vertcat(*[ca.horzcat(*r) for r in m]) for m in (dq, dqd)])
+    pm = pinocchio_model(model)
+    data = pm.createData()
+    assert [pm.joints[k].shortname() for k in (2, 3, 5)] == ["JointModelPZ", "JointModelHZ", "JointModelHZ"]
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        x = [rng.uniform(-3, 3, n), rng.uniform(-2, 2, n), rng.uniform(-5, 5, n)]
+        rq, rv, _ = pin.computeRNEADerivatives(pm, data, *x)
+        got_q, got_v = (np.array(m_) for m_ in f(*x))
+        assert_rel(got_q, rq, 1e-11, "dtau/dq")
+        assert_rel(got_v, rv, 1e-11, "dtau/dqd")
 
 
 def test_batch_derivatives_equal_one_call_each_and_refuse_bad_input():
