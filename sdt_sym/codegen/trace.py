@@ -331,14 +331,17 @@ class Trace:
             Si = (w, lin)
             b = self.bodies[i]
             hw = _add(scale(pw, b.m), _mv(Rw, b.mc))                # m c in base axes about the base origin
-            IJ = [[sum(Rw[r][k] * sum(b.I[k][l] * Rw[c][l] for l in range(3)) for k in range(3))
-                   for c in range(3)] for r in range(3)]           # R I_J R^T, about J's origin
-            # parallel axis from J's origin (at pw) to the base origin: I_O = I_J - [pw]x[hw]x - [hw]x[pw]x + m [pw]x[pw]x
-            def skew2(x, y):           # [x]x [y]x = y x^T - (x . y) E
-                d = dot3(x, y)
-                return [[y[r] * x[c] - (d if r == c else 0.0) for c in range(3)] for r in range(3)]
-            A1, A2, A3 = skew2(pw, hw), skew2(hw, pw), skew2(pw, pw)
-            Ib = [[IJ[r][c] - A1[r][c] - A2[r][c] + b.m * A3[r][c] for c in range(3)] for r in range(3)]
+            RI = [[sum(Rw[r][k] * b.I[k][l] for k in range(3)) for l in range(3)] for r in range(3)]
+            # parallel axis from J's origin (at pw) to the base origin, symmetric (6 entries):
+            # I_O = R I_J R^T - (hw pw^T + pw hw^T - 2 (pw . hw) E) + m (pw pw^T - (pw . pw) E)
+            ph, pp, mp = dot3(pw, hw), dot3(pw, pw), scale(pw, b.m)
+            Ib = [[None] * 3 for _ in range(3)]
+            for r in range(3):
+                for c in range(r, 3):
+                    x = sum(RI[r][l] * Rw[c][l] for l in range(3)) - hw[r] * pw[c] - pw[r] * hw[c] + mp[r] * pw[c]
+                    if r == c:
+                        x = x + 2.0 * ph - b.m * pp
+                    Ib[r][c] = Ib[c][r] = x
             Ii = (b.m, hw, Ib)
             vprev.append(vp)
             aprev.append(ap)
@@ -365,7 +368,7 @@ class Trace:
         for k in reversed(range(n)):
             Ik, vk = I[k], v[k]
             hv = inert(Ik, vk)
-            Xk = [flat(fcross(vk, inert(Ik, u))) for u in unit]          # columns
+            Xk = _cross_inertia(vk, Ik)
             if k + 1 < n:
                 m2, h2, I2 = IC[k + 1]
                 IC[k] = (Ik[0] + m2, _add(Ik[1], h2), [[Ik[2][r][c] + I2[r][c] for c in range(3)] for r in range(3)])
@@ -375,7 +378,13 @@ class Trace:
             else:
                 IC[k], XC[k], hC[k], F[k] = Ik, Xk, hv, f[k]
         # symmetric part X^C + X^C^T, as columns
-        BC = [[[XC[m][c][r] + XC[m][r][c] for r in range(6)] for c in range(6)] for m in range(n)]
+        BC = []
+        for m in range(n):
+            B = [[None] * 6 for _ in range(6)]
+            for c in range(6):
+                for r in range(c, 6):
+                    B[c][r] = B[r][c] = XC[m][c][r] + XC[m][r][c]
+            BC.append(B)
 
         def bc_apply(m, x):            # B^C_m x
             return madd(matvec(BC[m], x), fcross(x, hC[m]))
@@ -420,6 +429,32 @@ class Trace:
             out.append(([[sum(R[r][k] * Rp[k][c] for k in range(3)) for c in range(3)] for r in range(3)],
                         _add(p, _mv(R, pp))))
         return out
+
+
+def _cross_inertia(v, I):
+    """The columns of ``v x* I`` (6x6, motion (w, v) in, force (n, f) out) for the spatial
+    inertia ``I = (m, h, Ib)`` about the origin: by blocks,
+    ``[[w x Ib - vl x [h]x, w x [h]x + m vl x], [-w x [h]x, m w x]]``."""
+    (w, vl), (m, h, Ib) = v, I
+
+    def skew(x):
+        return [[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]]
+
+    def outer_minus_dot(a, b):          # [b]x [a]x = a b^T - (a . b) E
+        d = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+        return [[a[r] * b[c] - (d if r == c else 0.0) for c in range(3)] for r in range(3)]
+
+    wx = skew(w)
+    wIb = [[sum(wx[r][k] * Ib[k][c] for k in range(3) if not (isinstance(wx[r][k], float) and wx[r][k] == 0.0))
+            for c in range(3)] for r in range(3)]
+    vh = outer_minus_dot(h, vl)          # [vl]x [h]x
+    wh = outer_minus_dot(h, w)           # [w]x [h]x
+    mv_ = skew([m * x for x in vl])
+    mw = skew([m * x for x in w])
+    top = [[wIb[r][c] - vh[r][c] for c in range(3)] + [wh[r][c] + mv_[r][c] for c in range(3)] for r in range(3)]
+    bottom = [[-wh[r][c] for c in range(3)] + [mw[r][c] for c in range(3)] for r in range(3)]
+    rows = top + bottom
+    return [[rows[r][c] for r in range(6)] for c in range(6)]
 
 
 def ldlt_factor(M):
