@@ -394,15 +394,36 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
     cand_fd = {"identity": ca.vertcat(ca.vec(fq), ca.vec(fqd), ca.vec(ft)),
                "jacobian": ca.vertcat(ca.vec(ca.jacobian(qdd_fd, q)), ca.vec(ca.jacobian(qdd_fd, qd)),
                                       ca.vec(ca.jacobian(qdd_fd, tau)))}
+    # the same identity with D and tau_v + g from the analytical pass itself (d_ij = S_i^T I^C_j S_j)
+    _, _, Dw, bw = tr.rnea_derivatives(q, qd, None, T=T, dynamics=True)
+    qdd_w = _vec(ldlt_substitute(*ldlt_factor(Dw), [tau[k] - bw[k] for k in range(n)]))
+    (wq, wqd, wt), piv_w = solved(Dw, qdd_w, [0.0] * n, [1.0] * n)
+    cand_fd["identity, analytical D"] = ca.vertcat(ca.vec(wq), ca.vec(wqd), ca.vec(wt))
     fd_form, e = _smallest([q, qd, tau], cand_fd)
+    if fd_form == "identity, analytical D":
+        piv_fd = piv_w
     fq, fqd, ft = (ca.reshape(e[k * n * n:(k + 1) * n * n], n, n) for k in range(3))
     # motor side
     Mp = [[Mrows[i][k] + (jm[i] * r[i] ** 2 if i == k else 0.0) for k in range(n)] for i in range(n)]
     Mpmat = ca.vertcat(*[ca.horzcat(*row) for row in Mp])
     (mq, mqd, mt), piv_m = solved(Mp, qdd_m, [bm[k] * r[k] ** 2 for k in range(n)], r)
+    Mpw = [[Dw[i][k] + (jm[i] * r[i] ** 2 if i == k else 0.0) for k in range(n)] for i in range(n)]
+    qdd_mw = _vec(ldlt_substitute(*ldlt_factor(Mpw), [r[k] * taum[k] - bm[k] * r[k] ** 2 * qd[k] - bw[k]
+                                                      for k in range(n)]))
+    (mwq, mwqd, mwt), piv_mw = solved(Mpw, qdd_mw, [bm[k] * r[k] ** 2 for k in range(n)], r)
+    m_form, e = _smallest([q, qd, taum], {"identity": ca.vertcat(ca.vec(mq), ca.vec(mqd), ca.vec(mt)),
+                                          "identity, analytical D": ca.vertcat(ca.vec(mwq), ca.vec(mwqd),
+                                                                               ca.vec(mwt))})
+    mq, mqd, mt = (ca.reshape(e[k * n * n:(k + 1) * n * n], n, n) for k in range(3))
+    if m_form == "identity, analytical D":
+        piv_m = piv_mw
     rinv = ca.diag(ca.SX([1.0 / x for x in r]))
     tq, tqd = ca.mtimes(rinv, dq), ca.mtimes(rinv, dqd + ca.diag(ca.SX([bm[k] * r[k] ** 2 for k in range(n)])))
     tqdd = ca.mtimes(rinv, Mpmat)
+    tqdd_w = ca.mtimes(rinv, _rows(Mpw))            # D from the analytical pass's composites
+    mid_form, e = _smallest([q, qd, qdd], {"D": ca.vertcat(ca.vec(tq), ca.vec(tqd), ca.vec(tqdd)),
+                                           "analytical D": ca.vertcat(ca.vec(tq), ca.vec(tqd), ca.vec(tqdd_w))})
+    tqdd = tqdd if mid_form == "D" else tqdd_w
     jform = f"{id_form} derivatives of tau"
     specs = [
         _fn(name, "inverse_dynamics_derivatives", [("q", q), ("qd", qd), ("qdd", qdd)],
@@ -426,9 +447,10 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
             pivots=piv_m),
     ]
     forms = {"inverse_dynamics_derivatives": f"{tau_form} tau, {id_form}",
-             "forward_dynamics_derivatives": f"{fd_form} ({jform})" if fd_form == "identity" else "jacobian of ldlt",
-             "motor_inverse_dynamics_derivatives": f"{tau_form} tau, {id_form}",
-             "motor_forward_dynamics_derivatives": f"identity ({jform})"}
+             "forward_dynamics_derivatives": "jacobian of ldlt" if fd_form == "jacobian" else f"{fd_form} ({jform})",
+             "motor_inverse_dynamics_derivatives": f"{tau_form} tau, {id_form}"
+                                                   + (", analytical D" if mid_form != "D" else ""),
+             "motor_forward_dynamics_derivatives": f"{m_form} ({jform})"}
     return specs, forms
 
 

@@ -245,7 +245,7 @@ class Trace:
         return M
 
     # ----------------------------------------------------------------- derivatives
-    def rnea_derivatives(self, q, qd, qdd, T=None):
+    def rnea_derivatives(self, q, qd, qdd, T=None, dynamics: bool = False):
         """``(dtau/dq, dtau/dqd)`` (n x n nested lists, entry (i, j) = d tau_i / d x_j) by the
         analytical recursion of Carpentier and Mansard (RSS 2018), in base-frame spatial
         vectors (Featherstone 2008, ch. 2: motions (w, v), forces (n, f), at the base origin).
@@ -265,7 +265,9 @@ class Trace:
 
         (the derivatives of the base-frame quantities of the bodies beyond joint j are their
         spatial cross products with S_j; the terms of the moving frame j - 1 are what
-        remains).  ``qdd`` may be None (zero).
+        remains).  ``qdd`` may be None (zero).  With ``dynamics`` it also returns the inertia
+        matrix and the joint torques of the same pass, ``d_ij = S_i^T I^C_j S_j`` (i <= j) and
+        ``tau_i = S_i^T F_i``: ``(dq, dqd, D, tau)``.
         """
         n = self.n
         T = T or self.joint_transforms(q)
@@ -412,7 +414,13 @@ class Trace:
                 else:
                     dq[i][j] = dot(S[i], Dj)
                     dqd[i][j] = dot(S[i], Dpj)
-        return dq, dqd
+        if not dynamics:
+            return dq, dqd
+        D = [[None] * n for _ in range(n)]
+        for i in range(n):
+            for j in range(i, n):
+                D[i][j] = D[j][i] = dot(S[i], G[j])
+        return dq, dqd, D, [dot(S[i], F[i]) for i in range(n)]
 
     # ----------------------------------------------------------------- points
     def frames(self, q, T=None):

@@ -216,7 +216,11 @@ class GeneratedDynamics:
     ``gravity_torques(q)``, ``forward_dynamics(q, qd, tau)``,
     ``motor_forward_dynamics(q, qd, tau_m)`` (rotors reflected), ``drive_terms(q, qd)``
     -> (D, h + g), ``load_torque(q, qd, qdd)`` (eq. 3, motor side), ``effective_inertia(q)``
-    (eq. 4, motor side) and ``point(name, q, qd, qdd) -> (pos, vel, acc)``.
+    (eq. 4, motor side), the derivatives ``inverse_dynamics_derivatives(q, qd, qdd) -> (dtau_dq,
+    dtau_dqd)``, ``forward_dynamics_derivatives(q, qd, tau) -> (dqdd_dq, dqdd_dqd, dqdd_dtau)``,
+    ``motor_inverse_dynamics_derivatives(q, qd, qdd) -> (dtaum_dq, dtaum_dqd, dtaum_dqdd)`` and
+    ``motor_forward_dynamics_derivatives(q, qd, tau_m) -> (dqdd_dq, dqdd_dqd, dqdd_dtaum)``
+    (each (n, n), entry (i, j) = d out_i / d in_j) and ``point(name, q, qd, qdd) -> (pos, vel, acc)``.
     """
 
     def __init__(self, gen_dir: Path, manifest: dict, backend: str, impl, library: Path | None = None):
