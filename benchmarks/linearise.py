@@ -40,13 +40,16 @@ def study(model, dyn, program, scenario: str, points: int) -> dict:
     for i in idx:
         lin = linearise(model, dyn, traj.q[i], traj.qd[i], traj.qdd[i], period=traj.period, kp=kp, kd=kd)
         c = compare_with_per_joint(model, dyn, lin, kp, kd)
-        wns = [w for _, w, _ in c["coupled"]]
-        zs = [z for _, _, z in c["coupled"]]
+        wns = c["natural_frequencies"]
+        zs = [z for p, _, z in c["coupled"] if abs(p.imag) > 1e-9 * abs(p)] or [1.0]
+        rates = [w for _, w, _ in c["coupled"]]
         if max(wns) > out["wn_max"]:
             out["wn_max"], out["at_wn_max"] = max(wns), float(traj.t[i])
         if min(zs) < out["zeta_min"]:
             out["zeta_min"], out["at_zeta_min"] = min(zs), float(traj.t[i])
         out["wn_min"] = min(out["wn_min"], min(wns))
+        out["rate_min"] = min(out.get("rate_min", np.inf), min(rates))
+        out["rate_max"] = max(out.get("rate_max", 0.0), max(rates))
         out["rho_max"] = max(out["rho_max"], c["spectral_radius"])
         out["coupling_max"] = max(out["coupling_max"], c["coupling"])
         out["pj_wn_min"] = min(out["pj_wn_min"], min(w for w, _ in c["per_joint"]))
@@ -72,18 +75,23 @@ def main(argv=None) -> int:
              f"omega_r = {wr:g} rad/s (the model's `[structure] lowest_natural_frequency`); the paper's rule puts "
              f"every joint's loop at omega_n = omega_r / 2 = {wr / 2:g} rad/s, critically damped, at J_eff,max. "
              "Per joint: the loops (6) at J_eff(q) of eq. (4) along the motion. Coupled: the eigenvalues of the "
-             "linearised motor-side plant closed by the same K_P, K_D (continuous), each as omega_n = |p| and "
-             "zeta = -Re p / |p|; rho: the largest |eigenvalue| of the discrete loop (zero-order hold at the "
-             "interpolation period). Coupling: the largest |d_jk / (r_j r_k)| / sqrt(J_eff,j J_eff,k), j != k.", "",
+             "linearised motor-side plant closed by the same K_P, K_D (continuous): its undamped natural "
+             "frequencies (square roots of the eigenvalues of (D + diag(J_m r^2))^-1 (diag(K_P r^2) + dtau/dq)), "
+             "the smallest zeta = -Re p / |p| of its complex poles, and the range of |p| over all its poles (an "
+             "overdamped mode's two real poles, whose product is its omega_n^2); rho: the largest |eigenvalue| of "
+             "the discrete loop (zero-order hold at the interpolation period). Coupling: the largest "
+             "|d_jk / (r_j r_k)| / sqrt(J_eff,j J_eff,k), j != k.", "",
              "| scenario | points | per joint: omega_n [rad/s] | per joint: zeta min | coupled: omega_n [rad/s] "
-             "| coupled: zeta min | coupled omega_n max / omega_r | rho max (T) | coupling max |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| coupled omega_n max / omega_r | coupled: zeta min (complex poles) | coupled: \\|p\\| [rad/s] "
+             "| rho max (T) | coupling max |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for sc in SCENARIOS:
         print(f"linearise: {sc}", file=sys.stderr)
         r = study(model, dyn, program, sc, args.points)
         lines.append(f"| {sc} | {r['points']} | {r['pj_wn_min']:.1f} - {r['pj_wn_max']:.1f} | {r['pj_zeta_min']:.3f} "
                      f"| {r['wn_min']:.1f} - {r['wn_max']:.1f} (max at t = {r['at_wn_max']:.2f} s) "
-                     f"| {r['zeta_min']:.3f} (at t = {r['at_zeta_min']:.2f} s) | {r['wn_max'] / wr:.2f} "
+                     f"| {r['wn_max'] / wr:.2f} | {r['zeta_min']:.3f} (at t = {r['at_zeta_min']:.2f} s) "
+                     f"| {r['rate_min']:.1f} - {r['rate_max']:.1f} "
                      f"| {r['rho_max']:.4f} ({r['period'] * 1e3:g} ms) | {r['coupling_max']:.3f} |")
     lines.append("")
     text = "\n".join(lines)

@@ -157,10 +157,15 @@ def compare_with_per_joint(model, dyn, lin: Linearisation, kp, kd) -> dict:
 
     Per joint k (eq. 6): ``J_eff,k(q*) s^2 + K_D,k s + K_P,k`` with J_eff of eq. (4)
     (``effective_inertia``), from :func:`sdt_sym.control.tuning.closed_loop_check`.
-    Coupled: the eigenvalues of ``lin.closed``'s A.  Returns ``{"per_joint": [(omega_n
-    [rad/s], zeta), ...] per joint, "coupled": [(pole, omega_n, zeta), ...] sorted by
-    omega_n, "spectral_radius": of the discrete loop or None, "coupling": max |off-diagonal|
-    / diagonal of (D + diag(J_m r^2)) / r^2 at q*}``.
+    Coupled: the eigenvalues of ``lin.closed``'s A, each with |p| and -Re p / |p| (for a
+    real pole its rate, not a natural frequency: an overdamped mode has two real poles whose
+    product is its omega_n^2), and the loop's undamped natural frequencies, the square roots
+    of the eigenvalues of the stiffness ``-A_cl[n:, :n]`` (``(D + diag(J_m r^2))^-1 (diag(K_P
+    r^2) + dtau/dq)``, which are the per-joint omega_n when the chain is decoupled).
+    Returns ``{"per_joint": [(omega_n [rad/s], zeta), ...] per joint, "coupled": [(pole,
+    |pole|, zeta), ...] sorted by |pole|, "natural_frequencies": [rad/s, ascending],
+    "spectral_radius": of the discrete loop or None, "coupling": max |d_jk / (r_j r_k)| /
+    sqrt(J_eff,j J_eff,k), j != k, at q*}``.
     """
     from sdt_sym.control.tuning import closed_loop_check
 
@@ -173,6 +178,9 @@ def compare_with_per_joint(model, dyn, lin: Linearisation, kp, kd) -> dict:
         per.append((c.omega_n, c.zeta))
     poles = np.linalg.eigvals(np.asarray(lin.closed.A))
     coupled = sorted(((complex(p), *_mode(complex(p))) for p in poles), key=lambda x: (x[1], x[0].imag))
+    n = model.n
+    stiff = np.linalg.eigvals(-np.asarray(lin.closed.A)[n:, :n])
+    natural = sorted(float(np.sqrt(abs(x))) * (1.0 if x.real >= 0 else -1.0) for x in stiff)
     rho = None
     if lin.closed_discrete is not None:
         rho = float(np.max(np.abs(np.linalg.eigvals(np.asarray(lin.closed_discrete.A)))))
@@ -180,4 +188,5 @@ def compare_with_per_joint(model, dyn, lin: Linearisation, kp, kd) -> dict:
     Dm = dyn.mass_matrix(lin.q) / np.outer(r, r) + np.diag(jm)
     off = np.abs(Dm - np.diag(np.diag(Dm)))
     coupling = float(np.max(off / np.sqrt(np.outer(np.diag(Dm), np.diag(Dm))))) if model.n > 1 else 0.0
-    return {"per_joint": per, "coupled": coupled, "spectral_radius": rho, "coupling": coupling}
+    return {"per_joint": per, "coupled": coupled, "natural_frequencies": natural, "spectral_radius": rho,
+            "coupling": coupling}

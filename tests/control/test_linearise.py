@@ -122,6 +122,7 @@ def test_a_decoupled_chain_has_the_papers_per_joint_poles(tmp_path):
     got = _sorted([p for p, _, _ in cmp["coupled"]])
     assert np.max(np.abs(got - want)) <= 1e-9 * np.max(np.abs(want)), (got, want)
     assert_rel(np.array([w for w, _ in cmp["per_joint"]]), np.full(2, 20.0), 1e-12, "omega_n = omega_r / 2")
+    assert_rel(np.array(cmp["natural_frequencies"]), np.full(2, 20.0), 1e-12, "coupled natural frequencies")
     assert cmp["coupling"] < 1e-12 and cmp["spectral_radius"] < 1.0
 
 
@@ -135,6 +136,13 @@ def test_the_sdts_coupled_loop_differs_from_the_per_joint_design(sdt):
     got = _sorted([p for p, _, _ in cmp["coupled"]])
     assert np.max(np.abs(got - ev)) <= 1e-9 * np.max(np.abs(ev)), (got, ev)
     assert cmp["spectral_radius"] < 1.0                              # the discrete loop is stable at 1 ms
+    # natural frequencies from D, the rotors and dtau/dq (inverse_dynamics_derivatives, not the plant's)
+    r = np.array([j.actuator.gear_ratio for j in m.joints])
+    jm = np.array([j.actuator.rotor_inertia for j in m.joints])
+    Dm = dyn.mass_matrix(traj.q[0]) + np.diag(jm * r ** 2)
+    stiff = np.diag(kp * r ** 2) + dyn.inverse_dynamics_derivatives(traj.q[0], traj.qd[0], traj.qdd[0])[0]
+    want = np.sort(np.sqrt(np.linalg.eigvals(np.linalg.solve(Dm, stiff)).real))
+    assert_rel(np.array(cmp["natural_frequencies"]), want, 1e-9, "natural frequencies")
     assert all(w > 0 and 0 < z for _, w, z in cmp["coupled"])
 
 
