@@ -338,8 +338,8 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
     the closed form (SymPy's expansion converted) and of the traced Newton-Euler
     pass, or the analytical recursion of Carpentier and Mansard traced the same way
     (:meth:`sdt_sym.codegen.trace.Trace.rnea_derivatives`), whichever needs the
-    fewest instructions.  The forward
-    dynamics' derivatives use the identity (Carpentier and Mansard 2018, eq. 26)
+    fewest instructions.  The forward dynamics' derivatives use the identity
+    (Carpentier and Mansard 2018)
 
     .. math::  \\frac{\\partial \\ddot q}{\\partial x} = -D^{-1}
                \\frac{\\partial \\tau}{\\partial x}\\Big|_{\\ddot q = FD(q, \\dot q, \\tau)},
@@ -353,7 +353,6 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
     from sdt_sym.codegen.trace import ldlt_factor, ldlt_substitute
 
     n, name = model.n, model.name
-    x2 = [q, qd]
 
     def blocks(t: ca.SX, ins) -> tuple[str, ca.SX, ca.SX]:
         cand = {}
@@ -376,7 +375,8 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
     Mm = [[Mrows[i][k] for k in range(n)] for i in range(n)]
 
     def solved(Mx_rows, qdd_expr, extra_qd, scale):
-        """(dqdd/dq, dqdd/dqd, dqdd/dinput, pivots, form) of ``Mx qdd = scale u - ...``."""
+        """``((dqdd/dq, dqdd/dqd, dqdd/du), pivots)`` of ``Mx qdd = diag(scale) u - bias - diag(extra_qd) qd``
+        at ``qdd = qdd_expr``, by the identity with one factorisation of ``Mx``."""
         L, piv = ldlt_factor(Mx_rows)
         dq_at = ca.substitute(dq, qdd, qdd_expr)
         dqd_at = ca.substitute(dqd, qdd, qdd_expr) + ca.diag(ca.SX(extra_qd))
