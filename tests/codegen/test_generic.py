@@ -81,9 +81,11 @@ def test_compiled_generic_chains_against_pinocchio_ref(n, convention, prismatic,
     manifest = json.loads(files["manifest.json"])
     # generic geometry: the closed forms are not expanded, every function is the recursion
     assert manifest["closed_form"] == {"mode": "auto", "expanded": False}
-    assert {f["form"] for f in manifest["functions"].values()} <= {
+    forms = {k: f["form"] for k, f in manifest["functions"].items()}
+    assert {f for k, f in forms.items() if not k.endswith("_derivatives")} <= {
         "recursive", "ldlt(recursive D, recursive tau_v + g)", "recursive D, recursive tau_v + g",
         "recursive tau, recursive D", "recursive D"}
+    assert all("recursive" in f and "closed" not in f for k, f in forms.items() if k.endswith("_derivatives"))
     assert time.perf_counter() - t0 < 120          # a bound against a hang, not a benchmark
     write_output(files, tmp_path / "gen")
     dyn = sdt_sym.load_dynamics(tmp_path / "gen", backend="c")
