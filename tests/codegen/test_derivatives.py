@@ -111,13 +111,27 @@ def check_derivatives(model, call, count: int, seed: int, differences: bool = Tr
                 assert_rel(blk, _differences(f, x0), REL, f"{key} d/d{what}, differences")
 
 
+#: Bundled models whose library no other test of the default run compiles: their C in the slow run
+#: (their serialized CasADi functions, the same functions, in every run).
+_SLOW_C = {"puma560", "arm7"}
+
+
 @needs_cc
 @pytest.mark.cc
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", [pytest.param(m, marks=[pytest.mark.slow] if m in _SLOW_C else []) for m in MODELS])
 def test_bundled_models_compiled_derivatives_against_pinocchio_and_differences_ref(name, generated):
+    _check_bundled(name, generated, "c")
+
+
+@pytest.mark.parametrize("name", sorted(_SLOW_C & set(MODELS)))
+def test_bundled_models_casadi_derivatives_against_pinocchio_and_differences_ref(name, generated):
+    _check_bundled(name, generated, "casadi")
+
+
+def _check_bundled(name, generated, backend):
     from sdt_sym.runtime.loader import load_dynamics
 
-    dyn = load_dynamics(generated(name), backend="c")
+    dyn = load_dynamics(generated(name), backend=backend)
     model = __import__("sdt_sym").load_model(name)
 
     def call(key, *args):
