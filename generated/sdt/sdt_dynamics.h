@@ -92,6 +92,26 @@ int sdt_effective_inertia(const double *q, double *jeff);
 int sdt_effective_inertia_batch(int count, const double *q, double *jeff);
 int sdt_effective_inertia_unchecked(const double *q, double *jeff);
 
+/* Derivatives of the inverse dynamics, row-major n x n, entry (i, j) = d tau_i / d x_j: dtau/dq [N m per rad or m], dtau/dqd [N m per rad/s or m/s]; dtau/dqdd is D (mass_matrix). */
+int sdt_inverse_dynamics_derivatives(const double *q, const double *qd, const double *qdd, double *dtau_dq, double *dtau_dqd);
+int sdt_inverse_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *qdd, double *dtau_dq, double *dtau_dqd);
+int sdt_inverse_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *qdd, double *dtau_dq, double *dtau_dqd);
+
+/* Derivatives of forward_dynamics, row-major n x n, entry (i, j) = d qdd_i / d x_j: dqdd/dq [1/s^2], dqdd/dqd [1/s], dqdd/dtau = D^-1 [1/(kg m^2), 1/(kg m) or 1/kg]. */
+int sdt_forward_dynamics_derivatives(const double *q, const double *qd, const double *tau, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtau);
+int sdt_forward_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *tau, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtau);
+int sdt_forward_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *tau, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtau);
+
+/* Derivatives of the motor torques that drive the train of motor_forward_dynamics, tau_m = ((D + diag(J_m r^2)) qdd + tau_v + g + diag(B r^2) qd) / r, row-major n x n, entry (i, j) = d tau_m,i / d x_j [N m per rad, per rad/s, per rad/s^2 (or per m, m/s, m/s^2)]. */
+int sdt_motor_inverse_dynamics_derivatives(const double *q, const double *qd, const double *qdd, double *dtaum_dq, double *dtaum_dqd, double *dtaum_dqdd);
+int sdt_motor_inverse_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *qdd, double *dtaum_dq, double *dtaum_dqd, double *dtaum_dqdd);
+int sdt_motor_inverse_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *qdd, double *dtaum_dq, double *dtaum_dqd, double *dtaum_dqdd);
+
+/* Derivatives of motor_forward_dynamics, row-major n x n, entry (i, j) = d qdd_i / d x_j: dqdd/dq [1/s^2], dqdd/dqd [1/s], dqdd/dtau_m = (D + diag(J_m r^2))^-1 diag(r) [1/(kg m^2) or 1/(kg m)]. */
+int sdt_motor_forward_dynamics_derivatives(const double *q, const double *qd, const double *tau_m, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtaum);
+int sdt_motor_forward_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *tau_m, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtaum);
+int sdt_motor_forward_dynamics_derivatives_unchecked(const double *q, const double *qd, const double *tau_m, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtaum);
+
 /* Regressor of eq. (1), row-major n x 10n: tau = Y pi_L [N m], pi_L per link (m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz) in the link's own frame, inertia about its origin [kg, kg m, kg m^2]. */
 int sdt_regressor(const double *q, const double *qd, const double *qdd, double *Y);
 int sdt_regressor_batch(int count, const double *q, const double *qd, const double *qdd, double *Y);

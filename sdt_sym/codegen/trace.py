@@ -34,7 +34,7 @@ from sdt_sym.model.kinematics import inertia_about, placement_matrix, shift_body
 from sdt_sym.model.robot import Angle, RobotModel, joint_placements
 from sdt_sym.symbolic.vec3 import Rotation, add as _add, cross as _cross, mtv as _mtv, mv as _mv
 
-__all__ = ["PARAMS_PER_LINK", "Trace", "body_vector", "christoffel", "ldlt_solve"]
+__all__ = ["PARAMS_PER_LINK", "Trace", "body_vector", "christoffel", "ldlt_factor", "ldlt_solve", "ldlt_substitute"]
 
 #: Inertial parameters of one link in a parametric :class:`Trace`, in this order:
 #: m, mc_x, mc_y, mc_z (the first moment of mass), I_xx, I_yy, I_zz, I_xy, I_xz, I_yz
@@ -244,6 +244,184 @@ class Trace:
                     f = Rf
         return M
 
+    # ----------------------------------------------------------------- derivatives
+    def rnea_derivatives(self, q, qd, qdd, T=None, dynamics: bool = False):
+        """``(dtau/dq, dtau/dqd)`` (n x n nested lists, entry (i, j) = d tau_i / d x_j) by the
+        analytical recursion of Carpentier and Mansard (RSS 2018), in base-frame spatial
+        vectors (Featherstone 2008, ch. 2: motions (w, v), forces (n, f), at the base origin).
+
+        With S_j the joint's axis, v_j, a_j the bodies' velocities and accelerations (a_0 = -g),
+        f_k their net forces, and per joint the composites I^C_j = sum_{k>=j} I_k, F_j =
+        sum_{k>=j} f_k and B^C_j = sum_{k>=j} B_k, B_k x = v_k x* I_k x - I_k (v_k x x) + x x* I_k v_k:
+
+        .. math::  c_j = S_j \\times v_{j-1}, \\quad
+                   \\psi_j = S_j \\times a_{j-1} - c_j \\times v_{j-1}
+
+        .. math::  \\partial\\tau_i/\\partial q_j = -S_i^T (I^C_i \\psi_j + B^C_i c_j) \\ (j \\le i), \\quad
+                   S_i^T (S_j \\times^* F_j - I^C_j \\psi_j - B^C_j c_j) \\ (j > i)
+
+        .. math::  \\partial\\tau_i/\\partial \\dot q_j = S_i^T (B^C_i S_j - 2 I^C_i c_j) \\ (j \\le i), \\quad
+                   S_i^T (B^C_j S_j - 2 I^C_j c_j) \\ (j > i)
+
+        (the derivatives of the base-frame quantities of the bodies beyond joint j are their
+        spatial cross products with S_j; the terms of the moving frame j - 1 are what
+        remains).  ``qdd`` may be None (zero).  With ``dynamics`` it also returns the inertia
+        matrix and the joint torques of the same pass, ``d_ij = S_i^T I^C_j S_j`` (i <= j) and
+        ``tau_i = S_i^T F_i``: ``(dq, dqd, D, tau)``.
+        """
+        n = self.n
+        T = T or self.joint_transforms(q)
+        zero = [0.0, 0.0, 0.0]
+
+        def sub(a, b):
+            return [x - y for x, y in zip(a, b)]
+
+        def scale(a, k):
+            return [x * k for x in a]
+
+        def dot3(a, b):
+            return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+        def mcross(m1, m2):
+            return (_cross(m1[0], m2[0]), _add(_cross(m1[0], m2[1]), _cross(m1[1], m2[0])))
+
+        def fcross(m, f):
+            return (_add(_cross(m[0], f[0]), _cross(m[1], f[1])), _cross(m[0], f[1]))
+
+        def inert(I, m):
+            mass, h, Ib = I
+            return (_add(_mv(Ib, m[0]), _cross(h, m[1])), sub(scale(m[1], mass), _cross(h, m[0])))
+
+        def madd(a, b):
+            return (_add(a[0], b[0]), _add(a[1], b[1]))
+
+        def msub(a, b):
+            return (sub(a[0], b[0]), sub(a[1], b[1]))
+
+        def mscale(a, k):
+            return (scale(a[0], k), scale(a[1], k))
+
+        def dot(m, f):
+            return dot3(m[0], f[0]) + dot3(m[1], f[1])
+
+        def flat(x):
+            return list(x[0]) + list(x[1])
+
+        def matvec(cols, m):           # a 6x6 given by its columns (forces), applied to a motion
+            x = flat(m)
+            out = [0.0] * 6
+            for c in range(6):
+                if isinstance(x[c], float) and x[c] == 0.0:
+                    continue
+                out = [o + cols[c][r] * x[c] for r, o in enumerate(out)]
+            return (out[:3], out[3:])
+
+        # base-frame poses, axes, inertias, velocities and accelerations
+        Rw = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+        pw = [0.0, 0.0, 0.0]
+        S, I, v, a, f = [], [], [], [], []
+        vp, ap = (zero, zero), (zero, [-g for g in self.gravity])
+        vprev, aprev = [], []
+        for i in range(n):
+            Ri, pi = T[i]
+            pw = _add(pw, _mv(Rw, pi))
+            Rw = [[sum(Rw[r][k] * Ri.R[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+            z = [Rw[0][2], Rw[1][2], Rw[2][2]]
+            jt = self.types[i]
+            w = z if jt.rotates else zero
+            lin = _add(_cross(pw, z) if jt.rotates else zero, scale(z, jt.lead) if jt.lead != 0.0 else zero)
+            Si = (w, lin)
+            b = self.bodies[i]
+            hw = _add(scale(pw, b.m), _mv(Rw, b.mc))                # m c in base axes about the base origin
+            RI = [[sum(Rw[r][k] * b.I[k][l] for k in range(3)) for l in range(3)] for r in range(3)]
+            # parallel axis from J's origin (at pw) to the base origin, symmetric (6 entries):
+            # I_O = R I_J R^T - (hw pw^T + pw hw^T - 2 (pw . hw) E) + m (pw pw^T - (pw . pw) E)
+            ph, pp, mp = dot3(pw, hw), dot3(pw, pw), scale(pw, b.m)
+            Ib = [[None] * 3 for _ in range(3)]
+            for r in range(3):
+                for c in range(r, 3):
+                    x = sum(RI[r][l] * Rw[c][l] for l in range(3)) - hw[r] * pw[c] - pw[r] * hw[c] + mp[r] * pw[c]
+                    if r == c:
+                        x = x + 2.0 * ph - b.m * pp
+                    Ib[r][c] = Ib[c][r] = x
+            Ii = (b.m, hw, Ib)
+            vprev.append(vp)
+            aprev.append(ap)
+            vi = madd(vp, mscale(Si, qd[i])) if qd is not None else vp
+            ai = ap
+            if qdd is not None:
+                ai = madd(ai, mscale(Si, qdd[i]))
+            if qd is not None:
+                ai = madd(ai, mscale(mcross(vi, Si), qd[i]))
+            fi = madd(inert(Ii, ai), fcross(vi, inert(Ii, vi)))
+            S.append(Si)
+            I.append(Ii)
+            v.append(vi)
+            a.append(ai)
+            f.append(fi)
+            vp, ap = vi, ai
+        # composites, from the tip
+        unit = [((1.0 if k == 0 else 0.0, 1.0 if k == 1 else 0.0, 1.0 if k == 2 else 0.0),
+                 (1.0 if k == 3 else 0.0, 1.0 if k == 4 else 0.0, 1.0 if k == 5 else 0.0)) for k in range(6)]
+        unit = [(list(u[0]), list(u[1])) for u in unit]
+        # B_k = X_k + X_k^T + Hb(h_k), X_k = v_k x* I_k (so X_k^T = -I_k v_k x), Hb(h) x = x x* h,
+        # h_k = I_k v_k: the composites need X^C = sum X_k as a matrix, Hb only h^C = sum h_k
+        IC, XC, hC, F = [None] * n, [None] * n, [None] * n, [None] * n
+        for k in reversed(range(n)):
+            Ik, vk = I[k], v[k]
+            hv = inert(Ik, vk)
+            Xk = _cross_inertia(vk, Ik)
+            if k + 1 < n:
+                m2, h2, I2 = IC[k + 1]
+                IC[k] = (Ik[0] + m2, _add(Ik[1], h2), [[Ik[2][r][c] + I2[r][c] for c in range(3)] for r in range(3)])
+                XC[k] = [[x + y for x, y in zip(c1, c2)] for c1, c2 in zip(Xk, XC[k + 1])]
+                hC[k] = madd(hv, hC[k + 1])
+                F[k] = madd(f[k], F[k + 1])
+            else:
+                IC[k], XC[k], hC[k], F[k] = Ik, Xk, hv, f[k]
+        # symmetric part X^C + X^C^T, as columns
+        BC = []
+        for m in range(n):
+            B = [[None] * 6 for _ in range(6)]
+            for c in range(6):
+                for r in range(c, 6):
+                    B[c][r] = B[r][c] = XC[m][c][r] + XC[m][r][c]
+            BC.append(B)
+
+        def bc_apply(m, x):            # B^C_m x
+            return madd(matvec(BC[m], x), fcross(x, hC[m]))
+
+        G = [inert(IC[i], S[i]) for i in range(n)]
+        Sf = [flat(S[i]) for i in range(n)]
+        # H_i = B^C_i^T S_i: the symmetric part's columns dotted with S_i, and Hb(h)^T S = -(S x* h)
+        H = [[sum(BC[i][c][r] * Sf[i][r] for r in range(6)) for c in range(6)] for i in range(n)]
+        H = [[x - y for x, y in zip(H[i], flat(fcross(S[i], hC[i])))] for i in range(n)]
+        c_, psi = [], []
+        for j in range(n):
+            cj = mcross(S[j], vprev[j])
+            c_.append(cj)
+            psi.append(msub(mcross(S[j], aprev[j]), mcross(cj, vprev[j])))
+        dq = [[None] * n for _ in range(n)]
+        dqd = [[None] * n for _ in range(n)]
+        for j in range(n):
+            Dj = msub(msub(fcross(S[j], F[j]), inert(IC[j], psi[j])), bc_apply(j, c_[j]))
+            Dpj = msub(bc_apply(j, S[j]), mscale(inert(IC[j], c_[j]), 2.0))
+            cjf, Sjf = flat(c_[j]), Sf[j]
+            for i in range(n):
+                if j <= i:
+                    dq[i][j] = -(dot(psi[j], G[i]) + sum(H[i][r] * cjf[r] for r in range(6)))
+                    dqd[i][j] = sum(H[i][r] * Sjf[r] for r in range(6)) - 2.0 * dot(c_[j], G[i])
+                else:
+                    dq[i][j] = dot(S[i], Dj)
+                    dqd[i][j] = dot(S[i], Dpj)
+        if not dynamics:
+            return dq, dqd
+        D = [[None] * n for _ in range(n)]
+        for i in range(n):
+            for j in range(i, n):
+                D[i][j] = D[j][i] = dot(S[i], G[j])
+        return dq, dqd, D, [dot(S[i], F[i]) for i in range(n)]
+
     # ----------------------------------------------------------------- points
     def frames(self, q, T=None):
         """Base-frame ``(R, p)`` of the link frames L_i at ``q``."""
@@ -261,19 +439,40 @@ class Trace:
         return out
 
 
-def ldlt_solve(M, b, pivots: bool = False):
-    """Solve ``M x = b`` for symmetric positive definite ``M`` by ``L D L^T``.
+def _cross_inertia(v, I):
+    """The columns of ``v x* I`` (6x6, motion (w, v) in, force (n, f) out) for the spatial
+    inertia ``I = (m, h, Ib)`` about the origin: by blocks,
+    ``[[w x Ib - vl x [h]x, w x [h]x + m vl x], [-w x [h]x, m w x]]``."""
+    (w, vl), (m, h, Ib) = v, I
 
-    The factorisation's diagonal is called ``piv`` here (D is the inertia matrix):
+    def skew(x):
+        return [[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]]
+
+    def outer_minus_dot(a, b):          # [b]x [a]x = a b^T - (a . b) E
+        d = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+        return [[a[r] * b[c] - (d if r == c else 0.0) for c in range(3)] for r in range(3)]
+
+    wx = skew(w)
+    wIb = [[sum(wx[r][k] * Ib[k][c] for k in range(3) if not (isinstance(wx[r][k], float) and wx[r][k] == 0.0))
+            for c in range(3)] for r in range(3)]
+    vh = outer_minus_dot(h, vl)          # [vl]x [h]x
+    wh = outer_minus_dot(h, w)           # [w]x [h]x
+    mv_ = skew([m * x for x in vl])
+    mw = skew([m * x for x in w])
+    top = [[wIb[r][c] - vh[r][c] for c in range(3)] + [wh[r][c] + mv_[r][c] for c in range(3)] for r in range(3)]
+    bottom = [[-wh[r][c] for c in range(3)] + [mw[r][c] for c in range(3)] for r in range(3)]
+    rows = top + bottom
+    return [[rows[r][c] for r in range(6)] for c in range(6)]
+
+
+def ldlt_factor(M):
+    """``(L, piv)`` of ``M = L diag(piv) L^T`` for symmetric positive definite ``M``
+    (``L`` unit lower triangular, nested lists; entries above the diagonal None).
 
     .. math::  piv_j = M_{jj} - \\sum_{k<j} L_{jk}^2 piv_k, \\quad
                L_{ij} = (M_{ij} - \\sum_{k<j} L_{ik} L_{jk} piv_k) / piv_j
-
-    With ``pivots`` it returns ``(x, [piv_1 .. piv_n])``: ``M`` is positive definite
-    exactly when every pivot is positive, which is what the generated C checks
-    (the pivots are computed for the solve anyway).
     """
-    n = len(b)
+    n = len(M)
     L = [[None] * n for _ in range(n)]
     piv = [None] * n
     for j in range(n):
@@ -287,6 +486,13 @@ def ldlt_solve(M, b, pivots: bool = False):
             for k in range(j):
                 v = v - L[i][k] * L[j][k] * piv[k]
             L[i][j] = v * inv
+    return L, piv
+
+
+def ldlt_substitute(L, piv, b):
+    """``x`` with ``L diag(piv) L^T x = b``: the two triangular solves of a factorisation
+    from :func:`ldlt_factor`, for one right-hand side ``b``."""
+    n = len(b)
     y = list(b)
     for i in range(n):
         for k in range(i):
@@ -295,6 +501,20 @@ def ldlt_solve(M, b, pivots: bool = False):
     for i in reversed(range(n)):
         for k in range(i + 1, n):
             x[i] = x[i] - L[k][i] * x[k]
+    return x
+
+
+def ldlt_solve(M, b, pivots: bool = False):
+    """Solve ``M x = b`` for symmetric positive definite ``M`` by ``L D L^T``
+    (:func:`ldlt_factor`, then :func:`ldlt_substitute`).
+
+    The factorisation's diagonal is called ``piv`` here (D is the inertia matrix).
+    With ``pivots`` it returns ``(x, [piv_1 .. piv_n])``: ``M`` is positive definite
+    exactly when every pivot is positive, which is what the generated C checks
+    (the pivots are computed for the solve anyway).
+    """
+    L, piv = ldlt_factor(M)
+    x = ldlt_substitute(L, piv, b)
     return (x, piv) if pivots else x
 
 

@@ -216,8 +216,13 @@ class GeneratedDynamics:
     ``gravity_torques(q)``, ``forward_dynamics(q, qd, tau)``,
     ``motor_forward_dynamics(q, qd, tau_m)`` (rotors reflected), ``drive_terms(q, qd)``
     -> (D, h + g), ``load_torque(q, qd, qdd)`` (eq. 3, motor side), ``effective_inertia(q)``
-    (eq. 4, motor side), ``regressor(q, qd, qdd)`` (n, 10n), ``motor_regressor(q, qd, qdd)``
+    (eq. 4, motor side), the derivatives ``inverse_dynamics_derivatives(q, qd, qdd) -> (dtau_dq,
+    dtau_dqd)``, ``forward_dynamics_derivatives(q, qd, tau) -> (dqdd_dq, dqdd_dqd, dqdd_dtau)``,
+    ``motor_inverse_dynamics_derivatives(q, qd, qdd) -> (dtaum_dq, dtaum_dqd, dtaum_dqdd)`` and
+    ``motor_forward_dynamics_derivatives(q, qd, tau_m) -> (dqdd_dq, dqdd_dqd, dqdd_dtaum)``
+    (each (n, n), entry (i, j) = d out_i / d in_j), ``regressor(q, qd, qdd)`` (n, 10n), ``motor_regressor(q, qd, qdd)``
     (n, 13n), ``base_regressor(q, qd, qdd)`` (n, n_b) and ``point(name, q, qd, qdd) -> (pos, vel, acc)``.
+
 
     ``parameters`` is the model's standard parameter vector pi (``parameter_names``:
     per link m, m c, I about the link frame's origin; per joint J_m, B, F_c), so that
