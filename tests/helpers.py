@@ -109,6 +109,20 @@ def assert_rel(got, ref, rel=1e-9, what="", floor=1e-300):
     assert err <= rel * scale, f"{what}: max error {err:.3e} > {rel:g} * {scale:.3e}"
 
 
+#: The batch functions' contract (``<name>_dynamics.h``): a batch result lies within
+#: ``BATCH_REL`` times the largest magnitude of that output over the batch of the one-sample
+#: call's (the lane kernels' sin and cos are within an ulp of libm's, not libm's).
+BATCH_REL = 1e-15
+
+
+def assert_batch_close(single, batch_row, batch, what=""):
+    """``single`` (the one-sample call) against ``batch_row`` (its row of the batch
+    result ``batch``) to :data:`BATCH_REL` of the largest magnitude in ``batch``."""
+    scale = float(np.max(np.abs(np.asarray(batch, dtype=float))))
+    err = float(np.max(np.abs(np.asarray(single, dtype=float) - np.asarray(batch_row, dtype=float)), initial=0.0))
+    assert err <= BATCH_REL * scale, f"{what}: batch differs from one sample by {err:.3e} > {BATCH_REL:g} * {scale:.3e}"
+
+
 def sdt_gen(*args, cwd, **env):
     """`python -m sdt_sym ARGS` in ``cwd``, the session's environment plus ``env``."""
     return subprocess.run([sys.executable, "-m", "sdt_sym", *args], capture_output=True, text=True, cwd=cwd,

@@ -230,3 +230,222 @@ int sdt_cs_coriolis_coefficients_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
+
+/* Lane kernels (sdt_sym.codegen.lanes): each function below evaluates the function of
+ * the same name without _lanes at up to 8 consecutive samples at once (the API's
+ * layout, a row per sample), one AVX-512 vector a work variable: the scalar code's IEEE
+ * operations lane by lane, but sin and cos by the vector code below, within an ulp of
+ * libm's. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__has_attribute) && !defined(SDT_SYM_SCALAR_BATCH)
+#if __has_attribute(target)
+#define SDT_SYM_LANES 8
+#endif
+#endif
+#ifdef SDT_SYM_LANES
+#include <immintrin.h>
+#define LANES SDT_SYM_LANES
+typedef double Lane __attribute__((vector_size(LANES * sizeof(double))));
+#define LANE_ALL(c) ((Lane){c, c, c, c, c, c, c, c})
+#define LANE_EACH(stmt) do { int l_; for (l_ = 0; l_ < LANES; ++l_) stmt; } while (0)
+/* AVX-512F only: the caller checks the processor (__builtin_cpu_supports) */
+#define LANE_TARGETS __attribute__((target("avx512f")))
+/* inlined into each kernel, so that it runs with the kernel's vectors */
+#define LANE_INLINE static inline __attribute__((always_inline))
+
+/* sin and cos over the lanes, within an ulp of libm's (the 1e-15 bound of the batch
+ * tests): the argument reduced by pi/2 in three parts with its tail (fdlibm's
+ * __ieee754_rem_pio2, all three iterations), then fdlibm's __kernel_sin and
+ * __kernel_cos (Sun Microsystems, 1993: "Permission to use, copy, modify, and
+ * distribute this software is freely granted, provided that this notice is
+ * preserved.").  A lane whose argument is not finite or beyond LANE_TRIG_MAX is
+ * flagged in *far: the kernel returns those lanes, which the batch then evaluates
+ * with the scalar function (libm's sin and cos). */
+typedef long long LaneI __attribute__((vector_size(LANES * sizeof(long long))));
+#define LANE_TRIG_MAX 4.0e5
+LANE_INLINE void Lane_reduce(const Lane *x, Lane *y0, Lane *y1, LaneI *n) {
+  const Lane big = LANE_ALL(6755399441055744.0);  /* 1.5 * 2^52: adding it rounds to an integer */
+  const Lane fn = (*x * LANE_ALL(6.36619772367581382433e-01) + big) - big;
+  Lane t, r, w;
+  r = *x - fn * LANE_ALL(1.57079632673412561417e+00);     /* pio2_1, exact */
+  t = r;                                                  /* second and third iterations */
+  w = fn * LANE_ALL(6.07710050630396597660e-11);          /* pio2_2 */
+  r = t - w;
+  w = fn * LANE_ALL(2.02226624879595063154e-21) - ((t - r) - w);   /* pio2_2t */
+  t = r;
+  w = fn * LANE_ALL(2.02226624871116645580e-21);          /* pio2_3 */
+  r = t - w;
+  w = fn * LANE_ALL(8.47842766036889956997e-32) - ((t - r) - w);   /* pio2_3t */
+  *y0 = r - w;
+  *y1 = (r - *y0) - w;
+  *n = __builtin_convertvector(fn, LaneI);
+}
+LANE_INLINE void Lane_ksin(Lane *out, const Lane *px, const Lane *py) {
+  const Lane x = *px, y = *py, z = x * x, v = z * x;
+  const Lane r = LANE_ALL(8.33333333332248946124e-03) + z * (LANE_ALL(-1.98412698298579493134e-04) +
+                 z * (LANE_ALL(2.75573137070700676789e-06) + z * (LANE_ALL(-2.50507602534068634195e-08) +
+                 z * LANE_ALL(1.58969099521155010221e-10))));
+  *out = x - ((z * (LANE_ALL(0.5) * y - v * r) - y) - v * LANE_ALL(-1.66666666666666324348e-01));
+}
+LANE_INLINE void Lane_kcos(Lane *out, const Lane *px, const Lane *py) {
+  const Lane x = *px, y = *py, z = x * x, w2 = z * z;
+  const Lane r = z * (LANE_ALL(4.16666666666666019037e-02) + z * (LANE_ALL(-1.38888888888741095749e-03) +
+                 z * LANE_ALL(2.48015872894767294178e-05))) + w2 * w2 * (LANE_ALL(-2.75573143513906633035e-07) +
+                 z * (LANE_ALL(2.08757232129817482790e-09) + z * LANE_ALL(-1.13596475577881948265e-11)));
+  const Lane hz = LANE_ALL(0.5) * z, w = LANE_ALL(1.0) - hz;
+  *out = w + (((LANE_ALL(1.0) - w) - hz) + (z * r - x * y));
+}
+/* a where the mask m is all ones, else b */
+#define LANE_PICK(m, a, b) ((Lane)(((LaneI)(a) & (m)) | ((LaneI)(b) & ~(m))))
+/* sin x and cos x: quadrant n of the reduced y, sin x = (s, c, -s, -c)[n & 3] and
+ * cos x = (c, -s, -c, s)[n & 3], with s = sin y, c = cos y. */
+LANE_INLINE void Lane_sincos(Lane *so, Lane *co, const Lane *x, LaneI *far) {
+  Lane y0, y1, s, c, vs, vc;
+  LaneI n, odd;
+  Lane_reduce(x, &y0, &y1, &n);
+  Lane_ksin(&s, &y0, &y1);
+  Lane_kcos(&c, &y0, &y1);
+  odd = -(n & 1);
+  vs = LANE_PICK(odd, c, s);
+  vc = LANE_PICK(odd, s, c);
+  vs = LANE_PICK(-((n >> 1) & 1), -vs, vs);
+  vc = LANE_PICK(-(((n + 1) >> 1) & 1), -vc, vc);
+  *far |= ~((*x >= LANE_ALL(-LANE_TRIG_MAX)) & (*x <= LANE_ALL(LANE_TRIG_MAX)));
+  *so = vs;
+  *co = vc;
+}
+LANE_INLINE void Lane_sin(Lane *out, const Lane *x, LaneI *far) { Lane c; Lane_sincos(out, &c, x, far); }
+LANE_INLINE void Lane_cos(Lane *out, const Lane *x, LaneI *far) { Lane s; Lane_sincos(&s, out, x, far); }
+LANE_TARGETS int sdt_cs_coriolis_coefficients_lanes(int m, const double *const *arg, double *const *res);
+
+LANE_TARGETS int sdt_cs_coriolis_coefficients_lanes(int m, const double *const *arg, double *const *res) {
+  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
+  const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
+  LaneI far_ = {0};
+  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
+  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(64));
+  Lane w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  Lane w12, w13, s0, c0, s1, c1;
+  Lane x0_[4];
+  Lane y0_[64];
+  int k_;
+  (void)arg; (void)res; (void)live_;
+  for (k_ = 0; k_ < 4; ++k_) {
+    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
+    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
+  }
+  w0 = LANE_ALL(0.0);
+  y0_[0] = w0;
+  y0_[1] = w0;
+  w1 = LANE_ALL(107.6);
+  w2 = x0_[2];
+  Lane_sincos(&s0, &c0, &w2, &far_);
+  w3 = c0;
+  w1 = w1 * w3;
+  w2 = s0;
+  w1 = w1 * w2;
+  w4 = LANE_ALL(92.6);
+  w5 = x0_[3];
+  Lane_sincos(&s1, &c1, &w5, &far_);
+  w6 = c1;
+  w7 = w6 * w6;
+  w8 = w4 * w7;
+  w8 = w8 * w3;
+  w9 = w8 * w2;
+  w1 = w1 + w9;
+  y0_[2] = w1;
+  w9 = w3 * w3;
+  w10 = w4 * w9;
+  w10 = w10 * w6;
+  w5 = s1;
+  w10 = w10 * w5;
+  y0_[3] = w10;
+  y0_[4] = w0;
+  y0_[5] = w0;
+  y0_[6] = w1;
+  y0_[7] = w10;
+  w11 = LANE_ALL(-107.6);
+  w11 = w11 * w3;
+  w11 = w11 * w2;
+  w12 = LANE_ALL(-92.6);
+  w7 = w12 * w7;
+  w7 = w7 * w3;
+  w13 = w7 * w2;
+  w11 = w11 + w13;
+  y0_[8] = w11;
+  y0_[9] = w11;
+  y0_[10] = w0;
+  w13 = LANE_ALL(171.8);
+  w13 = w13 * w3;
+  w13 = w13 + w7;
+  y0_[11] = w13;
+  w9 = w12 * w9;
+  w9 = w9 * w6;
+  w9 = w9 * w5;
+  y0_[12] = w9;
+  y0_[13] = w9;
+  w7 = LANE_ALL(-171.8);
+  w7 = w7 * w3;
+  w7 = w7 + w8;
+  y0_[14] = w7;
+  y0_[15] = w0;
+  y0_[16] = w0;
+  y0_[17] = w0;
+  y0_[18] = w1;
+  y0_[19] = w10;
+  y0_[20] = w0;
+  y0_[21] = w0;
+  y0_[22] = w1;
+  y0_[23] = w10;
+  y0_[24] = w11;
+  y0_[25] = w11;
+  y0_[26] = w0;
+  y0_[27] = w13;
+  y0_[28] = w9;
+  y0_[29] = w9;
+  y0_[30] = w7;
+  y0_[31] = w0;
+  y0_[32] = w11;
+  y0_[33] = w11;
+  y0_[34] = w0;
+  y0_[35] = w13;
+  y0_[36] = w11;
+  y0_[37] = w11;
+  y0_[38] = w0;
+  y0_[39] = w13;
+  w12 = w12 * w6;
+  w2 = w12 * w2;
+  w2 = w2 * w5;
+  y0_[40] = w2;
+  y0_[41] = w2;
+  y0_[42] = w0;
+  w12 = w12 * w5;
+  y0_[43] = w12;
+  w12 = LANE_ALL(79.2);
+  w12 = w12 * w3;
+  w12 = w12 + w8;
+  y0_[44] = w12;
+  y0_[45] = w12;
+  w4 = w4 * w6;
+  w4 = w4 * w5;
+  y0_[46] = w4;
+  y0_[47] = w0;
+  y0_[48] = w9;
+  y0_[49] = w9;
+  y0_[50] = w7;
+  y0_[51] = w0;
+  y0_[52] = w9;
+  y0_[53] = w9;
+  y0_[54] = w7;
+  y0_[55] = w0;
+  y0_[56] = w12;
+  y0_[57] = w12;
+  y0_[58] = w4;
+  y0_[59] = w0;
+  y0_[60] = w0;
+  y0_[61] = w0;
+  y0_[62] = w0;
+  y0_[63] = w0;
+  for (k_ = 0; k_ < 64; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
+  return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
+}
+#endif

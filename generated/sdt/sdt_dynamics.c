@@ -4,6 +4,16 @@
 #include <string.h>
 #include "sdt_dynamics.h"
 
+/* The _batch functions run the lane kernels of sdt_casadi.c and sdt_casadi_cold.c
+ * (sdt_sym.codegen.lanes: GCC's vector extensions, compiled for AVX-512F) on a processor
+ * with AVX-512F, on x86-64 with GCC or Clang, unless SDT_SYM_SCALAR_BATCH is defined;
+ * otherwise they loop over the scalar functions.  The condition is the kernels' own. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__has_attribute) && !defined(SDT_SYM_SCALAR_BATCH)
+#if __has_attribute(target)
+#define LANES 8
+#endif
+#endif
+
 /* Functions emitted by CasADi's code generator in sdt_casadi.c. */
 int sdt_cs_inverse_dynamics(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_mass_matrix(const double **arg, double **res, int *iw, double *w, int mem);
@@ -85,6 +95,10 @@ int sdt_inverse_dynamics_unchecked(const double *q, const double *qd, const doub
   return sdt_cs_inverse_dynamics(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_inverse_dynamics_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_inverse_dynamics_batch(int count, const double *q, const double *qd, const double *qdd, double *tau) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -92,9 +106,42 @@ int sdt_inverse_dynamics_batch(int count, const double *q, const double *qd, con
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = qdd + g_ * 4;
+        res_[0] = tau + g_ * 4;
+        far_ = sdt_cs_inverse_dynamics_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_inverse_dynamics(q + j_ * 4, qd + j_ * 4, qdd + j_ * 4, tau + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_inverse_dynamics(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, tau + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -138,6 +185,10 @@ int sdt_mass_matrix_unchecked(const double *q, double *M) {
   return sdt_cs_mass_matrix(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_mass_matrix_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_mass_matrix_batch(int count, const double *q, double *M) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -145,9 +196,40 @@ int sdt_mass_matrix_batch(int count, const double *q, double *M) {
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[1];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        res_[0] = M + g_ * 16;
+        far_ = sdt_cs_mass_matrix_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_mass_matrix(q + j_ * 4, M + j_ * 16);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_mass_matrix(q + (long)s * 4, M + (long)s * 16);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -191,6 +273,10 @@ int sdt_coriolis_coefficients_unchecked(const double *q, double *h) {
   return sdt_cs_coriolis_coefficients(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_coriolis_coefficients_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_coriolis_coefficients_batch(int count, const double *q, double *h) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -198,9 +284,40 @@ int sdt_coriolis_coefficients_batch(int count, const double *q, double *h) {
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[1];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        res_[0] = h + g_ * 64;
+        far_ = sdt_cs_coriolis_coefficients_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_coriolis_coefficients(q + j_ * 4, h + j_ * 64);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_coriolis_coefficients(q + (long)s * 4, h + (long)s * 64);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -246,6 +363,10 @@ int sdt_velocity_terms_unchecked(const double *q, const double *qd, double *tau_
   return sdt_cs_velocity_terms(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_velocity_terms_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_velocity_terms_batch(int count, const double *q, const double *qd, double *tau_v) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -253,9 +374,41 @@ int sdt_velocity_terms_batch(int count, const double *q, const double *qd, doubl
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[2];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        res_[0] = tau_v + g_ * 4;
+        far_ = sdt_cs_velocity_terms_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_velocity_terms(q + j_ * 4, qd + j_ * 4, tau_v + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_velocity_terms(q + (long)s * 4, qd + (long)s * 4, tau_v + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -299,6 +452,10 @@ int sdt_gravity_torques_unchecked(const double *q, double *g) {
   return sdt_cs_gravity_torques(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_gravity_torques_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_gravity_torques_batch(int count, const double *q, double *g) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -306,9 +463,40 @@ int sdt_gravity_torques_batch(int count, const double *q, double *g) {
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[1];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        res_[0] = g + g_ * 4;
+        far_ = sdt_cs_gravity_torques_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_gravity_torques(q + j_ * 4, g + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_gravity_torques(q + (long)s * 4, g + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -364,6 +552,10 @@ int sdt_forward_dynamics_unchecked(const double *q, const double *qd, const doub
   return sdt_cs_forward_dynamics(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_forward_dynamics_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau, double *qdd) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -371,9 +563,42 @@ int sdt_forward_dynamics_batch(int count, const double *q, const double *qd, con
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = tau + g_ * 4;
+        res_[0] = qdd + g_ * 4;
+        far_ = sdt_cs_forward_dynamics_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_forward_dynamics(q + j_ * 4, qd + j_ * 4, tau + j_ * 4, qdd + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_forward_dynamics(q + (long)s * 4, qd + (long)s * 4, tau + (long)s * 4, qdd + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -429,6 +654,10 @@ int sdt_motor_forward_dynamics_unchecked(const double *q, const double *qd, cons
   return sdt_cs_motor_forward_dynamics(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_motor_forward_dynamics_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau_m, double *qdd) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -436,9 +665,42 @@ int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *q
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = tau_m + g_ * 4;
+        res_[0] = qdd + g_ * 4;
+        far_ = sdt_cs_motor_forward_dynamics_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_motor_forward_dynamics(q + j_ * 4, qd + j_ * 4, tau_m + j_ * 4, qdd + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_motor_forward_dynamics(q + (long)s * 4, qd + (long)s * 4, tau_m + (long)s * 4, qdd + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -487,6 +749,10 @@ int sdt_drive_terms_unchecked(const double *q, const double *qd, double *M, doub
   return sdt_cs_drive_terms(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_drive_terms_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_drive_terms_batch(int count, const double *q, const double *qd, double *M, double *bias) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -494,9 +760,42 @@ int sdt_drive_terms_batch(int count, const double *q, const double *qd, double *
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[2];
+      double *res_[2];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        res_[0] = M + g_ * 16;
+        res_[1] = bias + g_ * 4;
+        far_ = sdt_cs_drive_terms_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_drive_terms(q + j_ * 4, qd + j_ * 4, M + j_ * 16, bias + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_drive_terms(q + (long)s * 4, qd + (long)s * 4, M + (long)s * 16, bias + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -545,6 +844,10 @@ int sdt_load_torque_unchecked(const double *q, const double *qd, const double *q
   return sdt_cs_load_torque(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_load_torque_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_load_torque_batch(int count, const double *q, const double *qd, const double *qdd, double *tl) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -552,9 +855,42 @@ int sdt_load_torque_batch(int count, const double *q, const double *qd, const do
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = qdd + g_ * 4;
+        res_[0] = tl + g_ * 4;
+        far_ = sdt_cs_load_torque_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_load_torque(q + j_ * 4, qd + j_ * 4, qdd + j_ * 4, tl + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_load_torque(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, tl + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -598,6 +934,10 @@ int sdt_effective_inertia_unchecked(const double *q, double *jeff) {
   return sdt_cs_effective_inertia(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_effective_inertia_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_effective_inertia_batch(int count, const double *q, double *jeff) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -605,9 +945,40 @@ int sdt_effective_inertia_batch(int count, const double *q, double *jeff) {
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[1];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        res_[0] = jeff + g_ * 4;
+        far_ = sdt_cs_effective_inertia_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_effective_inertia(q + j_ * 4, jeff + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_effective_inertia(q + (long)s * 4, jeff + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -661,6 +1032,10 @@ int sdt_point_pilot_head_unchecked(const double *q, const double *qd, const doub
   return sdt_cs_point_pilot_head(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_point_pilot_head_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_point_pilot_head_batch(int count, const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -668,9 +1043,44 @@ int sdt_point_pilot_head_batch(int count, const double *q, const double *qd, con
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[3];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = qdd + g_ * 4;
+        res_[0] = pos + g_ * 3;
+        res_[1] = vel + g_ * 3;
+        res_[2] = acc + g_ * 3;
+        far_ = sdt_cs_point_pilot_head_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_point_pilot_head(q + j_ * 4, qd + j_ * 4, qdd + j_ * 4, pos + j_ * 3, vel + j_ * 3, acc + j_ * 3);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_point_pilot_head(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, pos + (long)s * 3, vel + (long)s * 3, acc + (long)s * 3);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }

@@ -27,7 +27,14 @@
 /* The same functions over `count` samples stored one after another (sample-major):
  * each returns the first failing sample's code; the samples before it hold
  * results, it and every later sample hold NaN.  count = 0 does nothing and
- * returns SDT_OK; a negative count writes nothing.
+ * returns SDT_OK; a negative count writes nothing.  On x86-64 with GCC or Clang
+ * and a processor with AVX-512F they evaluate 8 samples per instruction (lane
+ * kernels in sdt_casadi.c, sdt_sym.codegen.lanes): the scalar code's operations
+ * lane by lane, except sin and cos, computed by vector code within an ulp of libm's, so a
+ * batch result may differ from the scalar function's in the last bits: by at most 1e-15
+ * times the largest magnitude of that output over the batch (tests/runtime/test_batch.py).
+ * A sample's result does not depend on the batch's size or on where it sits in it.
+ * Elsewhere, or with SDT_SYM_SCALAR_BATCH defined, they loop over the scalar functions.
  *
  * <function>_unchecked: the same computation with no check at all, for a caller that
  * guarantees non-NULL pointers and finite inputs; forward dynamics then does not report

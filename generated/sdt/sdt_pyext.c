@@ -10,7 +10,10 @@
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
 #include <math.h>
+#include <pthread.h>
+#include <sched.h>
 #include <string.h>
+#include <unistd.h>
 #include "sdt_sim.h"
 
 static PyObject *Np_ascontiguousarray, *Np_float64, *Np_linalg_error;
@@ -29,87 +32,123 @@ typedef struct {
   int out_ndim[MAX_IO];
   Py_ssize_t out_shape[MAX_IO][3];
   Py_ssize_t out_size[MAX_IO];
-  int (*call)(int count, const double **in, double **out, int *where);
+  int (*batch)(long start, int count, const double **in, double **out);
+  int (*locate)(long start, int count, const double **in, double **out, int *where);
 } Desc;
 
-/* Each kernel runs the generated function sample by sample and stops at the first
- * non-zero code, leaving the failing sample's index in *where: the generated C is
- * the one place that decides what a bad input is. */
-static int Kernel_inverse_dynamics(int count, const double **in, double **out, int *where) {
+/* Each function has two kernels over the samples [start, start + count): Batch_, the
+ * generated <function>_batch (the lane kernels: several samples per instruction), and
+ * Locate_, which runs the scalar function sample by sample and leaves the first failing
+ * sample's index in *where (run only after Batch_ failed, to name that sample).  The
+ * generated C is the one place that decides what a bad input is. */
+static int Batch_inverse_dynamics(long start, int count, const double **in, double **out) {
+  return sdt_inverse_dynamics_batch(count, in[0] + start * 4, in[1] + start * 4, in[2] + start * 4, out[0] + start * 4);
+}
+static int Locate_inverse_dynamics(long start, int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
-    rc = sdt_inverse_dynamics(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 4);
-  *where = s - 1;
+    rc = sdt_inverse_dynamics(in[0] + (start + s) * 4, in[1] + (start + s) * 4, in[2] + (start + s) * 4, out[0] + (start + s) * 4);
+  *where = (int)start + s - 1;
   return rc;
 }
-static int Kernel_mass_matrix(int count, const double **in, double **out, int *where) {
+static int Batch_mass_matrix(long start, int count, const double **in, double **out) {
+  return sdt_mass_matrix_batch(count, in[0] + start * 4, out[0] + start * 16);
+}
+static int Locate_mass_matrix(long start, int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
-    rc = sdt_mass_matrix(in[0] + (long)s * 4, out[0] + (long)s * 16);
-  *where = s - 1;
+    rc = sdt_mass_matrix(in[0] + (start + s) * 4, out[0] + (start + s) * 16);
+  *where = (int)start + s - 1;
   return rc;
 }
-static int Kernel_coriolis_coefficients(int count, const double **in, double **out, int *where) {
+static int Batch_coriolis_coefficients(long start, int count, const double **in, double **out) {
+  return sdt_coriolis_coefficients_batch(count, in[0] + start * 4, out[0] + start * 64);
+}
+static int Locate_coriolis_coefficients(long start, int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
-    rc = sdt_coriolis_coefficients(in[0] + (long)s * 4, out[0] + (long)s * 64);
-  *where = s - 1;
+    rc = sdt_coriolis_coefficients(in[0] + (start + s) * 4, out[0] + (start + s) * 64);
+  *where = (int)start + s - 1;
   return rc;
 }
-static int Kernel_velocity_terms(int count, const double **in, double **out, int *where) {
+static int Batch_velocity_terms(long start, int count, const double **in, double **out) {
+  return sdt_velocity_terms_batch(count, in[0] + start * 4, in[1] + start * 4, out[0] + start * 4);
+}
+static int Locate_velocity_terms(long start, int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
-    rc = sdt_velocity_terms(in[0] + (long)s * 4, in[1] + (long)s * 4, out[0] + (long)s * 4);
-  *where = s - 1;
+    rc = sdt_velocity_terms(in[0] + (start + s) * 4, in[1] + (start + s) * 4, out[0] + (start + s) * 4);
+  *where = (int)start + s - 1;
   return rc;
 }
-static int Kernel_gravity_torques(int count, const double **in, double **out, int *where) {
+static int Batch_gravity_torques(long start, int count, const double **in, double **out) {
+  return sdt_gravity_torques_batch(count, in[0] + start * 4, out[0] + start * 4);
+}
+static int Locate_gravity_torques(long start, int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
-    rc = sdt_gravity_torques(in[0] + (long)s * 4, out[0] + (long)s * 4);
-  *where = s - 1;
+    rc = sdt_gravity_torques(in[0] + (start + s) * 4, out[0] + (start + s) * 4);
+  *where = (int)start + s - 1;
   return rc;
 }
-static int Kernel_forward_dynamics(int count, const double **in, double **out, int *where) {
+static int Batch_forward_dynamics(long start, int count, const double **in, double **out) {
+  return sdt_forward_dynamics_batch(count, in[0] + start * 4, in[1] + start * 4, in[2] + start * 4, out[0] + start * 4);
+}
+static int Locate_forward_dynamics(long start, int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
-    rc = sdt_forward_dynamics(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 4);
-  *where = s - 1;
+    rc = sdt_forward_dynamics(in[0] + (start + s) * 4, in[1] + (start + s) * 4, in[2] + (start + s) * 4, out[0] + (start + s) * 4);
+  *where = (int)start + s - 1;
   return rc;
 }
-static int Kernel_motor_forward_dynamics(int count, const double **in, double **out, int *where) {
+static int Batch_motor_forward_dynamics(long start, int count, const double **in, double **out) {
+  return sdt_motor_forward_dynamics_batch(count, in[0] + start * 4, in[1] + start * 4, in[2] + start * 4, out[0] + start * 4);
+}
+static int Locate_motor_forward_dynamics(long start, int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
-    rc = sdt_motor_forward_dynamics(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 4);
-  *where = s - 1;
+    rc = sdt_motor_forward_dynamics(in[0] + (start + s) * 4, in[1] + (start + s) * 4, in[2] + (start + s) * 4, out[0] + (start + s) * 4);
+  *where = (int)start + s - 1;
   return rc;
 }
-static int Kernel_drive_terms(int count, const double **in, double **out, int *where) {
+static int Batch_drive_terms(long start, int count, const double **in, double **out) {
+  return sdt_drive_terms_batch(count, in[0] + start * 4, in[1] + start * 4, out[0] + start * 16, out[1] + start * 4);
+}
+static int Locate_drive_terms(long start, int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
-    rc = sdt_drive_terms(in[0] + (long)s * 4, in[1] + (long)s * 4, out[0] + (long)s * 16, out[1] + (long)s * 4);
-  *where = s - 1;
+    rc = sdt_drive_terms(in[0] + (start + s) * 4, in[1] + (start + s) * 4, out[0] + (start + s) * 16, out[1] + (start + s) * 4);
+  *where = (int)start + s - 1;
   return rc;
 }
-static int Kernel_load_torque(int count, const double **in, double **out, int *where) {
+static int Batch_load_torque(long start, int count, const double **in, double **out) {
+  return sdt_load_torque_batch(count, in[0] + start * 4, in[1] + start * 4, in[2] + start * 4, out[0] + start * 4);
+}
+static int Locate_load_torque(long start, int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
-    rc = sdt_load_torque(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 4);
-  *where = s - 1;
+    rc = sdt_load_torque(in[0] + (start + s) * 4, in[1] + (start + s) * 4, in[2] + (start + s) * 4, out[0] + (start + s) * 4);
+  *where = (int)start + s - 1;
   return rc;
 }
-static int Kernel_effective_inertia(int count, const double **in, double **out, int *where) {
+static int Batch_effective_inertia(long start, int count, const double **in, double **out) {
+  return sdt_effective_inertia_batch(count, in[0] + start * 4, out[0] + start * 4);
+}
+static int Locate_effective_inertia(long start, int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
-    rc = sdt_effective_inertia(in[0] + (long)s * 4, out[0] + (long)s * 4);
-  *where = s - 1;
+    rc = sdt_effective_inertia(in[0] + (start + s) * 4, out[0] + (start + s) * 4);
+  *where = (int)start + s - 1;
   return rc;
 }
-static int Kernel_point_pilot_head(int count, const double **in, double **out, int *where) {
+static int Batch_point_pilot_head(long start, int count, const double **in, double **out) {
+  return sdt_point_pilot_head_batch(count, in[0] + start * 4, in[1] + start * 4, in[2] + start * 4, out[0] + start * 3, out[1] + start * 3, out[2] + start * 3);
+}
+static int Locate_point_pilot_head(long start, int count, const double **in, double **out, int *where) {
   int s, rc = 0;
   for (s = 0; s < count && rc == 0; ++s)
-    rc = sdt_point_pilot_head(in[0] + (long)s * 4, in[1] + (long)s * 4, in[2] + (long)s * 4, out[0] + (long)s * 3, out[1] + (long)s * 3, out[2] + (long)s * 3);
-  *where = s - 1;
+    rc = sdt_point_pilot_head(in[0] + (start + s) * 4, in[1] + (start + s) * 4, in[2] + (start + s) * 4, out[0] + (start + s) * 3, out[1] + (start + s) * 3, out[2] + (start + s) * 3);
+  *where = (int)start + s - 1;
   return rc;
 }
 
@@ -118,58 +157,156 @@ static const Desc DESC[] = {
    { 4, 4, 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Kernel_inverse_dynamics},
+   { 4 }, Batch_inverse_dynamics, Locate_inverse_dynamics},
   {"mass_matrix", 1, { "q" },
    { 4 },
    1, { 2 },
    { { 4, 4 } },
-   { 16 }, Kernel_mass_matrix},
+   { 16 }, Batch_mass_matrix, Locate_mass_matrix},
   {"coriolis_coefficients", 1, { "q" },
    { 4 },
    1, { 3 },
    { { 4, 4, 4 } },
-   { 64 }, Kernel_coriolis_coefficients},
+   { 64 }, Batch_coriolis_coefficients, Locate_coriolis_coefficients},
   {"velocity_terms", 2, { "q", "qd" },
    { 4, 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Kernel_velocity_terms},
+   { 4 }, Batch_velocity_terms, Locate_velocity_terms},
   {"gravity_torques", 1, { "q" },
    { 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Kernel_gravity_torques},
+   { 4 }, Batch_gravity_torques, Locate_gravity_torques},
   {"forward_dynamics", 3, { "q", "qd", "tau" },
    { 4, 4, 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Kernel_forward_dynamics},
+   { 4 }, Batch_forward_dynamics, Locate_forward_dynamics},
   {"motor_forward_dynamics", 3, { "q", "qd", "tau_m" },
    { 4, 4, 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Kernel_motor_forward_dynamics},
+   { 4 }, Batch_motor_forward_dynamics, Locate_motor_forward_dynamics},
   {"drive_terms", 2, { "q", "qd" },
    { 4, 4 },
    2, { 2, 1 },
    { { 4, 4 }, { 4 } },
-   { 16, 4 }, Kernel_drive_terms},
+   { 16, 4 }, Batch_drive_terms, Locate_drive_terms},
   {"load_torque", 3, { "q", "qd", "qdd" },
    { 4, 4, 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Kernel_load_torque},
+   { 4 }, Batch_load_torque, Locate_load_torque},
   {"effective_inertia", 1, { "q" },
    { 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Kernel_effective_inertia},
+   { 4 }, Batch_effective_inertia, Locate_effective_inertia},
   {"point_pilot_head", 3, { "q", "qd", "qdd" },
    { 4, 4, 4 },
    3, { 1, 1, 1 },
    { { 3 }, { 3 }, { 3 } },
-   { 3, 3, 3 }, Kernel_point_pilot_head},
+   { 3, 3, 3 }, Batch_point_pilot_head, Locate_point_pilot_head},
 };
+
+/* ---------------------------------------------------------------- threads
+ * A batch of at least 2 * BATCH_THREAD_MIN samples is split over up to Threads POSIX
+ * threads (set_batch_threads; default: the processors this process may run on), each
+ * thread at least BATCH_THREAD_MIN samples, in contiguous slices that are multiples of
+ * the lane width, with the GIL released.  Every sample is computed by the same code
+ * whatever the split, so the results are the same to the bit. */
+#define BATCH_THREAD_MIN 1024
+#define MAX_THREADS 256
+static int Threads = 0;   /* 0 until the first call: then the default */
+
+static int Default_threads(void) {
+#ifdef CPU_COUNT
+  cpu_set_t set;
+  if (sched_getaffinity(0, sizeof set, &set) == 0 && CPU_COUNT(&set) > 0) return CPU_COUNT(&set);
+#endif
+  {
+    const long n = sysconf(_SC_NPROCESSORS_ONLN);
+    return n < 1 ? 1 : n > MAX_THREADS ? MAX_THREADS : (int)n;
+  }
+}
+
+typedef struct {
+  const Desc *d;
+  long start;
+  int count, rc;
+  const double **in;
+  double **out;
+} Job;
+
+static void *Run_job(void *p) {
+  Job *j = (Job *)p;
+  j->rc = j->d->batch(j->start, j->count, j->in, j->out);
+  return NULL;
+}
+
+/* The batch over `threads` threads; returns the first failing slice's code (slices in
+ * order) and that slice's start in *first.  Called without the GIL. */
+static int Run_batch(const Desc *d, int count, int threads, const double **in, double **out, long *first) {
+  Job job[MAX_THREADS];
+  pthread_t tid[MAX_THREADS];
+  int started[MAX_THREADS];
+  long slice, at = 0;
+  int t, n = threads;
+  if (n > count / BATCH_THREAD_MIN) n = count / BATCH_THREAD_MIN;
+  if (n < 2) {
+    *first = 0;
+    return d->batch(0, count, in, out);
+  }
+  slice = ((long)count + n - 1) / n;
+  slice = (slice + 8 - 1) / 8 * 8;
+  for (t = 0; t < n; ++t) {
+    job[t].d = d, job[t].in = in, job[t].out = out, job[t].rc = 0;
+    job[t].start = at < count ? at : count;
+    job[t].count = (int)(count - job[t].start < slice ? count - job[t].start : slice);
+    at += slice;
+  }
+  for (t = 1; t < n; ++t) started[t] = pthread_create(&tid[t], NULL, Run_job, &job[t]) == 0;
+  Run_job(&job[0]);
+  for (t = 1; t < n; ++t) {
+    if (started[t])
+      pthread_join(tid[t], NULL);
+    else
+      Run_job(&job[t]);                 /* no thread to be had: this one does it */
+  }
+  for (t = 0; t < n; ++t)
+    if (job[t].rc != 0) {
+      *first = job[t].start;
+      return job[t].rc;
+    }
+  *first = 0;
+  return 0;
+}
+
+static PyObject *Method_set_batch_threads(PyObject *self, PyObject *arg) {
+  long n;
+  const int old = Threads ? Threads : Default_threads();
+  (void)self;
+  if (arg == Py_None) {
+    Threads = Default_threads();
+    return PyLong_FromLong(old);
+  }
+  n = PyLong_AsLong(arg);
+  if (n == -1 && PyErr_Occurred()) return NULL;
+  if (PyBool_Check(arg) || n < 1 || n > MAX_THREADS) {
+    PyErr_Format(PyExc_ValueError, "sdt.set_batch_threads: the count must be an integer from 1 to %d (or None, the default), not %R",
+                 MAX_THREADS, arg);
+    return NULL;
+  }
+  Threads = (int)n;
+  return PyLong_FromLong(old);
+}
+
+static PyObject *Method_batch_threads(PyObject *self, PyObject *unused) {
+  (void)self;
+  (void)unused;
+  return PyLong_FromLong(Threads ? Threads : Default_threads());
+}
 
 typedef struct { Py_buffer view; PyObject *owned; int ok; } In;
 
@@ -327,12 +464,22 @@ static PyObject *Call(const Desc *d, PyObject *const *args, Py_ssize_t nargs) {
     if (!outs[i]) goto done;
     pout[i] = (double *)PyArray_DATA((PyArrayObject *)outs[i]);
   }
-  if (count > 256) {
-    Py_BEGIN_ALLOW_THREADS
-    rc = d->call((int)count, pin, pout, &where);
-    Py_END_ALLOW_THREADS
-  } else {
-    rc = d->call((int)count, pin, pout, &where);
+  {
+    const int threads = Threads ? Threads : (Threads = Default_threads());
+    long first = 0;
+    if (!batched) {               /* one sample: the scalar function */
+      rc = d->locate(0, 1, pin, pout, &where);
+    } else {
+      if (count > 256) {
+        Py_BEGIN_ALLOW_THREADS
+        rc = Run_batch(d, (int)count, threads, pin, pout, &first);
+        Py_END_ALLOW_THREADS
+      } else {
+        rc = d->batch(0, (int)count, pin, pout);
+      }
+      if (rc != SDT_OK)    /* the first failing sample, from the failing slice on */
+        rc = d->locate(first, (int)(count - first), pin, pout, &where);
+    }
   }
   if (rc != SDT_OK) {
     Error(d, rc, batched, where, pin, count);
@@ -728,6 +875,10 @@ static PyMethodDef Methods[] = {
    "controller_step(q_ref, qd_ref, qdd_ref, q, qd, *, kp, kd, feedforward=0, rated_torque=None, gear_ratio=None) "
    "-> (code, tau_motor, clipped): sdt_controller_step"},
   {"default_config", Method_default_config, METH_NOARGS, "sdt_default_config as a dict"},
+  {"set_batch_threads", Method_set_batch_threads, METH_O,
+   "set_batch_threads(n) -> previous: the threads a batch of at least 2 * BATCH_THREAD_MIN samples is split over "
+   "(1 to 256; None: the processors this process may run on, the default)"},
+  {"batch_threads", Method_batch_threads, METH_NOARGS, "batch_threads() -> the threads a large batch is split over"},
   {"parametric_forward_dynamics", (PyCFunction)(void (*)(void))Method_parametric_forward_dynamics, METH_FASTCALL,
    "parametric_forward_dynamics(q, qd, tau_m, p) -> qdd: the parametric plant at one state"},
   {NULL, NULL, 0, NULL}
@@ -761,7 +912,9 @@ PyMODINIT_FUNC PyInit__sdt_ext(void) {
         PyModule_AddObject(m, "PLANT", pl) != 0 || PyModule_AddObject(m, "plant_capsule", cap) != 0 ||
         PyModule_AddStringConstant(m, "PLANT_CAPSULE", PLANT_CAPSULE) != 0 ||
         PyModule_AddObject(m, "parametric_plant_capsule", pcap) != 0 ||
-        PyModule_AddIntConstant(m, "PARAMETERS", PARAMETRIC_PARAMS) != 0) {
+        PyModule_AddIntConstant(m, "PARAMETERS", PARAMETRIC_PARAMS) != 0 ||
+        PyModule_AddIntConstant(m, "LANES", 8) != 0 ||
+        PyModule_AddIntConstant(m, "BATCH_THREAD_MIN", BATCH_THREAD_MIN) != 0) {
       Py_DECREF(m);
       return NULL;
     }

@@ -31,6 +31,7 @@ from sdt_sym.symbolic.kinematics import exact
 from sdt_sym.model.options import Feedforward, Plant, parametric_plant_capsule_name, plant_capsule_name
 from sdt_sym.model.robot import ModelError, RobotModel, load_model
 from sdt_sym.codegen.casadi_export import FunctionSpec, build_functions, function_keys, parametric_functions
+from sdt_sym.codegen.lanes import LANES, lane_kernels, lane_name, lanes_supported
 from sdt_sym.codegen.trace import PARAMS_PER_LINK
 
 __all__ = ["CheckResult", "generated_names", "render", "template_dir", "write_output", "check_output", "check_replaceable",
@@ -148,6 +149,7 @@ class CFunction:
     sz_w: int
     doc: str
     n_pivots: int                 # L D L^T pivots after the outputs, checked in C (0: none)
+    lanes: str = ""               # its lane kernel's C name (sdt_sym.codegen.lanes), "" when it has none
 
 
 #: Suffixes CasADi's code generator appends to a function's name for its helpers.
@@ -192,7 +194,8 @@ def c_functions(model: RobotModel, specs: list[FunctionSpec]) -> list[CFunction]
             outputs=outs, in_sizes=tuple(int(f.size_in(i)[0]) for i in range(f.n_in())),
             out_sizes=out_sizes, out_shapes=tuple(shape for _, shape in s.outputs),
             sz_arg=max(1, int(c.sz_arg())), sz_res=max(1, int(c.sz_res())),
-            sz_iw=max(1, int(c.sz_iw())), sz_w=max(1, int(c.sz_w())), doc=s.doc, n_pivots=s.n_pivots))
+            sz_iw=max(1, int(c.sz_iw())), sz_w=max(1, int(c.sz_w())), doc=s.doc, n_pivots=s.n_pivots,
+            lanes=lane_name(c) if lanes_supported(c) else ""))
     return out
 
 
@@ -281,6 +284,13 @@ def generated_names(model_name: str) -> frozenset[str]:
     return frozenset([f"{model_name}_{sfx}" for sfx in GENERATED_SUFFIXES] + ["equations.md", "manifest.json"])
 
 
+#: Fewest samples a thread of the extension's batch calls takes (``BATCH_THREAD_MIN`` of the
+#: extension): below twice this a batch runs on the calling thread alone.  A thread costs
+#: about 30 us to start and join here, the SDT's inverse dynamics about 10 ns a sample in
+#: lanes (benchmarks/batch_results.md).
+BATCH_THREAD_MIN = 1024
+
+
 #: The arguments of the extension's ``simulate``, in order: (keyword, PyArg_ParseTupleAndKeywords format
 #: letter, the C variable it is parsed into).  ``pyext.c.j2`` writes its keyword list, its format string and
 #: its addresses from this one table; the arguments from ``SIMULATE_OPTIONAL`` on may be left out.
@@ -336,7 +346,7 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     name = model.name
     common = {"name": name, "NAME": name.upper(), "n": model.n, "title": model.title or name,
               "joint_names": model.joint_names, "points": [p.name for p in model.points],
-              "functions": cfuncs, "casadi_version": ca.__version__, "module": f"_{name}_ext",
+              "functions": cfuncs, "n_lanes": LANES, "thread_min": BATCH_THREAD_MIN, "casadi_version": ca.__version__, "module": f"_{name}_ext",
               # the C enums and the plant capsule's name, from their one Python source
               "feedforward_modes": list(Feedforward), "plant_kinds": list(Plant),
               "plant_capsule": plant_capsule_name(model.n),
@@ -349,13 +359,16 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     files: dict[str, bytes] = {
         f"{name}_dynamics.h": tpl("dynamics.h.j2"),
         f"{name}_dynamics.c": tpl("dynamics.c.j2"),
+        # each function's lane kernel (the _batch functions') beside CasADi's scalar C, with its flags
         f"{name}_casadi.c": tpl("casadi.c.j2", body=casadi_c_body(
-            model, [s for s in specs if s.key not in COLD_FUNCTIONS], f"{name}_casadi.c").rstrip("\n")),
+            model, [s for s in specs if s.key not in COLD_FUNCTIONS], f"{name}_casadi.c").rstrip("\n"),
+            lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in specs if s.key not in COLD_FUNCTIONS])),
         f"{name}_casadi_cold.c": tpl("casadi.c.j2", body=casadi_c_body(
-            model, [s for s in specs if s.key in COLD_FUNCTIONS], f"{name}_casadi_cold.c").rstrip("\n")),
+            model, [s for s in specs if s.key in COLD_FUNCTIONS], f"{name}_casadi_cold.c").rstrip("\n"),
+            lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in specs if s.key in COLD_FUNCTIONS])),
         # the parametric plant (the links' inertial parameters an input), for parameter studies
         f"{name}_casadi_parametric.c": tpl("casadi.c.j2", body=casadi_c_body(
-            model, pspecs, f"{name}_casadi_parametric.c").rstrip("\n")),
+            model, pspecs, f"{name}_casadi_parametric.c").rstrip("\n"), lanes=""),
         f"{name}_pyext.c": tpl("pyext.c.j2", simulate_args=simulate_args(), parametric=pfunc),
         f"{name}_controller.h": tpl("controller.h.j2"),
         f"{name}_controller.c": tpl("controller.c.j2", joints=[

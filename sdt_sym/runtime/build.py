@@ -61,6 +61,8 @@ EXT_FLAGS = ["-std=c11", "-O3", "-Wall", "-Wextra"]
 #: the dynamics, the controller and the engine go straight to their code (no PLT, no
 #: interposition by another library's symbols of the same name).
 EXT_LINK_FLAGS = ["-fvisibility=hidden"]
+#: Linked into the extension: the POSIX threads its large batches are split over.
+EXT_LIBS = ["-pthread", "-lm"]
 
 
 #: Seconds a build waits for another live build of the same entry before giving up
@@ -469,7 +471,7 @@ def build_extension(gen_dir: Path, name: str) -> Path:
     names = [fn for fn, _ in parts] + [f"{name}_{h}.h" for h in ("dynamics", "controller", "sim")]
     suffix, include = EXT_SUFFIX, PY_INCLUDE
     h = hashlib.sha256()
-    for part in [compiler_id(cc), " ".join(C_FLAGS + cold + EXT_FLAGS + EXT_LINK_FLAGS), suffix, include,
+    for part in [compiler_id(cc), " ".join(C_FLAGS + cold + EXT_FLAGS + EXT_LINK_FLAGS + EXT_LIBS), suffix, include,
                  numpy.get_include(), numpy.__version__]:
         h.update(part.encode() + b"\0")
     for fn in names:
@@ -482,6 +484,6 @@ def build_extension(gen_dir: Path, name: str) -> Path:
             cmds.append([cc, *flags, *EXT_LINK_FLAGS, "-fPIC", f"-I{gen_dir}", "-c", str(gen_dir / fn), "-o", str(obj)])
             objs.append(str(obj))
         _run_all(cmds, out.parent)
-        _run([cc, "-shared", *objs, "-o", str(out), "-lm"], out.parent)
+        _run([cc, "-shared", *objs, "-o", str(out), *EXT_LIBS], out.parent)
 
     return _cached(f"{name}-{h.hexdigest()[:20]}", f"_{name}_ext{suffix}", build)

@@ -217,6 +217,12 @@ class GeneratedDynamics:
     ``motor_forward_dynamics(q, qd, tau_m)`` (rotors reflected), ``drive_terms(q, qd)``
     -> (D, h + g), ``load_torque(q, qd, qdd)`` (eq. 3, motor side), ``effective_inertia(q)``
     (eq. 4, motor side) and ``point(name, q, qd, qdd) -> (pos, vel, acc)``.
+
+    A batch (2-D inputs) runs the generated ``<function>_batch`` (several samples per
+    instruction where the processor has AVX-512F, within 1e-15 of the one-sample call
+    relative to the output's largest magnitude over the batch; see ``<name>_dynamics.h``)
+    with the GIL released past 256 samples, split over threads past twice the extension's
+    ``BATCH_THREAD_MIN`` samples (:meth:`set_batch_threads`).
     """
 
     def __init__(self, gen_dir: Path, manifest: dict, backend: str, impl, library: Path | None = None):
@@ -233,6 +239,27 @@ class GeneratedDynamics:
         for key in manifest["functions"]:
             # bound straight to the C entry point: no Python frame per call
             setattr(self, key, getattr(impl, key) if backend == "c" else impl.make(key))
+
+    def set_batch_threads(self, n: int | None) -> int:
+        """Set how many threads a batch call of at least ``2 * BATCH_THREAD_MIN`` samples
+        (the extension's constant) is split over, and return the previous count.
+
+        ``n`` from 1 to 256, or None for the default: the processors this process may run
+        on.  The setting belongs to the model's compiled extension, so it holds for every
+        :class:`GeneratedDynamics` of that library in the process.  Each thread runs a
+        contiguous slice of the batch with the GIL released; the results are the same to
+        the bit for any count.  The CasADi fallback has no threads and ignores it (returns 1).
+        """
+        if self.extension is None:
+            if n is not None and (isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 256):
+                raise ValueError(f"{self.name}.set_batch_threads: the count must be an integer from 1 to 256 "
+                                 f"(or None, the default), not {n!r}")
+            return 1
+        return self.extension.set_batch_threads(n)
+
+    def batch_threads(self) -> int:
+        """The threads a large batch call is split over (:meth:`set_batch_threads`)."""
+        return 1 if self.extension is None else self.extension.batch_threads()
 
     def point(self, name: str, q, qd, qdd):
         """Base-frame position [m], velocity [m/s] and acceleration [m/s^2] of a named point."""

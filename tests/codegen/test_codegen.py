@@ -21,7 +21,7 @@ from sdt_sym.runtime import build
 from sdt_sym.runtime.build import C_FLAGS, compile_c, compiler, dynamics_sources
 from sdt_sym.codegen.emit import check_output, write_output
 from references import christoffel_symbols, dh_link_transforms, pinocchio_mass_matrix, pinocchio_model
-from helpers import MODELS, SLOW_SYMBOLIC, assert_rel, needs_cc, numeric, rendered, states
+from helpers import MODELS, SLOW_SYMBOLIC, assert_batch_close, assert_rel, needs_cc, numeric, rendered, states
 
 REPO = Path(__file__).resolve().parents[2]
 pin = pytest.importorskip("pinocchio")
@@ -177,7 +177,7 @@ def compare_compiled(name, generated, symbolic: bool):
         g = pin.computeGeneralizedGravity(pm, data, q)
         single = dyn.inverse_dynamics(q, qd, qdd)
         assert single.shape == (n,)
-        np.testing.assert_array_equal(single, batch["tau"][s])
+        assert_batch_close(single, batch["tau"][s], batch["tau"], "tau one sample vs batch")
         assert_rel(single, tau, what="tau vs pinocchio")
         if symbolic:
             assert_rel(single, np.ravel(f["tau"](q, qd, qdd)), what="tau vs symbolic")

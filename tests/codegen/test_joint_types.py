@@ -25,7 +25,7 @@ import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from helpers import assert_rel, casadi_call, chain_dict, compare_with_pinocchio, needs_cc, pin_with_point, states
+from helpers import assert_batch_close, assert_rel, casadi_call, chain_dict, compare_with_pinocchio, needs_cc, pin_with_point, states
 from sdt_sym.codegen import emit
 from sdt_sym.codegen.casadi_export import _fn, build_functions
 from sdt_sym.codegen.trace import Trace
@@ -145,7 +145,7 @@ def _compare_c_with_casadi(c, cs, count: int, seed: int):
             assert_rel(a, b, 1e-12, f"{key}.{name} C vs CasADi", floor=1.0)
         one = getattr(c, key)(*[x[0] for x in args])
         for a, b in zip(one if isinstance(one, tuple) else (one,), got):
-            assert np.array_equal(a, b[0]), key
+            assert_batch_close(a, b[0], b, key)
         checked.append(key)
     return checked
 

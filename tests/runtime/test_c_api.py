@@ -30,7 +30,7 @@ import pytest
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.runtime.build import C_FLAGS, COLD_FLAGS, compile_c
 from sdt_sym.codegen.emit import render, write_output
-from helpers import chain_model, needs_cc
+from helpers import assert_batch_close, chain_model, needs_cc
 
 pytestmark = needs_cc
 REPO = Path(__file__).resolve().parents[2]
@@ -417,7 +417,7 @@ def test_binding_takes_every_array_layout_to_the_same_result():
     Q, QD, QDD = rng.uniform(-1, 1, (3, 7, 4)).astype(np.float32).astype(np.float64)   # float32-exact values
     want = dyn.inverse_dynamics(Q, QD, QDD)
     assert want.shape == (7, 4) and want.flags.c_contiguous and want.flags.writeable
-    np.testing.assert_array_equal(want[2], dyn.inverse_dynamics(Q[2], QD[2], QDD[2]))
+    assert_batch_close(dyn.inverse_dynamics(Q[2], QD[2], QDD[2]), want[2], want, "one sample vs batch")
     wide = np.zeros((7, 8))
     wide[:, ::2] = Q
     swapped = Q.astype(Q.dtype.newbyteorder())
@@ -426,7 +426,8 @@ def test_binding_takes_every_array_layout_to_the_same_result():
     for q in (Q.tolist(), Q.astype(np.float32), wide[:, ::2], np.asfortranarray(Q), swapped,
               readonly):
         np.testing.assert_array_equal(dyn.inverse_dynamics(q, QD, QDD), want)
-    np.testing.assert_array_equal(dyn.inverse_dynamics(Q[2].tolist(), QD[2], QDD[2]), want[2])
+    np.testing.assert_array_equal(dyn.inverse_dynamics(Q[2].tolist(), QD[2], QDD[2]),
+                                  dyn.inverse_dynamics(Q[2], QD[2], QDD[2]))
     a, b = dyn.mass_matrix(Q[0]), dyn.mass_matrix(Q[0])
     assert a is not b and a.shape == (4, 4)
     with pytest.raises(ValueError, match=r"q must have shape \(4,\) or \(N, 4\), got \(7, 8\)"):
