@@ -2005,8 +2005,50 @@ typedef double Lane __attribute__((vector_size(LANES * sizeof(double))));
 /* AVX-512F only: the caller checks the processor (__builtin_cpu_supports) */
 #define LANE_TARGETS __attribute__((target("avx512f")))
 /* inlined into each kernel, so that it runs with the kernel's vectors */
-#define LANE_INLINE static inline __attribute__((always_inline))
+#define LANE_INLINE static inline __attribute__((always_inline, target("avx512f")))
 
+/* An 8 x 8 transpose: r[i][j] to r[j][i] (three rounds of two-input shuffles). */
+LANE_INLINE void Lane_transpose(Lane *r) {
+  const __m512i lo2 = _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13), hi2 = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
+  const __m512i lo4 = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11), hi4 = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
+  __m512d a[8], b[8];
+  int k;
+  for (k = 0; k < 8; k += 2) {
+    a[k] = _mm512_unpacklo_pd((__m512d)r[k], (__m512d)r[k + 1]);
+    a[k + 1] = _mm512_unpackhi_pd((__m512d)r[k], (__m512d)r[k + 1]);
+  }
+  for (k = 0; k < 8; k += 4) {
+    b[k] = _mm512_permutex2var_pd(a[k], lo2, a[k + 2]);
+    b[k + 2] = _mm512_permutex2var_pd(a[k], hi2, a[k + 2]);
+    b[k + 1] = _mm512_permutex2var_pd(a[k + 1], lo2, a[k + 3]);
+    b[k + 3] = _mm512_permutex2var_pd(a[k + 1], hi2, a[k + 3]);
+  }
+  for (k = 0; k < 4; ++k) {
+    r[k] = (Lane)_mm512_permutex2var_pd(b[k], lo4, b[k + 4]);
+    r[k + 4] = (Lane)_mm512_permutex2var_pd(b[k], hi4, b[k + 4]);
+  }
+}
+/* x[0 .. count-1] (count <= 8): elements e .. e+count-1 of the m samples whose rows
+ * (stride doubles apart) start at base + e, one Lane an element; a lane past m repeats
+ * sample m - 1. */
+LANE_INLINE void Lane_load_rows(Lane *x, const double *base, int stride, int m, int count) {
+  const __mmask8 keep = (__mmask8)((1u << count) - 1u);
+  Lane r[8];
+  int l;
+  for (l = 0; l < 8; ++l)
+    r[l] = (Lane)_mm512_maskz_loadu_pd(keep, base + (long)(l < m ? l : m - 1) * stride);
+  Lane_transpose(r);
+  for (l = 0; l < count; ++l) x[l] = r[l];
+}
+/* The inverse: y[0 .. count-1] into the rows of the m samples. */
+LANE_INLINE void Lane_store_rows(double *base, int stride, int m, const Lane *y, int count) {
+  const __mmask8 keep = (__mmask8)((1u << count) - 1u);
+  Lane r[8];
+  int l;
+  for (l = 0; l < 8; ++l) r[l] = l < count ? y[l] : LANE_ALL(0.);
+  Lane_transpose(r);
+  for (l = 0; l < m; ++l) _mm512_mask_storeu_pd(base + (long)l * stride, keep, (__m512d)r[l]);
+}
 /* sin and cos over the lanes, within an ulp of libm's (the 1e-15 bound of the batch
  * tests): the argument reduced by pi/2 in three parts with its tail (fdlibm's
  * __ieee754_rem_pio2, all three iterations), then fdlibm's __kernel_sin and
@@ -2082,13 +2124,8 @@ LANE_TARGETS int sdt_cs_effective_inertia_lanes(int m, const double *const *arg,
 LANE_TARGETS int sdt_cs_point_pilot_head_lanes(int m, const double *const *arg, double *const *res);
 
 LANE_TARGETS int sdt_cs_inverse_dynamics_lanes(int m, const double *const *arg, double *const *res) {
-  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
   const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
   LaneI far_ = {0};
-  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix1_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix2_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
   Lane w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   Lane w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   Lane w24, w25, w26, w27, w28, w29, w30, w31, s0, c0, s1, c1;
@@ -2098,18 +2135,12 @@ LANE_TARGETS int sdt_cs_inverse_dynamics_lanes(int m, const double *const *arg, 
   Lane y0_[4];
   int k_;
   (void)arg; (void)res; (void)live_;
-  for (k_ = 0; k_ < 4; ++k_) {
-    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
-    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x1_[k_] = (Lane)_mm512_i32gather_pd(ix1_, arg[1] + k_, 8);
-    far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x2_[k_] = (Lane)_mm512_i32gather_pd(ix2_, arg[2] + k_, 8);
-    far_ |= ~(x2_[k_] - x2_[k_] == LANE_ALL(0.));
-  }
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x1_ + k_, arg[1] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x2_ + k_, arg[2] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x2_[k_] - x2_[k_] == LANE_ALL(0.));
   w0 = LANE_ALL(16016.039);
   w1 = LANE_ALL(107.6);
   w2 = x0_[2];
@@ -2264,26 +2295,21 @@ LANE_TARGETS int sdt_cs_inverse_dynamics_lanes(int m, const double *const *arg, 
   w25 = w25 + w26;
   w12 = w12 + w25;
   y0_[3] = w12;
-  for (k_ = 0; k_ < 4; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_store_rows(res[0] + k_, 4, m, y0_ + k_, 4 - k_ < 8 ? 4 - k_ : 8);
   return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
 }
 
 LANE_TARGETS int sdt_cs_mass_matrix_lanes(int m, const double *const *arg, double *const *res) {
-  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
   const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
   LaneI far_ = {0};
-  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(16));
   Lane w0, w1, w2, w3, w4, w5, w6, w7, w8, s0, c0, s1;
   Lane c1;
   Lane x0_[4];
   Lane y0_[16];
   int k_;
   (void)arg; (void)res; (void)live_;
-  for (k_ = 0; k_ < 4; ++k_) {
-    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
-    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
-  }
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
   w0 = LANE_ALL(16016.039);
   w1 = LANE_ALL(107.6);
   w2 = x0_[2];
@@ -2331,17 +2357,13 @@ LANE_TARGETS int sdt_cs_mass_matrix_lanes(int m, const double *const *arg, doubl
   y0_[13] = w2;
   y0_[14] = w5;
   y0_[15] = w6;
-  for (k_ = 0; k_ < 16; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
+  for (k_ = 0; k_ < 16; k_ += 8) Lane_store_rows(res[0] + k_, 16, m, y0_ + k_, 16 - k_ < 8 ? 16 - k_ : 8);
   return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
 }
 
 LANE_TARGETS int sdt_cs_velocity_terms_lanes(int m, const double *const *arg, double *const *res) {
-  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
   const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
   LaneI far_ = {0};
-  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix1_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
   Lane w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   Lane w12, w13, w14, w15, w16, w17, s0, c0, s1, c1;
   Lane x0_[4];
@@ -2349,14 +2371,10 @@ LANE_TARGETS int sdt_cs_velocity_terms_lanes(int m, const double *const *arg, do
   Lane y0_[4];
   int k_;
   (void)arg; (void)res; (void)live_;
-  for (k_ = 0; k_ < 4; ++k_) {
-    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
-    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x1_[k_] = (Lane)_mm512_i32gather_pd(ix1_, arg[1] + k_, 8);
-    far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
-  }
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x1_ + k_, arg[1] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
   w0 = x1_[0];
   w1 = LANE_ALL(-107.6);
   w2 = x0_[2];
@@ -2467,42 +2485,32 @@ LANE_TARGETS int sdt_cs_velocity_terms_lanes(int m, const double *const *arg, do
   w9 = w9 * w0;
   w8 = w8 + w9;
   y0_[3] = w8;
-  for (k_ = 0; k_ < 4; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_store_rows(res[0] + k_, 4, m, y0_ + k_, 4 - k_ < 8 ? 4 - k_ : 8);
   return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
 }
 
 LANE_TARGETS int sdt_cs_gravity_torques_lanes(int m, const double *const *arg, double *const *res) {
-  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
   const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
   LaneI far_ = {0};
-  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
   Lane w0;
   Lane x0_[4];
   Lane y0_[4];
   int k_;
   (void)arg; (void)res; (void)live_;
-  for (k_ = 0; k_ < 4; ++k_) {
-    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
-    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
-  }
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
   w0 = LANE_ALL(0.0);
   y0_[0] = w0;
   y0_[1] = w0;
   y0_[2] = w0;
   y0_[3] = w0;
-  for (k_ = 0; k_ < 4; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_store_rows(res[0] + k_, 4, m, y0_ + k_, 4 - k_ < 8 ? 4 - k_ : 8);
   return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
 }
 
 LANE_TARGETS int sdt_cs_forward_dynamics_lanes(int m, const double *const *arg, double *const *res) {
-  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
   const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
   LaneI far_ = {0};
-  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix1_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix2_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
   Lane w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   Lane w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   Lane w24, w25, s0, c0, s1, c1;
@@ -2512,18 +2520,12 @@ LANE_TARGETS int sdt_cs_forward_dynamics_lanes(int m, const double *const *arg, 
   Lane y0_[4];
   int k_;
   (void)arg; (void)res; (void)live_;
-  for (k_ = 0; k_ < 4; ++k_) {
-    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
-    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x1_[k_] = (Lane)_mm512_i32gather_pd(ix1_, arg[1] + k_, 8);
-    far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x2_[k_] = (Lane)_mm512_i32gather_pd(ix2_, arg[2] + k_, 8);
-    far_ |= ~(x2_[k_] - x2_[k_] == LANE_ALL(0.));
-  }
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x1_ + k_, arg[1] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x2_ + k_, arg[2] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x2_[k_] - x2_[k_] == LANE_ALL(0.));
   w0 = x2_[0];
   w1 = x1_[0];
   w2 = LANE_ALL(-107.6);
@@ -2724,18 +2726,13 @@ LANE_TARGETS int sdt_cs_forward_dynamics_lanes(int m, const double *const *arg, 
   far_ |= ~(w21 > LANE_ALL(0.));
   far_ |= ~(w19 > LANE_ALL(0.));
   far_ |= ~(w15 > LANE_ALL(0.));
-  for (k_ = 0; k_ < 4; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_store_rows(res[0] + k_, 4, m, y0_ + k_, 4 - k_ < 8 ? 4 - k_ : 8);
   return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
 }
 
 LANE_TARGETS int sdt_cs_motor_forward_dynamics_lanes(int m, const double *const *arg, double *const *res) {
-  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
   const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
   LaneI far_ = {0};
-  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix1_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix2_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
   Lane w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   Lane w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   Lane w24, w25, s0, c0, s1, c1;
@@ -2745,18 +2742,12 @@ LANE_TARGETS int sdt_cs_motor_forward_dynamics_lanes(int m, const double *const 
   Lane y0_[4];
   int k_;
   (void)arg; (void)res; (void)live_;
-  for (k_ = 0; k_ < 4; ++k_) {
-    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
-    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x1_[k_] = (Lane)_mm512_i32gather_pd(ix1_, arg[1] + k_, 8);
-    far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x2_[k_] = (Lane)_mm512_i32gather_pd(ix2_, arg[2] + k_, 8);
-    far_ |= ~(x2_[k_] - x2_[k_] == LANE_ALL(0.));
-  }
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x1_ + k_, arg[1] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x2_ + k_, arg[2] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x2_[k_] - x2_[k_] == LANE_ALL(0.));
   w0 = LANE_ALL(67.2);
   w1 = x2_[0];
   w0 = w0 * w1;
@@ -2966,18 +2957,13 @@ LANE_TARGETS int sdt_cs_motor_forward_dynamics_lanes(int m, const double *const 
   far_ |= ~(w21 > LANE_ALL(0.));
   far_ |= ~(w19 > LANE_ALL(0.));
   far_ |= ~(w24 > LANE_ALL(0.));
-  for (k_ = 0; k_ < 4; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_store_rows(res[0] + k_, 4, m, y0_ + k_, 4 - k_ < 8 ? 4 - k_ : 8);
   return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
 }
 
 LANE_TARGETS int sdt_cs_drive_terms_lanes(int m, const double *const *arg, double *const *res) {
-  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
   const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
   LaneI far_ = {0};
-  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix1_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(16));
-  const __m256i ox1_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
   Lane w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   Lane w12, w13, w14, w15, w16, w17, w18, s0, c0, s1, c1;
   Lane x0_[4];
@@ -2986,14 +2972,10 @@ LANE_TARGETS int sdt_cs_drive_terms_lanes(int m, const double *const *arg, doubl
   Lane y1_[4];
   int k_;
   (void)arg; (void)res; (void)live_;
-  for (k_ = 0; k_ < 4; ++k_) {
-    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
-    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x1_[k_] = (Lane)_mm512_i32gather_pd(ix1_, arg[1] + k_, 8);
-    far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
-  }
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x1_ + k_, arg[1] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
   w0 = LANE_ALL(16016.039);
   w1 = LANE_ALL(107.6);
   w2 = x0_[2];
@@ -3144,19 +3126,14 @@ LANE_TARGETS int sdt_cs_drive_terms_lanes(int m, const double *const *arg, doubl
   w11 = w11 * w8;
   w10 = w10 + w11;
   y1_[3] = w10;
-  for (k_ = 0; k_ < 16; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
-  for (k_ = 0; k_ < 4; ++k_) _mm512_mask_i32scatter_pd(res[1] + k_, live_, ox1_, (__m512d)y1_[k_], 8);
+  for (k_ = 0; k_ < 16; k_ += 8) Lane_store_rows(res[0] + k_, 16, m, y0_ + k_, 16 - k_ < 8 ? 16 - k_ : 8);
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_store_rows(res[1] + k_, 4, m, y1_ + k_, 4 - k_ < 8 ? 4 - k_ : 8);
   return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
 }
 
 LANE_TARGETS int sdt_cs_load_torque_lanes(int m, const double *const *arg, double *const *res) {
-  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
   const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
   LaneI far_ = {0};
-  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix1_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix2_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
   Lane w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   Lane w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   Lane w24, w25, w26, w27, w28, w29, w30, w31, w32, s0, c0, s1;
@@ -3167,18 +3144,12 @@ LANE_TARGETS int sdt_cs_load_torque_lanes(int m, const double *const *arg, doubl
   Lane y0_[4];
   int k_;
   (void)arg; (void)res; (void)live_;
-  for (k_ = 0; k_ < 4; ++k_) {
-    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
-    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x1_[k_] = (Lane)_mm512_i32gather_pd(ix1_, arg[1] + k_, 8);
-    far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x2_[k_] = (Lane)_mm512_i32gather_pd(ix2_, arg[2] + k_, 8);
-    far_ |= ~(x2_[k_] - x2_[k_] == LANE_ALL(0.));
-  }
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x1_ + k_, arg[1] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x2_ + k_, arg[2] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x2_[k_] - x2_[k_] == LANE_ALL(0.));
   w0 = LANE_ALL(16016.039);
   w1 = LANE_ALL(107.6);
   w2 = x0_[2];
@@ -3339,25 +3310,20 @@ LANE_TARGETS int sdt_cs_load_torque_lanes(int m, const double *const *arg, doubl
   w12 = w12 + w26;
   w12 = w12 - w18;
   y0_[3] = w12;
-  for (k_ = 0; k_ < 4; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_store_rows(res[0] + k_, 4, m, y0_ + k_, 4 - k_ < 8 ? 4 - k_ : 8);
   return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
 }
 
 LANE_TARGETS int sdt_cs_effective_inertia_lanes(int m, const double *const *arg, double *const *res) {
-  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
   const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
   LaneI far_ = {0};
-  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
   Lane w0, w1, w2, w3, w4, w5;
   Lane x0_[4];
   Lane y0_[4];
   int k_;
   (void)arg; (void)res; (void)live_;
-  for (k_ = 0; k_ < 4; ++k_) {
-    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
-    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
-  }
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
   w0 = LANE_ALL(0.0291);
   w1 = LANE_ALL(16016.039);
   w2 = LANE_ALL(107.6);
@@ -3392,20 +3358,13 @@ LANE_TARGETS int sdt_cs_effective_inertia_lanes(int m, const double *const *arg,
   y0_[2] = w0;
   w0 = LANE_ALL(251.531);
   y0_[3] = w0;
-  for (k_ = 0; k_ < 4; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_store_rows(res[0] + k_, 4, m, y0_ + k_, 4 - k_ < 8 ? 4 - k_ : 8);
   return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
 }
 
 LANE_TARGETS int sdt_cs_point_pilot_head_lanes(int m, const double *const *arg, double *const *res) {
-  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
   const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
   LaneI far_ = {0};
-  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix1_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ix2_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(3));
-  const __m256i ox1_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(3));
-  const __m256i ox2_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(3));
   Lane w0, w1, w2, w3, w4, w5, w6, s0, c0;
   Lane x0_[4];
   Lane x1_[4];
@@ -3415,18 +3374,12 @@ LANE_TARGETS int sdt_cs_point_pilot_head_lanes(int m, const double *const *arg, 
   Lane y2_[3];
   int k_;
   (void)arg; (void)res; (void)live_;
-  for (k_ = 0; k_ < 4; ++k_) {
-    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
-    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x1_[k_] = (Lane)_mm512_i32gather_pd(ix1_, arg[1] + k_, 8);
-    far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
-  }
-  for (k_ = 0; k_ < 4; ++k_) {
-    x2_[k_] = (Lane)_mm512_i32gather_pd(ix2_, arg[2] + k_, 8);
-    far_ |= ~(x2_[k_] - x2_[k_] == LANE_ALL(0.));
-  }
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x1_ + k_, arg[1] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x2_ + k_, arg[2] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x2_[k_] - x2_[k_] == LANE_ALL(0.));
   w0 = LANE_ALL(3.0);
   w1 = x0_[0];
   Lane_sincos(&s0, &c0, &w1, &far_);
@@ -3464,9 +3417,9 @@ LANE_TARGETS int sdt_cs_point_pilot_head_lanes(int m, const double *const *arg, 
   w0 = w0 - w3;
   y2_[1] = w0;
   y2_[2] = w2;
-  for (k_ = 0; k_ < 3; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
-  for (k_ = 0; k_ < 3; ++k_) _mm512_mask_i32scatter_pd(res[1] + k_, live_, ox1_, (__m512d)y1_[k_], 8);
-  for (k_ = 0; k_ < 3; ++k_) _mm512_mask_i32scatter_pd(res[2] + k_, live_, ox2_, (__m512d)y2_[k_], 8);
+  for (k_ = 0; k_ < 3; k_ += 8) Lane_store_rows(res[0] + k_, 3, m, y0_ + k_, 3 - k_ < 8 ? 3 - k_ : 8);
+  for (k_ = 0; k_ < 3; k_ += 8) Lane_store_rows(res[1] + k_, 3, m, y1_ + k_, 3 - k_ < 8 ? 3 - k_ : 8);
+  for (k_ = 0; k_ < 3; k_ += 8) Lane_store_rows(res[2] + k_, 3, m, y2_ + k_, 3 - k_ < 8 ? 3 - k_ : 8);
   return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
 }
 #endif

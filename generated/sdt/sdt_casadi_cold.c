@@ -250,8 +250,50 @@ typedef double Lane __attribute__((vector_size(LANES * sizeof(double))));
 /* AVX-512F only: the caller checks the processor (__builtin_cpu_supports) */
 #define LANE_TARGETS __attribute__((target("avx512f")))
 /* inlined into each kernel, so that it runs with the kernel's vectors */
-#define LANE_INLINE static inline __attribute__((always_inline))
+#define LANE_INLINE static inline __attribute__((always_inline, target("avx512f")))
 
+/* An 8 x 8 transpose: r[i][j] to r[j][i] (three rounds of two-input shuffles). */
+LANE_INLINE void Lane_transpose(Lane *r) {
+  const __m512i lo2 = _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13), hi2 = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
+  const __m512i lo4 = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11), hi4 = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
+  __m512d a[8], b[8];
+  int k;
+  for (k = 0; k < 8; k += 2) {
+    a[k] = _mm512_unpacklo_pd((__m512d)r[k], (__m512d)r[k + 1]);
+    a[k + 1] = _mm512_unpackhi_pd((__m512d)r[k], (__m512d)r[k + 1]);
+  }
+  for (k = 0; k < 8; k += 4) {
+    b[k] = _mm512_permutex2var_pd(a[k], lo2, a[k + 2]);
+    b[k + 2] = _mm512_permutex2var_pd(a[k], hi2, a[k + 2]);
+    b[k + 1] = _mm512_permutex2var_pd(a[k + 1], lo2, a[k + 3]);
+    b[k + 3] = _mm512_permutex2var_pd(a[k + 1], hi2, a[k + 3]);
+  }
+  for (k = 0; k < 4; ++k) {
+    r[k] = (Lane)_mm512_permutex2var_pd(b[k], lo4, b[k + 4]);
+    r[k + 4] = (Lane)_mm512_permutex2var_pd(b[k], hi4, b[k + 4]);
+  }
+}
+/* x[0 .. count-1] (count <= 8): elements e .. e+count-1 of the m samples whose rows
+ * (stride doubles apart) start at base + e, one Lane an element; a lane past m repeats
+ * sample m - 1. */
+LANE_INLINE void Lane_load_rows(Lane *x, const double *base, int stride, int m, int count) {
+  const __mmask8 keep = (__mmask8)((1u << count) - 1u);
+  Lane r[8];
+  int l;
+  for (l = 0; l < 8; ++l)
+    r[l] = (Lane)_mm512_maskz_loadu_pd(keep, base + (long)(l < m ? l : m - 1) * stride);
+  Lane_transpose(r);
+  for (l = 0; l < count; ++l) x[l] = r[l];
+}
+/* The inverse: y[0 .. count-1] into the rows of the m samples. */
+LANE_INLINE void Lane_store_rows(double *base, int stride, int m, const Lane *y, int count) {
+  const __mmask8 keep = (__mmask8)((1u << count) - 1u);
+  Lane r[8];
+  int l;
+  for (l = 0; l < 8; ++l) r[l] = l < count ? y[l] : LANE_ALL(0.);
+  Lane_transpose(r);
+  for (l = 0; l < m; ++l) _mm512_mask_storeu_pd(base + (long)l * stride, keep, (__m512d)r[l]);
+}
 /* sin and cos over the lanes, within an ulp of libm's (the 1e-15 bound of the batch
  * tests): the argument reduced by pi/2 in three parts with its tail (fdlibm's
  * __ieee754_rem_pio2, all three iterations), then fdlibm's __kernel_sin and
@@ -318,21 +360,16 @@ LANE_INLINE void Lane_cos(Lane *out, const Lane *x, LaneI *far) { Lane s; Lane_s
 LANE_TARGETS int sdt_cs_coriolis_coefficients_lanes(int m, const double *const *arg, double *const *res);
 
 LANE_TARGETS int sdt_cs_coriolis_coefficients_lanes(int m, const double *const *arg, double *const *res) {
-  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_set1_epi32(m - 1));
   const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
   LaneI far_ = {0};
-  const __m256i ix0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(4));
-  const __m256i ox0_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32(64));
   Lane w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   Lane w12, w13, s0, c0, s1, c1;
   Lane x0_[4];
   Lane y0_[64];
   int k_;
   (void)arg; (void)res; (void)live_;
-  for (k_ = 0; k_ < 4; ++k_) {
-    x0_[k_] = (Lane)_mm512_i32gather_pd(ix0_, arg[0] + k_, 8);
-    far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
-  }
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
   w0 = LANE_ALL(0.0);
   y0_[0] = w0;
   y0_[1] = w0;
@@ -445,7 +482,7 @@ LANE_TARGETS int sdt_cs_coriolis_coefficients_lanes(int m, const double *const *
   y0_[61] = w0;
   y0_[62] = w0;
   y0_[63] = w0;
-  for (k_ = 0; k_ < 64; ++k_) _mm512_mask_i32scatter_pd(res[0] + k_, live_, ox0_, (__m512d)y0_[k_], 8);
+  for (k_ = 0; k_ < 64; k_ += 8) Lane_store_rows(res[0] + k_, 64, m, y0_ + k_, 64 - k_ < 8 ? 64 - k_ : 8);
   return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
 }
 #endif

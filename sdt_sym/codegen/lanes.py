@@ -108,8 +108,9 @@ def lane_kernel(function: ca.Function, pivots: bool = False) -> str:
     It evaluates ``function`` at the ``m`` (1 to :data:`LANES`) samples that follow
     one another from ``arg[i]`` (input ``i``, a row of its length per sample) and
     writes output ``j`` the same way from ``res[j]``: the API's sample-major layout,
-    read with AVX-512 gathers and written with masked scatters (inside the kernel,
-    each work variable holds one element of the :data:`LANES` samples).  With
+    read and written a row of eight elements at a time (masked loads and stores) and
+    transposed in registers (inside the kernel, each work variable holds one element
+    of the :data:`LANES` samples).  With
     ``pivots`` the last output of ``function`` is the ``L D L^T`` pivots, which are
     checked, not written.
 
@@ -124,16 +125,8 @@ def lane_kernel(function: ca.Function, pivots: bool = False) -> str:
     n_in, n_out = function.n_in(), function.n_out()
     piv = n_out - 1 if pivots else None
     lines = [f"LANE_TARGETS int {lane_name(function)}(int m, const double *const *arg, double *const *res) {{",
-             "  const __m256i lane_ = _mm256_min_epi32(_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), "
-             "_mm256_set1_epi32(m - 1));",
              "  const __mmask8 live_ = (__mmask8)((1u << m) - 1u);",
              "  LaneI far_ = {0};"]
-    for i in range(n_in):
-        lines.append(f"  const __m256i ix{i}_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32({int(function.nnz_in(i))}));")
-    for j in range(n_out):
-        if j != piv:
-            lines.append(f"  const __m256i ox{j}_ = _mm256_mullo_epi32(lane_, _mm256_set1_epi32("
-                         f"{int(function.nnz_out(j))}));")
     names = [f"w{k}" for k in range(nw)] + [f"{t}{p}" for p in sorted(set(pairs.values())) for t in "sc"]
     for k in range(0, len(names), 12):
         lines.append("  Lane " + ", ".join(names[k:k + 12]) + ";")
@@ -146,10 +139,10 @@ def lane_kernel(function: ca.Function, pivots: bool = False) -> str:
     lines.append("  (void)arg; (void)res; (void)live_;")
     # every input element gathered once; a lane with one that is not finite is flagged (x - x is 0 only for finite x)
     for i in range(n_in):
-        lines.append(f"  for (k_ = 0; k_ < {int(function.nnz_in(i))}; ++k_) {{")
-        lines.append(f"    x{i}_[k_] = (Lane)_mm512_i32gather_pd(ix{i}_, arg[{i}] + k_, 8);")
-        lines.append(f"    far_ |= ~(x{i}_[k_] - x{i}_[k_] == LANE_ALL(0.));")
-        lines.append("  }")
+        nz = int(function.nnz_in(i))
+        lines.append(f"  for (k_ = 0; k_ < {nz}; k_ += 8) Lane_load_rows(x{i}_ + k_, arg[{i}] + k_, {nz}, m, "
+                     f"{nz} - k_ < 8 ? {nz} - k_ : 8);")
+        lines.append(f"  for (k_ = 0; k_ < {nz}; ++k_) far_ |= ~(x{i}_[k_] - x{i}_[k_] == LANE_ALL(0.));")
     done = set()
     for k in range(function.n_instructions()):
         op = _OP[int(function.instruction_id(k))]
@@ -188,8 +181,9 @@ def lane_kernel(function: ca.Function, pivots: bool = False) -> str:
             lines.append(f"  LANE_EACH(w{outs[0]}[l_] = {expr});")
     for j in range(n_out):
         if j != piv:
-            lines.append(f"  for (k_ = 0; k_ < {int(function.nnz_out(j))}; ++k_) "
-                         f"_mm512_mask_i32scatter_pd(res[{j}] + k_, live_, ox{j}_, (__m512d)y{j}_[k_], 8);")
+            nz = int(function.nnz_out(j))
+            lines.append(f"  for (k_ = 0; k_ < {nz}; k_ += 8) Lane_store_rows(res[{j}] + k_, {nz}, m, y{j}_ + k_, "
+                         f"{nz} - k_ < 8 ? {nz} - k_ : 8);")
     lines += ["  return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);", "}"]
     return "\n".join(lines)
 
@@ -214,8 +208,50 @@ typedef double Lane __attribute__((vector_size(LANES * sizeof(double))));
 /* AVX-512F only: the caller checks the processor (__builtin_cpu_supports) */
 #define LANE_TARGETS __attribute__((target("avx512f")))
 /* inlined into each kernel, so that it runs with the kernel's vectors */
-#define LANE_INLINE static inline __attribute__((always_inline))
+#define LANE_INLINE static inline __attribute__((always_inline, target("avx512f")))
 
+/* An 8 x 8 transpose: r[i][j] to r[j][i] (three rounds of two-input shuffles). */
+LANE_INLINE void Lane_transpose(Lane *r) {{
+  const __m512i lo2 = _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13), hi2 = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
+  const __m512i lo4 = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11), hi4 = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
+  __m512d a[8], b[8];
+  int k;
+  for (k = 0; k < 8; k += 2) {{
+    a[k] = _mm512_unpacklo_pd((__m512d)r[k], (__m512d)r[k + 1]);
+    a[k + 1] = _mm512_unpackhi_pd((__m512d)r[k], (__m512d)r[k + 1]);
+  }}
+  for (k = 0; k < 8; k += 4) {{
+    b[k] = _mm512_permutex2var_pd(a[k], lo2, a[k + 2]);
+    b[k + 2] = _mm512_permutex2var_pd(a[k], hi2, a[k + 2]);
+    b[k + 1] = _mm512_permutex2var_pd(a[k + 1], lo2, a[k + 3]);
+    b[k + 3] = _mm512_permutex2var_pd(a[k + 1], hi2, a[k + 3]);
+  }}
+  for (k = 0; k < 4; ++k) {{
+    r[k] = (Lane)_mm512_permutex2var_pd(b[k], lo4, b[k + 4]);
+    r[k + 4] = (Lane)_mm512_permutex2var_pd(b[k], hi4, b[k + 4]);
+  }}
+}}
+/* x[0 .. count-1] (count <= 8): elements e .. e+count-1 of the m samples whose rows
+ * (stride doubles apart) start at base + e, one Lane an element; a lane past m repeats
+ * sample m - 1. */
+LANE_INLINE void Lane_load_rows(Lane *x, const double *base, int stride, int m, int count) {{
+  const __mmask8 keep = (__mmask8)((1u << count) - 1u);
+  Lane r[8];
+  int l;
+  for (l = 0; l < 8; ++l)
+    r[l] = (Lane)_mm512_maskz_loadu_pd(keep, base + (long)(l < m ? l : m - 1) * stride);
+  Lane_transpose(r);
+  for (l = 0; l < count; ++l) x[l] = r[l];
+}}
+/* The inverse: y[0 .. count-1] into the rows of the m samples. */
+LANE_INLINE void Lane_store_rows(double *base, int stride, int m, const Lane *y, int count) {{
+  const __mmask8 keep = (__mmask8)((1u << count) - 1u);
+  Lane r[8];
+  int l;
+  for (l = 0; l < 8; ++l) r[l] = l < count ? y[l] : LANE_ALL(0.);
+  Lane_transpose(r);
+  for (l = 0; l < m; ++l) _mm512_mask_storeu_pd(base + (long)l * stride, keep, (__m512d)r[l]);
+}}
 /* sin and cos over the lanes, within an ulp of libm's (the 1e-15 bound of the batch
  * tests): the argument reduced by pi/2 in three parts with its tail (fdlibm's
  * __ieee754_rem_pio2, all three iterations), then fdlibm's __kernel_sin and
