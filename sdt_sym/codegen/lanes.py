@@ -31,13 +31,17 @@ import math
 
 import casadi as ca
 
-__all__ = ["LANES", "LANE_WORK_LIMIT", "lane_kernel", "lane_kernels", "lane_name", "lanes_supported"]
+__all__ = ["LANES", "LANE_INSTRUCTION_LIMIT", "LANE_WORK_LIMIT", "lane_kernel", "lane_kernels", "lane_name", "lanes_supported"]
 
 #: States per kernel call: one AVX-512 vector of doubles.
 LANES = 8
 #: A function whose work variables would take more stack than this (bytes, at
 #: :data:`LANES` doubles each) gets no kernel; its batch loops over the scalar function.
 LANE_WORK_LIMIT = 512 << 10
+#: A function of more instructions than this gets no kernel either: GCC's time on the
+#: kernels grows faster than on the scalar code (a generic 7-DoF chain's hot file: 4.7 s
+#: against 2.3 s; its Coriolis file at -O1: 1.9 s against 0.8 s).
+LANE_INSTRUCTION_LIMIT = 20_000
 
 _OP = {getattr(ca, n): n[3:] for n in dir(ca) if n.startswith("OP_")}
 
@@ -73,8 +77,11 @@ def _constant(x: float) -> str:
 
 def lanes_supported(function: ca.Function) -> bool:
     """Whether :func:`lane_kernel` emits a kernel for ``function``: every instruction is
-    one it knows, and its work variables fit :data:`LANE_WORK_LIMIT`."""
-    if not function.is_a("SXFunction") or int(function.sz_w()) * 8 * LANES > LANE_WORK_LIMIT:
+    one it knows, its work variables fit :data:`LANE_WORK_LIMIT` and it has at most
+    :data:`LANE_INSTRUCTION_LIMIT` instructions.  A function without a kernel is batched
+    by the loop over its scalar function."""
+    if (not function.is_a("SXFunction") or int(function.sz_w()) * 8 * LANES > LANE_WORK_LIMIT
+            or function.n_instructions() > LANE_INSTRUCTION_LIMIT):
         return False
     known = {"INPUT", "OUTPUT", "CONST", "ASSIGN", "NEG", "SQ", "TWICE", "INV", *_VECTOR, *_PER_LANE}
     return all(_OP.get(int(function.instruction_id(k))) in known for k in range(function.n_instructions()))
