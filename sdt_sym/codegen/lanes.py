@@ -31,7 +31,7 @@ import math
 
 import casadi as ca
 
-__all__ = ["LANES", "LANE_INSTRUCTION_LIMIT", "LANE_WORK_LIMIT", "lane_kernel", "lane_kernels", "lane_name", "lanes_supported"]
+__all__ = ["C_ATTRIBUTES", "LANES", "LANE_INSTRUCTION_LIMIT", "LANE_WORK_LIMIT", "lane_kernel", "lane_kernels", "lane_name", "lanes_supported"]
 
 #: States per kernel call: one AVX-512 vector of doubles.
 LANES = 8
@@ -194,6 +194,12 @@ def lane_kernel(function: ca.Function, pivots: bool = False) -> str:
     lines += ["  return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);", "}"]
     return "\n".join(lines)
 
+
+#: Every GCC attribute the kernels' C holds, word for word (the generated code has no other:
+#: ``tests/codegen/test_free_text.py`` checks that a model's text cannot add one).
+C_ATTRIBUTES = ('__attribute__((vector_size(LANES * sizeof(double))))',
+                '__attribute__((vector_size(LANES * sizeof(long long))))',
+                '__attribute__((target("avx512f")))', '__attribute__((always_inline, target("avx512f")))')
 
 #: The C that every file of kernels starts with.
 PRELUDE = f"""/* Lane kernels (sdt_sym.codegen.lanes): each function below evaluates the function of
