@@ -205,3 +205,49 @@ def test_batch_bound_is_the_documented_one():
             / "sdt_dynamics.h").read_text()
     assert "by at most 1e-15" in " ".join(text.split()) and BATCH_REL == 1e-15
     assert math.isclose(BATCH_REL, 1e-15)
+
+
+PROGRAM = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "sdt_dynamics.h"
+#define N SDT_DOF
+#define S 203
+int main(void) {
+  static double q[S * N], qd[S * N], tau[S * N], one[S * N], all[S * N];
+  int s, same = 0, rc;
+  srand(7);
+  for (s = 0; s < S * N; ++s) q[s] = 4.0 * rand() / RAND_MAX - 2, qd[s] = 2.0 * rand() / RAND_MAX - 1,
+                              tau[s] = 2e3 * rand() / RAND_MAX - 1e3;
+  for (s = 0; s < S; ++s)
+    if (sdt_forward_dynamics(q + s * N, qd + s * N, tau + s * N, one + s * N) != SDT_OK) return 3;
+  rc = sdt_forward_dynamics_batch(S, q, qd, tau, all);
+  for (s = 0; s < S * N; ++s) same += one[s] == all[s];
+  printf("%d %d %d\n", rc, same, S * N);
+  return 0;
+}
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scalar", [False, True])
+def test_the_c_batch_without_lanes_is_the_scalar_loop(tmp_path, scalar):
+    """The committed C compiled as it is (lanes on this AVX-512 machine: some elements differ
+    in their last bits) and with SDT_SYM_SCALAR_BATCH (the loop over the scalar function:
+    every element equal), called from C."""
+    import pathlib
+    import subprocess
+
+    from sdt_sym.runtime.build import C_FLAGS, compile_c, dynamics_sources
+
+    gen = pathlib.Path(__file__).resolve().parents[2] / "generated" / "sdt"
+    (tmp_path / "p.c").write_text(PROGRAM)
+    flags = C_FLAGS + [f"-I{gen}"] + (["-DSDT_SYM_SCALAR_BATCH"] if scalar else [])
+    exe = compile_c([tmp_path / "p.c", *dynamics_sources(gen, "sdt")], tmp_path / "p", flags=flags)
+    rc, same, total = map(int, subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split())
+    assert rc == 0
+    if scalar:
+        assert same == total
+    else:
+        has_avx512 = " avx512f" in open("/proc/cpuinfo").read()
+        assert (same < total) == has_avx512, (same, total)
