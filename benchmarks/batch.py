@@ -65,8 +65,16 @@ static int scalar(int fn, long s) {{
   default: return {name}_forward_dynamics(Q + s * N, QD + s * N, TAU + s * N, OUT + s * N * N);
   }}
 }}
-typedef struct {{ int fn; long start; int count; int rc; }} Job;
-static void *thread(void *p) {{ Job *j = (Job *)p; j->rc = run(j->fn, j->start, j->count); return NULL; }}
+static double cpu(void) {{ struct timespec t; clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t); return t.tv_sec + 1e-9 * t.tv_nsec; }}
+typedef struct {{ int fn; long start; int count; int rc; double cpu; }} Job;
+static void *thread(void *p) {{
+  Job *j = (Job *)p;
+  double c0 = cpu();
+  j->rc = run(j->fn, j->start, j->count);
+  j->cpu = cpu() - c0;
+  return NULL;
+}}
+static double split_cpu;                    /* the larger of the two threads' CPU times, of the last split */
 static int split(int fn, int count) {{      /* two threads, the halves in multiples of 8 */
   pthread_t t;
   Job a, b;
@@ -75,6 +83,7 @@ static int split(int fn, int count) {{      /* two threads, the halves in multip
   if (pthread_create(&t, NULL, thread, &b) != 0) return -1;
   thread(&a);
   pthread_join(t, NULL);
+  split_cpu = a.cpu > b.cpu ? a.cpu : b.cpu;
   return a.rc | b.rc;
 }}
 static double *load(const char *path, long count) {{
@@ -94,7 +103,7 @@ int main(int argc, char **argv) {{
   if (!OUT) return 3;
   for (r = 0; r < repeats; ++r)
     for (fn = 0; fn < 3; ++fn) {{
-      double t[6];
+      double t[6], c1;
       t[0] = now();
       for (s = 0; s < S; ++s) rc |= scalar(fn, s);
       t[1] = now();
@@ -102,12 +111,14 @@ int main(int argc, char **argv) {{
       t[2] = now();
       rc |= split(fn, (int)S);
       t[3] = now();
+      c1 = cpu();
       rc |= run(fn, 0, (int)big);
+      c1 = cpu() - c1;
       t[4] = now();
       rc |= split(fn, (int)big);
       t[5] = now();
-      printf("%d %.6e %.6e %.6e %.6e %.6e\n", fn, (t[1] - t[0]) / S, (t[2] - t[1]) / S, (t[3] - t[2]) / S,
-             (t[4] - t[3]) / big, (t[5] - t[4]) / big);
+      printf("%d %.6e %.6e %.6e %.6e %.6e %.6e %.6e\n", fn, (t[1] - t[0]) / S, (t[2] - t[1]) / S, (t[3] - t[2]) / S,
+             (t[4] - t[3]) / big, (t[5] - t[4]) / big, c1 / big, split_cpu / big);
     }}
   return rc != 0;
 }}
@@ -142,11 +153,11 @@ def measure_c(exe: Path, files, repeats: int) -> dict:
     res = {}
     for k, f in enumerate(FUNCTIONS):
         a = rows[rows[:, 0] == k, 1:]
-        scalar, batch, split, big1, big2 = a.T
+        scalar, batch, split, big1, big2, cpu1, cpu2 = a.T
         res[f] = {"scalar": float(np.median(scalar)), "batch": float(np.median(batch)),
                   "split": float(np.median(split)), "big1": float(np.median(big1)), "big2": float(np.median(big2)),
                   "ratio": float(np.median(batch / scalar)), "speedup_small": float(np.median(batch / split)),
-                  "speedup": float(np.median(big1 / big2))}
+                  "speedup": float(np.median(big1 / big2)), "cpu_speedup": float(np.median(cpu1 / cpu2))}
     return res
 
 
@@ -206,25 +217,29 @@ def main(argv=None) -> int:
              f"`scalar C`: a loop of `<name>_<function>` calls over {STATES} states; `batch, 1 core`: one "
              f"`<name>_<function>_batch` call over them (the AVX-512 lane kernels); `2 threads`: that batch split in "
              f"two halves over two POSIX threads; `speed-up`: a batch of {BIG} states on one thread over the same "
-             "split in two (the extension's split, `set_batch_threads`); `Python`: the extension's call on the "
+             "split in two (the extension's split, `set_batch_threads`), in wall time; `the same in CPU time`: the "
+             "one-thread run's CPU time over the larger of the two threads' CPU times (`CLOCK_THREAD_CPUTIME_ID`), "
+             "the speed-up two free cores would give for this split, which the wall-time figure reaches only when "
+             "nothing else runs; `Python`: the extension's call on the "
              f"{STATES} states, one batch thread (`set_batch_threads(1)`), per sample. "
              f"Load average (1 min) at the start and end: {load0:.1f} and {load1:.1f} on {os.cpu_count()} cores: "
              "the machine was shared with other work while this ran, which inflates the absolute times and lowers "
              "the two-thread figures most (the second thread competes with the other work for the second core).", "",
              "| chain | function | scalar C | batch, 1 core | batch / scalar | 2 threads (4096) | "
-             f"speed-up, 2 threads ({BIG}) | Python batch | Python / C batch |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             f"speed-up, 2 threads ({BIG}) | the same in CPU time | Python batch | Python / C batch |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for label, c, py in rows:
         for f in FUNCTIONS:
             r = c[f]
             lines.append(f"| {label} | {f} | {r['scalar'] * 1e9:.1f} ns | {r['batch'] * 1e9:.1f} ns | "
-                         f"{r['ratio']:.3f} | {r['split'] * 1e9:.1f} ns | {r['speedup']:.2f} | "
+                         f"{r['ratio']:.3f} | {r['split'] * 1e9:.1f} ns | {r['speedup']:.2f} | {r['cpu_speedup']:.2f} | "
                          f"{py[f] * 1e9:.1f} ns | {py[f] / r['batch']:.3f} |")
     worst = max(c[f]["ratio"] for _, c, _ in rows for f in FUNCTIONS)
     slow = min(c[f]["speedup"] for _, c, _ in rows for f in FUNCTIONS)
+    slow_cpu = min(c[f]["cpu_speedup"] for _, c, _ in rows for f in FUNCTIONS)
     pyw = max(py[f] / c[f]["batch"] for _, c, py in rows for f in FUNCTIONS)
     lines += ["", f"Largest batch / scalar ratio: {worst:.3f} (goal: at most 0.4). Smallest two-thread speed-up: "
-              f"{slow:.2f} (goal: at least 1.7). Largest Python / C batch ratio: {pyw:.3f} (goal: at most 1.3).", "",
+              f"{slow:.2f} in wall time (goal: at least 1.7), {slow_cpu:.2f} in CPU time. Largest Python / C batch ratio: {pyw:.3f} (goal: at most 1.3).", "",
               "The scalar C call is the checked one (pointers, finiteness, pivots), as the batch is; the batch's "
               "results lie within 1e-15 of the scalar call's relative to the output's largest magnitude over the "
               "batch (`tests/runtime/test_batch.py`).", ""]

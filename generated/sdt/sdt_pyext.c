@@ -34,6 +34,7 @@ typedef struct {
   Py_ssize_t out_size[MAX_IO];
   int (*batch)(long start, int count, const double **in, double **out);
   int (*locate)(long start, int count, const double **in, double **out, int *where);
+  int thread_min;                    /* fewest samples a thread takes */
 } Desc;
 
 /* Each function has two kernels over the samples [start, start + count): Batch_, the
@@ -157,65 +158,66 @@ static const Desc DESC[] = {
    { 4, 4, 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Batch_inverse_dynamics, Locate_inverse_dynamics},
+   { 4 }, Batch_inverse_dynamics, Locate_inverse_dynamics, 16448},
   {"mass_matrix", 1, { "q" },
    { 4 },
    1, { 2 },
    { { 4, 4 } },
-   { 16 }, Batch_mass_matrix, Locate_mass_matrix},
+   { 16 }, Batch_mass_matrix, Locate_mass_matrix, 55556},
   {"coriolis_coefficients", 1, { "q" },
    { 4 },
    1, { 3 },
    { { 4, 4, 4 } },
-   { 64 }, Batch_coriolis_coefficients, Locate_coriolis_coefficients},
+   { 64 }, Batch_coriolis_coefficients, Locate_coriolis_coefficients, 22728},
   {"velocity_terms", 2, { "q", "qd" },
    { 4, 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Batch_velocity_terms, Locate_velocity_terms},
+   { 4 }, Batch_velocity_terms, Locate_velocity_terms, 23149},
   {"gravity_torques", 1, { "q" },
    { 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Batch_gravity_torques, Locate_gravity_torques},
+   { 4 }, Batch_gravity_torques, Locate_gravity_torques, 500000},
   {"forward_dynamics", 3, { "q", "qd", "tau" },
    { 4, 4, 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Batch_forward_dynamics, Locate_forward_dynamics},
+   { 4 }, Batch_forward_dynamics, Locate_forward_dynamics, 12627},
   {"motor_forward_dynamics", 3, { "q", "qd", "tau_m" },
    { 4, 4, 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Batch_motor_forward_dynamics, Locate_motor_forward_dynamics},
+   { 4 }, Batch_motor_forward_dynamics, Locate_motor_forward_dynamics, 12078},
   {"drive_terms", 2, { "q", "qd" },
    { 4, 4 },
    2, { 2, 1 },
    { { 4, 4 }, { 4 } },
-   { 16, 4 }, Batch_drive_terms, Locate_drive_terms},
+   { 16, 4 }, Batch_drive_terms, Locate_drive_terms, 16892},
   {"load_torque", 3, { "q", "qd", "qdd" },
    { 4, 4, 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Batch_load_torque, Locate_load_torque},
+   { 4 }, Batch_load_torque, Locate_load_torque, 15823},
   {"effective_inertia", 1, { "q" },
    { 4 },
    1, { 1 },
    { { 4 } },
-   { 4 }, Batch_effective_inertia, Locate_effective_inertia},
+   { 4 }, Batch_effective_inertia, Locate_effective_inertia, 73530},
   {"point_pilot_head", 3, { "q", "qd", "qdd" },
    { 4, 4, 4 },
    3, { 1, 1, 1 },
    { { 3 }, { 3 }, { 3 } },
-   { 3, 3, 3 }, Batch_point_pilot_head, Locate_point_pilot_head},
+   { 3, 3, 3 }, Batch_point_pilot_head, Locate_point_pilot_head, 69445},
 };
 
 /* ---------------------------------------------------------------- threads
- * A batch of at least 2 * BATCH_THREAD_MIN samples is split over up to Threads POSIX
- * threads (set_batch_threads; default: the processors this process may run on), each
- * thread at least BATCH_THREAD_MIN samples, in contiguous slices that are multiples of
- * the lane width, with the GIL released.  Every sample is computed by the same code
- * whatever the split, so the results are the same to the bit. */
+ * A batch is split over up to Threads POSIX threads (set_batch_threads; default: the
+ * processors this process may run on), each thread taking at least the function's
+ * thread_min samples (BATCH_THREAD_SAMPLES: sdt_sym.codegen.emit.thread_samples, at least
+ * BATCH_THREAD_MIN), in contiguous slices that are multiples of the lane width, with the
+ * GIL released.  Every sample is computed by the same code whatever the split, so the
+ * results are the same to the bit. */
 #define BATCH_THREAD_MIN 1024
 #define MAX_THREADS 256
 static int Threads = 0;   /* 0 until the first call: then the default */
@@ -253,7 +255,7 @@ static int Run_batch(const Desc *d, int count, int threads, const double **in, d
   int started[MAX_THREADS];
   long slice, at = 0;
   int t, n = threads;
-  if (n > count / BATCH_THREAD_MIN) n = count / BATCH_THREAD_MIN;
+  if (n > count / d->thread_min) n = count / d->thread_min;
   if (n < 2) {
     *first = 0;
     return d->batch(0, count, in, out);
@@ -876,8 +878,8 @@ static PyMethodDef Methods[] = {
    "-> (code, tau_motor, clipped): sdt_controller_step"},
   {"default_config", Method_default_config, METH_NOARGS, "sdt_default_config as a dict"},
   {"set_batch_threads", Method_set_batch_threads, METH_O,
-   "set_batch_threads(n) -> previous: the threads a batch of at least 2 * BATCH_THREAD_MIN samples is split over "
-   "(1 to 256; None: the processors this process may run on, the default)"},
+   "set_batch_threads(n) -> previous: the threads a batch of at least twice BATCH_THREAD_SAMPLES[function] samples "
+   "is split over (1 to 256; None: the processors this process may run on, the default)"},
   {"batch_threads", Method_batch_threads, METH_NOARGS, "batch_threads() -> the threads a large batch is split over"},
   {"parametric_forward_dynamics", (PyCFunction)(void (*)(void))Method_parametric_forward_dynamics, METH_FASTCALL,
    "parametric_forward_dynamics(q, qd, tau_m, p) -> qdd: the parametric plant at one state"},
@@ -908,13 +910,21 @@ PyMODINIT_FUNC PyInit__sdt_ext(void) {
     PyObject *pl = Py_BuildValue("{sisi}", "LTI", SDT_PLANT_LTI, "NONLINEAR", SDT_PLANT_NONLINEAR);
     PyObject *cap = PyCapsule_New((void *)&Own_plant, PLANT_CAPSULE, NULL);
     PyObject *pcap = PyCapsule_New((void *)&Own_parametric_plant, PARAMETRIC_CAPSULE, NULL);
+    PyObject *samples = PyDict_New();     /* each function's fewest samples a thread takes */
+    size_t k;
+    for (k = 0; samples && k < sizeof DESC / sizeof DESC[0]; ++k) {
+      PyObject *v = PyLong_FromLong(DESC[k].thread_min);
+      if (!v || PyDict_SetItemString(samples, DESC[k].name, v) != 0) Py_CLEAR(samples);
+      Py_XDECREF(v);
+    }
     if (PyModule_AddIntConstant(m, "DOF", 4) != 0 || PyModule_AddObject(m, "FEEDFORWARD", ff) != 0 ||
         PyModule_AddObject(m, "PLANT", pl) != 0 || PyModule_AddObject(m, "plant_capsule", cap) != 0 ||
         PyModule_AddStringConstant(m, "PLANT_CAPSULE", PLANT_CAPSULE) != 0 ||
         PyModule_AddObject(m, "parametric_plant_capsule", pcap) != 0 ||
         PyModule_AddIntConstant(m, "PARAMETERS", PARAMETRIC_PARAMS) != 0 ||
         PyModule_AddIntConstant(m, "LANES", 8) != 0 ||
-        PyModule_AddIntConstant(m, "BATCH_THREAD_MIN", BATCH_THREAD_MIN) != 0) {
+        PyModule_AddIntConstant(m, "BATCH_THREAD_MIN", BATCH_THREAD_MIN) != 0 ||
+        PyModule_AddObject(m, "BATCH_THREAD_SAMPLES", samples) != 0) {
       Py_DECREF(m);
       return NULL;
     }

@@ -150,6 +150,7 @@ class CFunction:
     doc: str
     n_pivots: int                 # L D L^T pivots after the outputs, checked in C (0: none)
     lanes: str = ""               # its lane kernel's C name (sdt_sym.codegen.lanes), "" when it has none
+    thread_min: int = 0           # fewest samples a thread of the extension's batch takes (thread_samples)
 
 
 #: Suffixes CasADi's code generator appends to a function's name for its helpers.
@@ -195,7 +196,7 @@ def c_functions(model: RobotModel, specs: list[FunctionSpec]) -> list[CFunction]
             out_sizes=out_sizes, out_shapes=tuple(shape for _, shape in s.outputs),
             sz_arg=max(1, int(c.sz_arg())), sz_res=max(1, int(c.sz_res())),
             sz_iw=max(1, int(c.sz_iw())), sz_w=max(1, int(c.sz_w())), doc=s.doc, n_pivots=s.n_pivots,
-            lanes=lane_name(c) if lanes_supported(c) else ""))
+            lanes=lane_name(c) if lanes_supported(c) else "", thread_min=thread_samples(c.n_instructions())))
     return out
 
 
@@ -284,11 +285,21 @@ def generated_names(model_name: str) -> frozenset[str]:
     return frozenset([f"{model_name}_{sfx}" for sfx in GENERATED_SUFFIXES] + ["equations.md", "manifest.json"])
 
 
-#: Fewest samples a thread of the extension's batch calls takes (``BATCH_THREAD_MIN`` of the
-#: extension): below twice this a batch runs on the calling thread alone.  A thread costs
-#: about 30 us to start and join here, the SDT's inverse dynamics about 10 ns a sample in
-#: lanes (benchmarks/batch_results.md).
+#: Fewest samples a thread of the extension's batch calls takes, whatever the function
+#: (``BATCH_THREAD_MIN`` of the extension).
 BATCH_THREAD_MIN = 1024
+#: Work a thread takes at least, in samples times the function's instructions: about
+#: 200 us in lanes (0.04 to 0.08 ns an instruction a sample, benchmarks/batch_results.md),
+#: against some 30 us to start and join a thread on an idle machine, and a scheduler's
+#: time slice to wait for one on a loaded machine, where a split of short work loses.
+BATCH_THREAD_WORK = 2_500_000
+
+
+def thread_samples(instructions: int) -> int:
+    """Fewest samples a thread of a function of ``instructions`` instructions takes:
+    :data:`BATCH_THREAD_WORK` / instructions, at least :data:`BATCH_THREAD_MIN`; a batch of
+    fewer than twice that runs on the calling thread alone."""
+    return max(BATCH_THREAD_MIN, -(-BATCH_THREAD_WORK // max(1, int(instructions))))
 
 
 #: The arguments of the extension's ``simulate``, in order: (keyword, PyArg_ParseTupleAndKeywords format

@@ -222,7 +222,7 @@ class GeneratedDynamics:
     instruction where the processor has AVX-512F, within 1e-15 of the one-sample call
     relative to the output's largest magnitude over the batch; see ``<name>_dynamics.h``)
     with the GIL released past 256 samples, split over threads past twice the extension's
-    ``BATCH_THREAD_MIN`` samples (:meth:`set_batch_threads`).
+    ``BATCH_THREAD_SAMPLES[function]`` samples (:meth:`set_batch_threads`).
     """
 
     def __init__(self, gen_dir: Path, manifest: dict, backend: str, impl, library: Path | None = None):
@@ -241,8 +241,11 @@ class GeneratedDynamics:
             setattr(self, key, getattr(impl, key) if backend == "c" else impl.make(key))
 
     def set_batch_threads(self, n: int | None) -> int:
-        """Set how many threads a batch call of at least ``2 * BATCH_THREAD_MIN`` samples
-        (the extension's constant) is split over, and return the previous count.
+        """Set how many threads a batch call is split over, and return the previous count.
+
+        A batch is split only when each thread gets at least the function's
+        ``extension.BATCH_THREAD_SAMPLES[name]`` samples (``sdt_sym.codegen.emit.thread_samples``:
+        some 200 us of work, at least 1024 samples).
 
         ``n`` from 1 to 256, or None for the default: the processors this process may run
         on.  The setting belongs to the model's compiled extension, so it holds for every

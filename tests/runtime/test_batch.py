@@ -56,9 +56,11 @@ def test_every_function_of_the_manifest_in_lanes_matches_the_scalar_call(sdt, co
 
 def test_a_samples_result_does_not_depend_on_its_place_or_the_threads(sdt):
     """The same rows in another order, in a batch of another size, and split over 1, 2
-    or 3 threads (past twice BATCH_THREAD_MIN samples): the same bits."""
+    or 3 threads (past three times the functions' BATCH_THREAD_SAMPLES): the same bits."""
     rng = np.random.default_rng(3)
-    count = 2 * sdt.extension.BATCH_THREAD_MIN + 77
+    per = sdt.extension.BATCH_THREAD_SAMPLES
+    assert set(per) == set(sdt.manifest["functions"]) and min(per.values()) >= sdt.extension.BATCH_THREAD_MIN
+    count = 3 * max(per["forward_dynamics"], per["drive_terms"]) + 77
     Q, QD, TAU = (rng.uniform(-2, 2, (count, 4)) for _ in range(3))
     TAU *= 1e3
     before = sdt.batch_threads()
