@@ -947,7 +947,7 @@ def cmd_sil(args) -> int:
 
     import numpy as np
 
-    from sdt_sym.runtime.build import C_FLAGS, BuildError, compile_cached, dynamics_sources
+    from sdt_sym.runtime.build import C_FLAGS, NO_LANES_FLAGS, BuildError, compile_cached, dynamics_sources
     from sdt_sym.control.generated import dynamics_for
     from sdt_sym.files import atomic_write
     from sdt_sym.control.simulate import sil_stdin
@@ -967,7 +967,7 @@ def cmd_sil(args) -> int:
     srcs = [gen / f"{name}_{part}.c" for part in ("sil", "sim", "controller")] + dynamics_sources(gen, name)
     try:
         exe = compile_cached(name, "sil", srcs, [gen / f"{name}_{part}.h" for part in ("sim", "controller", "dynamics")],
-                             f"{name}_sil", C_FLAGS + [f"-I{gen}"])
+                             f"{name}_sil", C_FLAGS + NO_LANES_FLAGS + [f"-I{gen}"])
     except BuildError as exc:
         raise CommandError(f"{exc}", exit_code=EXIT_BUILD)
     ff = Feedforward.LOAD_TORQUE if args.feedforward else Feedforward.NONE

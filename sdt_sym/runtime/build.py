@@ -32,7 +32,7 @@ from pathlib import Path
 
 from sdt_sym.scratch import owned_folder, remove_stale
 
-__all__ = ["BuildError", "CacheError", "C_FLAGS", "COLD_FLAGS", "COLD_O0_BYTES", "cold_flags", "EXT_SUFFIX", "PY_INCLUDE", "build_extension", "build_limits", "build_lock", "cache_root",
+__all__ = ["BuildError", "CacheError", "C_FLAGS", "NO_LANES_FLAGS", "COLD_FLAGS", "COLD_O0_BYTES", "cold_flags", "EXT_SUFFIX", "PY_INCLUDE", "build_extension", "build_limits", "build_lock", "cache_root",
            "compile_cached", "compiler", "compiler_id", "compile_c", "dynamics_sources", "make_cache_folder", "open_regular",
            "verified"]
 
@@ -55,6 +55,10 @@ def cold_flags(path: Path) -> list[str]:
     except OSError:
         big = False
     return ["-O0"] if big else list(COLD_FLAGS)
+#: Added for a program that calls no _batch function (the SIL program): the generated C
+#: without its lane kernels (``SDT_SYM_SCALAR_BATCH``, see ``<name>_dynamics.h``), which
+#: would add most of its compile time, and under the sanitizers ten times the rest.
+NO_LANES_FLAGS = ["-DSDT_SYM_SCALAR_BATCH"]
 #: The binding includes Python.h, which needs C11.
 EXT_FLAGS = ["-std=c11", "-O3", "-Wall", "-Wextra"]
 #: Every object of an extension: only its PyInit_ symbol is exported, so calls between

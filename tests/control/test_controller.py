@@ -23,7 +23,7 @@ from sdt_sym.control.simulate import sil_stdin
 from sdt_sym.control.tuning import tune
 from sdt_sym.model.motion import load_motion, sample
 from sdt_sym.model.options import Feedforward, Plant
-from sdt_sym.runtime.build import C_FLAGS, compile_c, compiler, dynamics_sources
+from sdt_sym.runtime.build import C_FLAGS, NO_LANES_FLAGS, compile_c, compiler, dynamics_sources
 from sdt_sym.runtime.engine import SimOptions, engine_for
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
@@ -133,7 +133,7 @@ def test_bad_input_returns_an_error_and_zero_torque(lib, setup):
 def sil(tmp_path_factory):
     exe = tmp_path_factory.mktemp("sil") / "sdt_sil"
     return compile_c([GEN / "sdt_sil.c", GEN / "sdt_sim.c", GEN / "sdt_controller.c", *dynamics_sources(GEN, "sdt")],
-                     exe, flags=C_FLAGS + [f"-I{GEN}"])
+                     exe, flags=C_FLAGS + NO_LANES_FLAGS + [f"-I{GEN}"])
 
 
 @pytest.mark.slow
@@ -175,7 +175,7 @@ def test_sil_source_has_no_law_or_integrator_of_its_own():
 def test_sil_under_sanitizers_and_its_errors(setup, tmp_path):
     m, dyn, traj, kp, kd = setup
     exe = compile_c([GEN / "sdt_sil.c", GEN / "sdt_sim.c", GEN / "sdt_controller.c", *dynamics_sources(GEN, "sdt")],
-                    tmp_path / "sil_asan", flags=C_FLAGS + ["-g", "-O1", "-fsanitize=address,undefined",
+                    tmp_path / "sil_asan", flags=C_FLAGS + NO_LANES_FLAGS + ["-g", "-O1", "-fsanitize=address,undefined",
                                                             "-fno-sanitize-recover=all", f"-I{GEN}"])
     proc = subprocess.run([str(exe)], input=sil_stdin(traj, kp, kd, Feedforward.LOAD_TORQUE, substeps=2, rows=3000),
                           capture_output=True, text=True)
