@@ -253,3 +253,12 @@ def test_the_c_batch_without_lanes_is_the_scalar_loop(tmp_path, scalar):
     else:
         has_avx512 = " avx512f" in open("/proc/cpuinfo").read()
         assert (same < total) == has_avx512, (same, total)
+
+
+def test_the_casadi_fallback_takes_the_thread_setting_and_has_one_thread():
+    """Without the compiled extension there are no threads: the setting is checked the same
+    way and the count is 1."""
+    cs = load_dynamics("sdt", backend="casadi")
+    assert cs.set_batch_threads(2) == 1 and cs.batch_threads() == 1 and cs.set_batch_threads(None) == 1
+    with pytest.raises(ValueError, match=r"set_batch_threads: the count must be an integer from 1 to 256"):
+        cs.set_batch_threads(0)
