@@ -5,14 +5,19 @@ emitted from the function's own instruction list (``Function.n_instructions``,
 ``instruction_id``, ``instruction_input``, ``instruction_output``,
 ``instruction_constant``), the list CasADi's code generator prints as the scalar C,
 one statement per instruction in the same order.  Every work variable of the scalar
-code becomes a GCC vector of :data:`LANES` doubles (``vector_size``), so an addition,
-multiplication, subtraction, division or negation is one vector operation over the
-lanes (structure of arrays: element ``k`` of input ``i`` of lane ``l`` at
-``arg[i][k * LANES + l]``).  Each lane sees exactly the IEEE operations of the scalar
-code, so the results are equal to the bit: no contraction into fused multiply-adds
-(the files are compiled in ISO C mode, where GCC does not contract), and every
-library function (sin, cos, sqrt, pow, ...) is the scalar libm call, lane by lane,
-never a vector approximation.
+code becomes a GCC vector of :data:`LANES` doubles (``vector_size``), each lane one
+sample, so an addition, multiplication, subtraction, division or negation is one vector
+operation over eight samples.  The samples' rows (the API's layout) are read and written
+eight elements at a time and transposed in registers.  Each lane sees the IEEE
+operations of the scalar code (no contraction into fused multiply-adds: the files are
+compiled in ISO C mode, where GCC does not contract), and any other library function
+(sqrt, pow, ...) is the scalar libm call, lane by lane, except sin and cos: libm's take
+about 80 % of the SDT's scalar inverse dynamics, so the kernels compute them with
+vector code (fdlibm's reduction and kernels, one reduction for a sin and cos of the
+same value) that is within an ulp of libm's and differs from it in the last bit for
+some 10 to 15 % of arguments.  A batch result is therefore within 1e-15 of the scalar
+function's relative to that output's largest magnitude over the batch
+(``tests/runtime/test_batch.py``), not equal to the bit.
 
 The kernels are compiled for AVX-512F (``__attribute__((target("avx512f")))``, one
 vector register a work variable) on x86-64 with GCC or Clang, and
@@ -110,7 +115,8 @@ def _trig_pairs(function: ca.Function) -> dict[int, int]:
 
 
 def lane_kernel(function: ca.Function, pivots: bool = False) -> str:
-    """C of one kernel, ``int <name>_lanes(int m, const double *const *arg, double *const *res)``.
+    """C of one kernel, ``int <name>_lanes(int m, const double *const *arg, double *const *res)``
+    (``m`` below 1 is not allowed; the batch never passes one).
 
     It evaluates ``function`` at the ``m`` (1 to :data:`LANES`) samples that follow
     one another from ``arg[i]`` (input ``i``, a row of its length per sample) and
