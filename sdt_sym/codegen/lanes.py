@@ -12,7 +12,7 @@ eight elements at a time and transposed in registers.  Each lane sees the IEEE
 operations of the scalar code (no contraction into fused multiply-adds: the files are
 compiled in ISO C mode, where GCC does not contract), and any other library function
 (sqrt, pow, ...) is the scalar libm call, lane by lane, except sin and cos: libm's take
-about 80 % of the SDT's scalar inverse dynamics, so the kernels compute them with
+about half of the SDT's scalar inverse dynamics (perf), so the kernels compute them with
 vector code (fdlibm's reduction and kernels, one reduction for a sin and cos of the
 same value) that is within an ulp of libm's and differs from it in the last bit for
 some 10 to 15 % of arguments.  A batch result is therefore within 1e-15 of the scalar
