@@ -4,6 +4,16 @@
 #include <string.h>
 #include "sdt_dynamics.h"
 
+/* The _batch functions run the lane kernels of sdt_casadi.c and sdt_casadi_cold.c
+ * (sdt_sym.codegen.lanes: GCC's vector extensions, compiled for AVX-512F) on a processor
+ * with AVX-512F, on x86-64 with GCC or Clang, unless SDT_SYM_SCALAR_BATCH is defined;
+ * otherwise they loop over the scalar functions.  The condition is the kernels' own. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__has_attribute) && !defined(SDT_SYM_SCALAR_BATCH)
+#if __has_attribute(target)
+#define LANES 8
+#endif
+#endif
+
 /* Functions emitted by CasADi's code generator in sdt_casadi.c. */
 int sdt_cs_inverse_dynamics(const double **arg, double **res, int *iw, double *w, int mem);
 int sdt_cs_mass_matrix(const double **arg, double **res, int *iw, double *w, int mem);
@@ -92,6 +102,10 @@ int sdt_inverse_dynamics_unchecked(const double *q, const double *qd, const doub
   return sdt_cs_inverse_dynamics(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_inverse_dynamics_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_inverse_dynamics_batch(int count, const double *q, const double *qd, const double *qdd, double *tau) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -99,9 +113,42 @@ int sdt_inverse_dynamics_batch(int count, const double *q, const double *qd, con
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = qdd + g_ * 4;
+        res_[0] = tau + g_ * 4;
+        far_ = sdt_cs_inverse_dynamics_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_inverse_dynamics(q + j_ * 4, qd + j_ * 4, qdd + j_ * 4, tau + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_inverse_dynamics(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, tau + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -145,6 +192,10 @@ int sdt_mass_matrix_unchecked(const double *q, double *M) {
   return sdt_cs_mass_matrix(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_mass_matrix_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_mass_matrix_batch(int count, const double *q, double *M) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -152,9 +203,40 @@ int sdt_mass_matrix_batch(int count, const double *q, double *M) {
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[1];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        res_[0] = M + g_ * 16;
+        far_ = sdt_cs_mass_matrix_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_mass_matrix(q + j_ * 4, M + j_ * 16);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_mass_matrix(q + (long)s * 4, M + (long)s * 16);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -198,6 +280,10 @@ int sdt_coriolis_coefficients_unchecked(const double *q, double *h) {
   return sdt_cs_coriolis_coefficients(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_coriolis_coefficients_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_coriolis_coefficients_batch(int count, const double *q, double *h) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -205,9 +291,40 @@ int sdt_coriolis_coefficients_batch(int count, const double *q, double *h) {
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[1];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        res_[0] = h + g_ * 64;
+        far_ = sdt_cs_coriolis_coefficients_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_coriolis_coefficients(q + j_ * 4, h + j_ * 64);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_coriolis_coefficients(q + (long)s * 4, h + (long)s * 64);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -253,6 +370,10 @@ int sdt_velocity_terms_unchecked(const double *q, const double *qd, double *tau_
   return sdt_cs_velocity_terms(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_velocity_terms_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_velocity_terms_batch(int count, const double *q, const double *qd, double *tau_v) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -260,9 +381,41 @@ int sdt_velocity_terms_batch(int count, const double *q, const double *qd, doubl
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[2];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        res_[0] = tau_v + g_ * 4;
+        far_ = sdt_cs_velocity_terms_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_velocity_terms(q + j_ * 4, qd + j_ * 4, tau_v + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_velocity_terms(q + (long)s * 4, qd + (long)s * 4, tau_v + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -306,6 +459,10 @@ int sdt_gravity_torques_unchecked(const double *q, double *g) {
   return sdt_cs_gravity_torques(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_gravity_torques_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_gravity_torques_batch(int count, const double *q, double *g) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -313,9 +470,40 @@ int sdt_gravity_torques_batch(int count, const double *q, double *g) {
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[1];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        res_[0] = g + g_ * 4;
+        far_ = sdt_cs_gravity_torques_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_gravity_torques(q + j_ * 4, g + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_gravity_torques(q + (long)s * 4, g + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -371,6 +559,10 @@ int sdt_forward_dynamics_unchecked(const double *q, const double *qd, const doub
   return sdt_cs_forward_dynamics(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_forward_dynamics_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau, double *qdd) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -378,9 +570,42 @@ int sdt_forward_dynamics_batch(int count, const double *q, const double *qd, con
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = tau + g_ * 4;
+        res_[0] = qdd + g_ * 4;
+        far_ = sdt_cs_forward_dynamics_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_forward_dynamics(q + j_ * 4, qd + j_ * 4, tau + j_ * 4, qdd + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_forward_dynamics(q + (long)s * 4, qd + (long)s * 4, tau + (long)s * 4, qdd + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -436,6 +661,10 @@ int sdt_motor_forward_dynamics_unchecked(const double *q, const double *qd, cons
   return sdt_cs_motor_forward_dynamics(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_motor_forward_dynamics_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *qd, const double *tau_m, double *qdd) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -443,9 +672,42 @@ int sdt_motor_forward_dynamics_batch(int count, const double *q, const double *q
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = tau_m + g_ * 4;
+        res_[0] = qdd + g_ * 4;
+        far_ = sdt_cs_motor_forward_dynamics_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_motor_forward_dynamics(q + j_ * 4, qd + j_ * 4, tau_m + j_ * 4, qdd + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_motor_forward_dynamics(q + (long)s * 4, qd + (long)s * 4, tau_m + (long)s * 4, qdd + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -494,6 +756,10 @@ int sdt_drive_terms_unchecked(const double *q, const double *qd, double *M, doub
   return sdt_cs_drive_terms(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_drive_terms_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_drive_terms_batch(int count, const double *q, const double *qd, double *M, double *bias) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -501,9 +767,42 @@ int sdt_drive_terms_batch(int count, const double *q, const double *qd, double *
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[2];
+      double *res_[2];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        res_[0] = M + g_ * 16;
+        res_[1] = bias + g_ * 4;
+        far_ = sdt_cs_drive_terms_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_drive_terms(q + j_ * 4, qd + j_ * 4, M + j_ * 16, bias + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_drive_terms(q + (long)s * 4, qd + (long)s * 4, M + (long)s * 16, bias + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -552,6 +851,10 @@ int sdt_load_torque_unchecked(const double *q, const double *qd, const double *q
   return sdt_cs_load_torque(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_load_torque_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_load_torque_batch(int count, const double *q, const double *qd, const double *qdd, double *tl) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -559,9 +862,42 @@ int sdt_load_torque_batch(int count, const double *q, const double *qd, const do
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = qdd + g_ * 4;
+        res_[0] = tl + g_ * 4;
+        far_ = sdt_cs_load_torque_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_load_torque(q + j_ * 4, qd + j_ * 4, qdd + j_ * 4, tl + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_load_torque(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, tl + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -605,6 +941,10 @@ int sdt_effective_inertia_unchecked(const double *q, double *jeff) {
   return sdt_cs_effective_inertia(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_effective_inertia_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_effective_inertia_batch(int count, const double *q, double *jeff) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -612,9 +952,40 @@ int sdt_effective_inertia_batch(int count, const double *q, double *jeff) {
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[1];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        res_[0] = jeff + g_ * 4;
+        far_ = sdt_cs_effective_inertia_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_effective_inertia(q + j_ * 4, jeff + j_ * 4);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_effective_inertia(q + (long)s * 4, jeff + (long)s * 4);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -665,6 +1036,10 @@ int sdt_inverse_dynamics_derivatives_unchecked(const double *q, const double *qd
   return sdt_cs_inverse_dynamics_derivatives(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_inverse_dynamics_derivatives_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_inverse_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *qdd, double *dtau_dq, double *dtau_dqd) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -672,9 +1047,43 @@ int sdt_inverse_dynamics_derivatives_batch(int count, const double *q, const dou
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[2];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = qdd + g_ * 4;
+        res_[0] = dtau_dq + g_ * 16;
+        res_[1] = dtau_dqd + g_ * 16;
+        far_ = sdt_cs_inverse_dynamics_derivatives_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_inverse_dynamics_derivatives(q + j_ * 4, qd + j_ * 4, qdd + j_ * 4, dtau_dq + j_ * 16, dtau_dqd + j_ * 16);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_inverse_dynamics_derivatives(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, dtau_dq + (long)s * 16, dtau_dqd + (long)s * 16);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -737,6 +1146,10 @@ int sdt_forward_dynamics_derivatives_unchecked(const double *q, const double *qd
   return sdt_cs_forward_dynamics_derivatives(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_forward_dynamics_derivatives_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_forward_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *tau, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtau) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -744,9 +1157,44 @@ int sdt_forward_dynamics_derivatives_batch(int count, const double *q, const dou
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[3];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = tau + g_ * 4;
+        res_[0] = dqdd_dq + g_ * 16;
+        res_[1] = dqdd_dqd + g_ * 16;
+        res_[2] = dqdd_dtau + g_ * 16;
+        far_ = sdt_cs_forward_dynamics_derivatives_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_forward_dynamics_derivatives(q + j_ * 4, qd + j_ * 4, tau + j_ * 4, dqdd_dq + j_ * 16, dqdd_dqd + j_ * 16, dqdd_dtau + j_ * 16);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_forward_dynamics_derivatives(q + (long)s * 4, qd + (long)s * 4, tau + (long)s * 4, dqdd_dq + (long)s * 16, dqdd_dqd + (long)s * 16, dqdd_dtau + (long)s * 16);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -802,6 +1250,10 @@ int sdt_motor_inverse_dynamics_derivatives_unchecked(const double *q, const doub
   return sdt_cs_motor_inverse_dynamics_derivatives(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_motor_inverse_dynamics_derivatives_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_motor_inverse_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *qdd, double *dtaum_dq, double *dtaum_dqd, double *dtaum_dqdd) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -809,9 +1261,44 @@ int sdt_motor_inverse_dynamics_derivatives_batch(int count, const double *q, con
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[3];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = qdd + g_ * 4;
+        res_[0] = dtaum_dq + g_ * 16;
+        res_[1] = dtaum_dqd + g_ * 16;
+        res_[2] = dtaum_dqdd + g_ * 16;
+        far_ = sdt_cs_motor_inverse_dynamics_derivatives_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_motor_inverse_dynamics_derivatives(q + j_ * 4, qd + j_ * 4, qdd + j_ * 4, dtaum_dq + j_ * 16, dtaum_dqd + j_ * 16, dtaum_dqdd + j_ * 16);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_motor_inverse_dynamics_derivatives(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, dtaum_dq + (long)s * 16, dtaum_dqd + (long)s * 16, dtaum_dqdd + (long)s * 16);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -875,6 +1362,10 @@ int sdt_motor_forward_dynamics_derivatives_unchecked(const double *q, const doub
   return sdt_cs_motor_forward_dynamics_derivatives(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_motor_forward_dynamics_derivatives_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_motor_forward_dynamics_derivatives_batch(int count, const double *q, const double *qd, const double *tau_m, double *dqdd_dq, double *dqdd_dqd, double *dqdd_dtaum) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -882,9 +1373,44 @@ int sdt_motor_forward_dynamics_derivatives_batch(int count, const double *q, con
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[3];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = tau_m + g_ * 4;
+        res_[0] = dqdd_dq + g_ * 16;
+        res_[1] = dqdd_dqd + g_ * 16;
+        res_[2] = dqdd_dtaum + g_ * 16;
+        far_ = sdt_cs_motor_forward_dynamics_derivatives_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_motor_forward_dynamics_derivatives(q + j_ * 4, qd + j_ * 4, tau_m + j_ * 4, dqdd_dq + j_ * 16, dqdd_dqd + j_ * 16, dqdd_dtaum + j_ * 16);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_motor_forward_dynamics_derivatives(q + (long)s * 4, qd + (long)s * 4, tau_m + (long)s * 4, dqdd_dq + (long)s * 16, dqdd_dqd + (long)s * 16, dqdd_dtaum + (long)s * 16);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -934,6 +1460,10 @@ int sdt_regressor_unchecked(const double *q, const double *qd, const double *qdd
   return sdt_cs_regressor(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_regressor_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_regressor_batch(int count, const double *q, const double *qd, const double *qdd, double *Y) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -941,9 +1471,42 @@ int sdt_regressor_batch(int count, const double *q, const double *qd, const doub
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = qdd + g_ * 4;
+        res_[0] = Y + g_ * 160;
+        far_ = sdt_cs_regressor_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_regressor(q + j_ * 4, qd + j_ * 4, qdd + j_ * 4, Y + j_ * 160);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_regressor(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, Y + (long)s * 160);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -991,6 +1554,10 @@ int sdt_motor_regressor_unchecked(const double *q, const double *qd, const doubl
   return sdt_cs_motor_regressor(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_motor_regressor_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_motor_regressor_batch(int count, const double *q, const double *qd, const double *qdd, double *Y_m) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -998,9 +1565,42 @@ int sdt_motor_regressor_batch(int count, const double *q, const double *qd, cons
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = qdd + g_ * 4;
+        res_[0] = Y_m + g_ * 208;
+        far_ = sdt_cs_motor_regressor_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_motor_regressor(q + j_ * 4, qd + j_ * 4, qdd + j_ * 4, Y_m + j_ * 208);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_motor_regressor(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, Y_m + (long)s * 208);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -1048,6 +1648,10 @@ int sdt_base_regressor_unchecked(const double *q, const double *qd, const double
   return sdt_cs_base_regressor(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_base_regressor_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_base_regressor_batch(int count, const double *q, const double *qd, const double *qdd, double *Y_b) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -1055,9 +1659,42 @@ int sdt_base_regressor_batch(int count, const double *q, const double *qd, const
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[1];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = qdd + g_ * 4;
+        res_[0] = Y_b + g_ * 112;
+        far_ = sdt_cs_base_regressor_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_base_regressor(q + j_ * 4, qd + j_ * 4, qdd + j_ * 4, Y_b + j_ * 112);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_base_regressor(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, Y_b + (long)s * 112);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }
@@ -1111,6 +1748,10 @@ int sdt_point_pilot_head_unchecked(const double *q, const double *qd, const doub
   return sdt_cs_point_pilot_head(arg, res, iw, w, 0) != 0 ? SDT_ERR_INTERNAL : SDT_OK;
 }
 
+#ifdef LANES
+int sdt_cs_point_pilot_head_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
 int sdt_point_pilot_head_batch(int count, const double *q, const double *qd, const double *qdd, double *pos, double *vel, double *acc) {
   int s, rc = SDT_OK;
   if (count < 0) return SDT_ERR_COUNT;
@@ -1118,9 +1759,44 @@ int sdt_point_pilot_head_batch(int count, const double *q, const double *qd, con
     rc = SDT_ERR_NULL;
     s = 0;
   } else {
+#ifdef LANES
+    if (__builtin_cpu_supports("avx512f")) {
+      /* LANES samples at a time through the lane kernel, which writes every sample it
+       * computed and flags the others (an input not finite, a pivot not positive, a
+       * sin or cos argument beyond its range); a flagged sample is computed by the
+       * scalar function, in order, so the first failing sample stops the batch as the
+       * scalar loop would (the NaN fill below overwrites the samples after it). */
+      const double *arg_[3];
+      double *res_[3];
+      long g_;
+      int lane_ = 0, far_;
+      for (g_ = 0; g_ < count; g_ += LANES) {
+        const int m_ = count - g_ < LANES ? (int)(count - g_) : LANES;
+        arg_[0] = q + g_ * 4;
+        arg_[1] = qd + g_ * 4;
+        arg_[2] = qdd + g_ * 4;
+        res_[0] = pos + g_ * 3;
+        res_[1] = vel + g_ * 3;
+        res_[2] = acc + g_ * 3;
+        far_ = sdt_cs_point_pilot_head_lanes(m_, arg_, res_);
+        for (lane_ = 0; far_ && lane_ < m_; ++lane_)
+          if (far_ >> lane_ & 1) {
+            const long j_ = g_ + lane_;
+            rc = sdt_point_pilot_head(q + j_ * 4, qd + j_ * 4, qdd + j_ * 4, pos + j_ * 3, vel + j_ * 3, acc + j_ * 3);
+            if (rc != SDT_OK) break;
+          }
+        if (rc != SDT_OK) {
+          s = (int)(g_ + lane_);
+          break;
+        }
+      }
+    } else
+#endif
+    {
     for (s = 0; s < count; ++s) {
       rc = sdt_point_pilot_head(q + (long)s * 4, qd + (long)s * 4, qdd + (long)s * 4, pos + (long)s * 3, vel + (long)s * 3, acc + (long)s * 3);
       if (rc != SDT_OK) break;
+    }
     }
     if (rc == SDT_OK) return rc;
   }

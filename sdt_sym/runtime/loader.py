@@ -223,6 +223,11 @@ class GeneratedDynamics:
     (each (n, n), entry (i, j) = d out_i / d in_j), ``regressor(q, qd, qdd)`` (n, 10n), ``motor_regressor(q, qd, qdd)``
     (n, 13n), ``base_regressor(q, qd, qdd)`` (n, n_b) and ``point(name, q, qd, qdd) -> (pos, vel, acc)``.
 
+    A batch (2-D inputs) runs the generated ``<function>_batch`` (several samples per
+    instruction where the processor has AVX-512F, within 1e-15 of the one-sample call
+    relative to the output's largest magnitude over the batch; see ``<name>_dynamics.h``)
+    with the GIL released past 256 samples, split over threads past twice the extension's
+    ``BATCH_THREAD_SAMPLES[function]`` samples (:meth:`set_batch_threads`).
 
     ``parameters`` is the model's standard parameter vector pi (``parameter_names``:
     per link m, m c, I about the link frame's origin; per joint J_m, B, F_c), so that
@@ -278,6 +283,30 @@ class GeneratedDynamics:
         self.base_parameters = P @ self.parameters
         for a in (self.parameters, self.base_combination, self.base_parameters):
             a.setflags(write=False)
+
+    def set_batch_threads(self, n: int | None) -> int:
+        """Set how many threads a batch call is split over, and return the previous count.
+
+        A batch is split only when each thread gets at least the function's
+        ``extension.BATCH_THREAD_SAMPLES[name]`` samples (``sdt_sym.codegen.emit.thread_samples``:
+        some 200 us of work, at least 1024 samples).
+
+        ``n`` from 1 to 256, or None for the default: the processors this process may run
+        on.  The setting belongs to the model's compiled extension, so it holds for every
+        :class:`GeneratedDynamics` of that library in the process.  Each thread runs a
+        contiguous slice of the batch with the GIL released; the results are the same to
+        the bit for any count.  The CasADi fallback has no threads and ignores it (returns 1).
+        """
+        if self.extension is None:
+            if n is not None and (isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 256):
+                raise ValueError(f"{self.name}.set_batch_threads: the count must be an integer from 1 to 256 "
+                                 f"(or None, the default), not {n!r}")
+            return 1
+        return self.extension.set_batch_threads(n)
+
+    def batch_threads(self) -> int:
+        """The threads a large batch call is split over (:meth:`set_batch_threads`)."""
+        return 1 if self.extension is None else self.extension.batch_threads()
 
     def point(self, name: str, q, qd, qdd):
         """Base-frame position [m], velocity [m/s] and acceleration [m/s^2] of a named point."""

@@ -26,7 +26,7 @@ import pytest
 
 import pinocchio as pin
 
-from helpers import MODELS, assert_rel, casadi_call, chain_dict, chain_model, needs_cc
+from helpers import MODELS, assert_batch_close, assert_rel, casadi_call, chain_dict, chain_model, needs_cc
 from references import pinocchio_model
 
 #: Step of the differences: a fourth-order stencil, truncation ~ h^4, rounding ~ eps / h.
@@ -196,7 +196,7 @@ def test_batch_derivatives_equal_one_call_each_and_refuse_bad_input():
         assert all(b.shape == (6, n, n) for b in batch)
         for s in range(6):
             for got, one in zip(batch, f(Q[s], QD[s], U[s])):
-                np.testing.assert_array_equal(got[s], one)
+                assert_batch_close(one, got[s], got, key)
         keep = [a.copy() for a in (Q, QD, U)]
         bad_q = Q.copy()
         bad_q[2, 1] = np.inf

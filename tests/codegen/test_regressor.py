@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import MODELS, assert_rel, chain_model, needs_cc
+from helpers import MODELS, assert_batch_close, assert_rel, chain_model, needs_cc
 from references import pinocchio_model
 from sdt_sym.codegen.casadi_export import regressor_functions
 from sdt_sym.codegen.regressor import DRIVE_PARAMETERS, LINK_PARAMETERS, base_parameters, parameter_names, \
@@ -136,7 +136,7 @@ def test_generated_regressors_against_pinocchio(generated, name):
         batch = getattr(dyn, key)(Q, QD, QDD)
         assert batch.shape[0] == 6
         for s in range(6):
-            assert np.array_equal(batch[s], getattr(dyn, key)(Q[s], QD[s], QDD[s])), key
+            assert_batch_close(getattr(dyn, key)(Q[s], QD[s], QDD[s]), batch[s], batch, key)
     # the CasADi fallback gives the same matrices
     fallback = load_dynamics(generated(name), backend="casadi")
     for key in ("regressor", "motor_regressor", "base_regressor"):
