@@ -1,0 +1,670 @@
+"""Optimal motion cueing for the SDT: the joint trajectory whose perceived motion is nearest a flight's.
+
+    from sdt_sym.control.optimal_cueing import optimal_cue, mpc_cue, CueOptions, CueWeights, CueingError
+    res = optimal_cue(flight, model, dynamics, CueOptions())     # the whole profile at once
+    res = mpc_cue(flight, model, dynamics, CueOptions())         # receding horizon, one solve per period
+    # flight: t (N,) s, f_H (N, 3) specific force in the head frame H in g (at rest (0, 0, -1)),
+    #   omega_H (N, 3) the head's roll, pitch and yaw rates about x, y, z of H, rad/s
+    # res: CueResult with .traj (a Trajectory: t, q, qd, qdd sampled at options.sample, the shape
+    #   `sdt-gen trajectory` writes), .plan (the solver's grid: t, states, jerks), .stats (solver
+    #   statistics: status, iterations, seconds; MPC: per-step solve times), .perception (the SDT's
+    #   perceived motion along .traj) and .reference (the flight's)
+
+The perception model is :mod:`sdt_sym.control.perception`'s (docs/perception.md): per head axis the
+canal filter ``tau_i s / (tau_i s + 1) * tau_a s / (tau_a s + 1)`` (two first-order low-pass states
+per axis by partial fractions), unity otoliths, and the perceived-vertical observer
+``dv/dt = -w_p x v + (-f - v) / tau_t``.  Inside the optimiser it is discretised exactly as
+:func:`~sdt_sym.control.perception.perceive` discretises it on the same samples (first-order hold
+of each low-pass section, the exact rotation of the step's mean perceived rate and the relaxation
+``exp(-h / tau_t)`` of the observer): :func:`perception_step` is that recursion in CasADi, and the
+tests check it against ``perceive`` to round-off.
+
+The SDT's cues at the head, as CasADi expressions of the joint state (:class:`CueFunctions`): the
+head point's acceleration from the model's generated ``point_pilot_head`` and its inverse dynamics
+from the generated ``inverse_dynamics`` (the serialized CasADi functions of the generated folder,
+``<name>_functions.casadi``, loaded through :class:`sdt_sym.runtime.loader.CasadiFunctions`, not
+re-derived), and the head frame's rotation ``R_H = R_cabin(q) A`` (A the point's ``axes``), which
+the generated API has no function for: it comes from :meth:`sdt_sym.codegen.trace.Trace.frames`,
+the same chain traced in SX.  ``f_H = R_H^T (a - gravity) / g0``, ``omega_H = R_H^T sum qd_i z_i``
+as :func:`sdt_sym.control.cues.pilot_cues` computes them numerically.
+
+The optimal control problem, on a grid of nodes ``t_k`` (step ``options.step``):
+
+* state per node: q, qd, qdd (the joints) and the nine perception states (six canal low-pass
+  states, the perceived vertical v); control: the joints' jerk, constant over each interval, so
+  q is a cubic between nodes and the joints' recursion is exact; the perception states follow
+  :func:`perception_step` (direct multiple shooting: every node's state is a variable and each
+  interval's recursion an equality constraint);
+* cost: the mean over the nodes (trapezoid weights) of the weighted squares of the differences
+  between the SDT's and the flight's perceived angular velocity (per axis, over the axis' rotation
+  threshold), perceived vertical (unit vectors, over the tilt threshold) and specific force (the
+  otoliths', over ``CueWeights.force_scale``), plus a small weight on the jerk (:class:`CueWeights`);
+* constraints at every node: joint speed within qd_max and the motor's rated speed / r, joint
+  acceleration within qdd_max, the joint-angle limits, the motor torque of eq. (2)
+  ``tau_m = J_m r qdd + tau(q, qd, qdd) / r + B r qd`` within the rated torque (tau of the generated
+  inverse dynamics), each reduced by ``options.margin`` (room for the closed loop's PD and for the
+  torque between nodes), and the gimbal-lock distance: the angle of the pitch axis from the yaw
+  axis' plane ... ``1 - (w_yaw . w_pitch)^2 >= sin^2(lock_margin)`` (cos q3 of
+  :mod:`sdt_sym.control.cabin` at least sin(lock_margin) from lock);
+* start at rest (qd = qdd = 0) at angles the optimiser chooses (within the limits), the perception
+  states adapted to it (canals 0, v = -f), as ``perceive`` starts; the end free.
+
+IPOPT solves it, with the exact Hessian of the expanded SX problem; the constraint Jacobians are
+CasADi's derivatives of the generated functions.  :func:`mpc_cue` solves the same problem over a
+receding horizon (``options.horizon``), the flight known over it (preview), once per control
+period (``options.period``): its first interval is one period, the rest ``options.mpc_step``
+long; each solve is warm-started from the previous one shifted by a period, with an iteration
+cap, and the first period of its plan is applied.  A solve that returns no usable plan keeps the
+previous one's next period (counted as a fallback); a step with no plan left raises
+:class:`CueingError`.
+
+An infeasible or diverging solve raises :class:`CueingError`, one line with IPOPT's return status.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sdt_sym.control.perception import PerceptionParameters, perceive
+from sdt_sym.model.kinematics import link_transforms
+from sdt_sym.model.motion import Trajectory
+
+__all__ = ["CueFunctions", "CueOptions", "CueResult", "CueWeights", "CueingError", "closed_loop_check",
+           "mpc_cue", "optimal_cue", "perception_casadi", "perception_step"]
+
+_DEG = math.pi / 180.0
+#: The most nodes an offline problem may have (bounds its memory and time; coarsen ``step`` beyond it).
+MAX_NODES = 4000
+#: The longest flight :func:`mpc_cue` runs, in control periods.
+MAX_PERIODS = 100_000
+
+
+class CueingError(ValueError):
+    """The optimiser found no trajectory: one line with the solver's return status."""
+
+
+@dataclass(frozen=True)
+class CueWeights:
+    """Weights of the cost (every value finite and >= 0; the scales > 0).
+
+    Each error is divided by a scale before it is squared, so a weight of 1 puts one just-noticeable
+    difference of each channel on the same footing: ``rate`` on the perceived angular velocity over
+    the perception model's ``rotation_threshold`` per axis (2 deg/s); ``tilt`` on the perceived
+    vertical (the difference of the unit vectors, about the angle between them) over its
+    ``tilt_threshold`` (1.66 deg); ``force`` on the specific force (what the unity otoliths sense)
+    over ``force_scale`` g; ``jerk`` on the joints' jerk over 1 rad/s^3 (a regulariser that keeps
+    the plan smooth)."""
+
+    rate: float = 1.0
+    tilt: float = 1.0
+    force: float = 0.1
+    force_scale: float = 0.1
+    jerk: float = 1e-4
+
+    def __post_init__(self):
+        for name in ("rate", "tilt", "force", "force_scale", "jerk"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (
+                    name == "force_scale" and v == 0):
+                raise ValueError(f"cueing weight {name} must be a finite number {'> 0' if name == 'force_scale' else '>= 0'}"
+                                 f", not {v!r}")
+
+
+@dataclass(frozen=True)
+class CueOptions:
+    """The optimiser's settings (s, rad; every value finite and > 0 unless said).
+
+    ``step``: the offline grid's node spacing (0.1 s); ``sample``: the output trajectory's sample
+    spacing (1 ms, the closed loop's period); ``margin``: every limit and rating reduced by this share
+    (0.1); ``lock_margin``: the least angle from gimbal lock (10 deg); ``max_iter``: IPOPT's
+    iteration cap offline (500); ``tol``: its tolerance (1e-6).  MPC: ``horizon`` (3 s),
+    ``period`` (the control period, 0.05 s = 20 Hz), ``mpc_step`` (the horizon's steps after the
+    first period, 0.25 s), ``mpc_max_iter`` (IPOPT's cap per step, 30)."""
+
+    step: float = 0.1
+    sample: float = 0.001
+    margin: float = 0.1
+    lock_margin: float = 10.0 * _DEG
+    max_iter: int = 500
+    tol: float = 1e-6
+    horizon: float = 3.0
+    period: float = 0.05
+    mpc_step: float = 0.25
+    mpc_max_iter: int = 30
+    weights: CueWeights = field(default_factory=CueWeights)
+    perception: PerceptionParameters = field(default_factory=PerceptionParameters)
+
+    def __post_init__(self):
+        for name in ("step", "sample", "lock_margin", "tol", "horizon", "period", "mpc_step"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"cueing option {name} must be a finite number > 0, not {v!r}")
+        if isinstance(self.margin, bool) or not (0 <= self.margin < 0.5):
+            raise ValueError(f"cueing option margin must be in [0, 0.5), not {self.margin!r}")
+        if not self.lock_margin < math.pi / 2:
+            raise ValueError(f"cueing option lock_margin must be below 90 deg, not {self.lock_margin!r} rad")
+        for name in ("max_iter", "mpc_max_iter"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"cueing option {name} must be an integer >= 1, not {v!r}")
+        if self.sample > self.step or self.sample > self.period:
+            raise ValueError(f"cueing option sample ({self.sample:g} s) must not exceed step and period")
+        if self.period > self.horizon:
+            raise ValueError(f"cueing option period ({self.period:g} s) must not exceed the horizon "
+                             f"({self.horizon:g} s)")
+
+
+@dataclass
+class CueResult:
+    """A cueing solution: ``traj`` (t, q, qd, qdd at ``options.sample``), the solver's grid ``plan``
+    (``t`` (M,), ``x`` (M, 21): q, qd, qdd, the six canal states and v; ``u`` (M-1, n) jerks), the
+    solver's ``stats`` and the perceived motions of the SDT along ``traj`` and of the flight."""
+
+    method: str
+    traj: Trajectory
+    plan: dict
+    stats: dict
+    perception: object = None
+    reference: object = None
+
+
+# ----------------------------------------------------------------------------- CasADi model
+
+class CueFunctions:
+    """The SDT's cues and limits as CasADi SX functions of the joint state (module docstring).
+
+    ``cues(q, qd, qdd) -> (f_H [g], omega_H [rad/s])``; ``motor_torque(q, qd, qdd) -> tau_m`` (eq. 2,
+    motor side, N m); ``lock(q) -> 1 - (w_yaw . w_pitch)^2`` (cos^2 of the middle gimbal's angle
+    from lock)."""
+
+    def __init__(self, model, dynamics):
+        import casadi as ca
+
+        from sdt_sym.codegen.trace import Trace
+        from sdt_sym.control.cabin import gimbal_chain
+        from sdt_sym.control.cues import STANDARD_GRAVITY, head_frame
+        from sdt_sym.runtime.loader import CasadiFunctions
+
+        gimbal_chain(model)                         # the SDT's structure, else CabinError (one line)
+        self.model = model
+        self.n = n = model.n
+        generated = CasadiFunctions(dynamics.directory, dynamics.manifest)
+        pt, axes = head_frame(model)
+        point = generated.functions[f"point_{pt.name}"]
+        inverse = generated.functions["inverse_dynamics"]
+        q, qd, qdd = (ca.SX.sym(s, n) for s in ("q", "qd", "qdd"))
+        frames = Trace(model).frames(q)
+        # each joint's axis is fixed in its link's frame: z of the joint frame = R_link post^T e_z
+        fixed_axes = [post[:3, :3].T @ np.array([0.0, 0.0, 1.0]) for _, post in link_transforms(model)]
+        R = [ca.SX(ca.vertcat(*[ca.horzcat(*row) for row in Rl])) for Rl, _ in frames]
+        z = [R[i] @ ca.DM(fixed_axes[i]) for i in range(n)]
+        omega = sum((qd[i] * z[i] for i in range(n) if model.joints[i].type.rotates), ca.SX.zeros(3))
+        link = model.joint_index(pt.link)
+        RH = R[link] @ ca.DM(axes)
+        gravity = np.asarray(model.gravity, dtype=float)
+        g0 = float(np.linalg.norm(gravity)) or STANDARD_GRAVITY
+        acc = point(q, qd, qdd)[point.name_out().index("acc")]
+        f_H = RH.T @ (acc - ca.DM(gravity)) / g0
+        w_H = RH.T @ omega
+        self.cues = ca.Function("cues", [q, qd, qdd], [f_H, w_H], ["q", "qd", "qdd"], ["f_H", "omega_H"])
+        r = np.array([j.actuator.gear_ratio for j in model.joints])
+        jm = np.array([j.actuator.rotor_inertia for j in model.joints])
+        b = np.array([j.actuator.viscous_friction or 0.0 for j in model.joints])
+        tau = inverse(q, qd, qdd)
+        tau_m = ca.DM(jm * r) * qdd + tau / ca.DM(r) + ca.DM(b * r) * qd
+        self.motor_torque = ca.Function("motor_torque", [q, qd, qdd], [tau_m], ["q", "qd", "qdd"], ["tau_m"])
+        w1, w3 = z[1], z[3]
+        self.lock = ca.Function("lock", [q], [1 - ca.dot(w1, w3) ** 2], ["q"], ["cos2"])
+        self.rating = np.array([j.actuator.rated_torque if j.actuator.rated_torque else math.inf
+                                for j in model.joints])
+        speed = []
+        for j in model.joints:
+            lim = [x for x in (j.qd_max, (j.actuator.rated_speed / j.actuator.gear_ratio)
+                               if j.actuator.rated_speed else None) if x is not None]
+            speed.append(min(lim) if lim else math.inf)
+        self.speed = np.array(speed)
+        self.accel = np.array([j.qdd_max if j.qdd_max is not None else math.inf for j in model.joints])
+        self.q_limits = np.array([j.q_limits for j in model.joints], dtype=float)
+
+
+def _lowpass_coeffs(h, tau):
+    """e, 1 - e and the first-order-hold weight c1 of the step h for the low-pass of time constant tau
+    (perception.py's ``_lowpass``), as CasADi or numpy expressions."""
+    import casadi as ca
+
+    r = h / tau
+    e = ca.exp(-r)
+    one_minus = 1 - e
+    c1 = 1 - one_minus / r
+    return e, one_minus, c1
+
+
+def _rotation(theta):
+    """exp(skew(theta)) by Rodrigues, smooth at theta = 0 (SX, 3x3)."""
+    import casadi as ca
+
+    a2 = ca.sumsqr(theta)
+    a = ca.sqrt(a2 + 1e-30)
+    small = a2 < 1e-8
+    s = ca.if_else(small, 1 - a2 / 6 + a2 * a2 / 120, ca.sin(a) / a)
+    c = ca.if_else(small, 0.5 - a2 / 24 + a2 * a2 / 720, (1 - ca.cos(a)) / a2)
+    K = ca.skew(theta)
+    return ca.SX.eye(3) + s * K + c * (K @ K)
+
+
+def _perception_pieces(p: PerceptionParameters):
+    """Per axis the canal's output weights: w_p = u + ka L_tau(u) - kb L_a(u)."""
+    ka = np.array([p.adaptation / (tau - p.adaptation) for tau in p.time_constant])
+    kb = np.array([tau / (tau - p.adaptation) for tau in p.time_constant])
+    return ka, kb
+
+
+def perception_step(params: PerceptionParameters):
+    """The perception recursion over one step, CasADi: ``(s, w0, w1, f0, f1, h) -> s1`` with s the nine
+    states (L_tau per axis, L_a per axis, the perceived vertical v, in g), w the head's angular velocity
+    and f its specific force at the step's start and end; and ``output(s, w) -> (w_p, d)``: the perceived
+    angular velocity and the unit perceived down.  Exactly perception.py's discretisation."""
+    import casadi as ca
+
+    s = ca.SX.sym("s", 9)
+    w0, w1, f0, f1 = (ca.SX.sym(nm, 3) for nm in ("w0", "w1", "f0", "f1"))
+    h = ca.SX.sym("h")
+    ka, kb = _perception_pieces(params)
+    lt, la, v = s[0:3], s[3:6], s[6:9]
+    nxt = []
+    for i in range(3):
+        e, om, c1 = _lowpass_coeffs(h, params.time_constant[i])
+        nxt.append(e * lt[i] + om * w0[i] + c1 * (w1[i] - w0[i]))
+    ea, oma, c1a = _lowpass_coeffs(h, params.adaptation)
+    for i in range(3):
+        nxt.append(ea * la[i] + oma * w0[i] + c1a * (w1[i] - w0[i]))
+    lt1, la1 = ca.vertcat(*nxt[:3]), ca.vertcat(*nxt[3:])
+    wp0 = w0 + ca.DM(ka) * lt - ca.DM(kb) * la
+    wp1 = w1 + ca.DM(ka) * lt1 - ca.DM(kb) * la1
+    R = _rotation(-0.5 * (wp0 + wp1) * h)
+    lam = 1 - ca.exp(-h / params.tilt)
+    v1 = (1 - lam) * (R @ v) + lam * 0.5 * (R @ (-f0) + (-f1))
+    step = ca.Function("perception_step", [s, w0, w1, f0, f1, h], [ca.vertcat(lt1, la1, v1)],
+                       ["s", "w0", "w1", "f0", "f1", "h"], ["s1"])
+    w = ca.SX.sym("w", 3)
+    wp = w + ca.DM(ka) * lt - ca.DM(kb) * la
+    output = ca.Function("perception_output", [s, w], [wp, v / ca.norm_2(v)], ["s", "w"], ["w_p", "d"])
+    return step, output
+
+
+def perception_start(w, f) -> np.ndarray:
+    """The nine perception states adapted to a constant motion (w, f) (as ``perceive`` starts: every
+    low-pass at its input, v = -f)."""
+    w = np.asarray(w, dtype=float)
+    return np.concatenate([w, w, -np.asarray(f, dtype=float)])
+
+
+def perception_casadi(t, angular_velocity, specific_force, params: PerceptionParameters | None = None):
+    """The CasADi recursion (:func:`perception_step`) along sampled cues: (perceived velocity (K, 3),
+    unit perceived down (K, 3)); the same arrays as ``perceive``'s ``perceived_velocity`` and
+    ``perceived_down``."""
+    p = params or PerceptionParameters()
+    t = np.asarray(t, dtype=float)
+    w = np.asarray(angular_velocity, dtype=float)
+    f = np.asarray(specific_force, dtype=float)
+    step, output = perception_step(p)
+    K = len(t)
+    s = perception_start(w[0], f[0])
+    wp, d = np.empty((K, 3)), np.empty((K, 3))
+    for k in range(K):
+        if k:
+            s = np.asarray(step(s, w[k - 1], w[k], f[k - 1], f[k], t[k] - t[k - 1])).ravel()
+        a, b = output(s, w[k])
+        wp[k], d[k] = np.asarray(a).ravel(), np.asarray(b).ravel()
+    return wp, d
+
+
+# ----------------------------------------------------------------------------- the flight's perception
+
+def _flight_arrays(flight):
+    """t (N,), f_H (N, 3), omega_H (N, 3) of a flight (an object with those attributes), checked."""
+    try:
+        t, f, w = (np.asarray(getattr(flight, a), dtype=float) for a in ("t", "f_H", "omega_H"))
+    except AttributeError as exc:
+        raise CueingError(f"optimal cueing: the flight has no {exc.name}") from None
+    if t.ndim != 1 or t.size < 2 or f.shape != (t.size, 3) or w.shape != (t.size, 3):
+        raise CueingError(f"optimal cueing: the flight's t, f_H and omega_H must have shapes (N,), (N, 3), (N, 3) "
+                          f"with N >= 2, not {t.shape}, {f.shape}, {w.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f)) and np.all(np.isfinite(w))):
+        raise CueingError("optimal cueing: the flight holds a value that is not finite")
+    if not np.all(np.diff(t) > 0):
+        raise CueingError("optimal cueing: the flight's t must increase strictly")
+    return t, f, w
+
+
+def flight_reference(flight, params: PerceptionParameters):
+    """The flight's perceived motion (``perceive`` on its own samples): t, w_p (N, 3), d (N, 3), f (N, 3)."""
+    t, f, w = _flight_arrays(flight)
+    try:
+        per = perceive(t, w, f, params)
+    except ValueError as exc:
+        raise CueingError(f"optimal cueing: the flight: {exc}") from None
+    return t, per.perceived_velocity, per.perceived_down, f
+
+
+def _interp(t_ref, y, t):
+    """Linear interpolation of the columns of y at t, held at the ends."""
+    return np.column_stack([np.interp(t, t_ref, y[:, i]) for i in range(y.shape[1])])
+
+
+# ----------------------------------------------------------------------------- the transcription
+
+NX_JOINT = 3  # q, qd, qdd per joint
+NS = 9        # perception states
+
+
+class _Problem:
+    """The multiple-shooting NLP on a grid of interval lengths ``h`` (M - 1,), the references at the M
+    nodes a parameter (9 x M: w_p, d, f), built once (MPC solves it again with new bounds and
+    references)."""
+
+    def __init__(self, fns: CueFunctions, options: CueOptions, h: np.ndarray, max_iter: int, mpc: bool):
+        import casadi as ca
+
+        self.fns, self.options = fns, options
+        n = fns.n
+        self.n = n
+        self.h = np.asarray(h, dtype=float)
+        M = len(self.h) + 1
+        self.M = M
+        nx = NX_JOINT * n + NS
+        self.nx = nx
+        X = ca.MX.sym("X", nx, M)
+        U = ca.MX.sym("U", n, M - 1)
+        P = ca.MX.sym("P", 9, M)
+        q, qd, a = X[0:n, :], X[n:2 * n, :], X[2 * n:3 * n, :]
+        S = X[3 * n:, :]
+        f_H, w_H = fns.cues.map(M)(q, qd, a)
+        step, output = perception_step(options.perception)
+        H = ca.DM(self.h).T
+        S1 = step.map(M - 1)(S[:, :-1], w_H[:, :-1], w_H[:, 1:], f_H[:, :-1], f_H[:, 1:], H)
+        hh = ca.repmat(H, n, 1)
+        j = U
+        g_joint = ca.vertcat(q[:, 1:] - (q[:, :-1] + hh * qd[:, :-1] + hh ** 2 / 2 * a[:, :-1] + hh ** 3 / 6 * j),
+                             qd[:, 1:] - (qd[:, :-1] + hh * a[:, :-1] + hh ** 2 / 2 * j),
+                             a[:, 1:] - (a[:, :-1] + hh * j))
+        g_perc = S[:, 1:] - S1
+        tau_m = fns.motor_torque.map(M)(q, qd, a)
+        rating = np.where(np.isfinite(fns.rating), fns.rating, 1e12)
+        g_tau = tau_m / ca.repmat(ca.DM(rating), 1, M)
+        g_lock = fns.lock.map(M)(q)
+        wp, d = output.map(M)(S, w_H)
+        opts_w = options.weights
+        p = options.perception
+        th = ca.repmat(ca.DM(np.asarray(p.rotation_threshold)), 1, M)
+        ew = (wp - P[0:3, :]) / th
+        ed = (d - P[3:6, :]) / p.tilt_threshold
+        ef = (f_H - P[6:9, :]) / opts_w.force_scale
+        tw = np.zeros(M)
+        tw[:-1] += self.h / 2
+        tw[1:] += self.h / 2
+        tw /= tw.sum()
+        W = ca.DM(tw).T
+        J = ca.sum2(W * (opts_w.rate * ca.sum1(ew ** 2) + opts_w.tilt * ca.sum1(ed ** 2) + opts_w.force * ca.sum1(ef ** 2)))
+        J += opts_w.jerk * ca.sum2(ca.DM(self.h / self.h.sum()).T * ca.sum1(U ** 2))
+        # the start: perception adapted to the joints' state at node 0 (qd = qdd = 0 there: canals 0, v = -f)
+        g_start = S[6:9, 0] + f_H[:, 0]
+        g = ca.vertcat(ca.vec(g_joint), ca.vec(g_perc), ca.vec(g_tau), ca.vec(g_lock), g_start)
+        self.ng = {"joint": g_joint.numel(), "perc": g_perc.numel(), "tau": g_tau.numel(), "lock": g_lock.numel(),
+                   "start": 3}
+        w = ca.vertcat(ca.vec(X), ca.vec(U))
+        self.nw = w.numel()
+        nlp = {"x": w, "f": J, "g": g, "p": ca.vec(P)}
+        ipopt = {"max_iter": max_iter, "tol": options.tol, "print_level": 0, "sb": "yes",
+                 "acceptable_tol": 1e-4, "acceptable_iter": 5, "mu_strategy": "adaptive",
+                 "nlp_scaling_method": "gradient-based", "linear_solver": "mumps"}
+        if mpc:
+            ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
+                          "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-3})
+        self.solver = ca.nlpsol("cueing", "ipopt", nlp, {"ipopt": ipopt, "print_time": False, "expand": True,
+                                                          "error_on_fail": False})
+        self.cost = ca.Function("cost", [w, ca.vec(P)], [J])
+        # bounds
+        m = options.margin
+        lo = np.full((nx, M), -np.inf)
+        hi = np.full((nx, M), np.inf)
+        ql = fns.q_limits
+        lo[0:n], hi[0:n] = ql[:, :1], ql[:, 1:]
+        lo[n:2 * n], hi[n:2 * n] = -(1 - m) * fns.speed[:, None], (1 - m) * fns.speed[:, None]
+        lo[2 * n:3 * n], hi[2 * n:3 * n] = -(1 - m) * fns.accel[:, None], (1 - m) * fns.accel[:, None]
+        lo[n:3 * n, 0] = hi[n:3 * n, 0] = 0.0                 # start at rest
+        lo[3 * n:3 * n + 6, 0] = hi[3 * n:3 * n + 6, 0] = 0.0    # canals adapted to rest
+        self.lbx_x, self.ubx_x = lo, hi
+        nU = n * (M - 1)
+        self.lbx = np.concatenate([lo.ravel(order="F"), np.full(nU, -np.inf)])
+        self.ubx = np.concatenate([hi.ravel(order="F"), np.full(nU, np.inf)])
+        ng_eq = self.ng["joint"] + self.ng["perc"]
+        lock = math.sin(options.lock_margin) ** 2
+        self.lbg = np.concatenate([np.zeros(ng_eq), np.full(self.ng["tau"], -(1 - m)), np.full(self.ng["lock"], lock),
+                                   np.zeros(3)])
+        self.ubg = np.concatenate([np.zeros(ng_eq), np.full(self.ng["tau"], 1 - m), np.full(self.ng["lock"], np.inf),
+                                   np.zeros(3)])
+
+    def unpack(self, w):
+        w = np.asarray(w, dtype=float).ravel()
+        nxM = self.nx * self.M
+        return w[:nxM].reshape((self.M, self.nx)), w[nxM:].reshape((self.M - 1, self.n))
+
+    def pack(self, X, U):
+        return np.concatenate([np.asarray(X).ravel(), np.asarray(U).ravel()])
+
+    def solve(self, x0, ref, lbx=None, ubx=None, lam_x=None, lam_g=None, fixed_start=False):
+        """One solve from the guess x0; ``fixed_start``: node 0's state is fixed by lbx = ubx (the start
+        constraint v = -f, which holds only at rest, is dropped)."""
+        lbg, ubg = self.lbg, self.ubg
+        if fixed_start:
+            lbg, ubg = lbg.copy(), ubg.copy()
+            lbg[-3:], ubg[-3:] = -np.inf, np.inf
+        args = dict(x0=x0, p=np.asarray(ref, dtype=float).ravel(order="F"), lbx=self.lbx if lbx is None else lbx,
+                    ubx=self.ubx if ubx is None else ubx, lbg=lbg, ubg=ubg)
+        if lam_x is not None:
+            args.update(lam_x0=lam_x, lam_g0=lam_g)
+        t0 = time.perf_counter()
+        sol = self.solver(**args)
+        seconds = time.perf_counter() - t0
+        st = self.solver.stats()
+        return sol, st, seconds
+
+
+def _initial_guess(prob: _Problem, fns: CueFunctions):
+    """At rest at q = 0 (clipped to the limits), perception adapted to it."""
+    n, M = prob.n, prob.M
+    q0 = np.clip(np.zeros(n), fns.q_limits[:, 0], fns.q_limits[:, 1])
+    f0, _ = fns.cues(q0, np.zeros(n), np.zeros(n))
+    x = np.concatenate([q0, np.zeros(2 * n), perception_start(np.zeros(3), np.asarray(f0).ravel())])
+    return np.tile(x, (M, 1)), np.zeros((M - 1, n))
+
+
+#: IPOPT's return statuses that give a solution.
+SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def _sample_plan(t_nodes, X, U, n: int, t):
+    """q, qd, qdd at times t of the plan (cubic q between nodes, jerk U constant over each interval)."""
+    k = np.clip(np.searchsorted(t_nodes, t, side="right") - 1, 0, len(t_nodes) - 2)
+    s = (t - t_nodes[k])[:, None]
+    q0, v0, a0, j = X[k, 0:n], X[k, n:2 * n], X[k, 2 * n:3 * n], U[k]
+    q = q0 + v0 * s + a0 * s ** 2 / 2 + j * s ** 3 / 6
+    qd = v0 + a0 * s + j * s ** 2 / 2
+    qdd = a0 + j * s
+    return q, qd, qdd
+
+
+def _trajectory(model, t, q, qd, qdd, period: float, motion: str) -> Trajectory:
+    from sdt_sym.control.cabin import CABIN_SCENARIO
+
+    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=model.joint_names, period=period, motion=motion,
+                      scenario=CABIN_SCENARIO)
+
+
+def _output_times(t0: float, t1: float, dt: float) -> np.ndarray:
+    K = int(math.floor((t1 - t0) / dt * (1 + 1e-12))) + 1
+    t = t0 + dt * np.arange(K)
+    if t1 - t[-1] > 1e-9 * dt:
+        t = np.append(t, t1)
+    return t
+
+
+def _grid(t0: float, t1: float, step: float) -> np.ndarray:
+    N = max(1, int(math.ceil((t1 - t0) / step - 1e-9)))
+    return np.linspace(t0, t1, N + 1)
+
+
+def _name(flight) -> str:
+    return str(getattr(flight, "name", None) or getattr(flight, "source", None) or "the flight")
+
+
+def _finish(method, model, dynamics, options, t_nodes, X, U, stats, ref_t, ref_f, ref_w, name):
+    from sdt_sym.control.cues import pilot_cues
+
+    t = _output_times(t_nodes[0], t_nodes[-1], options.sample)
+    q, qd, qdd = _sample_plan(t_nodes, X, U, model.n, t)
+    traj = _trajectory(model, t, q, qd, qdd, options.sample, f"{name} ({method} cueing)")
+    cues = pilot_cues(model, dynamics, traj)
+    per = perceive(t, cues.angular_velocity, cues.specific_force, options.perception)
+    ref = perceive(t, _interp(ref_t, ref_w, t), _interp(ref_t, ref_f, t), options.perception)
+    return CueResult(method, traj, {"t": t_nodes, "x": X, "u": U}, stats, per, ref)
+
+
+def optimal_cue(flight, model, dynamics, options: CueOptions | None = None) -> CueResult:
+    """The offline optimum over the whole flight (module docstring); :class:`CueingError` when IPOPT
+    finds none (its return status in the one line)."""
+    opt = options or CueOptions()
+    name = _name(flight)
+    ref_t, ref_wp, ref_d, ref_f = flight_reference(flight, opt.perception)
+    _, _, ref_w = _flight_arrays(flight)
+    t_nodes = _grid(ref_t[0], ref_t[-1], opt.step)
+    if len(t_nodes) > MAX_NODES:
+        raise CueingError(f"optimal cueing of {name}: {len(t_nodes)} nodes at step {opt.step:g} s, more than "
+                          f"{MAX_NODES}: take a longer step")
+    fns = CueFunctions(model, dynamics)
+    t_build = time.perf_counter()
+    prob = _Problem(fns, opt, np.diff(t_nodes), opt.max_iter, mpc=False)
+    build = time.perf_counter() - t_build
+    ref = np.vstack([_interp(ref_t, y, t_nodes).T for y in (ref_wp, ref_d, ref_f)])
+    X0, U0 = _initial_guess(prob, fns)
+    sol, st, seconds = prob.solve(prob.pack(X0, U0), ref)
+    status = st.get("return_status", "unknown")
+    if status not in SOLVED:
+        raise CueingError(f"optimal cueing of {name}: IPOPT returned {status} after {st.get('iter_count', '?')} "
+                          "iterations: no trajectory within the limits found")
+    X, U = prob.unpack(sol["x"])
+    stats = {"solver": "ipopt", "status": status, "iterations": int(st.get("iter_count", 0)),
+             "solve_seconds": seconds, "build_seconds": build, "nodes": prob.M, "variables": prob.nw,
+             "cost": float(sol["f"])}
+    return _finish("optimal", model, dynamics, opt, t_nodes, X, U, stats, ref_t, ref_f, ref_w, name)
+
+
+def _advance(fns: CueFunctions, step, x, j, h: float):
+    """The state after h s of constant jerk j from x: the joints in closed form, the perception states
+    by :func:`perception_step` with the cues at both ends."""
+    n = fns.n
+    q, v, a = x[0:n], x[n:2 * n], x[2 * n:3 * n]
+    q1 = q + v * h + a * h ** 2 / 2 + j * h ** 3 / 6
+    v1 = v + a * h + j * h ** 2 / 2
+    a1 = a + j * h
+    f0, w0 = (np.asarray(y).ravel() for y in fns.cues(q, v, a))
+    f1, w1 = (np.asarray(y).ravel() for y in fns.cues(q1, v1, a1))
+    s1 = np.asarray(step(x[3 * n:], w0, w1, f0, f1, h)).ravel()
+    return np.concatenate([q1, v1, a1, s1])
+
+
+def _plan_at(plan, t):
+    """The states (linear between nodes) and jerks (constant over intervals) of a plan at times t, held
+    past its end."""
+    tn, X, U = plan
+    Xs = _interp(tn, X, t)
+    k = np.clip(np.searchsorted(tn, t, side="right") - 1, 0, len(tn) - 2)
+    return Xs, U[k]
+
+
+def _max_violation(prob: _Problem, sol, fixed_start: bool) -> float:
+    g = np.asarray(sol["g"]).ravel()
+    if fixed_start:
+        g = g[:-3]
+    return float(max(np.max(prob.lbg[:g.size] - g, initial=0.0), np.max(g - prob.ubg[:g.size], initial=0.0)))
+
+
+def mpc_cue(flight, model, dynamics, options: CueOptions | None = None, progress=None) -> CueResult:
+    """Receding-horizon cueing (module docstring): one warm-started IPOPT solve per control period;
+    ``stats['step_seconds']`` holds every step's solve time.  :class:`CueingError` when a step has no
+    plan (its own solve failed and the previous plan's horizon is used up): IPOPT's status in the line."""
+    import casadi as ca  # noqa: F401  (the functions below are CasADi's)
+
+    opt = options or CueOptions()
+    name = _name(flight)
+    ref_t, ref_wp, ref_d, ref_f = flight_reference(flight, opt.perception)
+    _, _, ref_w = _flight_arrays(flight)
+    Tp = opt.period
+    periods = max(1, int(math.ceil((ref_t[-1] - ref_t[0]) / Tp - 1e-9)))
+    if periods > MAX_PERIODS:
+        raise CueingError(f"MPC cueing of {name}: {periods} control periods, more than {MAX_PERIODS}")
+    rest = max(0, int(round((opt.horizon - Tp) / opt.mpc_step)))
+    h = np.array([Tp] + [opt.mpc_step] * rest)
+    offsets = np.concatenate([[0.0], np.cumsum(h)])
+    fns = CueFunctions(model, dynamics)
+    t_build = time.perf_counter()
+    prob = _Problem(fns, opt, h, opt.mpc_max_iter, mpc=True)
+    step, _ = perception_step(opt.perception)
+    build = time.perf_counter() - t_build
+    n, nx = prob.n, prob.nx
+    X0, U0 = _initial_guess(prob, fns)
+    guess = prob.pack(X0, U0)
+    t_nodes = ref_t[0] + Tp * np.arange(periods + 1)
+    t_nodes[-1] = min(t_nodes[-1], ref_t[-1]) if periods > 1 else ref_t[-1]
+    Xs = np.empty((periods + 1, nx))
+    Us = np.empty((periods, n))
+    x = None
+    plan = None
+    times, iters, statuses = [], [], {}
+    fallbacks = 0
+    for i in range(periods):
+        ti = t_nodes[i]
+        tau = ti + offsets
+        ref = np.vstack([_interp(ref_t, y, np.minimum(tau, ref_t[-1])).T for y in (ref_wp, ref_d, ref_f)])
+        lbx, ubx = prob.lbx.copy(), prob.ubx.copy()
+        if x is not None:                                  # node 0 is the state reached
+            lbx[:nx], ubx[:nx] = x, x
+        if plan is not None:
+            Xg, Ug = _plan_at(plan, tau)
+            Xg[0] = x
+            guess = prob.pack(Xg, Ug[:-1])
+        sol, st, seconds = prob.solve(guess, ref, lbx, ubx, fixed_start=x is not None)
+        status = st.get("return_status", "unknown")
+        statuses[status] = statuses.get(status, 0) + 1
+        times.append(seconds)
+        iters.append(int(st.get("iter_count", 0)))
+        usable = status in SOLVED or (status == "Maximum_Iterations_Exceeded" and _max_violation(prob, sol, x is not None) < 1e-6)
+        if usable:
+            X, U = prob.unpack(sol["x"])
+            plan = (tau, X, U)
+        else:
+            fallbacks += 1
+            if plan is None or ti + Tp > plan[0][-1] + 1e-9:
+                raise CueingError(f"MPC cueing of {name}: IPOPT returned {status} at t = {ti:.3f} s and no earlier "
+                                  "plan covers the next period: no trajectory within the limits found")
+        if x is None:
+            x = plan[1][0].copy()
+            Xs[0] = x
+        hi = t_nodes[i + 1] - ti
+        _, j = _plan_at(plan, np.array([ti]))
+        Us[i] = j[0]
+        x = _advance(fns, step, x, Us[i], hi)
+        Xs[i + 1] = x
+        if progress is not None:
+            progress((i + 1) / periods)
+    times_a = np.asarray(times)
+    stats = {"solver": "ipopt", "steps": periods, "period": Tp, "horizon": float(offsets[-1]),
+             "nodes": prob.M, "step_seconds": times_a, "median_seconds": float(np.median(times_a)),
+             "p99_seconds": float(np.percentile(times_a, 99)), "max_seconds": float(times_a.max()),
+             "iterations": np.asarray(iters), "statuses": statuses, "fallbacks": fallbacks,
+             "build_seconds": build}
+    return _finish("mpc", model, dynamics, opt, t_nodes, Xs, Us, stats, ref_t, ref_f, ref_w, name)
