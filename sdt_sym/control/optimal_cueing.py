@@ -422,6 +422,7 @@ class _Problem:
                  "acceptable_tol": 1e-4, "acceptable_iter": 5, "mu_strategy": "adaptive",
                  "nlp_scaling_method": "gradient-based", "linear_solver": "mumps"}
         if mpc:
+            ipopt.update(_MPC_IPOPT)
             ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                           "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-3})
         self.solver = ca.nlpsol("cueing", "ipopt", nlp, {"ipopt": ipopt, "print_time": False, "expand": True,
@@ -484,6 +485,7 @@ def _initial_guess(prob: _Problem, fns: CueFunctions):
 
 
 #: IPOPT's return statuses that give a solution.
+_MPC_IPOPT = {}
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -668,3 +670,22 @@ def mpc_cue(flight, model, dynamics, options: CueOptions | None = None, progress
              "iterations": np.asarray(iters), "statuses": statuses, "fallbacks": fallbacks,
              "build_seconds": build}
     return _finish("mpc", model, dynamics, opt, t_nodes, Xs, Us, stats, ref_t, ref_f, ref_w, name)
+
+
+def closed_loop_check(model, dynamics, traj):
+    """The generated closed loop on ``traj``: the nonlinear plant, the discrete PD tuned along it with
+    the inverse-dynamics feedforward, saturation at the rated torques and the load error of the
+    trajectory's scenario (5 %): ``(run, check)``, :func:`sdt_sym.control.closedloop.check_run`'s
+    check (``check.saturated`` is True if any period clipped a drive at its rating)."""
+    from sdt_sym.control.closedloop import check_run
+    from sdt_sym.control.tuning import tune
+    from sdt_sym.model.options import Feedforward, Plant
+    from sdt_sym.runtime.engine import SimOptions, engine_for
+
+    rows = tune(dynamics.effective_inertia(traj.q), traj.t, model.joint_names, model.lowest_natural_frequency)
+    sc = traj.scenario
+    opt = SimOptions(plant=Plant.NONLINEAR, continuous=False, load=True, saturation=True, amplitude=sc.A,
+                     omega_d=sc.omega_d)
+    run = engine_for(dynamics).run(traj, [r.kp for r in rows], [r.kd for r in rows], Feedforward.INVERSE_DYNAMICS,
+                                   opt, chunk=20_000)
+    return run, check_run(run, None, model)

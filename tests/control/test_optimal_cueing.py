@@ -1,0 +1,195 @@
+"""Optimal and receding-horizon cueing (sdt_sym/control/optimal_cueing.py).
+
+The optimiser's model is checked against the package's independent numeric paths: its perception
+recursion against perception.py's ``perceive`` (numpy prefix scans), its cues against
+``pilot_cues`` (numpy link rotations, the compiled point function), its motor torque against
+feasibility.py's eq. (2) on the compiled inverse dynamics and its gimbal-lock measure against the
+numpy joint frames.  Its output is checked through the same independent paths: every limit and
+rating by ``check_limits`` at 1 ms, the gimbal distance from the numpy frames, the nonlinear closed
+loop with saturation (no saturated period), and the perceived motion by ``perceive``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from sdt_sym import load_model
+from sdt_sym.control.cues import pilot_cues
+from sdt_sym.control.feasibility import check_limits, motor_series
+from sdt_sym.control.generated import dynamics_for
+from sdt_sym.control.optimal_cueing import (CueFunctions, CueingError, CueOptions, CueWeights, closed_loop_check,
+                                            mpc_cue, optimal_cue, perception_casadi)
+from sdt_sym.control.perception import PerceptionParameters, perceive
+from sdt_sym.model.kinematics import chain_frames
+from sdt_sym.model.motion import Trajectory
+
+
+@pytest.fixture(scope="module")
+def sdt():
+    model = load_model("sdt")
+    return model, dynamics_for(model)
+
+
+@pytest.fixture(scope="module")
+def fns(sdt):
+    return CueFunctions(*sdt)
+
+
+def bank_entry(duration: float, rate_deg: float = 10.0, ramp: float = 2.0, dt: float = 0.05):
+    """A flight that rolls at ``rate_deg`` deg/s for ``ramp`` s then holds, the G vector along the head's z
+    (a coordinated entry: G = 1 / cos(bank)), the turn's yaw rate g tan(bank) / V at V = 100 m/s."""
+    t = np.arange(0.0, duration + 1e-9, dt)
+    bank = np.radians(rate_deg) * np.clip(t, 0, ramp)
+    rate = np.where(t < ramp, np.radians(rate_deg), 0.0)
+    turn = 9.80665 * np.tan(bank) / 100.0
+    f = np.column_stack([0 * t, 0 * t, -1 / np.cos(bank)])
+    w = np.column_stack([rate, turn * np.sin(bank), turn * np.cos(bank)])
+    return SimpleNamespace(t=t, f_H=f, omega_H=w, name="bank entry")
+
+
+def rms_error(a, b):
+    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
+
+
+def test_casadi_perception_equals_perception_py():
+    """The optimiser's recursion is perception.py's discretisation: the same output on the same samples
+    (uneven steps, rotation about every axis, a specific force that tilts and changes magnitude)."""
+    rng = np.random.default_rng(3)
+    t = np.cumsum(np.concatenate([[0.0], rng.uniform(0.01, 0.3, 120)]))
+    w = np.column_stack([0.4 * np.sin(0.7 * t), 0.3 * np.cos(1.1 * t), 0.5 * np.sin(0.3 * t) + 0.2])
+    f = np.column_stack([0.3 * np.sin(0.5 * t), 0.2 * np.cos(0.9 * t), -1.0 - 0.4 * np.sin(0.2 * t)])
+    p = PerceptionParameters(time_constant=(5.0, 7.0, 14.0), tilt=12.0)
+    wp, d = perception_casadi(t, w, f, p)
+    per = perceive(t, w, f, p)
+    assert np.abs(per.perceived_velocity).max() > 0.1 and np.abs(per.perceived_down[:, :2]).max() > 0.1
+    np.testing.assert_allclose(wp, per.perceived_velocity, atol=1e-12)
+    np.testing.assert_allclose(d, per.perceived_down, atol=1e-12)
+
+
+def test_cue_functions_equal_the_numeric_cues(sdt, fns):
+    """f_H and omega_H of the CasADi functions (Trace frames, the serialized point function) against
+    pilot_cues (numpy rotations, compiled point); the motor torque against eq. (2) of feasibility.py on
+    the compiled inverse dynamics; the lock measure against the numpy joint frames."""
+    model, dyn = sdt
+    rng = np.random.default_rng(5)
+    K = 40
+    q, qd, qdd = rng.uniform(-2, 2, (K, 4)), rng.uniform(-1, 1, (K, 4)), rng.uniform(-1, 1, (K, 4))
+    traj = Trajectory(t=np.arange(K) * 0.1, q=q, qd=qd, qdd=qdd, joint_names=model.joint_names, period=0.1,
+                      motion="random", scenario=None)
+    cues = pilot_cues(model, dyn, traj)
+    f, w = fns.cues.map(K)(q.T, qd.T, qdd.T)
+    np.testing.assert_allclose(np.asarray(f).T, cues.specific_force, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(w).T, cues.angular_velocity, atol=1e-10)
+    tau = np.asarray(fns.motor_torque.map(K)(q.T, qd.T, qdd.T)).T
+    np.testing.assert_allclose(tau, motor_series(traj, model, dyn)["tau_m"], rtol=1e-10, atol=1e-8)
+    lock = np.asarray(fns.lock.map(K)(q.T)).ravel()
+    ref = [1 - float(chain_frames(model, qi)[1][0][:3, 2] @ chain_frames(model, qi)[3][0][:3, 2]) ** 2 for qi in q]
+    np.testing.assert_allclose(lock, ref, atol=1e-12)
+    # on the SDT the measure is cos^2 of the roll gimbal (lock at roll = +-90 deg, docs/cabin-format.md)
+    np.testing.assert_allclose(lock, np.cos(q[:, 2]) ** 2, atol=1e-12)
+
+
+def lock_distance(model, q) -> np.ndarray:
+    """Angle of the pitch axis from the yaw axis (90 deg: farthest from lock), numpy frames."""
+    out = []
+    for qi in q[::50]:
+        fr = chain_frames(model, qi)
+        out.append(math.acos(min(1.0, abs(float(fr[1][0][:3, 2] @ fr[3][0][:3, 2])))))
+    return np.array(out)
+
+
+def assert_honours_limits(model, dyn, res, opt):
+    traj = res.traj
+    assert np.all(np.diff(traj.t) > 0) and np.allclose(np.diff(traj.t)[:-1], opt.sample)
+    assert check_limits(traj, model, dyn) == []
+    assert lock_distance(model, traj.q).min() >= opt.lock_margin * (1 - 1e-6)
+    run, check = closed_loop_check(model, dyn, traj)
+    assert not check.saturated, check.problems
+    assert max(check.peak_torque[k] / check.rated_torque[k] for k in range(model.n)) < 1.0
+
+
+def test_a_tiny_flight_solves_within_every_limit(sdt, fns):
+    """The offline optimum of a 4 s bank entry: IPOPT succeeds; the 1 ms trajectory honours every limit
+    and rating (check_limits), the gimbal distance and the closed loop; the plan's perception states
+    are perceive() of the plan's own cues; its perceived motion is nearer the flight's than rest's."""
+    model, dyn = sdt
+    flight = bank_entry(4.0)
+    opt = CueOptions(step=0.2)
+    res = optimal_cue(flight, model, dyn, opt)
+    assert res.stats["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert res.traj.t[0] == flight.t[0] and res.traj.t[-1] == pytest.approx(flight.t[-1])
+    assert_honours_limits(model, dyn, res, opt)
+    # the optimiser's perception states: perceive() on the nodes' cues (tolerance: IPOPT's)
+    t, X = res.plan["t"], res.plan["x"]
+    node = Trajectory(t=t, q=X[:, :4], qd=X[:, 4:8], qdd=X[:, 8:12], joint_names=model.joint_names, period=opt.step,
+                      motion="nodes", scenario=None)
+    cues = pilot_cues(model, dyn, node)
+    per = perceive(t, cues.angular_velocity, cues.specific_force)
+    p = PerceptionParameters()
+    ka = np.array([p.adaptation / (tau - p.adaptation) for tau in p.time_constant])
+    kb = np.array([tau / (tau - p.adaptation) for tau in p.time_constant])
+    wp = cues.angular_velocity + ka * X[:, 12:15] - kb * X[:, 15:18]
+    np.testing.assert_allclose(wp, per.perceived_velocity, atol=1e-5)
+    np.testing.assert_allclose(X[:, 18:21] / np.linalg.norm(X[:, 18:21], axis=1)[:, None], per.perceived_down,
+                               atol=1e-5)
+    # nearer the flight's perceived motion than the SDT at rest, in rate and in the perceived vertical
+    rest = perceive(res.traj.t, np.zeros((len(res.traj.t), 3)), np.tile([0.0, 0.0, -1.0], (len(res.traj.t), 1)))
+    ref = res.reference
+    assert rms_error(res.perception.perceived_velocity, ref.perceived_velocity) < 0.5 * rms_error(
+        rest.perceived_velocity, ref.perceived_velocity)
+    assert rms_error(res.perception.perceived_down, ref.perceived_down) < 0.5 * rms_error(
+        rest.perceived_down, ref.perceived_down)
+
+
+def test_mpc_records_every_step_and_honours_every_limit(sdt):
+    """Receding horizon on a 2 s bank entry at 20 Hz: one solve time per period, every limit honoured
+    (as above), nearer the flight's perceived rate than rest."""
+    model, dyn = sdt
+    flight = bank_entry(2.0, ramp=1.5)
+    opt = CueOptions(horizon=1.5)
+    res = mpc_cue(flight, model, dyn, opt)
+    st = res.stats
+    assert st["steps"] == 40 and len(st["step_seconds"]) == 40 and np.all(st["step_seconds"] > 0)
+    assert st["median_seconds"] <= st["p99_seconds"] <= st["max_seconds"]
+    assert sum(st["statuses"].values()) == 40
+    np.testing.assert_allclose(np.diff(res.plan["t"]), opt.period)
+    assert_honours_limits(model, dyn, res, opt)
+    rest = np.zeros_like(res.reference.perceived_velocity)
+    assert rms_error(res.perception.perceived_velocity, res.reference.perceived_velocity) < 0.5 * rms_error(
+        rest, res.reference.perceived_velocity)
+
+
+def test_an_infeasible_problem_is_one_line_with_ipopts_status(sdt):
+    """A roll joint held within 5 deg of gimbal lock (limits 85..89 deg) against a 10 deg lock margin."""
+    model, dyn = sdt
+    joints = list(model.joints)
+    joints[2] = dataclasses.replace(joints[2], q_limits=(math.radians(85), math.radians(89)))
+    bad = dataclasses.replace(model, joints=tuple(joints))
+    with pytest.raises(CueingError) as err:
+        optimal_cue(bank_entry(1.0), bad, dyn, CueOptions(step=0.25))
+    msg = str(err.value)
+    assert "\n" not in msg and "IPOPT returned Infeasible_Problem_Detected" in msg and "bank entry" in msg
+    with pytest.raises(CueingError, match="IPOPT returned Maximum_Iterations_Exceeded"):
+        optimal_cue(bank_entry(1.0), model, dyn, CueOptions(step=0.25, max_iter=1))
+
+
+@pytest.mark.parametrize("kwargs, field", [({"step": 0.0}, "step"), ({"margin": 0.6}, "margin"),
+                                           ({"period": math.nan}, "period"), ({"max_iter": 0}, "max_iter"),
+                                           ({"lock_margin": 2.0}, "lock_margin")])
+def test_bad_options_are_one_line(kwargs, field):
+    with pytest.raises(ValueError, match=f"cueing option {field}"):
+        CueOptions(**kwargs)
+    with pytest.raises(ValueError, match="cueing weight tilt"):
+        CueWeights(tilt=-1.0)
+
+
+def test_a_bad_flight_is_one_line(sdt):
+    model, dyn = sdt
+    f = bank_entry(1.0)
+    f.t = f.t[::-1].copy()
+    with pytest.raises(CueingError, match="must increase strictly"):
+        optimal_cue(f, model, dyn)
