@@ -65,25 +65,22 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 
+from sdt_sym.control.cueing import CueingError, CueResult
 from sdt_sym.control.perception import PerceptionParameters, perceive
 from sdt_sym.model.kinematics import link_transforms
-from sdt_sym.model.motion import Trajectory
 
-__all__ = ["CueFunctions", "CueOptions", "CueResult", "CueWeights", "CueingError", "closed_loop_check",
-           "mpc_cue", "optimal_cue", "perception_casadi", "perception_step"]
+__all__ = ["CueFunctions", "CueOptions", "CueWeights", "CueingError", "OptimalCueResult",
+           "flight_reference", "mpc_cue", "optimal_cue", "perception_casadi", "perception_start", "perception_step"]
 
 _DEG = math.pi / 180.0
 #: The most nodes an offline problem may have (bounds its memory and time; coarsen ``step`` beyond it).
 MAX_NODES = 4000
 #: The longest flight :func:`mpc_cue` runs, in control periods.
 MAX_PERIODS = 100_000
-
-
-class CueingError(ValueError):
-    """The optimiser found no trajectory: one line with the solver's return status."""
 
 
 @dataclass(frozen=True)
@@ -96,16 +93,18 @@ class CueWeights:
     vertical (the difference of the unit vectors, about the angle between them) over its
     ``tilt_threshold`` (1.66 deg); ``force`` on the specific force (what the unity otoliths sense)
     over ``force_scale`` g; ``jerk`` on the joints' jerk over 1 rad/s^3 (a regulariser that keeps
-    the plan smooth)."""
+    the plan smooth); ``rest`` on the joints' speed and acceleration (over their limits) after the
+    flight, in the run-out to rest."""
 
     rate: float = 1.0
     tilt: float = 1.0
     force: float = 0.1
     force_scale: float = 0.1
     jerk: float = 1e-4
+    rest: float = 1.0
 
     def __post_init__(self):
-        for name in ("rate", "tilt", "force", "force_scale", "jerk"):
+        for name in ("rate", "tilt", "force", "force_scale", "jerk", "rest"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (
                     name == "force_scale" and v == 0):
@@ -122,7 +121,9 @@ class CueOptions:
     (0.1); ``lock_margin``: the least angle from gimbal lock (10 deg); ``max_iter``: IPOPT's
     iteration cap offline (500); ``tol``: its tolerance (1e-6).  MPC: ``horizon`` (3 s),
     ``period`` (the control period, 0.05 s = 20 Hz), ``mpc_step`` (the horizon's steps after the
-    first period, 0.25 s), ``mpc_max_iter`` (IPOPT's cap per step, 30)."""
+    first period, 0.25 s), ``mpc_max_iter`` (IPOPT's cap per step, 30).  Both, ``runout`` (30 s)
+    after the flight at ``runout_step`` (0.5 s) brings the machine to rest (0: the plan ends with the
+    flight, moving)."""
 
     step: float = 0.1
     sample: float = 0.001
@@ -134,16 +135,21 @@ class CueOptions:
     period: float = 0.05
     mpc_step: float = 0.25
     mpc_max_iter: int = 30
+    runout: float = 30.0
+    runout_step: float = 0.5
     weights: CueWeights = field(default_factory=CueWeights)
     perception: PerceptionParameters = field(default_factory=PerceptionParameters)
 
     def __post_init__(self):
-        for name in ("step", "sample", "lock_margin", "tol", "horizon", "period", "mpc_step"):
+        for name in ("step", "sample", "lock_margin", "tol", "horizon", "period", "mpc_step", "runout_step"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"cueing option {name} must be a finite number > 0, not {v!r}")
         if isinstance(self.margin, bool) or not (0 <= self.margin < 0.5):
             raise ValueError(f"cueing option margin must be in [0, 0.5), not {self.margin!r}")
+        if isinstance(self.runout, bool) or not isinstance(self.runout, (int, float)) or not (
+                math.isfinite(self.runout) and self.runout >= 0):
+            raise ValueError(f"cueing option runout must be a finite number >= 0, not {self.runout!r}")
         if not self.lock_margin < math.pi / 2:
             raise ValueError(f"cueing option lock_margin must be below 90 deg, not {self.lock_margin!r} rad")
         for name in ("max_iter", "mpc_max_iter"):
@@ -155,20 +161,6 @@ class CueOptions:
         if self.period > self.horizon:
             raise ValueError(f"cueing option period ({self.period:g} s) must not exceed the horizon "
                              f"({self.horizon:g} s)")
-
-
-@dataclass
-class CueResult:
-    """A cueing solution: ``traj`` (t, q, qd, qdd at ``options.sample``), the solver's grid ``plan``
-    (``t`` (M,), ``x`` (M, 21): q, qd, qdd, the six canal states and v; ``u`` (M-1, n) jerks), the
-    solver's ``stats`` and the perceived motions of the SDT along ``traj`` and of the flight."""
-
-    method: str
-    traj: Trajectory
-    plan: dict
-    stats: dict
-    perception: object = None
-    reference: object = None
 
 
 # ----------------------------------------------------------------------------- CasADi model
@@ -359,6 +351,7 @@ def _interp(t_ref, y, t):
 
 NX_JOINT = 3  # q, qd, qdd per joint
 NS = 9        # perception states
+NP = 11       # parameters per node: the flight's w_p, d, f; the weight of perception and of rest
 
 
 class _Problem:
@@ -366,7 +359,8 @@ class _Problem:
     nodes a parameter (9 x M: w_p, d, f), built once (MPC solves it again with new bounds and
     references)."""
 
-    def __init__(self, fns: CueFunctions, options: CueOptions, h: np.ndarray, max_iter: int, mpc: bool):
+    def __init__(self, fns: CueFunctions, options: CueOptions, h: np.ndarray, max_iter: int, mpc: bool,
+                 end_at_rest: bool = False):
         import casadi as ca
 
         self.fns, self.options = fns, options
@@ -379,7 +373,7 @@ class _Problem:
         self.nx = nx
         X = ca.MX.sym("X", nx, M)
         U = ca.MX.sym("U", n, M - 1)
-        P = ca.MX.sym("P", 9, M)
+        P = ca.MX.sym("P", NP, M)
         q, qd, a = X[0:n, :], X[n:2 * n, :], X[2 * n:3 * n, :]
         S = X[3 * n:, :]
         f_H, w_H = fns.cues.map(M)(q, qd, a)
@@ -408,7 +402,11 @@ class _Problem:
         tw[1:] += self.h / 2
         tw /= tw.sum()
         W = ca.DM(tw).T
-        J = ca.sum2(W * (opts_w.rate * ca.sum1(ew ** 2) + opts_w.tilt * ca.sum1(ed ** 2) + opts_w.force * ca.sum1(ef ** 2)))
+        perc = opts_w.rate * ca.sum1(ew ** 2) + opts_w.tilt * ca.sum1(ed ** 2) + opts_w.force * ca.sum1(ef ** 2)
+        sp = np.where(np.isfinite(fns.speed), fns.speed, 1.0)
+        ac = np.where(np.isfinite(fns.accel), fns.accel, 1.0)
+        rest = ca.sum1((qd / ca.repmat(ca.DM(sp), 1, M)) ** 2) + ca.sum1((a / ca.repmat(ca.DM(ac), 1, M)) ** 2)
+        J = ca.sum2(W * (P[9, :] * perc + opts_w.rest * P[10, :] * rest))
         J += opts_w.jerk * ca.sum2(ca.DM(self.h / self.h.sum()).T * ca.sum1(U ** 2))
         # the start: perception adapted to the joints' state at node 0 (qd = qdd = 0 there: canals 0, v = -f)
         g_start = S[6:9, 0] + f_H[:, 0]
@@ -422,7 +420,7 @@ class _Problem:
                  "acceptable_tol": 1e-4, "acceptable_iter": 5, "mu_strategy": "adaptive",
                  "nlp_scaling_method": "gradient-based", "linear_solver": "mumps"}
         if mpc:
-            ipopt.update(_MPC_IPOPT)
+            ipopt.update(MPC_IPOPT)
             ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                           "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-3})
         self.solver = ca.nlpsol("cueing", "ipopt", nlp, {"ipopt": ipopt, "print_time": False, "expand": True,
@@ -437,6 +435,8 @@ class _Problem:
         lo[n:2 * n], hi[n:2 * n] = -(1 - m) * fns.speed[:, None], (1 - m) * fns.speed[:, None]
         lo[2 * n:3 * n], hi[2 * n:3 * n] = -(1 - m) * fns.accel[:, None], (1 - m) * fns.accel[:, None]
         lo[n:3 * n, 0] = hi[n:3 * n, 0] = 0.0                 # start at rest
+        if end_at_rest:
+            lo[n:3 * n, -1] = hi[n:3 * n, -1] = 0.0
         lo[3 * n:3 * n + 6, 0] = hi[3 * n:3 * n + 6, 0] = 0.0    # canals adapted to rest
         self.lbx_x, self.ubx_x = lo, hi
         nU = n * (M - 1)
@@ -484,9 +484,21 @@ def _initial_guess(prob: _Problem, fns: CueFunctions):
     return np.tile(x, (M, 1)), np.zeros((M - 1, n))
 
 
+#: IPOPT options added for the receding horizon, after its warm start (empty: IPOPT's defaults).
+MPC_IPOPT: dict = {}
+
 #: IPOPT's return statuses that give a solution.
-_MPC_IPOPT = {}
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass(frozen=True)
+class OptimalCueResult(CueResult):
+    """:class:`sdt_sym.control.cueing.CueResult` (``method``, ``traj``, ``notes``) with the solver's grid
+    ``plan`` (``t`` (M,) s from 0; ``x`` (M, 21): q, qd, qdd, the six canal states and v; ``u`` (M-1, n)
+    jerks) and its statistics ``stats`` (status, iterations, seconds; MPC: ``step_seconds`` per period)."""
+
+    plan: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
 
 
 def _sample_plan(t_nodes, X, U, n: int, t):
@@ -498,13 +510,6 @@ def _sample_plan(t_nodes, X, U, n: int, t):
     qd = v0 + a0 * s + j * s ** 2 / 2
     qdd = a0 + j * s
     return q, qd, qdd
-
-
-def _trajectory(model, t, q, qd, qdd, period: float, motion: str) -> Trajectory:
-    from sdt_sym.control.cabin import CABIN_SCENARIO
-
-    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=model.joint_names, period=period, motion=motion,
-                      scenario=CABIN_SCENARIO)
 
 
 def _output_times(t0: float, t1: float, dt: float) -> np.ndarray:
@@ -524,36 +529,69 @@ def _name(flight) -> str:
     return str(getattr(flight, "name", None) or getattr(flight, "source", None) or "the flight")
 
 
-def _finish(method, model, dynamics, options, t_nodes, X, U, stats, ref_t, ref_f, ref_w, name):
-    from sdt_sym.control.cues import pilot_cues
+def _zyx_angles(R: np.ndarray) -> np.ndarray:
+    """(K, 3) roll, pitch, heading of rotations R (K, 3, 3) = Rz(heading) Ry(pitch) Rx(roll), heading unwrapped."""
+    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+    pitch = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
+    heading = np.unwrap(np.arctan2(R[:, 1, 0], R[:, 0, 0]))
+    return np.column_stack([roll, pitch, heading])
 
+
+def _finish(method, model, options, t_nodes, X, U, stats, flight_end: float, name: str, notes) -> OptimalCueResult:
+    """The plan sampled at ``options.sample`` as a CabinTrajectory: the attitude of H relative to the arm's
+    level frame L from the joints (cabin.forward_attitude), the arm's sustained G and the G level."""
+    from sdt_sym.control.cabin import CABIN_SCENARIO, CabinTrajectory, forward_attitude, gimbal_chain
+
+    chain = gimbal_chain(model)
     t = _output_times(t_nodes[0], t_nodes[-1], options.sample)
     q, qd, qdd = _sample_plan(t_nodes, X, U, model.n, t)
-    traj = _trajectory(model, t, q, qd, qdd, options.sample, f"{name} ({method} cueing)")
-    cues = pilot_cues(model, dynamics, traj)
-    per = perceive(t, cues.angular_velocity, cues.specific_force, options.perception)
-    ref = perceive(t, _interp(ref_t, ref_w, t), _interp(ref_t, ref_f, t), options.perception)
-    return CueResult(method, traj, {"t": t_nodes, "x": X, "u": U}, stats, per, ref)
+    att = _zyx_angles(forward_attitude(model, chain, q))
+    R, g0 = chain.radius, chain.g0
+    g_cmd = np.sqrt(1.0 + (qd[:, 0] ** 2 * R / g0) ** 2)
+    g_lev = np.sqrt(g_cmd ** 2 + (qdd[:, 0] * R / g0) ** 2)
+    traj = CabinTrajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=model.joint_names, period=options.sample,
+                           motion=name, scenario=CABIN_SCENARIO,
+                           segments=[(0, "flight", 0.0, flight_end, "cue"),
+                                     (1, "run-out", flight_end, float(t[-1]), "cue")],
+                           attitude=att, g_command=g_cmd, g_level=g_lev, branch=1, radius=R)
+    return OptimalCueResult(method, traj, tuple(notes), {"t": t_nodes, "x": X, "u": U}, stats)
 
 
-def optimal_cue(flight, model, dynamics, options: CueOptions | None = None) -> CueResult:
-    """The offline optimum over the whole flight (module docstring); :class:`CueingError` when IPOPT
-    finds none (its return status in the one line)."""
-    opt = options or CueOptions()
+def _references(ref, t_nodes, flight_end: float) -> np.ndarray:
+    """The parameter rows at the nodes: the flight's perceived rate, vertical and specific force (held past
+    its end), perception weight 1 within the flight, rest weight 1 after it."""
+    ref_t, ref_wp, ref_d, ref_f = ref
+    tt = np.minimum(t_nodes, ref_t[-1])
+    inside = t_nodes <= flight_end + 1e-9
+    return np.vstack([_interp(ref_t, y, tt).T for y in (ref_wp, ref_d, ref_f)]
+                     + [inside.astype(float)[None, :], (~inside).astype(float)[None, :]])
+
+
+def _flight_from_zero(flight):
+    t, f, w = _flight_arrays(flight)
+    return SimpleNamespace(t=t - t[0], f_H=f, omega_H=w)
+
+
+def optimal_cue(model, dynamics, flight, params: CueOptions | None = None) -> OptimalCueResult:
+    """The offline optimum over the whole flight and a run-out to rest (module docstring);
+    :class:`CueingError` when IPOPT finds none (its return status in the one line)."""
+    opt = params or CueOptions()
     name = _name(flight)
-    ref_t, ref_wp, ref_d, ref_f = flight_reference(flight, opt.perception)
-    _, _, ref_w = _flight_arrays(flight)
-    t_nodes = _grid(ref_t[0], ref_t[-1], opt.step)
+    fl = _flight_from_zero(flight)
+    ref = flight_reference(fl, opt.perception)
+    T = float(fl.t[-1])
+    t_nodes = _grid(0.0, T, opt.step)
+    if opt.runout > 0:
+        t_nodes = np.concatenate([t_nodes, _grid(T, T + opt.runout, opt.runout_step)[1:]])
     if len(t_nodes) > MAX_NODES:
         raise CueingError(f"optimal cueing of {name}: {len(t_nodes)} nodes at step {opt.step:g} s, more than "
                           f"{MAX_NODES}: take a longer step")
     fns = CueFunctions(model, dynamics)
     t_build = time.perf_counter()
-    prob = _Problem(fns, opt, np.diff(t_nodes), opt.max_iter, mpc=False)
+    prob = _Problem(fns, opt, np.diff(t_nodes), opt.max_iter, mpc=False, end_at_rest=opt.runout > 0)
     build = time.perf_counter() - t_build
-    ref = np.vstack([_interp(ref_t, y, t_nodes).T for y in (ref_wp, ref_d, ref_f)])
     X0, U0 = _initial_guess(prob, fns)
-    sol, st, seconds = prob.solve(prob.pack(X0, U0), ref)
+    sol, st, seconds = prob.solve(prob.pack(X0, U0), _references(ref, t_nodes, T))
     status = st.get("return_status", "unknown")
     if status not in SOLVED:
         raise CueingError(f"optimal cueing of {name}: IPOPT returned {status} after {st.get('iter_count', '?')} "
@@ -562,7 +600,10 @@ def optimal_cue(flight, model, dynamics, options: CueOptions | None = None) -> C
     stats = {"solver": "ipopt", "status": status, "iterations": int(st.get("iter_count", 0)),
              "solve_seconds": seconds, "build_seconds": build, "nodes": prob.M, "variables": prob.nw,
              "cost": float(sol["f"])}
-    return _finish("optimal", model, dynamics, opt, t_nodes, X, U, stats, ref_t, ref_f, ref_w, name)
+    notes = (f"optimal cueing (IPOPT, exact Hessian): {status} in {stats['iterations']} iterations, "
+             f"{seconds:.3g} s solve + {build:.3g} s set-up; {prob.M} nodes (step {opt.step:g} s, run-out "
+             f"{opt.runout:g} s at {opt.runout_step:g} s), cost {stats['cost']:.4g}",)
+    return _finish("optimal", model, opt, t_nodes, X, U, stats, T, name, notes)
 
 
 def _advance(fns: CueFunctions, step, x, j, h: float):
@@ -595,18 +636,19 @@ def _max_violation(prob: _Problem, sol, fixed_start: bool) -> float:
     return float(max(np.max(prob.lbg[:g.size] - g, initial=0.0), np.max(g - prob.ubg[:g.size], initial=0.0)))
 
 
-def mpc_cue(flight, model, dynamics, options: CueOptions | None = None, progress=None) -> CueResult:
-    """Receding-horizon cueing (module docstring): one warm-started IPOPT solve per control period;
-    ``stats['step_seconds']`` holds every step's solve time.  :class:`CueingError` when a step has no
-    plan (its own solve failed and the previous plan's horizon is used up): IPOPT's status in the line."""
-    import casadi as ca  # noqa: F401  (the functions below are CasADi's)
-
-    opt = options or CueOptions()
+def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=None) -> OptimalCueResult:
+    """Receding-horizon cueing (module docstring): one warm-started IPOPT solve per control period over the
+    flight, then one solve of the run-out to rest (``options.runout`` s, perception unweighted, at rest at
+    its end); ``stats['step_seconds']`` holds every period's solve time.  :class:`CueingError` (IPOPT's
+    status in the line) when a period has no plan (its own solve failed and the previous plan's horizon
+    is used up) or the run-out finds none."""
+    opt = params or CueOptions()
     name = _name(flight)
-    ref_t, ref_wp, ref_d, ref_f = flight_reference(flight, opt.perception)
-    _, _, ref_w = _flight_arrays(flight)
+    fl = _flight_from_zero(flight)
+    ref = flight_reference(fl, opt.perception)
+    T = float(fl.t[-1])
     Tp = opt.period
-    periods = max(1, int(math.ceil((ref_t[-1] - ref_t[0]) / Tp - 1e-9)))
+    periods = max(1, int(math.ceil(T / Tp - 1e-9)))
     if periods > MAX_PERIODS:
         raise CueingError(f"MPC cueing of {name}: {periods} control periods, more than {MAX_PERIODS}")
     rest = max(0, int(round((opt.horizon - Tp) / opt.mpc_step)))
@@ -620,18 +662,14 @@ def mpc_cue(flight, model, dynamics, options: CueOptions | None = None, progress
     n, nx = prob.n, prob.nx
     X0, U0 = _initial_guess(prob, fns)
     guess = prob.pack(X0, U0)
-    t_nodes = ref_t[0] + Tp * np.arange(periods + 1)
-    t_nodes[-1] = min(t_nodes[-1], ref_t[-1]) if periods > 1 else ref_t[-1]
-    Xs = np.empty((periods + 1, nx))
-    Us = np.empty((periods, n))
+    Xs, Us, t_nodes = [], [], [0.0]
     x = None
     plan = None
     times, iters, statuses = [], [], {}
     fallbacks = 0
-    for i in range(periods):
-        ti = t_nodes[i]
+    while t_nodes[-1] < T - 1e-9:
+        ti = t_nodes[-1]
         tau = ti + offsets
-        ref = np.vstack([_interp(ref_t, y, np.minimum(tau, ref_t[-1])).T for y in (ref_wp, ref_d, ref_f)])
         lbx, ubx = prob.lbx.copy(), prob.ubx.copy()
         if x is not None:                                  # node 0 is the state reached
             lbx[:nx], ubx[:nx] = x, x
@@ -639,12 +677,13 @@ def mpc_cue(flight, model, dynamics, options: CueOptions | None = None, progress
             Xg, Ug = _plan_at(plan, tau)
             Xg[0] = x
             guess = prob.pack(Xg, Ug[:-1])
-        sol, st, seconds = prob.solve(guess, ref, lbx, ubx, fixed_start=x is not None)
+        sol, st, seconds = prob.solve(guess, _references(ref, tau, T), lbx, ubx, fixed_start=x is not None)
         status = st.get("return_status", "unknown")
         statuses[status] = statuses.get(status, 0) + 1
         times.append(seconds)
         iters.append(int(st.get("iter_count", 0)))
-        usable = status in SOLVED or (status == "Maximum_Iterations_Exceeded" and _max_violation(prob, sol, x is not None) < 1e-6)
+        usable = status in SOLVED or (status == "Maximum_Iterations_Exceeded"
+                                      and _max_violation(prob, sol, x is not None) < 1e-6)
         if usable:
             X, U = prob.unpack(sol["x"])
             plan = (tau, X, U)
@@ -655,37 +694,43 @@ def mpc_cue(flight, model, dynamics, options: CueOptions | None = None, progress
                                   "plan covers the next period: no trajectory within the limits found")
         if x is None:
             x = plan[1][0].copy()
-            Xs[0] = x
-        hi = t_nodes[i + 1] - ti
+            Xs.append(x)
+        hi = min(Tp, T - ti)
         _, j = _plan_at(plan, np.array([ti]))
-        Us[i] = j[0]
-        x = _advance(fns, step, x, Us[i], hi)
-        Xs[i + 1] = x
+        Us.append(j[0])
+        x = _advance(fns, step, x, j[0], hi)
+        Xs.append(x)
+        t_nodes.append(ti + hi)
         if progress is not None:
-            progress((i + 1) / periods)
+            progress(min(1.0, (ti + hi) / T))
+    tail = {}
+    if opt.runout > 0:                                     # one solve plans the run-out to rest
+        tt = _grid(T, T + opt.runout, opt.runout_step)
+        stop = _Problem(fns, opt, np.diff(tt), opt.max_iter, mpc=False, end_at_rest=True)
+        lbx, ubx = stop.lbx.copy(), stop.ubx.copy()
+        lbx[:nx], ubx[:nx] = x, x
+        guess = stop.pack(np.tile(x, (stop.M, 1)), np.zeros((stop.M - 1, n)))
+        sol, st, seconds = stop.solve(guess, _references(ref, tt, T), lbx, ubx, fixed_start=True)
+        status = st.get("return_status", "unknown")
+        if status not in SOLVED:
+            raise CueingError(f"MPC cueing of {name}: the run-out to rest: IPOPT returned {status} after "
+                              f"{st.get('iter_count', '?')} iterations: the machine cannot stop within "
+                              f"{opt.runout:g} s (raise the run-out)")
+        X, U = stop.unpack(sol["x"])
+        Xs.extend(X[1:])
+        Us.extend(U)
+        t_nodes.extend(tt[1:])
+        tail = {"runout_status": status, "runout_seconds": seconds, "runout_iterations": int(st.get("iter_count", 0))}
     times_a = np.asarray(times)
-    stats = {"solver": "ipopt", "steps": periods, "period": Tp, "horizon": float(offsets[-1]),
-             "nodes": prob.M, "step_seconds": times_a, "median_seconds": float(np.median(times_a)),
-             "p99_seconds": float(np.percentile(times_a, 99)), "max_seconds": float(times_a.max()),
-             "iterations": np.asarray(iters), "statuses": statuses, "fallbacks": fallbacks,
-             "build_seconds": build}
-    return _finish("mpc", model, dynamics, opt, t_nodes, Xs, Us, stats, ref_t, ref_f, ref_w, name)
-
-
-def closed_loop_check(model, dynamics, traj):
-    """The generated closed loop on ``traj``: the nonlinear plant, the discrete PD tuned along it with
-    the inverse-dynamics feedforward, saturation at the rated torques and the load error of the
-    trajectory's scenario (5 %): ``(run, check)``, :func:`sdt_sym.control.closedloop.check_run`'s
-    check (``check.saturated`` is True if any period clipped a drive at its rating)."""
-    from sdt_sym.control.closedloop import check_run
-    from sdt_sym.control.tuning import tune
-    from sdt_sym.model.options import Feedforward, Plant
-    from sdt_sym.runtime.engine import SimOptions, engine_for
-
-    rows = tune(dynamics.effective_inertia(traj.q), traj.t, model.joint_names, model.lowest_natural_frequency)
-    sc = traj.scenario
-    opt = SimOptions(plant=Plant.NONLINEAR, continuous=False, load=True, saturation=True, amplitude=sc.A,
-                     omega_d=sc.omega_d)
-    run = engine_for(dynamics).run(traj, [r.kp for r in rows], [r.kd for r in rows], Feedforward.INVERSE_DYNAMICS,
-                                   opt, chunk=20_000)
-    return run, check_run(run, None, model)
+    stats = {"solver": "ipopt", "steps": len(times), "period": Tp,
+             "horizon": float(offsets[-1]), "nodes": prob.M, "step_seconds": times_a,
+             "median_seconds": float(np.median(times_a)), "p99_seconds": float(np.percentile(times_a, 99)),
+             "max_seconds": float(times_a.max()), "iterations": np.asarray(iters), "statuses": statuses,
+             "fallbacks": fallbacks, "build_seconds": build, **tail}
+    notes = (f"MPC cueing (IPOPT, exact Hessian, warm-started, at most {opt.mpc_max_iter} iterations a step): "
+             f"{len(times)} steps at {1 / Tp:.4g} Hz over a {offsets[-1]:.3g} s horizon ({prob.M} nodes); step "
+             f"solve time median {1e3 * stats['median_seconds']:.3g} ms, 99th percentile "
+             f"{1e3 * stats['p99_seconds']:.3g} ms, max {1e3 * stats['max_seconds']:.3g} ms against the "
+             f"{1e3 * Tp:.3g} ms period; {fallbacks} steps kept the previous plan; statuses "
+             + ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())),)
+    return _finish("mpc", model, opt, np.asarray(t_nodes), np.asarray(Xs), np.asarray(Us), stats, T, name, notes)

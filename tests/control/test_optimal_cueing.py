@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -21,9 +20,11 @@ from sdt_sym import load_model
 from sdt_sym.control.cues import pilot_cues
 from sdt_sym.control.feasibility import check_limits, motor_series
 from sdt_sym.control.generated import dynamics_for
-from sdt_sym.control.optimal_cueing import (CueFunctions, CueingError, CueOptions, CueWeights, closed_loop_check,
+from sdt_sym.control.cueing import closed_loop, cue, flight_perception, score, sdt_perception
+from sdt_sym.control.optimal_cueing import (CueFunctions, CueingError, CueOptions, CueWeights, OptimalCueResult,
                                             mpc_cue, optimal_cue, perception_casadi)
 from sdt_sym.control.perception import PerceptionParameters, perceive
+from sdt_sym.model.flight import Flight
 from sdt_sym.model.kinematics import chain_frames
 from sdt_sym.model.motion import Trajectory
 
@@ -48,11 +49,23 @@ def bank_entry(duration: float, rate_deg: float = 10.0, ramp: float = 2.0, dt: f
     turn = 9.80665 * np.tan(bank) / 100.0
     f = np.column_stack([0 * t, 0 * t, -1 / np.cos(bank)])
     w = np.column_stack([rate, turn * np.sin(bank), turn * np.cos(bank)])
-    return SimpleNamespace(t=t, f_H=f, omega_H=w, name="bank entry")
+    return Flight(t=t, f_H=f, omega_H=w, name="bank entry", source="bank entry")
 
 
-def rms_error(a, b):
-    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
+def channel_rms(model, dyn, flight, traj=None) -> dict:
+    """cueing.score's RMS per channel of the SDT along ``traj`` (None: the SDT at rest) against the flight."""
+    pf = flight_perception(flight)
+    if traj is None:
+        K = len(flight.t)
+        ps = perceive(flight.t - flight.t[0], np.zeros((K, 3)), np.tile([0.0, 0.0, -1.0], (K, 1)))
+    else:
+        ps = sdt_perception(model, dyn, traj)
+    return {c.key: c.rms for c in score(pf, ps).channels}
+
+
+def rate_and_tilt(rms: dict) -> tuple[float, float]:
+    return (math.hypot(*(rms[f"perceived_{a}_rate"] for a in ("roll", "pitch", "yaw"))),
+            math.hypot(rms["perceived_roll"], rms["perceived_pitch"]))
 
 
 def test_casadi_perception_equals_perception_py():
@@ -96,7 +109,7 @@ def test_cue_functions_equal_the_numeric_cues(sdt, fns):
 def lock_distance(model, q) -> np.ndarray:
     """Angle of the pitch axis from the yaw axis (90 deg: farthest from lock), numpy frames."""
     out = []
-    for qi in q[::50]:
+    for qi in q[::10]:
         fr = chain_frames(model, qi)
         out.append(math.acos(min(1.0, abs(float(fr[1][0][:3, 2] @ fr[3][0][:3, 2])))))
     return np.array(out)
@@ -106,10 +119,13 @@ def assert_honours_limits(model, dyn, res, opt):
     traj = res.traj
     assert np.all(np.diff(traj.t) > 0) and np.allclose(np.diff(traj.t)[:-1], opt.sample)
     assert check_limits(traj, model, dyn) == []
-    assert lock_distance(model, traj.q).min() >= opt.lock_margin * (1 - 1e-6)
-    run, check = closed_loop_check(model, dyn, traj)
-    assert not check.saturated, check.problems
-    assert max(check.peak_torque[k] / check.rated_torque[k] for k in range(model.n)) < 1.0
+    # the lock distance is a constraint at the nodes; between them it may dip by a fraction of it
+    assert lock_distance(model, traj.q).min() >= 0.99 * opt.lock_margin
+    loop = closed_loop(model, dyn, traj)
+    assert not loop.saturated and loop.status == "settled", loop.problems
+    assert min(loop.torque_margin) > 0
+    # it ends at rest, where the closed loop's hold keeps it
+    assert np.abs(traj.qd[-1]).max() < 1e-3 and np.abs(traj.qdd[-1]).max() < 1e-3
 
 
 def test_a_tiny_flight_solves_within_every_limit(sdt, fns):
@@ -118,10 +134,11 @@ def test_a_tiny_flight_solves_within_every_limit(sdt, fns):
     are perceive() of the plan's own cues; its perceived motion is nearer the flight's than rest's."""
     model, dyn = sdt
     flight = bank_entry(4.0)
-    opt = CueOptions(step=0.2)
-    res = optimal_cue(flight, model, dyn, opt)
+    opt = CueOptions(step=0.25, runout=6.0, runout_step=1.0)
+    res = optimal_cue(model, dyn, flight, opt)
     assert res.stats["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-    assert res.traj.t[0] == flight.t[0] and res.traj.t[-1] == pytest.approx(flight.t[-1])
+    assert isinstance(res, OptimalCueResult) and res.traj.t[0] == 0.0
+    assert res.traj.t[-1] == pytest.approx(flight.t[-1] + opt.runout) and res.traj.segments[0][3] == flight.t[-1]
     assert_honours_limits(model, dyn, res, opt)
     # the optimiser's perception states: perceive() on the nodes' cues (tolerance: IPOPT's)
     t, X = res.plan["t"], res.plan["x"]
@@ -137,12 +154,9 @@ def test_a_tiny_flight_solves_within_every_limit(sdt, fns):
     np.testing.assert_allclose(X[:, 18:21] / np.linalg.norm(X[:, 18:21], axis=1)[:, None], per.perceived_down,
                                atol=1e-5)
     # nearer the flight's perceived motion than the SDT at rest, in rate and in the perceived vertical
-    rest = perceive(res.traj.t, np.zeros((len(res.traj.t), 3)), np.tile([0.0, 0.0, -1.0], (len(res.traj.t), 1)))
-    ref = res.reference
-    assert rms_error(res.perception.perceived_velocity, ref.perceived_velocity) < 0.5 * rms_error(
-        rest.perceived_velocity, ref.perceived_velocity)
-    assert rms_error(res.perception.perceived_down, ref.perceived_down) < 0.5 * rms_error(
-        rest.perceived_down, ref.perceived_down)
+    # (cueing.score on the 1 ms trajectory)
+    mine, rest = rate_and_tilt(channel_rms(model, dyn, flight, res.traj)), rate_and_tilt(channel_rms(model, dyn, flight))
+    assert mine[0] < 0.5 * rest[0] and mine[1] < 0.5 * rest[1]
 
 
 def test_mpc_records_every_step_and_honours_every_limit(sdt):
@@ -150,17 +164,18 @@ def test_mpc_records_every_step_and_honours_every_limit(sdt):
     (as above), nearer the flight's perceived rate than rest."""
     model, dyn = sdt
     flight = bank_entry(2.0, ramp=1.5)
-    opt = CueOptions(horizon=1.5)
-    res = mpc_cue(flight, model, dyn, opt)
+    opt = CueOptions(horizon=1.5, runout=6.0, runout_step=1.0)
+    res = mpc_cue(model, dyn, flight, opt)
     st = res.stats
     assert st["steps"] == 40 and len(st["step_seconds"]) == 40 and np.all(st["step_seconds"] > 0)
     assert st["median_seconds"] <= st["p99_seconds"] <= st["max_seconds"]
     assert sum(st["statuses"].values()) == 40
-    np.testing.assert_allclose(np.diff(res.plan["t"]), opt.period)
+    np.testing.assert_allclose(np.diff(res.plan["t"][:41]), opt.period)
+    np.testing.assert_allclose(np.diff(res.plan["t"][40:]), opt.runout_step)
+    assert st["runout_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
     assert_honours_limits(model, dyn, res, opt)
-    rest = np.zeros_like(res.reference.perceived_velocity)
-    assert rms_error(res.perception.perceived_velocity, res.reference.perceived_velocity) < 0.5 * rms_error(
-        rest, res.reference.perceived_velocity)
+    mine, rest = rate_and_tilt(channel_rms(model, dyn, flight, res.traj)), rate_and_tilt(channel_rms(model, dyn, flight))
+    assert mine[0] < 0.5 * rest[0] and mine[1] < 0.5 * rest[1]
 
 
 def test_an_infeasible_problem_is_one_line_with_ipopts_status(sdt):
@@ -170,11 +185,11 @@ def test_an_infeasible_problem_is_one_line_with_ipopts_status(sdt):
     joints[2] = dataclasses.replace(joints[2], q_limits=(math.radians(85), math.radians(89)))
     bad = dataclasses.replace(model, joints=tuple(joints))
     with pytest.raises(CueingError) as err:
-        optimal_cue(bank_entry(1.0), bad, dyn, CueOptions(step=0.25))
+        optimal_cue(bad, dyn, bank_entry(1.0), CueOptions(step=0.25, runout=0.0))
     msg = str(err.value)
     assert "\n" not in msg and "IPOPT returned Infeasible_Problem_Detected" in msg and "bank entry" in msg
     with pytest.raises(CueingError, match="IPOPT returned Maximum_Iterations_Exceeded"):
-        optimal_cue(bank_entry(1.0), model, dyn, CueOptions(step=0.25, max_iter=1))
+        optimal_cue(model, dyn, bank_entry(1.0), CueOptions(step=0.25, runout=0.0, max_iter=1))
 
 
 @pytest.mark.parametrize("kwargs, field", [({"step": 0.0}, "step"), ({"margin": 0.6}, "margin"),
@@ -189,7 +204,6 @@ def test_bad_options_are_one_line(kwargs, field):
 
 def test_a_bad_flight_is_one_line(sdt):
     model, dyn = sdt
-    f = bank_entry(1.0)
-    f.t = f.t[::-1].copy()
+    f = dataclasses.replace(bank_entry(1.0), t=bank_entry(1.0).t[::-1].copy())
     with pytest.raises(CueingError, match="must increase strictly"):
-        optimal_cue(f, model, dyn)
+        optimal_cue(model, dyn, f)
