@@ -1,14 +1,16 @@
 """Optimal motion cueing for the SDT: the joint trajectory whose perceived motion is nearest a flight's.
 
-    from sdt_sym.control.optimal_cueing import optimal_cue, mpc_cue, CueOptions, CueWeights, CueingError
-    res = optimal_cue(flight, model, dynamics, CueOptions())     # the whole profile at once
-    res = mpc_cue(flight, model, dynamics, CueOptions())         # receding horizon, one solve per period
-    # flight: t (N,) s, f_H (N, 3) specific force in the head frame H in g (at rest (0, 0, -1)),
-    #   omega_H (N, 3) the head's roll, pitch and yaw rates about x, y, z of H, rad/s
-    # res: CueResult with .traj (a Trajectory: t, q, qd, qdd sampled at options.sample, the shape
-    #   `sdt-gen trajectory` writes), .plan (the solver's grid: t, states, jerks), .stats (solver
-    #   statistics: status, iterations, seconds; MPC: per-step solve times), .perception (the SDT's
-    #   perceived motion along .traj) and .reference (the flight's)
+    from sdt_sym.control.optimal_cueing import optimal_cue, mpc_cue, CueOptions, CueWeights, perception_error
+    res = optimal_cue(model, dynamics, flight, CueOptions())     # the whole profile at once
+    res = mpc_cue(model, dynamics, flight, CueOptions())         # receding horizon, one solve per period
+    # flight: a sdt_sym.model.flight.Flight (t (N,) s, f_H (N, 3) specific force in the head frame H in g,
+    #   (0, 0, -1) at rest, omega_H (N, 3) roll, pitch, yaw rates about x, y, z of H in rad/s)
+    # res: OptimalCueResult, a sdt_sym.control.cueing.CueResult: .traj (CabinTrajectory from t = 0 at
+    #   options.sample: q, qd, qdd, the attitude of H in the arm's level frame, G command and level; the
+    #   flight then a run-out to rest), .notes (one line each), .plan (the solver's grid: t, states,
+    #   jerks), .stats (status, iterations, seconds; MPC: step_seconds, the solve time of every period)
+
+docs/cueing.md documents the problem, the options and the weights.
 
 The perception model is :mod:`sdt_sym.control.perception`'s (docs/perception.md): per head axis the
 canal filter ``tau_i s / (tau_i s + 1) * tau_a s / (tau_a s + 1)`` (two first-order low-pass states
@@ -43,11 +45,11 @@ The optimal control problem, on a grid of nodes ``t_k`` (step ``options.step``):
   acceleration within qdd_max, the joint-angle limits, the motor torque of eq. (2)
   ``tau_m = J_m r qdd + tau(q, qd, qdd) / r + B r qd`` within the rated torque (tau of the generated
   inverse dynamics), each reduced by ``options.margin`` (room for the closed loop's PD and for the
-  torque between nodes), and the gimbal-lock distance: the angle of the pitch axis from the yaw
-  axis' plane ... ``1 - (w_yaw . w_pitch)^2 >= sin^2(lock_margin)`` (cos q3 of
-  :mod:`sdt_sym.control.cabin` at least sin(lock_margin) from lock);
+  torque between nodes), and the gimbal-lock distance ``1 - (w_yaw . w_pitch)^2 >= sin^2(lock_margin)``
+  (w the joint axes: cos^2 q3 of :mod:`sdt_sym.control.cabin`, q3 the middle gimbal);
 * start at rest (qd = qdd = 0) at angles the optimiser chooses (within the limits), the perception
-  states adapted to it (canals 0, v = -f), as ``perceive`` starts; the end free.
+  states adapted to it (canals 0, v = -f), as ``perceive`` starts; after the flight a run-out
+  (``options.runout``, perception unweighted, a weight on the joints' speed) that ends at rest.
 
 IPOPT solves it, with the exact Hessian of the expanded SX problem; the constraint Jacobians are
 CasADi's derivatives of the generated functions.  :func:`mpc_cue` solves the same problem over a
@@ -56,7 +58,7 @@ period (``options.period``): its first interval is one period, the rest ``option
 long; each solve is warm-started from the previous one shifted by a period, with an iteration
 cap, and the first period of its plan is applied.  A solve that returns no usable plan keeps the
 previous one's next period (counted as a fallback); a step with no plan left raises
-:class:`CueingError`.
+:class:`CueingError`.  After the flight one offline-style solve plans the run-out to rest.
 
 An infeasible or diverging solve raises :class:`CueingError`, one line with IPOPT's return status.
 """
@@ -74,7 +76,7 @@ from sdt_sym.control.perception import PerceptionParameters, perceive
 from sdt_sym.model.kinematics import link_transforms
 
 __all__ = ["CueFunctions", "CueOptions", "CueWeights", "CueingError", "OptimalCueResult",
-           "flight_reference", "mpc_cue", "optimal_cue", "perception_casadi", "perception_start", "perception_step"]
+           "flight_reference", "mpc_cue", "optimal_cue", "perception_error", "perception_casadi", "perception_start", "perception_step"]
 
 _DEG = math.pi / 180.0
 #: The most nodes an offline problem may have (bounds its memory and time; coarsen ``step`` beyond it).
@@ -98,7 +100,7 @@ class CueWeights:
 
     rate: float = 1.0
     tilt: float = 1.0
-    force: float = 0.1
+    force: float = 1.0
     force_scale: float = 0.1
     jerk: float = 1e-4
     rest: float = 1.0
@@ -734,3 +736,24 @@ def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=
              f"{1e3 * Tp:.3g} ms period; {fallbacks} steps kept the previous plan; statuses "
              + ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())),)
     return _finish("mpc", model, opt, np.asarray(t_nodes), np.asarray(Xs), np.asarray(Us), stats, T, name, notes)
+
+
+def perception_error(score, weights: CueWeights | None = None, params: PerceptionParameters | None = None) -> float:
+    """One number for a :class:`sdt_sym.control.cueing.Score`: the cost's weighting of its channels' RMS,
+    ``sqrt(rate sum_i (rms_i / rotation_threshold_i)^2 + tilt sum_j (rms_j / tilt_threshold)^2
+    + force sum_k (rms_k / force_scale)^2)`` over the perceived roll, pitch and yaw rates, the perceived
+    roll and pitch of the vertical and Gx, Gy, Gz (:class:`CueWeights`; in just-noticeable differences
+    for the perceived channels).  The offline optimum minimises (the mean square of) the same channels on
+    its grid; this is computed from the score, on the trajectory sampled at 1 ms, through
+    ``pilot_cues`` and ``perceive``."""
+    w = weights or CueWeights()
+    p = params or PerceptionParameters()
+    rms = {c.key: c.rms for c in score.channels}
+    total = 0.0
+    for i, a in enumerate(("roll", "pitch", "yaw")):
+        total += w.rate * (math.radians(rms[f"perceived_{a}_rate"]) / p.rotation_threshold[i]) ** 2
+    for a in ("roll", "pitch"):
+        total += w.tilt * (math.radians(rms[f"perceived_{a}"]) / p.tilt_threshold) ** 2
+    for a in ("Gx", "Gy", "Gz"):
+        total += w.force * (rms[a] / w.force_scale) ** 2
+    return math.sqrt(total)

@@ -1,0 +1,131 @@
+"""Optimal and receding-horizon (MPC) cueing against the classical washout, per bundled flight.
+
+    python -m benchmarks.cueing              # writes benchmarks/cueing_results.md
+
+Per bundled flight (``sdt_sym/flights``), in one run: the classical washout
+(:func:`sdt_sym.control.cueing.washout`), the offline optimum (:func:`sdt_sym.control.optimal_cueing.optimal_cue`)
+and MPC (:func:`~sdt_sym.control.optimal_cueing.mpc_cue`) with their defaults, each scored the same way:
+``cueing.score`` of the perception model on the flight's cues against the SDT's along the 1 ms
+trajectory (``pilot_cues``, ``perceive``), reduced to one number by
+:func:`~sdt_sym.control.optimal_cueing.perception_error` (the cost's default weights, in just-noticeable
+differences); the ratios to the washout's on the same flight.  Every trajectory is checked against every
+limit and rating (``cueing.check_trajectory``) and run through the nonlinear closed loop with saturation
+(``cueing.closed_loop``).  Times: the offline solve (set-up of the NLP and its derivatives, and IPOPT)
+and each MPC step's solve, wall clock; the machine is shared, so the figures are those of a loaded
+machine (the load average is printed).
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sdt_sym import load_model
+from sdt_sym.control.cueing import check_trajectory, closed_loop, flight_perception, score, sdt_perception, washout
+from sdt_sym.control.generated import dynamics_for
+from sdt_sym.control.optimal_cueing import CueOptions, mpc_cue, optimal_cue, perception_error
+from sdt_sym.model.flight import bundled_flights, load_flight
+
+from .harness import machine
+
+HERE = Path(__file__).resolve().parent
+GOAL_OPTIMAL, GOAL_MPC = 0.5, 0.7
+
+
+def evaluate(model, dyn, flight, res):
+    sc = score(flight_perception(flight), sdt_perception(model, dyn, res.traj))
+    violations = check_trajectory(model, dyn, res.traj)
+    loop = closed_loop(model, dyn, res.traj)
+    return perception_error(sc), sc, violations, loop
+
+
+def main(argv=None) -> int:
+    names = (argv if argv is not None else sys.argv[1:]) or bundled_flights()
+    model = load_model("sdt")
+    dyn = dynamics_for(model)
+    opt = CueOptions()
+    rows, channel_rows, timing, checks = [], [], [], []
+    load0 = os.getloadavg()
+    for name in names:
+        flight = load_flight(name)
+        out = {}
+        for method in ("washout", "optimal", "mpc"):
+            t0 = time.perf_counter()
+            res = {"washout": lambda: washout(model, dyn, flight), "optimal": lambda: optimal_cue(model, dyn, flight, opt),
+                   "mpc": lambda: mpc_cue(model, dyn, flight, opt)}[method]()
+            wall = time.perf_counter() - t0
+            err, sc, violations, loop = evaluate(model, dyn, flight, res)
+            out[method] = (res, err, sc, wall)
+            checks.append(f"| {name} | {method} | {res.traj.t[-1]:.1f} | {len(violations)} | {loop.status} | "
+                          f"{'yes' if loop.saturated else 'no'} | "
+                          + ", ".join("n/a" if m is None else f"{100 * m:.1f}" for m in loop.torque_margin) + " |")
+            print(checks[-1], file=sys.stderr, flush=True)
+            channel_rows.append(f"| {name} | {method} | " + " | ".join(f"{c.rms:.3g}" for c in sc.channels)
+                                + f" | {err:.3g} |")
+        ew = out["washout"][1]
+        ro, rm = out["optimal"][1] / ew, out["mpc"][1] / ew
+        rows.append(f"| {name} | {flight.duration:.0f} | {ew:.3g} | {out['optimal'][1]:.3g} | {ro:.3f} "
+                    f"{'yes' if ro <= GOAL_OPTIMAL else 'NO'} | {out['mpc'][1]:.3g} | {rm:.3f} "
+                    f"{'yes' if rm <= GOAL_MPC else 'NO'} |")
+        print(rows[-1], file=sys.stderr, flush=True)
+        so, sm = out["optimal"][0].stats, out["mpc"][0].stats
+        steps = sm["step_seconds"]
+        timing.append(f"| {name} | {flight.duration:.0f} | {so['build_seconds']:.2f} | {so['solve_seconds']:.2f} | "
+                      f"{so['iterations']} | {out['optimal'][3]:.1f} | {len(steps)} | {1e3 * np.median(steps):.1f} | "
+                      f"{1e3 * np.percentile(steps, 99):.1f} | {1e3 * steps.max():.1f} | {1e3 * sm['period']:.0f} | "
+                      f"{'yes' if np.percentile(steps, 99) < sm['period'] else 'NO'} | {np.median(sm['iterations']):.0f} / "
+                      f"{sm['iterations'].max()} | {sm['fallbacks']} | {out['mpc'][3]:.1f} |")
+        print(timing[-1], file=sys.stderr, flush=True)
+    load1 = os.getloadavg()
+    channels = ["perceived roll rate [deg/s]", "perceived pitch rate [deg/s]", "perceived yaw rate [deg/s]",
+                "perceived roll [deg]", "perceived pitch [deg]", "Gx [g]", "Gy [g]", "Gz [g]"]
+    w = opt.weights
+    lines = [
+        "# Optimal and MPC cueing against the classical washout", "",
+        f"Machine: {machine()}. Load average (1, 5, 15 min) {', '.join(f'{x:.2f}' for x in load0)} at the start, "
+        f"{', '.join(f'{x:.2f}' for x in load1)} at the end: the machine (2 cores) was shared with other work, so "
+        "the times are those of a loaded machine; the ratios come from one run.", "",
+        "Written by `python -m benchmarks.cueing`. Every method with its defaults (`WashoutParameters()`, "
+        f"`CueOptions()`: step {opt.step:g} s, margin {opt.margin:g}, lock margin {math.degrees(opt.lock_margin):g} deg; "
+        f"MPC at {1 / opt.period:g} Hz over {opt.horizon:g} s, steps of {opt.mpc_step:g} s after the first period, "
+        f"at most {opt.mpc_max_iter} IPOPT iterations a step; run-out {opt.runout:g} s).", "",
+        "## Perception error", "",
+        "`perception_error`: sqrt(sum over the perceived roll, pitch and yaw rates of (RMS / 2 deg/s)^2 + sum "
+        "over the perceived roll and pitch of the vertical of (RMS / 1.66 deg)^2 + "
+        f"{w.force:g} x sum over Gx, Gy, Gz of (RMS / {w.force_scale:g} g)^2), the RMS being `cueing.score`'s "
+        "(SDT minus flight over the flight's time, head frame H; the perception model of docs/perception.md "
+        "on both). Goal: optimal at most 0.5 of the washout's, MPC at most 0.7.", "",
+        "| flight | duration [s] | washout | optimal | optimal / washout (goal <= 0.5) | MPC | MPC / washout "
+        "(goal <= 0.7) |", "|---|---|---|---|---|---|---|", *rows, "",
+        "Per channel, the RMS of SDT minus flight:", "",
+        "| flight | method | " + " | ".join(channels) + " | perception error |",
+        "|---|---|" + "---|" * (len(channels) + 1), *channel_rows, "",
+        "## Solve times", "",
+        "Offline: set-up (the NLP, its Jacobian and Hessian from CasADi's derivatives of the generated functions, "
+        "expanded to SX) and IPOPT's solve, s; wall: the whole call including the 1 ms sampling. MPC: each "
+        "control period's IPOPT solve (wall clock), ms, against the control period; iterations median / max; "
+        "fallbacks: periods whose solve gave no usable plan (the previous plan's next period applied).", "",
+        "| flight | duration [s] | offline set-up [s] | offline solve [s] | iterations | offline wall [s] | MPC steps "
+        "| median [ms] | p99 [ms] | max [ms] | period [ms] | p99 < period | iterations | fallbacks | MPC wall [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|", *timing, "",
+        "## Limits and the closed loop", "",
+        "Every trajectory (1 ms, the run-out to rest included) against every limit and rating "
+        "(`check_limits`: joint speed and acceleration, motor speed and torque of eq. (2)), and the nonlinear "
+        "closed loop (generated PD with the inverse-dynamics feedforward, saturation at the rated torques, the "
+        "cabin scenario's load error), its status after a hold and whether any period saturated; torque margin "
+        "1 - peak / rating per joint (planetary, yaw, roll, pitch), %.", "",
+        "| flight | method | duration [s] | limits exceeded | closed loop | saturated | torque margin [%] |",
+        "|---|---|---|---|---|---|---|", *checks, ""]
+    if list(names) == bundled_flights():
+        (HERE / "cueing_results.md").write_text("\n".join(lines))
+    else:
+        print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
