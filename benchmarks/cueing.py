@@ -73,10 +73,11 @@ def main(argv=None) -> int:
                     f"{'yes' if rm <= GOAL_MPC else 'NO'} |")
         print(rows[-1], file=sys.stderr, flush=True)
         so, sm = out["optimal"][0].stats, out["mpc"][0].stats
-        steps = sm["step_seconds"]
+        steps, cpu = sm["step_seconds"], sm["step_cpu_seconds"]
         timing.append(f"| {name} | {flight.duration:.0f} | {so['build_seconds']:.2f} | {so['solve_seconds']:.2f} | "
                       f"{so['iterations']} | {out['optimal'][3]:.1f} | {len(steps)} | {1e3 * np.median(steps):.1f} | "
-                      f"{1e3 * np.percentile(steps, 99):.1f} | {1e3 * steps.max():.1f} | {1e3 * sm['period']:.0f} | "
+                      f"{1e3 * np.percentile(steps, 99):.1f} | {1e3 * steps.max():.1f} | {1e3 * np.median(cpu):.1f} | "
+                      f"{1e3 * np.percentile(cpu, 99):.1f} | {1e3 * sm['period']:.0f} | "
                       f"{'yes' if np.percentile(steps, 99) < sm['period'] else 'NO'} | {np.median(sm['iterations']):.0f} / "
                       f"{sm['iterations'].max()} | {sm['fallbacks']} | {out['mpc'][3]:.1f} |")
         print(timing[-1], file=sys.stderr, flush=True)
@@ -105,13 +106,16 @@ def main(argv=None) -> int:
         "| flight | method | " + " | ".join(channels) + " | perception error |",
         "|---|---|" + "---|" * (len(channels) + 1), *channel_rows, "",
         "## Solve times", "",
-        "Offline: set-up (the NLP, its Jacobian and Hessian from CasADi's derivatives of the generated functions, "
-        "expanded to SX) and IPOPT's solve, s; wall: the whole call including the 1 ms sampling. MPC: each "
-        "control period's IPOPT solve (wall clock), ms, against the control period; iterations median / max; "
-        "fallbacks: periods whose solve gave no usable plan (the previous plan's next period applied).", "",
+        "Offline: set-up (the NLP over mapped SX functions of the generated ones, with CasADi's derivatives) and "
+        "IPOPT's solve, s; wall: the whole call including the 1 ms sampling. MPC (its NLP expanded to SX): each "
+        "control period's IPOPT solve, ms, wall clock (the real-time criterion) and the process's CPU time (what "
+        "the step costs on a core of its own; the machine was shared), against the control period; iterations "
+        "median / max; fallbacks: periods whose solve gave no usable plan (the previous plan's next period "
+        "applied).", "",
         "| flight | duration [s] | offline set-up [s] | offline solve [s] | iterations | offline wall [s] | MPC steps "
-        "| median [ms] | p99 [ms] | max [ms] | period [ms] | p99 < period | iterations | fallbacks | MPC wall [s] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|", *timing, "",
+        "| median [ms] | p99 [ms] | max [ms] | CPU median [ms] | CPU p99 [ms] | period [ms] | p99 < period | iterations "
+        "| fallbacks | MPC wall [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|", *timing, "",
         "## Limits and the closed loop", "",
         "Every trajectory (1 ms, the run-out to rest included) against every limit and rating "
         "(`check_limits`: joint speed and acceleration, motor speed and torque of eq. (2)), and the nonlinear "

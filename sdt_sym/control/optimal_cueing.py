@@ -45,8 +45,9 @@ The optimal control problem, on a grid of nodes ``t_k`` (step ``options.step``):
   acceleration within qdd_max, the joint-angle limits, the motor torque of eq. (2)
   ``tau_m = J_m r qdd + tau(q, qd, qdd) / r + B r qd`` within the rated torque (tau of the generated
   inverse dynamics), each reduced by ``options.margin`` (room for the closed loop's PD and for the
-  torque between nodes), and the gimbal-lock distance ``1 - (w_yaw . w_pitch)^2 >= sin^2(lock_margin)``
-  (w the joint axes: cos^2 q3 of :mod:`sdt_sym.control.cabin`, q3 the middle gimbal);
+  torque between nodes), and the gimbal-lock distance ``cos q3 >= sin(lock_margin)``, q3 the middle
+  gimbal (:mod:`sdt_sym.control.cabin`), cos q3 = (w_yaw x w_roll) . w_pitch of the joint axes: signed,
+  so that the gimbals stay on one branch and cannot cross lock between nodes;
 * start at rest (qd = qdd = 0) at angles the optimiser chooses (within the limits), the perception
   states adapted to it (canals 0, v = -f), as ``perceive`` starts; after the flight a run-out
   (``options.runout``, perception unweighted, a weight on the joints' speed) that ends at rest.
@@ -73,7 +74,7 @@ import numpy as np
 
 from sdt_sym.control.cueing import CueingError, CueResult
 from sdt_sym.control.perception import PerceptionParameters, perceive
-from sdt_sym.model.kinematics import link_transforms
+from sdt_sym.model.kinematics import chain_frames, link_transforms
 
 __all__ = ["CueFunctions", "CueOptions", "CueWeights", "CueingError", "OptimalCueResult",
            "flight_reference", "mpc_cue", "optimal_cue", "perception_error", "perception_casadi", "perception_start", "perception_step"]
@@ -171,8 +172,7 @@ class CueFunctions:
     """The SDT's cues and limits as CasADi SX functions of the joint state (module docstring).
 
     ``cues(q, qd, qdd) -> (f_H [g], omega_H [rad/s])``; ``motor_torque(q, qd, qdd) -> tau_m`` (eq. 2,
-    motor side, N m); ``lock(q) -> 1 - (w_yaw . w_pitch)^2`` (cos^2 of the middle gimbal's angle
-    from lock)."""
+    motor side, N m); ``lock(q) -> cos q3`` (the middle gimbal's angle: 0 at lock, 1 at home)."""
 
     def __init__(self, model, dynamics):
         import casadi as ca
@@ -210,8 +210,12 @@ class CueFunctions:
         tau = inverse(q, qd, qdd)
         tau_m = ca.DM(jm * r) * qdd + tau / ca.DM(r) + ca.DM(b * r) * qd
         self.motor_torque = ca.Function("motor_torque", [q, qd, qdd], [tau_m], ["q", "qd", "qdd"], ["tau_m"])
-        w1, w3 = z[1], z[3]
-        self.lock = ca.Function("lock", [q], [1 - ca.dot(w1, w3) ** 2], ["q"], ["cos2"])
+        # cos q3 of the middle gimbal, signed: the pitch axis' component along w_yaw x w_roll, which is
+        # +-1 at q = 0 (its sign there taken as +); it is 0 at gimbal lock, so keeping it above
+        # sin(lock_margin) at the nodes also keeps the gimbals on one branch (no crossing of lock between them)
+        home = chain_frames(model, np.zeros(n))
+        s0 = float(np.sign(np.cross(home[1][0][:3, 2], home[2][0][:3, 2]) @ home[3][0][:3, 2]))
+        self.lock = ca.Function("lock", [q], [s0 * ca.dot(ca.cross(z[1], z[2]), z[3])], ["q"], ["cos_q3"])
         self.rating = np.array([j.actuator.rated_torque if j.actuator.rated_torque else math.inf
                                 for j in model.joints])
         speed = []
@@ -425,7 +429,9 @@ class _Problem:
             ipopt.update(MPC_IPOPT)
             ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                           "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-3})
-        self.solver = ca.nlpsol("cueing", "ipopt", nlp, {"ipopt": ipopt, "print_time": False, "expand": True,
+        # expanded to SX for the small MPC problem (fastest per solve); offline the MX graph of mapped SX
+        # functions (its set-up grows far less with the number of nodes than the expanded Hessian's)
+        self.solver = ca.nlpsol("cueing", "ipopt", nlp, {"ipopt": ipopt, "print_time": False, "expand": mpc,
                                                           "error_on_fail": False})
         self.cost = ca.Function("cost", [w, ca.vec(P)], [J])
         # bounds
@@ -445,7 +451,7 @@ class _Problem:
         self.lbx = np.concatenate([lo.ravel(order="F"), np.full(nU, -np.inf)])
         self.ubx = np.concatenate([hi.ravel(order="F"), np.full(nU, np.inf)])
         ng_eq = self.ng["joint"] + self.ng["perc"]
-        lock = math.sin(options.lock_margin) ** 2
+        lock = math.sin(options.lock_margin)
         self.lbg = np.concatenate([np.zeros(ng_eq), np.full(self.ng["tau"], -(1 - m)), np.full(self.ng["lock"], lock),
                                    np.zeros(3)])
         self.ubg = np.concatenate([np.zeros(ng_eq), np.full(self.ng["tau"], 1 - m), np.full(self.ng["lock"], np.inf),
@@ -470,10 +476,11 @@ class _Problem:
                     ubx=self.ubx if ubx is None else ubx, lbg=lbg, ubg=ubg)
         if lam_x is not None:
             args.update(lam_x0=lam_x, lam_g0=lam_g)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sol = self.solver(**args)
         seconds = time.perf_counter() - t0
-        st = self.solver.stats()
+        st = dict(self.solver.stats())
+        st["cpu_seconds"] = time.process_time() - c0
         return sol, st, seconds
 
 
@@ -667,7 +674,7 @@ def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=
     Xs, Us, t_nodes = [], [], [0.0]
     x = None
     plan = None
-    times, iters, statuses = [], [], {}
+    times, cpu, iters, statuses = [], [], [], {}
     fallbacks = 0
     while t_nodes[-1] < T - 1e-9:
         ti = t_nodes[-1]
@@ -683,6 +690,7 @@ def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=
         status = st.get("return_status", "unknown")
         statuses[status] = statuses.get(status, 0) + 1
         times.append(seconds)
+        cpu.append(st["cpu_seconds"])
         iters.append(int(st.get("iter_count", 0)))
         usable = status in SOLVED or (status == "Maximum_Iterations_Exceeded"
                                       and _max_violation(prob, sol, x is not None) < 1e-6)
@@ -727,7 +735,8 @@ def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=
     stats = {"solver": "ipopt", "steps": len(times), "period": Tp,
              "horizon": float(offsets[-1]), "nodes": prob.M, "step_seconds": times_a,
              "median_seconds": float(np.median(times_a)), "p99_seconds": float(np.percentile(times_a, 99)),
-             "max_seconds": float(times_a.max()), "iterations": np.asarray(iters), "statuses": statuses,
+             "max_seconds": float(times_a.max()), "step_cpu_seconds": np.asarray(cpu),
+             "iterations": np.asarray(iters), "statuses": statuses,
              "fallbacks": fallbacks, "build_seconds": build, **tail}
     notes = (f"MPC cueing (IPOPT, exact Hessian, warm-started, at most {opt.mpc_max_iter} iterations a step): "
              f"{len(times)} steps at {1 / Tp:.4g} Hz over a {offsets[-1]:.3g} s horizon ({prob.M} nodes); step "

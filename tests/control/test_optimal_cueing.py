@@ -100,10 +100,11 @@ def test_cue_functions_equal_the_numeric_cues(sdt, fns):
     tau = np.asarray(fns.motor_torque.map(K)(q.T, qd.T, qdd.T)).T
     np.testing.assert_allclose(tau, motor_series(traj, model, dyn)["tau_m"], rtol=1e-10, atol=1e-8)
     lock = np.asarray(fns.lock.map(K)(q.T)).ravel()
-    ref = [1 - float(chain_frames(model, qi)[1][0][:3, 2] @ chain_frames(model, qi)[3][0][:3, 2]) ** 2 for qi in q]
-    np.testing.assert_allclose(lock, ref, atol=1e-12)
-    # on the SDT the measure is cos^2 of the roll gimbal (lock at roll = +-90 deg, docs/cabin-format.md)
-    np.testing.assert_allclose(lock, np.cos(q[:, 2]) ** 2, atol=1e-12)
+    # |cos q3| = |w_yaw x w_pitch| of the numpy joint frames (0 when the pitch axis is along the yaw axis)
+    far = [np.linalg.norm(np.cross(fr[1][0][:3, 2], fr[3][0][:3, 2])) for fr in (chain_frames(model, qi) for qi in q)]
+    np.testing.assert_allclose(np.abs(lock), far, atol=1e-12)
+    # on the SDT it is cos of the roll joint (lock at roll = +-90 deg, docs/cabin-format.md), sign included
+    np.testing.assert_allclose(lock, np.cos(q[:, 2]), atol=1e-12)
 
 
 def lock_distance(model, q) -> np.ndarray:
@@ -119,8 +120,10 @@ def assert_honours_limits(model, dyn, res, opt):
     traj = res.traj
     assert np.all(np.diff(traj.t) > 0) and np.allclose(np.diff(traj.t)[:-1], opt.sample)
     assert check_limits(traj, model, dyn) == []
-    # the lock distance is a constraint at the nodes; between them it may dip by a fraction of it
+    # the lock distance is a constraint at the nodes; between them it may dip by a fraction of it; the
+    # gimbals stay on branch 1 (|roll| < 90 deg: the washout's, cabin.solve_gimbals)
     assert lock_distance(model, traj.q).min() >= 0.99 * opt.lock_margin
+    assert np.cos(traj.q[:, 2]).min() > 0
     loop = closed_loop(model, dyn, traj)
     assert not loop.saturated and loop.status == "settled", loop.problems
     assert min(loop.torque_margin) > 0
