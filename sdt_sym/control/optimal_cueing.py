@@ -126,7 +126,9 @@ class CueOptions:
     ``period`` (the control period, 0.05 s = 20 Hz), ``mpc_step`` (the horizon's steps after the
     first period, 0.25 s), ``mpc_max_iter`` (IPOPT's cap per step, 30).  Both, ``runout`` (30 s)
     after the flight at ``runout_step`` (0.5 s) brings the machine to rest (0: the plan ends with the
-    flight, moving)."""
+    flight, moving).  ``start``: the offline solve's initial guess, ``"washout"`` (the classical
+    washout's trajectory of the same flight, :func:`sdt_sym.control.cueing.washout`; from rest where it
+    has none) or ``"rest"``."""
 
     step: float = 0.1
     sample: float = 0.001
@@ -140,6 +142,7 @@ class CueOptions:
     mpc_max_iter: int = 30
     runout: float = 30.0
     runout_step: float = 0.5
+    start: str = "washout"
     weights: CueWeights = field(default_factory=CueWeights)
     perception: PerceptionParameters = field(default_factory=PerceptionParameters)
 
@@ -150,6 +153,8 @@ class CueOptions:
                 raise ValueError(f"cueing option {name} must be a finite number > 0, not {v!r}")
         if isinstance(self.margin, bool) or not (0 <= self.margin < 0.5):
             raise ValueError(f"cueing option margin must be in [0, 0.5), not {self.margin!r}")
+        if self.start not in ("washout", "rest"):
+            raise ValueError(f"cueing option start must be 'washout' or 'rest', not {self.start!r}")
         if isinstance(self.runout, bool) or not isinstance(self.runout, (int, float)) or not (
                 math.isfinite(self.runout) and self.runout >= 0):
             raise ValueError(f"cueing option runout must be a finite number >= 0, not {self.runout!r}")
@@ -493,6 +498,24 @@ def _initial_guess(prob: _Problem, fns: CueFunctions):
     return np.tile(x, (M, 1)), np.zeros((M - 1, n))
 
 
+def _guess_from(traj, prob: _Problem, fns: CueFunctions, options: CueOptions, t_nodes):
+    """The nodes' states along another trajectory (the washout's): q, qd, qdd interpolated at the nodes
+    (held past its end), the perception states by :func:`perception_step` on their cues, the jerks the
+    differences of qdd."""
+    n = prob.n
+    cols = [_interp(traj.t, y, t_nodes) for y in (traj.q, traj.qd, traj.qdd)]
+    q, qd, qdd = cols
+    qdd[0] = qd[0] = 0.0
+    f, w = (np.asarray(y).T for y in fns.cues.map(len(t_nodes))(q.T, qd.T, qdd.T))
+    step, _ = perception_step(options.perception)
+    S = np.empty((len(t_nodes), NS))
+    S[0] = perception_start(w[0], f[0])
+    for k in range(1, len(t_nodes)):
+        S[k] = np.asarray(step(S[k - 1], w[k - 1], w[k], f[k - 1], f[k], t_nodes[k] - t_nodes[k - 1])).ravel()
+    U = np.diff(qdd, axis=0) / np.diff(t_nodes)[:, None]
+    return np.column_stack([q, qd, qdd, S]), U.reshape(-1, n)
+
+
 #: IPOPT options added for the receding horizon, after its warm start (empty: IPOPT's defaults).
 MPC_IPOPT: dict = {}
 
@@ -599,7 +622,16 @@ def optimal_cue(model, dynamics, flight, params: CueOptions | None = None) -> Op
     t_build = time.perf_counter()
     prob = _Problem(fns, opt, np.diff(t_nodes), opt.max_iter, mpc=False, end_at_rest=opt.runout > 0)
     build = time.perf_counter() - t_build
+    start = "rest"
     X0, U0 = _initial_guess(prob, fns)
+    if opt.start == "washout":
+        from sdt_sym.control.cueing import washout
+
+        try:
+            X0, U0 = _guess_from(washout(model, dynamics, flight).traj, prob, fns, opt, t_nodes)
+            start = "washout"
+        except CueingError:                  # no washout of this flight: start from rest
+            pass
     sol, st, seconds = prob.solve(prob.pack(X0, U0), _references(ref, t_nodes, T))
     status = st.get("return_status", "unknown")
     if status not in SOLVED:
@@ -608,8 +640,8 @@ def optimal_cue(model, dynamics, flight, params: CueOptions | None = None) -> Op
     X, U = prob.unpack(sol["x"])
     stats = {"solver": "ipopt", "status": status, "iterations": int(st.get("iter_count", 0)),
              "solve_seconds": seconds, "build_seconds": build, "nodes": prob.M, "variables": prob.nw,
-             "cost": float(sol["f"])}
-    notes = (f"optimal cueing (IPOPT, exact Hessian): {status} in {stats['iterations']} iterations, "
+             "cost": float(sol["f"]), "start": start}
+    notes = (f"optimal cueing (IPOPT, exact Hessian, started from {start}): {status} in {stats['iterations']} iterations, "
              f"{seconds:.3g} s solve + {build:.3g} s set-up; {prob.M} nodes (step {opt.step:g} s, run-out "
              f"{opt.runout:g} s at {opt.runout_step:g} s), cost {stats['cost']:.4g}",)
     return _finish("optimal", model, opt, t_nodes, X, U, stats, T, name, notes)
