@@ -122,19 +122,19 @@ class CueOptions:
     ``step``: the offline grid's node spacing (0.1 s); ``sample``: the output trajectory's sample
     spacing (1 ms, the closed loop's period); ``margin``: every limit and rating reduced by this share
     (0.1); ``lock_margin``: the least angle from gimbal lock (10 deg); ``max_iter``: IPOPT's
-    iteration cap offline (500); ``tol``: its tolerance (1e-6).  MPC: ``horizon`` (3 s),
+    iteration cap offline (300; a feasible point at the cap is kept); ``tol``: its tolerance (1e-6).  MPC: ``horizon`` (3 s),
     ``period`` (the control period, 0.05 s = 20 Hz), ``mpc_step`` (the horizon's steps after the
     first period, 0.25 s), ``mpc_max_iter`` (IPOPT's cap per step, 30).  Both, ``runout`` (30 s)
     after the flight at ``runout_step`` (0.5 s) brings the machine to rest (0: the plan ends with the
-    flight, moving).  ``start``: the offline solve's initial guess, ``"washout"`` (the classical
-    washout's trajectory of the same flight, :func:`sdt_sym.control.cueing.washout`; from rest where it
-    has none) or ``"rest"``."""
+    flight, moving).  ``start``: the offline solve's initial guess, ``"rest"`` (the machine at rest
+    throughout) or ``"washout"`` (the classical washout's trajectory of the same flight,
+    :func:`sdt_sym.control.cueing.washout`; from rest where it has none)."""
 
     step: float = 0.1
     sample: float = 0.001
     margin: float = 0.1
     lock_margin: float = 10.0 * _DEG
-    max_iter: int = 500
+    max_iter: int = 300
     tol: float = 1e-6
     horizon: float = 3.0
     period: float = 0.05
@@ -142,7 +142,7 @@ class CueOptions:
     mpc_max_iter: int = 30
     runout: float = 30.0
     runout_step: float = 0.5
-    start: str = "washout"
+    start: str = "rest"
     weights: CueWeights = field(default_factory=CueWeights)
     perception: PerceptionParameters = field(default_factory=PerceptionParameters)
 
@@ -448,6 +448,8 @@ class _Problem:
         lo[n:2 * n], hi[n:2 * n] = -(1 - m) * fns.speed[:, None], (1 - m) * fns.speed[:, None]
         lo[2 * n:3 * n], hi[2 * n:3 * n] = -(1 - m) * fns.accel[:, None], (1 - m) * fns.accel[:, None]
         lo[n:3 * n, 0] = hi[n:3 * n, 0] = 0.0                 # start at rest
+        # the arm's angle about the vertical changes no cue: its start is fixed (a flat direction otherwise)
+        lo[0, 0] = hi[0, 0] = float(np.clip(0.0, ql[0, 0], ql[0, 1]))
         if end_at_rest:
             lo[n:3 * n, -1] = hi[n:3 * n, -1] = 0.0
         lo[3 * n:3 * n + 6, 0] = hi[3 * n:3 * n + 6, 0] = 0.0    # canals adapted to rest
@@ -519,6 +521,8 @@ def _guess_from(traj, prob: _Problem, fns: CueFunctions, options: CueOptions, t_
 #: IPOPT options added for the receding horizon, after its warm start (empty: IPOPT's defaults).
 MPC_IPOPT: dict = {}
 
+#: The largest constraint violation of a solve stopped at its iteration cap that is still taken as a plan.
+FEASIBLE = 1e-6
 #: IPOPT's return statuses that give a solution.
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -634,13 +638,16 @@ def optimal_cue(model, dynamics, flight, params: CueOptions | None = None) -> Op
             pass
     sol, st, seconds = prob.solve(prob.pack(X0, U0), _references(ref, t_nodes, T))
     status = st.get("return_status", "unknown")
-    if status not in SOLVED:
+    violation = _max_violation(prob, sol, False)
+    # a solve stopped at the iteration cap at a feasible point (constraint violation below FEASIBLE) is kept:
+    # the cost creeps down in flat valleys long after the plan is good; anything else is an error
+    if status not in SOLVED and not (status == "Maximum_Iterations_Exceeded" and violation < FEASIBLE):
         raise CueingError(f"optimal cueing of {name}: IPOPT returned {status} after {st.get('iter_count', '?')} "
-                          "iterations: no trajectory within the limits found")
+                          f"iterations (constraint violation {violation:.3g}): no trajectory within the limits found")
     X, U = prob.unpack(sol["x"])
     stats = {"solver": "ipopt", "status": status, "iterations": int(st.get("iter_count", 0)),
              "solve_seconds": seconds, "build_seconds": build, "nodes": prob.M, "variables": prob.nw,
-             "cost": float(sol["f"]), "start": start}
+             "cost": float(sol["f"]), "start": start, "constraint_violation": violation}
     notes = (f"optimal cueing (IPOPT, exact Hessian, started from {start}): {status} in {stats['iterations']} iterations, "
              f"{seconds:.3g} s solve + {build:.3g} s set-up; {prob.M} nodes (step {opt.step:g} s, run-out "
              f"{opt.runout:g} s at {opt.runout_step:g} s), cost {stats['cost']:.4g}",)
@@ -725,7 +732,7 @@ def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=
         cpu.append(st["cpu_seconds"])
         iters.append(int(st.get("iter_count", 0)))
         usable = status in SOLVED or (status == "Maximum_Iterations_Exceeded"
-                                      and _max_violation(prob, sol, x is not None) < 1e-6)
+                                      and _max_violation(prob, sol, x is not None) < FEASIBLE)
         if usable:
             X, U = prob.unpack(sol["x"])
             plan = (tau, X, U)
@@ -754,7 +761,8 @@ def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=
         guess = stop.pack(np.tile(x, (stop.M, 1)), np.zeros((stop.M - 1, n)))
         sol, st, seconds = stop.solve(guess, _references(ref, tt, T), lbx, ubx, fixed_start=True)
         status = st.get("return_status", "unknown")
-        if status not in SOLVED:
+        if status not in SOLVED and not (status == "Maximum_Iterations_Exceeded"
+                                         and _max_violation(stop, sol, True) < FEASIBLE):
             raise CueingError(f"MPC cueing of {name}: the run-out to rest: IPOPT returned {status} after "
                               f"{st.get('iter_count', '?')} iterations: the machine cannot stop within "
                               f"{opt.runout:g} s (raise the run-out)")

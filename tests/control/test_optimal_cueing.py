@@ -137,7 +137,7 @@ def test_a_tiny_flight_solves_within_every_limit(sdt, fns):
     are perceive() of the plan's own cues; its perceived motion is nearer the flight's than rest's."""
     model, dyn = sdt
     flight = bank_entry(4.0)
-    opt = CueOptions(step=0.25, runout=6.0, runout_step=1.0, start="rest")
+    opt = CueOptions(step=0.25, runout=6.0, runout_step=1.0)
     res = optimal_cue(model, dyn, flight, opt)
     assert res.stats["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
     assert isinstance(res, OptimalCueResult) and res.traj.t[0] == 0.0
@@ -188,11 +188,12 @@ def test_an_infeasible_problem_is_one_line_with_ipopts_status(sdt):
     joints[2] = dataclasses.replace(joints[2], q_limits=(math.radians(85), math.radians(89)))
     bad = dataclasses.replace(model, joints=tuple(joints))
     with pytest.raises(CueingError) as err:
-        optimal_cue(bad, dyn, bank_entry(1.0), CueOptions(step=0.25, runout=0.0, start="rest"))
+        optimal_cue(bad, dyn, bank_entry(1.0), CueOptions(step=0.25, runout=0.0))
     msg = str(err.value)
     assert "\n" not in msg and "IPOPT returned Infeasible_Problem_Detected" in msg and "bank entry" in msg
-    with pytest.raises(CueingError, match="IPOPT returned Maximum_Iterations_Exceeded"):
-        optimal_cue(model, dyn, bank_entry(1.0), CueOptions(step=0.25, runout=0.0, max_iter=1, start="rest"))
+    # stopped at the iteration cap: kept when feasible (the start at rest is), with its status
+    res = optimal_cue(model, dyn, bank_entry(1.0), CueOptions(step=0.25, runout=0.0, max_iter=2))
+    assert res.stats["status"] == "Maximum_Iterations_Exceeded" and res.stats["constraint_violation"] < 1e-6
 
 
 @pytest.mark.parametrize("kwargs, field", [({"step": 0.0}, "step"), ({"margin": 0.6}, "margin"),
