@@ -16,7 +16,8 @@ CueResult`` (``METHODS`` names them: ``"washout"`` here; ``"optimal"`` and ``"mp
 :class:`sdt_sym.control.cabin.CabinTrajectory` sampled from t = 0, the flight's first sample, at
 ``period`` s; its ``attitude`` is the commanded roll, pitch, heading of the head frame H relative to the
 arm's level frame L, rad; ``g_command`` the arm's sustained G, ``g_level`` with its tangential part) and
-``notes`` (one-line facts the CLI prints and the report quotes: filter settings, solver status).  A
+``notes`` (one-line facts the CLI prints and the report quotes: filter settings, solver status).
+:func:`cabin_trajectory` builds that trajectory from samples of the attitude and the arm rate.  A
 method that cannot give a trajectory (an infeasible or diverging solve) raises :class:`CueingError` with
 one line giving the solver's reason.
 
@@ -31,27 +32,31 @@ filtered at ``step`` s:
   passes the rate's change from its first sample unfiltered), integrated as Z-Y-X Euler rates of H
   relative to L to the onset angles;
 * **sustained G to the arm**: the flight's G level ``|f|`` through a first-order low-pass
-  (``g_lowpass`` s), ``G_arm = 1 + g_scale max(0, G - 1 - g_deadband)`` within [1, ``g_max``] (default: the G of 95 % of the
-  arm's speed limit), the arm rate ``w = sqrt(g0 sqrt(G_arm^2 - 1) / R)``, its acceleration limited to
-  ``arm_accel_max`` and smoothed by a critically damped second-order low-pass (``arm_smoothing`` rad/s);
+  (``g_lowpass`` s), ``G_arm = 1 + g_scale max(0, G - 1 - g_deadband)`` within [1, ``g_max``]
+  (default: the G of 95 % of the arm's speed limit), the arm rate ``w = sqrt(g0 sqrt(G_arm^2 - 1) / R)``,
+  its acceleration limited to ``arm_accel_max`` and smoothed by a critically damped second-order
+  low-pass (``arm_smoothing`` rad/s);
   the SDT starts at rest (the low-pass starts from 1 G, the high-passes at rest on the flight's first
   sample, as if it had held for ever: a flight that starts in a rotation gives no onset for it);
-* **run-out**: after the flight's last sample the input goes in a smooth step (``runout_blend`` s) to a
-  pilot at rest (1 G, no rotation), until the machine is at rest (:data:`REST_RATE`), so that the trajectory ends where the closed
-  loop can hold it; the score covers the flight's own time;
 * **tilt coordination through the gimbals**: the direction of the flight's low-passed gravito-inertial
   vector ``-f`` (second-order, ``force_lowpass`` rad/s, ``rate_damping``) as a roll and pitch in H, each
   rate-limited to ``tilt_rate_max`` (below the canals' threshold, so that the tilting goes unnoticed) and
-  clipped to ``tilt_max``, then smoothed (``tilt_smoothing``); the gimbals then turn the pilot, at the heading of the rotation channel, so
-  that the arm's own gravito-inertial vector ``(-alpha R, w^2 R, g0)`` in L points along that
-  direction in H (closed form, :func:`tilt_for`);
+  clipped to ``tilt_max``, then smoothed (``tilt_smoothing``); the gimbals then turn the pilot, at the
+  heading of the rotation channel, so that the arm's own gravito-inertial vector ``(-alpha R, w^2 R, g0)``
+  in L points along that direction in H (closed form, :func:`tilt_for`);
+* **run-out**: after the flight's last sample the input goes in a smooth step (``runout_blend`` s) to
+  a pilot at rest (1 G, no rotation), until the machine is at rest (:data:`REST_RATE`), so that the
+  trajectory ends where the closed loop can hold it; the score covers the flight's own time;
 * the attitude is the tilt plus the onset angles, the heading that of the rotation channel; both are
   made C2 (cubic splines through the filtered samples) and the gimbal angles are their closed form
   (:func:`sdt_sym.control.cabin.solve_gimbals`, branch 1), the arm angle the spline's integral.
 
 Limits: G and the arm's speed and acceleration are bounded by the filter; the gimbals' rates and
 accelerations, the motors' speed and torque are checked on the result (:func:`check_trajectory`, the
-same check as ``sdt-gen trajectory``) and in the nonlinear closed loop (:func:`closed_loop`).
+same check as ``sdt-gen trajectory``): while one is passed the onset gain and the arm's acceleration are
+scaled down and the washout run again (:func:`washout`), as a machine's limiter gives up motion rather
+than a limit; the nonlinear closed loop (:func:`closed_loop`) then checks the ratings with the
+controller in the loop.
 
 **Score** (:func:`score`): per channel, the perception model (:mod:`sdt_sym.control.perception`) on the
 flight's own cues and on the SDT's (the specific force and rates at the head from the generated point
@@ -70,8 +75,9 @@ import numpy as np
 from sdt_sym.model.reader import InputError, Reader
 
 __all__ = ["CHANNELS", "METHODS", "ChannelScore", "CueResult", "CueingError", "LoopCheck", "Score",
-           "WashoutError", "WashoutParameters", "arm_acceleration_limit", "check_trajectory", "closed_loop", "cue", "flight_perception",
-           "load_washout", "score", "sdt_perception", "tilt_for", "trajectory_csv", "washout"]
+           "WashoutError", "WashoutParameters", "arm_acceleration_limit", "cabin_trajectory", "check_trajectory",
+           "closed_loop", "cue", "flight_perception", "load_washout", "score", "sdt_perception", "tilt_for",
+           "trajectory_csv", "washout"]
 
 #: Standard gravity, m/s^2 (the flight's unit g).
 G0 = 9.80665
@@ -100,10 +106,10 @@ class WashoutParameters:
     0.93 rad/s for 1.035 G at R = 3 m, which the canals sense far above their threshold), ``g_max`` None
     (95 % of the arm's speed limit).  ``arm_accel_max`` None: half the arm motor's rated torque over the
     arm's largest effective inertia (gimbals at 0 and +-90 deg), the rest left to the load error and the
-    tracking (0.07 rad/s^2 on the SDT).  ``arm_smoothing`` and ``tilt_smoothing`` 2 rad/s: critically
+    tracking (0.076 rad/s^2 on the SDT).  ``arm_smoothing`` and ``tilt_smoothing`` 2 rad/s: critically
     damped second-order low-passes after the rate limits, so that the accelerations stay bounded.
-    ``runout_blend`` 5 s: the run-out's smooth step from the flight's last sample to rest.  ``step`` 0.01 s: the filters' sample
-    step; ``period`` 0.001 s: the trajectory's, the controller's period.
+    ``runout_blend`` 5 s: the run-out's smooth step from the flight's last sample to rest.  ``step``
+    0.01 s: the filters' sample step; ``period`` 0.001 s: the trajectory's, the controller's period.
     """
 
     rate_highpass: tuple[float, float, float] = (0.3, 0.3, 0.1)
@@ -277,7 +283,7 @@ def arm_acceleration_limit(model, dynamics, share: float = 0.5) -> float:
     return share * act.rated_torque / (jeff * act.gear_ratio)
 
 
-def _filtered(flight, p: WashoutParameters, chain, alpha_max: float, tail: float):
+def _filtered(flight, p: WashoutParameters, chain, alpha_max: float, tail: float, gain: float = 1.0):
     """The washout's filters on the step grid over the flight and ``tail`` s of run-out: (tc, attitude (K, 3),
     arm rate (K,), the flight's G level (K,), the G limit)."""
     from scipy.interpolate import CubicSpline
@@ -300,7 +306,7 @@ def _filtered(flight, p: WashoutParameters, chain, alpha_max: float, tail: float
 
     # rotation channel
     hp = np.column_stack([_highpass2(w_fl[:, [i]], tc, p.rate_highpass[i], p.rate_damping)[:, 0] for i in range(3)])
-    onset = _euler_integrate(tc, hp)
+    onset = _euler_integrate(tc, gain * hp)
 
     # sustained G: the arm
     om_max = 0.95 * chain.omega_max
@@ -336,19 +342,59 @@ REST_RATE = 1e-3
 MAX_TAIL = 600.0
 
 
+#: How the washout keeps the machine's limits: while the trajectory passes a limit or rating, the onset
+#: channel's gain and the arm's acceleration limit are multiplied by 0.95 / (the worst load, peak / rating),
+#: at most LIMIT_FACTOR, and the washout run again, at most LIMIT_ROUNDS times.
+LIMIT_FACTOR = 0.7
+LIMIT_ROUNDS = 6
+
+
 def washout(model, dynamics, flight, params: WashoutParameters | None = None) -> CueResult:
     """The classical washout (module docstring) of ``flight`` on ``model`` (the SDT's structure,
-    :func:`sdt_sym.control.cabin.gimbal_chain`); :class:`CueingError` when the result would reach gimbal
-    lock or does not come to rest within :data:`MAX_TAIL` s after the flight."""
-    from scipy.interpolate import CubicSpline
-
-    from sdt_sym.control.cabin import CABIN_SCENARIO, CabinTrajectory, LOCK_MARGIN, gimbal_chain, solve_gimbals
-    from sdt_sym.model.motion import MAX_JOINT_SAMPLES
+    :func:`sdt_sym.control.cabin.gimbal_chain`).  Limits as a machine handles them: while the trajectory
+    passes a joint limit or motor rating (:func:`check_trajectory`), the onset channel's gain and the arm's
+    acceleration limit are scaled down (:data:`LIMIT_FACTOR`) and the washout is run again (at most
+    :data:`LIMIT_ROUNDS` times; the gain is in the notes).  :class:`CueingError` (one line) when the result
+    would reach gimbal lock, does not come to rest within :data:`MAX_TAIL` s after the flight, or still passes
+    a limit."""
+    from sdt_sym.control.cabin import gimbal_chain
 
     p = params or WashoutParameters()
     chain = gimbal_chain(model)
-    R, g0 = chain.radius, chain.g0
     alpha_max = p.arm_accel_max if p.arm_accel_max is not None else arm_acceleration_limit(model, dynamics)
+    from sdt_sym.control.feasibility import margins
+
+    gain = 1.0
+    for round_ in range(LIMIT_ROUNDS + 1):
+        traj, g_max, glev = _washout_once(model, chain, flight, p, alpha_max, gain)
+        violations = check_trajectory(model, dynamics, traj)
+        if not violations:
+            break
+        if round_ == LIMIT_ROUNDS:
+            raise CueingError(f"washout: the trajectory still passes a limit with the onset gain at {gain:.3g} and "
+                              f"the arm's acceleration at {alpha_max:.3g} rad/s^2: {violations[0]}")
+        # accelerations and torques scale about linearly with the onset: aim at 95 % of the worst rating
+        load = max(m.load for m in margins(traj, model, dynamics))
+        factor = min(LIMIT_FACTOR, 0.95 / load) if load > 1 else LIMIT_FACTOR
+        gain *= factor
+        alpha_max *= factor
+    T = float(flight.t[-1] - flight.t[0])
+    notes = (f"classical washout: rate high-pass {', '.join(f'{x:g}' for x in p.rate_highpass)} rad/s (roll, pitch, "
+             f"yaw), damping {p.rate_damping:g}; tilt coordination low-pass {p.force_lowpass:g} rad/s, at most "
+             f"{p.tilt_rate_max:g} deg/s and {p.tilt_max:g} deg; G low-pass {p.g_lowpass:g} s, scale {p.g_scale:g}, "
+             f"dead band {p.g_deadband:g} g, at most {g_max:.4g} G; arm acceleration at most {alpha_max:.3g} rad/s^2",
+             f"peak G at the head {traj.g_level.max():.4g} (flight {glev.max():.4g}); run-out to rest "
+             f"{traj.t[-1] - T:.3g} s after the flight"
+             + ("" if gain == 1.0 else f"; onset gain {gain:.3g} to keep the limits and ratings"))
+    return CueResult("washout", traj, notes)
+
+
+def _washout_once(model, chain, flight, p: WashoutParameters, alpha_max: float, gain: float):
+    """One washout run: (CabinTrajectory, the G limit, the flight's G level on the filter grid)."""
+    from scipy.interpolate import CubicSpline
+
+    from sdt_sym.model.motion import MAX_JOINT_SAMPLES
+
     T = float(flight.t[-1] - flight.t[0])
     tail = 10.0
     while True:
@@ -356,7 +402,7 @@ def washout(model, dynamics, flight, params: WashoutParameters | None = None) ->
             raise CueingError(f"washout: {T:.6g} s of flight and {tail:.3g} s of run-out at {p.period:g} s for "
                               f"{model.n} joints is over the {MAX_JOINT_SAMPLES:.3g} joint samples a run may hold: "
                               "cue a shorter part of the flight or raise period")
-        tc, att, w, glev, g_max = _filtered(flight, p, chain, alpha_max, tail)
+        tc, att, w, glev, g_max = _filtered(flight, p, chain, alpha_max, tail, gain)
         sp, w_spline = CubicSpline(tc, att, axis=0), CubicSpline(tc, w)
         end = tc[-1]
         rates = np.concatenate([np.abs(sp(end, 1)), np.abs(sp(end, 2)), [abs(w[-1]), abs(w_spline(end, 1))]])
@@ -367,36 +413,54 @@ def washout(model, dynamics, flight, params: WashoutParameters | None = None) ->
                               f"{rates.max():.3g} rad/s or rad/s^2 remains): raise the high-pass frequencies")
         tail = min(2 * tail, MAX_TAIL)
 
-    # C2 joint trajectory at the controller's period
-    K = int(math.ceil(end / p.period - 1e-9)) + 1
-    t = np.arange(K) * p.period
-    t[-1] = min(t[-1], end)
-    series = [np.stack([sp(t)[:, i], sp(t, 1)[:, i], 0.5 * sp(t, 2)[:, i]]) for i in range(3)]
+    try:                                     # the splines again, sampled at the controller's period
+        traj = cabin_trajectory(model, tc, att, w, p.period, flight.name or "flight", T, chain=chain)
+    except CueingError as exc:
+        raise CueingError(f"washout: {exc}: lower tilt_max or the rate high-pass frequencies") from None
+    return traj, g_max, glev
+
+
+def cabin_trajectory(model, t, attitude, arm_rate, period: float = 0.001, name: str = "flight",
+                     flight_end: float | None = None, chain=None):
+    """The joint trajectory of the SDT (a :class:`sdt_sym.control.cabin.CabinTrajectory`) from samples of the
+    attitude of H relative to the arm's level frame L (``attitude`` (K, 3): roll, pitch, heading, rad) and of
+    the arm rate (``arm_rate`` (K,), rad/s) at times ``t`` (K,) from 0: both made C2 by cubic splines
+    (scipy), sampled every ``period`` s; the gimbal angles their closed form on branch 1
+    (:func:`sdt_sym.control.cabin.solve_gimbals`, with their rates and accelerations), the arm angle the
+    spline's integral from 0.  ``g_command`` is the arm rate's sustained G, ``g_level`` with its tangential
+    part.  Segments: "flight" up to ``flight_end`` (default: the end), then "run-out".  :class:`CueingError`
+    (one line) at gimbal lock.  A cueing method builds its result with it."""
+    from scipy.interpolate import CubicSpline
+
+    from sdt_sym.control.cabin import CABIN_SCENARIO, CabinTrajectory, LOCK_MARGIN, gimbal_chain, solve_gimbals
+
+    chain = chain or gimbal_chain(model)
+    R, g0 = chain.radius, chain.g0
+    tc = np.asarray(t, dtype=float)
+    sp, w_spline = CubicSpline(tc, np.asarray(attitude, dtype=float), axis=0), CubicSpline(tc, arm_rate)
+    end = float(tc[-1])
+    K = int(math.ceil(end / period - 1e-9)) + 1
+    ts = np.arange(K) * period
+    ts[-1] = min(ts[-1], end)
+    series = [np.stack([sp(ts)[:, i], sp(ts, 1)[:, i], 0.5 * sp(ts, 2)[:, i]]) for i in range(3)]
     (q2, q3, q4), cosq3 = solve_gimbals(chain, series, branch=1)
     locked = np.nonzero(cosq3 < math.sin(LOCK_MARGIN))[0]
     if locked.size:
         k = locked[0]
-        raise CueingError(f"washout: the attitude reaches gimbal lock at t = {t[k]:.6g} s (roll "
-                          f"{math.degrees(series[0][0][k]):.4g} deg, pitch {math.degrees(series[1][0][k]):.4g} deg): "
-                          "lower tilt_max or the rate high-pass frequencies")
-    q1 = w_spline.antiderivative()(t)
-    wq, aq = w_spline(t), w_spline(t, 1)
+        raise CueingError(f"the attitude reaches gimbal lock at t = {ts[k]:.6g} s (roll "
+                          f"{math.degrees(series[0][0][k]):.4g} deg, pitch {math.degrees(series[1][0][k]):.4g} deg)")
+    q1 = w_spline.antiderivative()(ts)
+    wq, aq = w_spline(ts), w_spline(ts, 1)
     q = np.column_stack([q1, q2[0], q3[0], q4[0]])
     qd = np.column_stack([wq, q2[1], q3[1], q4[1]])
     qdd = np.column_stack([aq, 2 * q2[2], 2 * q3[2], 2 * q4[2]])
     g_cmd = np.sqrt(1.0 + (wq**2 * R / g0) ** 2)
     g_lev = np.sqrt(g_cmd**2 + (aq * R / g0) ** 2)
-    traj = CabinTrajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=model.joint_names, period=p.period,
-                           motion=flight.name or "flight", scenario=CABIN_SCENARIO,
-                           segments=[(0, "flight", 0.0, T, "cue"), (1, "run-out", T, float(t[-1]), "cue")],
-                           attitude=sp(t), g_command=g_cmd, g_level=g_lev, branch=1, radius=R)
-    notes = (f"classical washout: rate high-pass {', '.join(f'{x:g}' for x in p.rate_highpass)} rad/s (roll, pitch, "
-             f"yaw), damping {p.rate_damping:g}; tilt coordination low-pass {p.force_lowpass:g} rad/s, at most "
-             f"{p.tilt_rate_max:g} deg/s and {p.tilt_max:g} deg; G low-pass {p.g_lowpass:g} s, scale {p.g_scale:g}, "
-             f"dead band {p.g_deadband:g} g, at most {g_max:.4g} G; arm acceleration at most {alpha_max:.3g} rad/s^2",
-             f"peak G at the head {g_lev.max():.4g} (flight {glev.max():.4g}); run-out to rest "
-             f"{t[-1] - T:.3g} s after the flight")
-    return CueResult("washout", traj, notes)
+    fe = end if flight_end is None else float(flight_end)
+    segments = [(0, "flight", 0.0, fe, "cue")] + ([(1, "run-out", fe, float(ts[-1]), "cue")] if fe < ts[-1] else [])
+    return CabinTrajectory(t=ts, q=q, qd=qd, qdd=qdd, joint_names=model.joint_names, period=period, motion=name,
+                           scenario=CABIN_SCENARIO, segments=segments, attitude=sp(ts), g_command=g_cmd,
+                           g_level=g_lev, branch=1, radius=R)
 
 
 #: The cueing methods by name: a function or "module:function", looked up when asked for.
@@ -459,7 +523,7 @@ class ChannelScore:
     threshold: float
     rms: float
     peak: float
-    within: float                 # share of the flight's samples with |SDT - flight| <= threshold
+    within: float                 # share of the flight's time with |SDT - flight| <= threshold
 
 
 @dataclass(frozen=True)
@@ -489,8 +553,9 @@ def _channels(per) -> dict:
 
 def score(flight_perception, sdt_perception) -> Score:
     """The SDT's perception against the flight's (both :class:`sdt_sym.control.perception.Perception`, time
-    from 0), the SDT's interpolated onto the flight's samples within the SDT's run: per channel the RMS and
-    peak of the difference and the share of samples within the detection threshold."""
+    from 0), the SDT's interpolated onto the flight's samples within the SDT's run: per channel the RMS (over
+    time) and peak of the difference and the share of the time within the detection threshold (each sample
+    standing for the time half-way to its neighbours, so that a flight sampled unevenly is scored by time)."""
     pf, ps = flight_perception, sdt_perception
     th = dict(zip(("perceived_roll_rate", "perceived_pitch_rate", "perceived_yaw_rate"),
                   np.degrees(pf.params.rotation_threshold)))
@@ -498,6 +563,12 @@ def score(flight_perception, sdt_perception) -> Score:
     th.update(zip(("Gx", "Gy", "Gz"), FORCE_THRESHOLDS))
     inside = pf.t <= ps.t[-1] + 1e-9
     t = pf.t[inside]
+    # each sample stands for the time half-way to its neighbours: shares and RMS are of time, not of samples
+    if len(t) > 1:
+        mid = np.concatenate([[t[0]], 0.5 * (t[1:] + t[:-1]), [t[-1]]])
+        weight = np.diff(mid) / (t[-1] - t[0])
+    else:
+        weight = np.ones(1)
     cf, cs = _channels(pf), _channels(ps)
     out, fl, sd = [], {}, {}
     for key, label, unit in CHANNELS:
@@ -505,8 +576,8 @@ def score(flight_perception, sdt_perception) -> Score:
         b = np.interp(t, ps.t, cs[key])
         e = b - a
         fl[key], sd[key] = a, b
-        out.append(ChannelScore(key, label, unit, float(th[key]), float(np.sqrt(np.mean(e**2))),
-                                float(np.max(np.abs(e))), float(np.mean(np.abs(e) <= th[key]))))
+        out.append(ChannelScore(key, label, unit, float(th[key]), float(np.sqrt(np.sum(weight * e**2))),
+                                float(np.max(np.abs(e))), float(np.sum(weight * (np.abs(e) <= th[key])))))
     return Score(tuple(out), t, fl, sd)
 
 
@@ -567,7 +638,8 @@ def closed_loop(model, dynamics, traj) -> LoopCheck:
         hold = None
     chk = check_run(run, hold, model)
     err = np.abs(run.error)
-    return LoopCheck(tuple(float(x) for x in err.max(axis=0)), tuple(float(x) for x in np.sqrt(np.mean(err**2, axis=0))),
+    return LoopCheck(tuple(float(x) for x in err.max(axis=0)),
+                     tuple(float(x) for x in np.sqrt(np.mean(err**2, axis=0))),
                      tuple(chk.torque_margin), tuple(float(x) for x in chk.peak_torque), chk.status, chk.saturated,
                      tuple(chk.problems), tuple(kp), tuple(kd))
 

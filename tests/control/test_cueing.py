@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -124,9 +125,15 @@ def test_sustained_g_comes_from_the_arm_with_the_vertical_kept_along_the_pilot(s
     tr = washout(model, dyn, fl, p).traj
     k = np.searchsorted(tr.t, 59.0)
     assert abs(tr.g_level[k] - (2 - p.g_deadband)) < 1e-3
-    f = pilot_cues(model, dyn, tr).specific_force[k]
+    cues = pilot_cues(model, dyn, tr)
+    f = cues.specific_force[k]
     assert abs(np.linalg.norm(f) - (2 - p.g_deadband)) < 1e-3
     assert np.hypot(f[0], f[1]) / abs(f[2]) < 1e-3
+    # the g_level column is the G at the head of the generated point kinematics at every sample (the gimbals
+    # at the gimbal centre add none), g_command that of the arm rate alone: sqrt(1 + (w^2 R / g0)^2)
+    assert np.max(np.abs(tr.g_level - cues.g_level)) < 1e-9
+    R, g0 = gimbal_chain(model).radius, float(np.linalg.norm(model.gravity))
+    assert np.max(np.abs(tr.g_command - np.sqrt(1 + (tr.qd[:, 0] ** 2 * R / g0) ** 2))) < 1e-12
     assert check_trajectory(model, dyn, tr) == []
 
 
@@ -146,6 +153,15 @@ def test_score_against_an_offset_copy(sdt):
     assert sc["perceived_roll_rate"].rms == pytest.approx(1.0) and sc["perceived_roll_rate"].within == 1.0
     assert sc["perceived_pitch_rate"].peak == pytest.approx(3.0) and sc["perceived_pitch_rate"].within == 0.0
     assert sc["perceived_yaw_rate"].rms == pytest.approx(0.0, abs=1e-12)
+    # scored by time: a flight sampled every 0.05 s over its first second and every 0.5 s after, off by 3 deg/s
+    # in roll at the 21 samples of that second, which stand for 0 to 1.25 s (half-way to the next sample): within
+    # for 8.75 s of 10, not for 18 samples of 39
+    t = np.concatenate([np.linspace(0, 1, 21), np.linspace(1.5, 10, 18)])
+    uneven = Flight(t=t, f_H=np.tile([0.0, 0.0, -1.0], (len(t), 1)), omega_H=np.zeros((len(t), 3)))
+    pu = flight_perception(uneven)
+    off = replace(pu, perceived_velocity=pu.perceived_velocity + np.radians(3.0) * (pu.t <= 1.0)[:, None] * [1, 0, 0])
+    roll = next(c for c in score(pu, off).channels if c.key == "perceived_roll_rate")
+    assert roll.within == pytest.approx(1 - 1.25 / 10)
 
 
 def test_washout_file_errors(tmp_path):
@@ -158,6 +174,20 @@ def test_washout_file_errors(tmp_path):
     p.write_text("rate_highpass = [0.5, 0.5, 0.0]\ng_deadband = 0.1\n")
     got = load_washout(p)
     assert got.rate_highpass == (0.5, 0.5, 0.0) and got.g_deadband == 0.1 and got.tilt_max == 60.0
+    # the example of docs/flight-format.md, and its table's defaults
+    from pathlib import Path
+
+    doc = (Path(__file__).parents[2] / "docs" / "flight-format.md").read_text()
+    p.write_text(doc.split("```toml\n")[1].split("```")[0])
+    assert load_washout(p) == WashoutParameters(rate_highpass=(0.5, 0.5, 0.1), g_deadband=0.0)
+    table = {line.split("|")[1].strip(" `"): line.split("|")[2].strip() for line in doc.splitlines()
+             if line.startswith("| `")}
+    for f in fields(WashoutParameters):
+        default = getattr(WashoutParameters(), f.name)
+        if default is not None:
+            shown = table[f.name]
+            want = [float(x) for x in shown.strip("[]").split(",")]
+            assert want == (list(default) if isinstance(default, tuple) else [default]), f.name
 
 
 def test_unknown_method_and_too_long_a_flight(sdt):
@@ -188,3 +218,35 @@ def test_every_bundled_flight_is_cued_within_every_rating(sdt, name):
     assert all(m is not None and m > 0.05 for m in loop.torque_margin)
     sc = score(flight_perception(fl), sdt_perception(model, dyn, tr))
     assert len(sc.t) == len(fl.t)
+
+
+def test_limits_are_kept_by_scaling_the_onset_down(sdt):
+    """A brisk yaw of 60 deg/s reached in 0.6 s: the high-passed onset asks the yaw gimbal for more than its
+    0.8 rad/s^2; the washout scales its onset gain down until every limit and rating holds, and says so."""
+    model, dyn = sdt
+    h = 1e-4
+    yaw = lambda t: math.radians(60.0) * (smooth(t, 1.0, 0.6) - smooth(t, 3.0, 0.6))   # noqa: E731
+    fl = synthetic(5.0, lambda t: np.column_stack([0 * t, 0 * t, -np.ones_like(t)]),
+                   lambda t: np.column_stack([0 * t, 0 * t, yaw(t)]))
+    res = washout(model, dyn, fl, WashoutParameters(rate_highpass=(0.3, 0.3, 0.5)))    # a short run-out
+    assert "onset gain" in res.notes[1]
+    gain = float(res.notes[1].split("onset gain ")[1].split()[0])
+    assert 0 < gain < 1
+    assert check_trajectory(model, dyn, res.traj) == []
+    assert np.max(np.abs(res.traj.qdd[:, 1])) > 0.5 * model.joints[1].qdd_max       # the yaw gimbal works hard
+
+
+def test_limits_still_passed_after_the_last_round_is_one_line(sdt, monkeypatch):
+    """No round left to scale the onset down: one line naming the gain and the first limit passed."""
+    import sdt_sym.control.cueing as cueing
+
+    model, dyn = sdt
+    monkeypatch.setattr(cueing, "LIMIT_ROUNDS", 0)
+    g = lambda t: 1 + 1.5 * smooth(t, 0.5, 1.0)                                     # noqa: E731
+    fl = synthetic(3.0, lambda t: np.column_stack([0 * t, 0 * t, -g(t)]))
+    p = WashoutParameters(arm_accel_max=3.0, g_deadband=0.0, arm_smoothing=20.0, rate_highpass=(0.3, 0.3, 0.5))
+    with pytest.raises(CueingError) as exc:
+        washout(model, dyn, fl, p)
+    msg = str(exc.value)
+    assert msg.startswith("washout: the trajectory still passes a limit with the onset gain at 1 and the arm's "
+                          "acceleration at 3 rad/s^2: joint 'planetary': ") and "\n" not in msg
