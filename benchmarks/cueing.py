@@ -93,7 +93,7 @@ def main(argv=None) -> int:
         "Written by `python -m benchmarks.cueing`. Every method with its defaults (`WashoutParameters()`, "
         f"`CueOptions()`: step {opt.step:g} s, margin {opt.margin:g}, lock margin {math.degrees(opt.lock_margin):g} deg; "
         f"MPC at {1 / opt.period:g} Hz over {opt.horizon:g} s, steps of {opt.mpc_step:g} s after the first period, "
-        f"at most {opt.mpc_max_iter} IPOPT iterations a step; run-out {opt.runout:g} s).", "",
+        f"at most {opt.mpc_max_iter} IPOPT iterations a step, tolerance {opt.mpc_tol:g}; run-out {opt.runout:g} s).", "",
         "## Perception error", "",
         "`perception_error`: sqrt(sum over the perceived roll, pitch and yaw rates of (RMS / 2 deg/s)^2 + sum "
         "over the perceived roll and pitch of the vertical of (RMS / 1.66 deg)^2 + "

@@ -124,7 +124,9 @@ class CueOptions:
     (0.1); ``lock_margin``: the least angle from gimbal lock (10 deg); ``max_iter``: IPOPT's
     iteration cap offline (300; a feasible point at the cap is kept); ``tol``: its tolerance (1e-6).  MPC: ``horizon`` (3 s),
     ``period`` (the control period, 0.05 s = 20 Hz), ``mpc_step`` (the horizon's steps after the
-    first period, 0.25 s), ``mpc_max_iter`` (IPOPT's cap per step, 30).  Both, ``runout`` (30 s)
+    first period, 0.25 s), ``mpc_max_iter`` (IPOPT's cap per step, 30), ``mpc_tol`` (its tolerance per
+    step, 1e-4: on a 15 s stretch of ``level_turn`` 3.7 iterations a step instead of 5.3 at 1e-6, the
+    perception error the same to three digits).  Both, ``runout`` (30 s)
     after the flight at ``runout_step`` (0.5 s) brings the machine to rest (0: the plan ends with the
     flight, moving).  ``start``: the offline solve's initial guess, ``"rest"`` (the machine at rest
     throughout) or ``"washout"`` (the classical washout's trajectory of the same flight,
@@ -140,6 +142,7 @@ class CueOptions:
     period: float = 0.05
     mpc_step: float = 0.25
     mpc_max_iter: int = 30
+    mpc_tol: float = 1e-4
     runout: float = 30.0
     runout_step: float = 0.5
     start: str = "rest"
@@ -147,7 +150,7 @@ class CueOptions:
     perception: PerceptionParameters = field(default_factory=PerceptionParameters)
 
     def __post_init__(self):
-        for name in ("step", "sample", "lock_margin", "tol", "horizon", "period", "mpc_step", "runout_step"):
+        for name in ("step", "sample", "lock_margin", "tol", "horizon", "period", "mpc_step", "mpc_tol", "runout_step"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"cueing option {name} must be a finite number > 0, not {v!r}")
@@ -431,9 +434,9 @@ class _Problem:
                  "acceptable_tol": 1e-4, "acceptable_iter": 5, "mu_strategy": "adaptive",
                  "nlp_scaling_method": "gradient-based", "linear_solver": "mumps"}
         if mpc:
-            ipopt.update(MPC_IPOPT)
-            ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
+            ipopt.update({"tol": options.mpc_tol, "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                           "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-3})
+            ipopt.update(MPC_IPOPT)
         # expanded to SX for the small MPC problem (fastest per solve); offline the MX graph of mapped SX
         # functions (its set-up grows far less with the number of nodes than the expanded Hessian's)
         self.solver = ca.nlpsol("cueing", "ipopt", nlp, {"ipopt": ipopt, "print_time": False, "expand": mpc,
