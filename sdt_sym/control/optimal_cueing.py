@@ -76,8 +76,8 @@ from sdt_sym.control.cueing import CueingError, CueResult
 from sdt_sym.control.perception import PerceptionParameters, perceive
 from sdt_sym.model.kinematics import chain_frames, link_transforms
 
-__all__ = ["CueFunctions", "CueOptions", "CueWeights", "CueingError", "OptimalCueResult",
-           "flight_reference", "mpc_cue", "optimal_cue", "perception_error", "perception_casadi", "perception_start", "perception_step"]
+__all__ = ["CueFunctions", "CueOptions", "CueWeights", "CueingError", "OptimalCueResult", "flight_reference",
+           "mpc_cue", "optimal_cue", "perception_casadi", "perception_error", "perception_start", "perception_step"]
 
 _DEG = math.pi / 180.0
 #: The most nodes an offline problem may have (bounds its memory and time; coarsen ``step`` beyond it).
@@ -111,8 +111,8 @@ class CueWeights:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (
                     name == "force_scale" and v == 0):
-                raise ValueError(f"cueing weight {name} must be a finite number {'> 0' if name == 'force_scale' else '>= 0'}"
-                                 f", not {v!r}")
+                bound = "> 0" if name == "force_scale" else ">= 0"
+                raise ValueError(f"cueing weight {name} must be a finite number {bound}, not {v!r}")
 
 
 @dataclass(frozen=True)
@@ -122,8 +122,8 @@ class CueOptions:
     ``step``: the offline grid's node spacing (0.1 s); ``sample``: the output trajectory's sample
     spacing (1 ms, the closed loop's period); ``margin``: every limit and rating reduced by this share
     (0.1); ``lock_margin``: the least angle from gimbal lock (10 deg); ``max_iter``: IPOPT's
-    iteration cap offline (300; a feasible point at the cap is kept); ``tol``: its tolerance (1e-6).  MPC: ``horizon`` (3 s),
-    ``period`` (the control period, 0.05 s = 20 Hz), ``mpc_step`` (the horizon's steps after the
+    iteration cap offline (300; a feasible point at the cap is kept); ``tol``: its tolerance (1e-6).
+    MPC: ``horizon`` (3 s), ``period`` (the control period, 0.05 s = 20 Hz), ``mpc_step`` (the horizon's steps after the
     first period, 0.25 s), ``mpc_max_iter`` (IPOPT's cap per step, 30), ``mpc_tol`` (its tolerance per
     step, 1e-4: on a 15 s stretch of ``level_turn`` 3.7 iterations a step instead of 5.3 at 1e-6, the
     perception error the same to three digits).  Both, ``runout`` (30 s)
@@ -651,8 +651,8 @@ def optimal_cue(model, dynamics, flight, params: CueOptions | None = None) -> Op
     stats = {"solver": "ipopt", "status": status, "iterations": int(st.get("iter_count", 0)),
              "solve_seconds": seconds, "build_seconds": build, "nodes": prob.M, "variables": prob.nw,
              "cost": float(sol["f"]), "start": start, "constraint_violation": violation}
-    notes = (f"optimal cueing (IPOPT, exact Hessian, started from {start}): {status} in {stats['iterations']} iterations, "
-             f"{seconds:.3g} s solve + {build:.3g} s set-up; {prob.M} nodes (step {opt.step:g} s, run-out "
+    notes = (f"optimal cueing (IPOPT, exact Hessian, started from {start}): {status} in {stats['iterations']} "
+             f"iterations, {seconds:.3g} s solve + {build:.3g} s set-up; {prob.M} nodes (step {opt.step:g} s, run-out "
              f"{opt.runout:g} s at {opt.runout_step:g} s), cost {stats['cost']:.4g}",)
     return _finish("optimal", model, opt, t_nodes, X, U, stats, T, name, notes)
 

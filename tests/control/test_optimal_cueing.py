@@ -158,7 +158,8 @@ def test_a_tiny_flight_solves_within_every_limit(sdt, fns):
                                atol=1e-5)
     # nearer the flight's perceived motion than the SDT at rest, in rate and in the perceived vertical
     # (cueing.score on the 1 ms trajectory)
-    mine, rest = rate_and_tilt(channel_rms(model, dyn, flight, res.traj)), rate_and_tilt(channel_rms(model, dyn, flight))
+    mine = rate_and_tilt(channel_rms(model, dyn, flight, res.traj))
+    rest = rate_and_tilt(channel_rms(model, dyn, flight))
     assert mine[0] < 0.5 * rest[0] and mine[1] < 0.5 * rest[1]
 
 
@@ -177,7 +178,8 @@ def test_mpc_records_every_step_and_honours_every_limit(sdt):
     np.testing.assert_allclose(np.diff(res.plan["t"][40:]), opt.runout_step)
     assert st["runout_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
     assert_honours_limits(model, dyn, res, opt)
-    mine, rest = rate_and_tilt(channel_rms(model, dyn, flight, res.traj)), rate_and_tilt(channel_rms(model, dyn, flight))
+    mine = rate_and_tilt(channel_rms(model, dyn, flight, res.traj))
+    rest = rate_and_tilt(channel_rms(model, dyn, flight))
     assert mine[0] < 0.5 * rest[0] and mine[1] < 0.5 * rest[1]
 
 
@@ -191,8 +193,10 @@ def test_an_infeasible_problem_is_one_line_with_ipopts_status(sdt):
         optimal_cue(bad, dyn, bank_entry(1.0), CueOptions(step=0.25, runout=0.0))
     msg = str(err.value)
     assert "\n" not in msg and "IPOPT returned Infeasible_Problem_Detected" in msg and "bank entry" in msg
-    # stopped at the iteration cap: kept when feasible (the start at rest is), with its status
-    res = optimal_cue(model, dyn, bank_entry(1.0), CueOptions(step=0.25, runout=0.0, max_iter=2))
+    # stopped at the iteration cap: kept when feasible (the start at rest is), with its status; through
+    # cueing.cue, the dispatch sdt-gen cue uses
+    res = cue(model, dyn, bank_entry(1.0), "optimal", params=CueOptions(step=0.25, runout=0.0, max_iter=2))
+    assert isinstance(res, OptimalCueResult) and res.method == "optimal"
     assert res.stats["status"] == "Maximum_Iterations_Exceeded" and res.stats["constraint_violation"] < 1e-6
 
 
