@@ -480,8 +480,14 @@ class _Problem:
         constraint v = -f, which holds only at rest, is dropped)."""
         lbg, ubg = self.lbg, self.ubg
         if fixed_start:
+            # node 0 is given: its torque and lock rows constrain nothing the solver can change (and a state
+            # reached within the previous solve's tolerance may sit a hair outside them), nor does the start row
             lbg, ubg = lbg.copy(), ubg.copy()
             lbg[-3:], ubg[-3:] = -np.inf, np.inf
+            tau0 = self.ng["joint"] + self.ng["perc"]
+            lock0 = tau0 + self.ng["tau"]
+            lbg[tau0:tau0 + self.n], ubg[tau0:tau0 + self.n] = -np.inf, np.inf
+            lbg[lock0], ubg[lock0] = -np.inf, np.inf
         args = dict(x0=x0, p=np.asarray(ref, dtype=float).ravel(order="F"), lbx=self.lbx if lbx is None else lbx,
                     ubx=self.ubx if ubx is None else ubx, lbg=lbg, ubg=ubg)
         if lam_x is not None:
@@ -681,10 +687,15 @@ def _plan_at(plan, t):
 
 
 def _max_violation(prob: _Problem, sol, fixed_start: bool) -> float:
+    """The largest constraint violation of a solution, node 0's rows left out when it was given."""
     g = np.asarray(sol["g"]).ravel()
+    lbg, ubg = prob.lbg.copy(), prob.ubg.copy()
     if fixed_start:
-        g = g[:-3]
-    return float(max(np.max(prob.lbg[:g.size] - g, initial=0.0), np.max(g - prob.ubg[:g.size], initial=0.0)))
+        tau0 = prob.ng["joint"] + prob.ng["perc"]
+        lock0 = tau0 + prob.ng["tau"]
+        for lo, hi in ((tau0, tau0 + prob.n), (lock0, lock0 + 1), (g.size - 3, g.size)):
+            lbg[lo:hi], ubg[lo:hi] = -np.inf, np.inf
+    return float(max(np.max(lbg - g, initial=0.0), np.max(g - ubg, initial=0.0)))
 
 
 def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=None) -> OptimalCueResult:
@@ -756,24 +767,29 @@ def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=
         if progress is not None:
             progress(min(1.0, (ti + hi) / T))
     tail = {}
-    if opt.runout > 0:                                     # one solve plans the run-out to rest
-        tt = _grid(T, T + opt.runout, opt.runout_step)
+    runout = opt.runout
+    while runout > 0:                   # one solve plans the run-out to rest (twice as long, up to 4 times, if none)
+        tt = _grid(T, T + runout, opt.runout_step)
         stop = _Problem(fns, opt, np.diff(tt), opt.max_iter, mpc=False, end_at_rest=True)
         lbx, ubx = stop.lbx.copy(), stop.ubx.copy()
         lbx[:nx], ubx[:nx] = x, x
         guess = stop.pack(np.tile(x, (stop.M, 1)), np.zeros((stop.M - 1, n)))
         sol, st, seconds = stop.solve(guess, _references(ref, tt, T), lbx, ubx, fixed_start=True)
         status = st.get("return_status", "unknown")
-        if status not in SOLVED and not (status == "Maximum_Iterations_Exceeded"
-                                         and _max_violation(stop, sol, True) < FEASIBLE):
+        if status in SOLVED or (status == "Maximum_Iterations_Exceeded" and _max_violation(stop, sol, True) < FEASIBLE):
+            break
+        if runout >= 4 * opt.runout:
             raise CueingError(f"MPC cueing of {name}: the run-out to rest: IPOPT returned {status} after "
                               f"{st.get('iter_count', '?')} iterations: the machine cannot stop within "
-                              f"{opt.runout:g} s (raise the run-out)")
+                              f"{runout:g} s (raise the run-out)")
+        runout *= 2
+    if runout > 0:
         X, U = stop.unpack(sol["x"])
         Xs.extend(X[1:])
         Us.extend(U)
         t_nodes.extend(tt[1:])
-        tail = {"runout_status": status, "runout_seconds": seconds, "runout_iterations": int(st.get("iter_count", 0))}
+        tail = {"runout_status": status, "runout_seconds": seconds, "runout_iterations": int(st.get("iter_count", 0)),
+                "runout": runout}
     times_a = np.asarray(times)
     stats = {"solver": "ipopt", "steps": len(times), "period": Tp,
              "horizon": float(offsets[-1]), "nodes": prob.M, "step_seconds": times_a,
