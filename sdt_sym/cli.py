@@ -63,6 +63,7 @@ import warnings
 import time
 from pathlib import Path
 
+from sdt_sym.model.joints import csv_columns
 from sdt_sym.model.robot import InputError, bundled_models, load_model
 
 EXIT_STALE, EXIT_INPUT, EXIT_BUILD, EXIT_INTERNAL = 1, 2, 3, 4
@@ -356,7 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("trajectory", help="sample a motion program (the paper's Fig. 2)")
     _common(p)
     _motion_options(p)
-    p.add_argument("--csv", type=output_file(), help="write t, q_<joint>, qd_<joint>, qdd_<joint> (SI units)")
+    p.add_argument("--csv", type=output_file(),
+                   help="write t_s, q_<joint>_<unit>, qd_<joint>_<unit>_s, qdd_<joint>_<unit>_s2 (unit rad or m; "
+                        "with --cabin also roll_L_rad, pitch_L_rad, heading_L_rad, g_command_g, g_level_g)")
     p.add_argument("--plot", type=output_file(".png"), help="write the q, qd, qdd plot (PNG, a .png file)")
     p.add_argument("--strict", action="store_true", help="exit 2 when a limit or rating is exceeded")
     p.add_argument("--cabin", default=None, metavar="FILE_OR_NAME",
@@ -377,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--feedforward", action="store_true", help="computed torque: add T^_L of eq. (3)")
     p.add_argument("--substeps", type=int_in(*SUBSTEPS), default=1,
                    help="RK4 steps per interpolation period, 1 to 1000 (default 1)")
-    p.add_argument("--csv", type=output_file(), help="write t, e_<joint>, tau_<joint>, saturation per period")
+    p.add_argument("--csv", type=output_file(), help="write t_s, e_<joint>_<unit>, tau_m_<joint>_Nm, saturation_mask per period")
     from sdt_sym.files import RECORD as RESULT_RECORD
 
     p = sub.add_parser("simulate", help="closed loop, PD against computed torque (the paper's Figs. 5-9)")
@@ -709,14 +712,13 @@ def cmd_trajectory(args) -> int:
     log(f"{prog.name} / {sc.name} (velocity limits x{sc.velocity_scale:g}, acceleration limits "
         f"x{sc.acceleration_scale:g}, end points kept): {traj.duration:.3f} s, {len(traj.t)} samples "
         f"at {1000 * traj.period:g} ms")
-    names = model.joint_names
-    columns = ([f"{x}_{n}" for x in ("q", "qd", "qdd") for n in names], [traj.q, traj.qd, traj.qdd])
+    columns = (_joint_columns(model), [traj.q, traj.qd, traj.qdd])
     return _report_trajectory(args, model, traj, dyn, f"{prog.source} ({sc.name})", columns, log)
 
 
 def _cabin_trajectory(args) -> int:
     """``trajectory --cabin``: plan a cabin program; a gimbal lock on the way is bad input (exit 2)."""
-    from sdt_sym.control.cabin import LOCK_MARGIN, plan_cabin
+    from sdt_sym.control.cabin import CABIN_COLUMNS, LOCK_MARGIN, plan_cabin
     from sdt_sym.control.generated import dynamics_for
     from sdt_sym.model.cabin import CabinError, load_cabin_program
 
@@ -748,9 +750,7 @@ def _cabin_trajectory(args) -> int:
     seg_text = ", ".join(f"{name} {kind} {b - a:.3g} s" for _, name, a, b, kind in traj.segments)
     log(f"{prog.name}: {traj.duration:.3f} s, {len(traj.t)} samples at {1000 * traj.period:g} ms; branch "
         f"{traj.branch}; peak G {traj.g_level.max():.4g}; forward kinematics within {traj.fk_error:.2g}; {seg_text}")
-    names = model.joint_names
-    columns = ([f"{x}_{n}" for x in ("q", "qd", "qdd") for n in names] + ["roll", "pitch", "heading", "g_command",
-                                                                         "g_level"],
+    columns = (_joint_columns(model) + list(CABIN_COLUMNS),
                [traj.q, traj.qd, traj.qdd, traj.attitude, traj.g_command, traj.g_level])
     per = _perception_report(args, model, traj, dyn, log)
     rc = _report_trajectory(args, model, traj, dyn, prog.source, columns, log)
@@ -787,6 +787,11 @@ def _perception_report(args, model, traj, dyn, log):
     return per
 
 
+def _joint_columns(model) -> list[str]:
+    """The joint columns of a trajectory CSV: q, qd, qdd per joint, each naming its unit."""
+    return [c for order, x in enumerate(("q", "qd", "qdd")) for c in csv_columns(x, model.joints, order)]
+
+
 def _report_trajectory(args, model, traj, dyn, source: str, columns, log) -> int:
     """What ``sdt-gen trajectory`` says and writes about a sampled motion, joint-space or cabin:
     the per-joint ranges, the limits and ratings it exceeds (exit 2 with ``--strict``), the CSV
@@ -806,7 +811,7 @@ def _report_trajectory(args, model, traj, dyn, source: str, columns, log) -> int
     for v in violations:
         print(f"sdt-gen: warning: {source}: {v}", file=sys.stderr)
     if args.csv:
-        header = ",".join(["t"] + columns[0])
+        header = ",".join(["t_s"] + columns[0])
         data = np.column_stack([traj.t, *columns[1]])
         atomic_write(args.csv, "\n".join([header] + [",".join(map(repr, row)) for row in data.tolist()]) + "\n")
         log(f"wrote {args.csv}")
@@ -1042,8 +1047,8 @@ def cmd_sil(args) -> int:
     for k, jn in enumerate(model.joint_names):
         print(f"{jn:12s} {maxe[k]:14.4e} {rms[k]:14.4e}")
     if args.csv:
-        names = model.joint_names
-        header = ",".join(["t"] + [f"e_{n}" for n in names] + [f"tau_{n}" for n in names] + ["saturation"])
+        header = ",".join(["t_s"] + csv_columns("e", model.joints) + csv_columns("tau_m", model.joints)
+                          + ["saturation_mask"])
         atomic_write(args.csv, header + "\n" + "\n".join(line.replace(" ", ",") for line in lines[:-2]) + "\n")
         log(f"wrote {args.csv}")
     return 0
@@ -1137,7 +1142,7 @@ def cmd_simulate(args) -> int:
     if args.out:                     # the CSV and plots are rendered only when they are to be written
         files = {}
         for res in results:
-            files.update(scenario_files(res))
+            files.update(scenario_files(res, model.joints))
         try:
             write_result_folder(args.out, files, args.force, "sdt-gen simulate")
         except FolderError as exc:

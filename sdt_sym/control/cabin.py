@@ -75,11 +75,15 @@ from sdt_sym.model.motion import MAX_JOINT_SAMPLES, Scenario, Trajectory
 from sdt_sym.model.robot import RobotModel
 from sdt_sym.text import short as _short
 
-__all__ = ["CabinTrajectory", "GimbalChain", "arm_rate_series", "attitude_series", "forward_attitude", "gimbal_chain",
+__all__ = ["CABIN_COLUMNS", "CabinTrajectory", "GimbalChain", "arm_rate_series", "attitude_series", "forward_attitude", "gimbal_chain",
            "plan_cabin", "plan_segments", "solve_gimbals"]
 
 #: Samples within this angle of gimbal lock (|cos q3| < sin(margin)) are lock events, rad.
 LOCK_MARGIN = math.radians(1.0)
+#: The cabin columns of a trajectory CSV after the joints': the commanded attitude of H relative to
+#: the local level frame L (roll, pitch, heading) [rad], the arm's commanded sustained G and the G
+#: level with its tangential part [g].
+CABIN_COLUMNS = ("roll_L_rad", "pitch_L_rad", "heading_L_rad", "g_command_g", "g_level_g")
 #: Largest forward-kinematics error of a sample the planner accepts (rotation matrix entries).
 FK_TOLERANCE = 1e-9
 #: Samples planned at a time (bounds the temporaries to some 100 MB).

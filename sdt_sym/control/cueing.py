@@ -648,8 +648,10 @@ def trajectory_csv(model, traj) -> str:
     """The joint trajectory as ``sdt-gen trajectory --cabin ... --csv`` writes it: t [s]; q [rad], qd [rad/s],
     qdd [rad/s^2] per joint; the commanded roll, pitch, heading of H relative to L [rad]; the arm's sustained
     G and the G level with its tangential part [g]; shortest exact decimals."""
-    names = model.joint_names
-    header = ",".join(["t"] + [f"{x}_{n}" for x in ("q", "qd", "qdd") for n in names]
-                      + ["roll", "pitch", "heading", "g_command", "g_level"])
+    from sdt_sym.control.cabin import CABIN_COLUMNS
+    from sdt_sym.model.joints import csv_columns
+
+    header = ",".join(["t_s"] + [c for k, x in enumerate(("q", "qd", "qdd")) for c in csv_columns(x, model.joints, k)]
+                      + list(CABIN_COLUMNS))
     data = np.column_stack([traj.t, traj.q, traj.qd, traj.qdd, traj.attitude, traj.g_command, traj.g_level])
     return "\n".join([header] + [",".join(map(repr, row)) for row in data.tolist()]) + "\n"

@@ -39,8 +39,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-__all__ = ["Helical", "JOINT_TYPES", "JointType", "Prismatic", "Revolute", "UnknownJointKind", "joint_type",
-           "register"]
+__all__ = ["Helical", "JOINT_TYPES", "JointType", "Prismatic", "Revolute", "UnknownJointKind", "csv_columns",
+           "joint_type", "register"]
 
 
 class UnknownJointKind(ValueError):
@@ -291,6 +291,15 @@ class Helical(JointType):
 
     def pinocchio(self, pin):
         return pin.JointModelHZ(self.lead)
+
+
+def csv_columns(prefix: str, joints, order: int = 0) -> list[str]:
+    """CSV column names of one joint quantity, its unit in the name: ``q_<joint>_rad`` (or ``_m``),
+    ``qd_<joint>_rad_s`` for ``order`` 1, ``qdd_<joint>_rad_s2`` for 2; a ``prefix`` ending in
+    ``tau_m`` names a motor torque, ``<prefix>_<joint>_Nm``.  ``joints``: the model's joints."""
+    if prefix.endswith("tau_m"):
+        return [f"{prefix}_{j.name}_Nm" for j in joints]
+    return [f"{prefix}_{j.name}_{j.type.unit}" + ("", "_s", "_s2")[order] for j in joints]
 
 
 @lru_cache(maxsize=256)

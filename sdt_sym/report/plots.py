@@ -95,16 +95,19 @@ def plot_structural(study: list[dict], joint: int, joint_name: str) -> bytes:
     return png(plt, fig)
 
 
-def scenario_files(res) -> dict[str, bytes | str]:
-    """The CSV (10 significant digits) and the plots of one scenario, by file name."""
-    names = res.traj.joint_names
+def scenario_files(res, joints) -> dict[str, bytes | str]:
+    """The CSV (10 significant digits) and the plots of one scenario, by file name; ``joints``, the
+    model's, name the CSV's units (t [s], q_ref and e per joint [rad or m], motor torques [N m], the
+    mask of saturated joints per run)."""
+    from sdt_sym.model.joints import csv_columns
+
     keys = list(res.runs)
     first = res.runs[keys[0]]
-    cols, header = [first.t, first.q_ref], ["t"] + [f"q_ref_{n}" for n in names]
+    cols, header = [first.t, first.q_ref], ["t_s"] + csv_columns("q_ref", joints)
     for key in keys:
         run = res.runs[key]
         cols += [run.error, run.tau_motor, run.saturation[:, None]]
-        header += [f"e_{key}_{n}" for n in names] + [f"tau_{key}_{n}" for n in names] + [f"sat_{key}"]
+        header += csv_columns(f"e_{key}", joints) + csv_columns(f"{key}_tau_m", joints) + [f"saturation_mask_{key}"]
     buf = io.StringIO()
     np.savetxt(buf, np.column_stack(cols), fmt="%.10g", delimiter=",", header=",".join(header), comments="")
     files = {f"{res.name}.csv": buf.getvalue()}

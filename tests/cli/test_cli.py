@@ -386,7 +386,7 @@ def test_trajectory_csv_through_a_link_keeps_the_link(tmp_path):
     proc = sdt_gen("trajectory", "--csv", "q.csv", "-q", cwd=tmp_path)
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
     assert (tmp_path / "q.csv").is_symlink()
-    assert real.read_text().startswith("t,q_planetary,q_yaw,q_roll,q_pitch,qd_planetary,")
+    assert real.read_text().startswith("t_s,q_planetary_rad,q_yaw_rad,q_roll_rad,q_pitch_rad,qd_planetary_rad_s,")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["q.csv", "real.csv"]
 
 

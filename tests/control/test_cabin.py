@@ -294,7 +294,9 @@ def test_cli_writes_the_joint_trajectory(tmp_path, capsys):
     assert cli.main(["trajectory", "--cabin", "leans", "--csv", str(out), "-q"]) == 0
     rows = out.read_text().splitlines()
     header = rows[0].split(",")
-    assert header[:5] == ["t", "q_planetary", "q_yaw", "q_roll", "q_pitch"] and header[-2:] == ["g_command", "g_level"]
+    assert header[:5] == ["t_s", "q_planetary_rad", "q_yaw_rad", "q_roll_rad", "q_pitch_rad"]
+    assert header[5] == "qd_planetary_rad_s" and header[9] == "qdd_planetary_rad_s2"
+    assert header[-5:] == ["roll_L_rad", "pitch_L_rad", "heading_L_rad", "g_command_g", "g_level_g"]
     data = np.array([r.split(",") for r in rows[1:]], dtype=float)
     tr = plan_cabin(SDT, load_cabin_program("leans"))
     assert np.array_equal(data[:, 1:5], tr.q) and np.array_equal(data[:, 0], tr.t)

@@ -196,5 +196,8 @@ def test_cli_sil_reports_the_same_errors_as_the_reference(setup, tmp_path):
         assert table[name][1] == pytest.approx(ref.rms_error[k], rel=1e-4)
     data = np.loadtxt(tmp_path / "e.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(data[:, 1:1 + N], ref.error, rtol=0, atol=1e-9)
+    header = (tmp_path / "e.csv").read_text().splitlines()[0].split(",")
+    assert header == (["t_s"] + [f"e_{j}_rad" for j in m.joint_names] + [f"tau_m_{j}_Nm" for j in m.joint_names]
+                      + ["saturation_mask"])
     bad = run_cli(["sil", "--substeps", "0"], tmp_path)
     assert bad.returncode == 2 and bad.stderr.strip() == "sdt-gen: --substeps must be >= 1"

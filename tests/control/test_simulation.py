@@ -364,8 +364,12 @@ def test_cli_simulate_writes_csv_plots_and_json(setup, tmp_path, lti_results):
         header = (tmp_path / "out" / f"{name}.csv").read_text().splitlines()[0].split(",")
         res = lti_results[name]
         assert data.shape[0] == len(res.traj.t) - 1
-        cols = [header.index(f"e_ctc_{j}") for j in m.joint_names]
+        cols = [header.index(f"e_ctc_{j}_rad") for j in m.joint_names]
         np.testing.assert_allclose(data[:, cols], res.runs["ctc"].error, rtol=1e-9, atol=1e-15)
+        cols = [header.index(f"ctc_tau_m_{j}_Nm") for j in m.joint_names]
+        np.testing.assert_allclose(data[:, cols], res.runs["ctc"].tau_motor, rtol=1e-9, atol=1e-12)
+        assert header[0] == "t_s" and header[1:1 + m.n] == [f"q_ref_{j}_rad" for j in m.joint_names]
+        assert np.array_equal(data[:, header.index("saturation_mask_ctc")], res.runs["ctc"].saturation)
         for png in ("tracking", "errors_pd_ctc", "errors_jmax_jmin"):
             assert (tmp_path / "out" / f"{name}_{png}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "PD" in proc.stdout and "CTC (T^_L)" in proc.stdout

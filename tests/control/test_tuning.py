@@ -140,7 +140,7 @@ def test_cli_tune_json_and_trajectory_csv(tmp_path):
                           str(tmp_path / "f.png"), "--scenario", "vel_x20", "-q"], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     header = csv.read_text().splitlines()[0].split(",")
-    assert header[:2] == ["t", "q_planetary"] and header[-1] == "qdd_pitch" and len(header) == 13
+    assert header[:2] == ["t_s", "q_planetary_rad"] and header[-1] == "qdd_pitch_rad_s2" and len(header) == 13
     data = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert data[1, 0] == 0.001 and (tmp_path / "f.png").read_bytes()[:4] == b"\x89PNG"
 
