@@ -41,11 +41,23 @@ the columns' own order; a column whose diagonal entry of R falls below
 :data:`RANK_TOLERANCE` depends on those before it.  The independent columns ``c`` are
 the base regressor ``Y_b = Y_m[:, c]`` and, with ``Y_m[:, d] = Y_m[:, c] K`` for the
 dependent columns ``d``, the base parameters are ``pi_b = pi[c] + K pi[d]``.
+
+**Exact coefficients.** The model files give lengths and gear ratios as decimals and angles as
+exact multiples of pi, so most coefficients of ``K`` are rationals: decimals over products of
+the lengths (``2/3 = 2/a`` for ``a = 3``, ``3001/203 = 2 d/a``).  Each coefficient is recognised
+(:func:`_recognise`) as the decimal of fewest digits (at most :data:`EXACT_DIGITS`) over a
+monomial of degree at most 2 in the model's constants that lies within :data:`_RECOGNISE` of the
+least squares; a dependent column's coefficients are kept exact only if all are recognised and
+``Y_m[:, d] = Y_m[:, c] k`` then holds to round-off (:data:`EXACT_TOLERANCE`) on fresh random
+states.  The others keep their numeric values (generic angles give irrational coefficients).
+The check is numerical: an exact coefficient is one that no double-precision evaluation of the
+regressor can tell from the true one.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from fractions import Fraction
 
 import casadi as ca
 import numpy as np
@@ -162,23 +174,32 @@ class BaseParameters:
     rigid_body_count: int
     states: int
     seed: int
+    #: ``exact[a][c]``: the coefficient of ``pi[c]`` in base parameter ``a`` as an exact rational where
+    #: it was recognised and checked (:func:`_exact_relations`), else None (numeric only)
+    exact: tuple[tuple[Fraction | None, ...], ...] = field(default=(), compare=False)
 
     @property
     def count(self) -> int:
         return len(self.independent)
 
+    def _exact(self, a: int, c: int) -> Fraction | None:
+        return self.exact[a][c] if self.exact else None
+
     def expressions(self, model: RobotModel) -> list[str]:
-        """Each base parameter in the standard parameters, as readable text."""
+        """Each base parameter in the standard parameters, as readable text: its exact coefficients
+        as decimals or fractions (:func:`_exact_text`: ``501.76``, ``2/3``), the others as their
+        numeric values to 12 digits."""
         std = parameter_names(model)
         out = []
-        for name, row in zip(self.names, self.combination):
+        for a, (name, row) in enumerate(zip(self.names, self.combination)):
             terms = []
-            for c, x in zip(std, row):
+            for c, (nm, x) in enumerate(zip(std, row)):
                 if x == 0.0:
                     continue
+                f = self._exact(a, c)
                 s = "-" if x < 0 else "+"
-                a = abs(x)
-                terms.append(f"{s} {c}" if a == 1.0 else f"{s} {_number(a)} {c}")
+                number = _exact_text(abs(f)) if f is not None else _number(abs(x))
+                terms.append(f"{s} {nm}" if number == "1" else f"{s} {number} {nm}")
             text = " ".join(terms)
             out.append(f"{name} = {text[2:] if text.startswith('+ ') else '-' + text[2:]}")
         return out
@@ -194,13 +215,20 @@ class BaseParameters:
             "expressions": self.expressions(model),
             "coefficients": [{std[c]: x for c, x in zip(range(len(std)), row) if x != 0.0}
                              for row in self.combination],
+            "exact_coefficients": [{std[c]: _exact_text(self._exact(a, c)) for c, x in enumerate(row)
+                                    if x != 0.0 and self._exact(a, c) is not None}
+                                   for a, row in enumerate(self.combination)],
             "method": f"QR of Y_m stacked over {self.states} random states (seed {self.seed}), columns "
-                      f"scaled to unit norm, in pi's order; dependent where |R_jj| < {RANK_TOLERANCE:g}",
+                      f"scaled to unit norm, in pi's order; dependent where |R_jj| < {RANK_TOLERANCE:g}; "
+                      f"coefficients exact where a decimal of at most {EXACT_DIGITS} digits over a product of "
+                      f"at most two of the model's lengths and gear ratios is within {_RECOGNISE:g} of the "
+                      f"least squares and the column relation holds to {EXACT_TOLERANCE:g} on {self.states} "
+                      f"fresh random states (seed {CHECK_SEED})",
         }
 
 
 def _number(x: float) -> str:
-    return f"{x:.10g}"
+    return f"{x:.12g}"
 
 
 #: A column whose norm is below this fraction of the largest is zero at every state.
@@ -209,7 +237,7 @@ _ZERO = 1e-12
 
 def _snap(x: float) -> float:
     """A least-squares coefficient with near-integers made exact, to 12 digits (the least squares'
-    noise is ~1e-11 relative on the bundled models; the readable text shows 10 digits)."""
+    error is below 1e-13 relative on the bundled models): the value kept where no exact one is found."""
     k = round(x)
     if k != 0 and abs(x - k) < 1e-10 * abs(k):
         return float(k)
@@ -260,11 +288,18 @@ def base_parameters(model: RobotModel, Ym_function: ca.Function | None = None) -
         Kn[np.abs(Kn) < 1e-9] = 0.0
         for b, c in enumerate(dependent):
             K[:, c] = Kn[:, b] * norms[c] / norms[independent]
+    exact = _exact_relations(model, Ym_function, independent, dependent, K, states)
     K = np.vectorize(_snap)(K)
+    for c, column in exact.items():
+        for a, x in enumerate(column):
+            K[a, c] = float(x)
     std = parameter_names(model)
     names = tuple(f"b{a + 1}_{std[c]}" for a, c in enumerate(independent))
+    dep = set(dependent)
+    exact_rows = tuple(tuple(exact[c][a] if c in exact else None if c in dep else Fraction(int(c == independent[a]))
+                             for c in range(cols)) for a in range(len(independent)))
     out = BaseParameters(names, tuple(independent), tuple(tuple(float(x) for x in row) for row in K),
-                         len(_independent_columns(WL)), states, BASE_SEED)
+                         len(_independent_columns(WL)), states, BASE_SEED, exact_rows)
     if len(_CACHE) >= _CACHE_SIZE:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[id(model)] = (model, out)
@@ -316,3 +351,125 @@ def _independent_columns(W: np.ndarray) -> list[int]:
     Wn = W[:, nonzero] / norms[nonzero]
     _householder(Wn, np.zeros((W.shape[0], 0)))
     return [int(c) for c, d in zip(nonzero, np.abs(np.diag(Wn))) if d > RANK_TOLERANCE]
+
+
+# --------------------------------------------------------------------------- exact coefficients
+#: Recognised coefficients: a decimal of at most this many significant digits divided by a
+#: monomial of degree at most 2 in the model's constants (:func:`_model_constants`).
+EXACT_DIGITS = 12
+#: A candidate must be this close (relative) to the least-squares coefficient ...
+_RECOGNISE = 1e-12
+#: ... and each dependent column's exact relation must hold to this (relative to the sum of the
+#: magnitudes of its terms, the sum correctly rounded) on fresh random states: round-off.  Measured:
+#: at most 6e-16 for the relations accepted on the bundled models, while a 12-digit decimal that only
+#: approximates an irrational coefficient (generic angles) leaves 1e-15 to 1e-13.
+EXACT_TOLERANCE = 1e-15
+#: Seed of the fresh states the exact relations are checked on.
+CHECK_SEED = BASE_SEED + 1
+#: The most distinct constants a model contributes to the denominators (bounded cost).
+_MAX_CONSTANTS = 40
+
+
+def _model_constants(model: RobotModel) -> list[Fraction]:
+    """The exact nonzero magnitudes (other than 1) a coefficient's denominator may be built from: each
+    joint's ``a``, ``d``, gear ratio, own parameters (pitch) and the translations of its fixed
+    placements, each as the shortest decimal that reads back as the model's float (the model
+    file's literal)."""
+    values: list[float] = []
+    for j in model.joints:
+        values += [j.a, j.d, j.actuator.gear_ratio] + [v for _, v in j.parameters]
+        for placement in (j.pre, j.post):
+            values += [v for kind, v in placement if str(kind).startswith("t") and isinstance(v, (int, float))]
+    out: list[Fraction] = []
+    for v in values:
+        v = abs(float(v))
+        if math.isfinite(v) and v != 0.0 and v != 1.0 and 1e-6 < v < 1e6:
+            f = Fraction(repr(v))
+            if f not in out:
+                out.append(f)
+    return out[:_MAX_CONSTANTS]
+
+
+def _denominators(model: RobotModel) -> list[Fraction]:
+    """1, the model's constants and their products by two (squares included), simplest first."""
+    c = _model_constants(model)
+    out = {Fraction(1)}
+    out.update(c)
+    out.update(x * y for i, x in enumerate(c) for y in c[i:])
+    return sorted(out, key=lambda f: (len(str(f)), f))
+
+
+def _recognise(x: float, denominators: list[Fraction], dvalues: np.ndarray) -> Fraction | None:
+    """The simplest ``N / D`` within :data:`_RECOGNISE` of ``x``: ``N`` a decimal of the fewest
+    significant digits (at most :data:`EXACT_DIGITS`), ``D`` from ``denominators``."""
+    if x == 0.0:
+        return Fraction(0)
+    N = x * dvalues
+    mag = np.floor(np.log10(np.abs(N)))
+    for k in range(1, EXACT_DIGITS + 1):
+        scale = 10.0 ** (k - 1 - mag)
+        ok = np.abs(np.round(N * scale) / scale - N) <= _RECOGNISE * np.abs(N)
+        hits = np.nonzero(ok)[0]
+        if hits.size:
+            i = int(hits[0])
+            return Fraction(f"{float(N[i]):.{k}g}") / denominators[i]
+    return None
+
+
+def _exact_relations(model: RobotModel, Ym_function: ca.Function, independent: list[int], dependent: list[int],
+                     K: np.ndarray, states: int) -> dict[int, tuple[Fraction, ...]]:
+    """The dependent columns whose coefficients are recognised exactly (:func:`_recognise`) and whose
+    relation ``Y_m[:, d] = Y_m[:, c] k`` with them holds to round-off (:data:`EXACT_TOLERANCE`) on
+    fresh random states (:data:`CHECK_SEED`): ``{d: k}``.  The others keep their numeric values."""
+    if not dependent:
+        return {}
+    denominators = _denominators(model)
+    dvalues = np.array([float(d) for d in denominators])
+    candidates: dict[int, tuple[Fraction, ...]] = {}
+    for d in dependent:
+        column = []
+        for a in range(len(independent)):
+            f = _recognise(float(K[a, d]), denominators, dvalues)
+            if f is None:
+                break
+            column.append(f)
+        else:
+            candidates[d] = tuple(column)
+    if not candidates:
+        return {}
+    n, cols = model.n, 13 * model.n
+    Q, QD, QDD = random_states(model, states, CHECK_SEED)
+    _, Yms = Ym_function.map(states)(Q.T, QD.T, QDD.T)
+    Yms = np.asarray(Yms)
+    W = np.vstack([Yms[:, s * cols:(s + 1) * cols] for s in range(states)])
+    Wc = W[:, independent]
+    out = {}
+    for d, column in candidates.items():
+        k = np.array([float(x) for x in column])
+        terms = np.hstack([W[:, d:d + 1], -Wc * k[None, :]])
+        residual = _norm(np.array([math.fsum(row) for row in terms]))
+        scale = _norm(np.abs(terms).sum(axis=1))
+        if residual <= EXACT_TOLERANCE * scale:
+            out[d] = column
+    return out
+
+
+def _exact_text(x: Fraction) -> str:
+    """An exact coefficient as text: a decimal where it terminates in at most 15 significant digits
+    (``501.76``), else the reduced fraction (``2/3``)."""
+    q = x.denominator
+    twos = fives = 0
+    while q % 2 == 0:
+        q //= 2
+        twos += 1
+    while q % 5 == 0:
+        q //= 5
+        fives += 1
+    if q == 1:
+        e = max(twos, fives)
+        digits = str(abs(x.numerator) * 10 ** e // x.denominator)
+        if len(digits.strip("0")) <= 15:
+            whole, frac = digits[:-e] if e else digits, digits[-e:].rjust(e, "0") if e else ""
+            text = (whole or "0") + ("." + frac.rstrip("0") if frac.rstrip("0") else "")
+            return ("-" if x < 0 else "") + text
+    return str(x)
