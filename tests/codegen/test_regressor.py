@@ -10,6 +10,7 @@ Pinocchio's regressor stacked over random states (its own states and seed, numpy
 from __future__ import annotations
 
 import json
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -266,3 +267,133 @@ def test_plant_parameters_drive_the_parametric_plant(name):
         tau_m = np.asarray(Ym(q, qd, qdd)).reshape(n, 13 * n) @ pi
         got = np.asarray(plant.function(q, qd, tau_m, plant_parameters(model, pi))).ravel()
         assert_rel(got, qdd, 1e-8, "qdd of the parametric plant")
+
+
+# --------------------------------------------------------------------------- exact base parameters
+def evaluate_expression(text: str, values: dict) -> tuple[Fraction, Fraction]:
+    """A manifest expression (``b1 = m + 2/3 mx - 501.76 Jm``) evaluated exactly with ``values``
+    (name -> Fraction): its value and the sum of its terms' magnitudes."""
+    _, rhs = text.split(" = ")
+    tokens = rhs.split()
+    sign = 1
+    if tokens[0].startswith("-"):
+        sign, tokens[0] = -1, tokens[0][1:]
+    total = size = Fraction(0)
+    i = 0
+    while i < len(tokens):
+        if tokens[i] in values:
+            coefficient, name = Fraction(1), tokens[i]
+            i += 1
+        else:
+            coefficient, name = Fraction(tokens[i]), tokens[i + 1]
+            i += 2
+        total += sign * coefficient * values[name]
+        size += abs(coefficient * values[name])
+        if i < len(tokens):
+            sign = {"+": 1, "-": -1}[tokens[i]]
+            i += 1
+    return total, size
+
+
+#: The bundled models whose every coefficient is recognised exactly (the PUMA 560's gear-ratio
+#: quotients over its elbow offsets are not all of the recognised form; some stay numeric).
+FULLY_EXACT = ("arm7", "planar_2r", "sdt")
+
+
+@pytest.mark.parametrize("name", MODELS + ["chain"])
+def test_exact_expressions_are_the_numeric_base_parameters(name):
+    """Each manifest expression, evaluated exactly with the model's own pi, equals the numeric base
+    parameter P pi to 1e-12; its exact coefficients equal the numeric ones to round-off."""
+    model = chain_model(*CHAINS[1][:3], prismatic=CHAINS[1][3]) if name == "chain" else load_model(name)
+    bp = base_parameters(model)
+    rec = bp.record(model)
+    std = parameter_names(model)
+    pi = np.array(standard_parameters(model))
+    values = {nm: Fraction(x) for nm, x in zip(std, pi)}
+    P = np.array(bp.combination)
+    exact = 0
+    for text, coefficients, exacts, row in zip(rec["expressions"], rec["coefficients"], rec["exact_coefficients"], P):
+        value, size = evaluate_expression(text, values)
+        assert abs(float(value) - row @ pi) <= 1e-12 * max(float(size), 1e-300), text
+        assert set(exacts) <= set(coefficients)
+        for nm, x in exacts.items():
+            assert abs(float(Fraction(x)) - coefficients[nm]) <= 1e-15 * abs(coefficients[nm]), (text, nm)
+        exact += len(exacts)
+    total = sum(len(c) for c in rec["coefficients"])
+    if name in FULLY_EXACT:
+        assert exact == total, f"{name}: {total - exact} of {total} coefficients numeric"
+    elif name == "chain":
+        assert exact < total             # generic angles: irrational coefficients stay numeric
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_exact_relations_hold_in_pinocchio_s_regressor(name):
+    """Every dependent column of Pinocchio's motor regressor (link frames, drives of eq. (2)) is the
+    combination of the base columns that the exact coefficients give, to 1e-12 of its terms, on
+    states of its own: the exact coefficients are relations of the dynamics, not of our regressor."""
+    model = load_model(name)
+    n = model.n
+    bp = base_parameters(model)
+    pm = pinocchio_model(model)
+    data = pm.createData()
+    A = to_pinocchio(model)
+    r = np.array([j.actuator.gear_ratio for j in model.joints])
+    rng = np.random.default_rng(31)
+    rows = []
+    for _ in range(10):
+        q, qd, qdd = rng.uniform(-np.pi, np.pi, n), rng.normal(0, 2, n), rng.normal(0, 2, n)
+        Yp = pin.computeJointTorqueRegressor(pm, data, q, qd, qdd) @ A
+        rows.append(np.hstack([Yp / r[:, None], drive_columns(model, qd, qdd)]))
+    W = np.vstack(rows)
+    c = list(bp.independent)
+    checked = 0
+    for d in range(13 * n):
+        column = [bp.exact[a][d] for a in range(bp.count)]
+        if d in c or any(x is None for x in column):
+            continue
+        k = np.array([float(x) for x in column])
+        # a column in no base parameter is zero: against the whole matrix, Pinocchio's round-off
+        terms = np.abs(W[:, d]) + np.abs(W[:, c] * k).sum(axis=1) if np.any(k) else W
+        assert np.linalg.norm(W[:, d] - W[:, c] @ k) <= 1e-12 * np.linalg.norm(terms), \
+            f"{name}: column {parameter_names(model)[d]}"
+        checked += 1
+    assert checked > 0
+
+
+def test_planar_2r_base_parameters_are_the_textbook_s():
+    """The planar 2R arm's base parameters against the closed form of the grouping rules (Gautier and
+    Khalil, "Direct calculation of minimum set of inertial parameters of serial robots", IEEE Trans.
+    Robotics and Automation 6(3), 1990; Khalil and Dombre, "Modeling, Identification and Control of
+    Robots", 2002, the planar 2R example): with each link's parameters about its joint's axis
+    (ZZ'_i = Izz_i + 2 l_i mx_i + l_i^2 m_i, MX'_i = mx_i + l_i m_i: our standard-DH link frame sits
+    at the link's distal end, l_i from the axis along x_i) and Ia_k = r_k^2 J_m,k, Fv_k = r_k^2 B_k,
+    Fc_k = r_k F_c,k on the joint side, they are ZZR1 = ZZ'_1 + l_1^2 m_2 + Ia_1,
+    MXR1 = MX'_1 + l_1 m_2, MY1 = my_1, ZZ'_2, MX'_2, MY2 = my_2, Ia_2, Fv_1, Fc_1, Fv_2, Fc_2.
+    Ours are other combinations of the same space: the rows span the same 11 functionals of pi,
+    exactly."""
+    import sympy as sp
+
+    model = load_model("planar_2r")
+    bp = base_parameters(model)
+    std = parameter_names(model)
+    at = {nm: i for i, nm in enumerate(std)}
+    (s, e) = (j.name for j in model.joints)
+    l1, l2 = (Fraction(repr(j.a)) for j in model.joints)
+    r1, r2 = (Fraction(repr(j.actuator.gear_ratio)) for j in model.joints)
+    textbook = [
+        {f"Izz_{s}": 1, f"mx_{s}": 2 * l1, f"m_{s}": l1 ** 2, f"m_{e}": l1 ** 2, f"Jm_{s}": r1 ** 2},   # ZZR1
+        {f"mx_{s}": 1, f"m_{s}": l1, f"m_{e}": l1},                                                       # MXR1
+        {f"my_{s}": 1},                                                                                    # MY1
+        {f"Izz_{e}": 1, f"mx_{e}": 2 * l2, f"m_{e}": l2 ** 2},                                            # ZZ'2
+        {f"mx_{e}": 1, f"m_{e}": l2},                                                                      # MX'2
+        {f"my_{e}": 1},                                                                                    # MY2
+        {f"Jm_{e}": r2 ** 2}, {f"B_{s}": r1 ** 2}, {f"Fc_{s}": r1}, {f"B_{e}": r2 ** 2}, {f"Fc_{e}": r2},
+    ]
+    T = sp.zeros(len(textbook), len(std))
+    for i, row in enumerate(textbook):
+        for nm, x in row.items():
+            T[i, at[nm]] = sp.Rational(x.numerator, x.denominator)
+    assert all(x is not None for row in bp.exact for x in row)
+    P = sp.Matrix([[sp.Rational(x.numerator, x.denominator) for x in row] for row in bp.exact])
+    assert bp.count == len(textbook) == T.rank() == P.rank()
+    assert P.col_join(T).rank() == len(textbook)
