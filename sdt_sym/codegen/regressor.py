@@ -399,21 +399,33 @@ def _denominators(model: RobotModel) -> list[Fraction]:
     return sorted(out, key=lambda f: (len(str(f)), f))
 
 
-def _recognise(x: float, denominators: list[Fraction], dvalues: np.ndarray) -> Fraction | None:
-    """The simplest ``N / D`` within :data:`_RECOGNISE` of ``x``: ``N`` a decimal of the fewest
-    significant digits (at most :data:`EXACT_DIGITS`), ``D`` from ``denominators``."""
+def _digits(x: Fraction) -> int:
+    """Significant digits of an exact number's text (:func:`_exact_text`): its complexity."""
+    return len(_exact_text(x).replace("-", "").replace(".", "").replace("/", "").lstrip("0").rstrip("0")) or 1
+
+
+def _recognise(x: float, denominators: list[Fraction], dvalues: np.ndarray,
+               dcost: np.ndarray) -> tuple[Fraction, ...]:
+    """The simplest ``N / D`` within :data:`_RECOGNISE` of ``x`` (none, one or two candidates): ``N``
+    a decimal of at most :data:`EXACT_DIGITS` significant digits, ``D`` from ``denominators``
+    (``dcost`` their digits); first the fewest digits of ``N`` and ``D`` together, then the fewest
+    of ``N`` alone (the earlier ``D`` on a tie)."""
     if x == 0.0:
-        return Fraction(0)
+        return (Fraction(0),)
     N = x * dvalues
     mag = np.floor(np.log10(np.abs(N)))
-    for k in range(1, EXACT_DIGITS + 1):
+    first = np.full(N.shape, EXACT_DIGITS + 1)
+    for k in range(EXACT_DIGITS, 0, -1):
         scale = 10.0 ** (k - 1 - mag)
-        ok = np.abs(np.round(N * scale) / scale - N) <= _RECOGNISE * np.abs(N)
-        hits = np.nonzero(ok)[0]
-        if hits.size:
-            i = int(hits[0])
-            return Fraction(f"{float(N[i]):.{k}g}") / denominators[i]
-    return None
+        first[np.abs(np.round(N * scale) / scale - N) <= _RECOGNISE * np.abs(N)] = k
+    if int(first.min()) > EXACT_DIGITS:
+        return ()
+    out: list[Fraction] = []
+    for i in (int(np.argmin(first + dcost)), int(np.argmin(first))):
+        f = Fraction(f"{float(N[i]):.{int(first[i])}g}") / denominators[i]
+        if f not in out:
+            out.append(f)
+    return tuple(out)
 
 
 def _exact_relations(model: RobotModel, Ym_function: ca.Function, independent: list[int], dependent: list[int],
@@ -425,16 +437,13 @@ def _exact_relations(model: RobotModel, Ym_function: ca.Function, independent: l
         return {}
     denominators = _denominators(model)
     dvalues = np.array([float(d) for d in denominators])
-    candidates: dict[int, tuple[Fraction, ...]] = {}
+    dcost = np.array([_digits(d) if d != 1 else 0 for d in denominators])
+    candidates: dict[int, list[tuple[Fraction, ...]]] = {}
     for d in dependent:
-        column = []
-        for a in range(len(independent)):
-            f = _recognise(float(K[a, d]), denominators, dvalues)
-            if f is None:
-                break
-            column.append(f)
-        else:
-            candidates[d] = tuple(column)
+        options = [_recognise(float(K[a, d]), denominators, dvalues, dcost) for a in range(len(independent))]
+        if all(options):
+            # each entry's first candidate, then each entry's last (they differ only where two forms fit)
+            candidates[d] = list(dict.fromkeys([tuple(o[0] for o in options), tuple(o[-1] for o in options)]))
     if not candidates:
         return {}
     n, cols = model.n, 13 * model.n
@@ -444,13 +453,15 @@ def _exact_relations(model: RobotModel, Ym_function: ca.Function, independent: l
     W = np.vstack([Yms[:, s * cols:(s + 1) * cols] for s in range(states)])
     Wc = W[:, independent]
     out = {}
-    for d, column in candidates.items():
-        k = np.array([float(x) for x in column])
-        terms = np.hstack([W[:, d:d + 1], -Wc * k[None, :]])
-        residual = _norm(np.array([math.fsum(row) for row in terms]))
-        scale = _norm(np.abs(terms).sum(axis=1))
-        if residual <= EXACT_TOLERANCE * scale:
-            out[d] = column
+    for d, columns in candidates.items():
+        for column in columns:
+            k = np.array([float(x) for x in column])
+            terms = np.hstack([W[:, d:d + 1], -Wc * k[None, :]])
+            residual = _norm(np.array([math.fsum(row) for row in terms]))
+            scale = _norm(np.abs(terms).sum(axis=1))
+            if residual <= EXACT_TOLERANCE * scale:
+                out[d] = column
+                break
     return out
 
 
