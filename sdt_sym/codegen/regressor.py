@@ -48,10 +48,10 @@ the lengths (``2/3 = 2/a`` for ``a = 3``, ``3001/203 = 2 d/a``).  Each coefficie
 (:func:`_recognise`) as the decimal of fewest digits (at most :data:`EXACT_DIGITS`) over a
 monomial of degree at most 2 in the model's constants that lies within :data:`_RECOGNISE` of the
 least squares; a dependent column's coefficients are kept exact only if all are recognised and
-``Y_m[:, d] = Y_m[:, c] k`` then holds to round-off (:data:`EXACT_TOLERANCE`) on fresh random
-states.  The others keep their numeric values (generic angles give irrational coefficients).
-The check is numerical: an exact coefficient is one that no double-precision evaluation of the
-regressor can tell from the true one.
+``Y_m[:, d] = Y_m[:, c] k`` then holds to round-off (:data:`EXACT_TOLERANCE` of its smallest
+term) on fresh random states.  The others keep their numeric values (generic angles give
+irrational coefficients).  The check is numerical; the tests check the bundled models' exact
+coefficients exactly, at rational states of SymPy's derivation.
 """
 from __future__ import annotations
 
@@ -222,8 +222,8 @@ class BaseParameters:
                       f"scaled to unit norm, in pi's order; dependent where |R_jj| < {RANK_TOLERANCE:g}; "
                       f"coefficients exact where a decimal of at most {EXACT_DIGITS} digits over a product of "
                       f"at most two of the model's lengths and gear ratios is within {_RECOGNISE:g} of the "
-                      f"least squares and the column relation holds to {EXACT_TOLERANCE:g} on {self.states} "
-                      f"fresh random states (seed {CHECK_SEED})",
+                      f"least squares and the column relation's residual is below {EXACT_TOLERANCE:g} of its "
+                      f"smallest term on {self.states} fresh random states (seed {CHECK_SEED})",
         }
 
 
@@ -357,24 +357,35 @@ def _independent_columns(W: np.ndarray) -> list[int]:
 #: Recognised coefficients: a decimal of at most this many significant digits divided by a
 #: monomial of degree at most 2 in the model's constants (:func:`_model_constants`).
 EXACT_DIGITS = 12
-#: A candidate must be this close (relative) to the least-squares coefficient ...
-_RECOGNISE = 1e-12
-#: ... and each dependent column's exact relation must hold to this (relative to the sum of the
-#: magnitudes of its terms, the sum correctly rounded) on fresh random states: round-off.  Measured:
-#: at most 6e-16 for the relations accepted on the bundled models, while a 12-digit decimal that only
-#: approximates an irrational coefficient (generic angles) leaves 1e-15 to 1e-13.
-EXACT_TOLERANCE = 1e-15
+#: A candidate must be this close (relative) to the least-squares coefficient (whose error is below
+#: 1e-13 on the bundled models) ...
+_RECOGNISE = 1e-13
+#: ... and each dependent column's exact relation must leave a residual (its sum correctly rounded)
+#: below this fraction of its smallest term's norm on fresh random states: a wrong coefficient of a
+#: small term is not hidden by the large ones.  Round-off of a true relation with terms of widely
+#: different sizes can exceed it (those columns stay numeric); a 12-digit decimal that only
+#: approximates an irrational coefficient (generic angles) passes 1e-13 now and then, 1e-14 not on
+#: the generic test chains, and no accepted coefficient of the bundled models fails the exact
+#: check of the tests (rational states, SymPy's derivation).
+EXACT_TOLERANCE = 1e-14
 #: Seed of the fresh states the exact relations are checked on.
 CHECK_SEED = BASE_SEED + 1
-#: The most distinct constants a model contributes to the denominators (bounded cost).
+#: The most distinct constants a model contributes to the denominators (bounded cost), the most
+#: significant digits one may have (a length typed in a model file, not a float of generic geometry)
+#: and the longest text of an exact coefficient (compact, or numeric).
 _MAX_CONSTANTS = 40
+_CONSTANT_DIGITS = 8
+_EXACT_TEXT = 24
+#: Candidates kept per coefficient, and the most changes of candidate tried per column.
+_CANDIDATES = 4
+_SWAPS = 8
 
 
 def _model_constants(model: RobotModel) -> list[Fraction]:
     """The exact nonzero magnitudes (other than 1) a coefficient's denominator may be built from: each
     joint's ``a``, ``d``, gear ratio, own parameters (pitch) and the translations of its fixed
     placements, each as the shortest decimal that reads back as the model's float (the model
-    file's literal)."""
+    file's literal), those of at most :data:`_CONSTANT_DIGITS` significant digits."""
     values: list[float] = []
     for j in model.joints:
         values += [j.a, j.d, j.actuator.gear_ratio] + [v for _, v in j.parameters]
@@ -385,7 +396,7 @@ def _model_constants(model: RobotModel) -> list[Fraction]:
         v = abs(float(v))
         if math.isfinite(v) and v != 0.0 and v != 1.0 and 1e-6 < v < 1e6:
             f = Fraction(repr(v))
-            if f not in out:
+            if _digits(f) <= _CONSTANT_DIGITS and f not in out:
                 out.append(f)
     return out[:_MAX_CONSTANTS]
 
@@ -406,10 +417,10 @@ def _digits(x: Fraction) -> int:
 
 def _recognise(x: float, denominators: list[Fraction], dvalues: np.ndarray,
                dcost: np.ndarray) -> tuple[Fraction, ...]:
-    """The simplest ``N / D`` within :data:`_RECOGNISE` of ``x`` (none, one or two candidates): ``N``
-    a decimal of at most :data:`EXACT_DIGITS` significant digits, ``D`` from ``denominators``
-    (``dcost`` their digits); first the fewest digits of ``N`` and ``D`` together, then the fewest
-    of ``N`` alone (the earlier ``D`` on a tie)."""
+    """The candidates ``N / D`` within :data:`_RECOGNISE` of ``x``, simplest first (at most
+    :data:`_CANDIDATES`): ``N`` a decimal of the fewest significant digits (at most
+    :data:`EXACT_DIGITS`) for each ``D`` of ``denominators`` (``dcost`` their digits), ordered by the
+    digits of ``N`` and ``D`` together (the earlier ``D`` on a tie)."""
     if x == 0.0:
         return (Fraction(0),)
     N = x * dvalues
@@ -418,13 +429,14 @@ def _recognise(x: float, denominators: list[Fraction], dvalues: np.ndarray,
     for k in range(EXACT_DIGITS, 0, -1):
         scale = 10.0 ** (k - 1 - mag)
         first[np.abs(np.round(N * scale) / scale - N) <= _RECOGNISE * np.abs(N)] = k
-    if int(first.min()) > EXACT_DIGITS:
-        return ()
+    hits = np.nonzero(first <= EXACT_DIGITS)[0]
     out: list[Fraction] = []
-    for i in (int(np.argmin(first + dcost)), int(np.argmin(first))):
+    for i in sorted(hits.tolist(), key=lambda i: (int(first[i] + dcost[i]), i)):
         f = Fraction(f"{float(N[i]):.{int(first[i])}g}") / denominators[i]
-        if f not in out:
+        if len(_exact_text(f)) <= _EXACT_TEXT and f not in out:
             out.append(f)
+        if len(out) == _CANDIDATES:
+            break
     return tuple(out)
 
 
@@ -432,36 +444,45 @@ def _exact_relations(model: RobotModel, Ym_function: ca.Function, independent: l
                      K: np.ndarray, states: int) -> dict[int, tuple[Fraction, ...]]:
     """The dependent columns whose coefficients are recognised exactly (:func:`_recognise`) and whose
     relation ``Y_m[:, d] = Y_m[:, c] k`` with them holds to round-off (:data:`EXACT_TOLERANCE`) on
-    fresh random states (:data:`CHECK_SEED`): ``{d: k}``.  The others keep their numeric values."""
+    fresh random states (:data:`CHECK_SEED`): ``{d: k}``.  Each column starts from every entry's
+    simplest candidate; while the relation fails, the entry whose candidate lies farthest (relative)
+    from the least squares moves to its next candidate, at most :data:`_SWAPS` times per column.
+    The others keep their numeric values."""
     if not dependent:
         return {}
     denominators = _denominators(model)
     dvalues = np.array([float(d) for d in denominators])
     dcost = np.array([_digits(d) if d != 1 else 0 for d in denominators])
-    candidates: dict[int, list[tuple[Fraction, ...]]] = {}
+    options: dict[int, list[tuple[Fraction, ...]]] = {}
     for d in dependent:
-        options = [_recognise(float(K[a, d]), denominators, dvalues, dcost) for a in range(len(independent))]
-        if all(options):
-            # each entry's first candidate, then each entry's last (they differ only where two forms fit)
-            candidates[d] = list(dict.fromkeys([tuple(o[0] for o in options), tuple(o[-1] for o in options)]))
-    if not candidates:
+        column = [_recognise(float(K[a, d]), denominators, dvalues, dcost) for a in range(len(independent))]
+        if all(column):
+            options[d] = column
+    if not options:
         return {}
-    n, cols = model.n, 13 * model.n
+    cols = 13 * model.n
     Q, QD, QDD = random_states(model, states, CHECK_SEED)
     _, Yms = Ym_function.map(states)(Q.T, QD.T, QDD.T)
     Yms = np.asarray(Yms)
     W = np.vstack([Yms[:, s * cols:(s + 1) * cols] for s in range(states)])
     Wc = W[:, independent]
     out = {}
-    for d, columns in candidates.items():
-        for column in columns:
-            k = np.array([float(x) for x in column])
+    for d, column in options.items():
+        choice = [0] * len(column)
+        for _ in range(_SWAPS + 1):
+            k = np.array([float(column[a][choice[a]]) for a in range(len(column))])
             terms = np.hstack([W[:, d:d + 1], -Wc * k[None, :]])
             residual = _norm(np.array([math.fsum(row) for row in terms]))
-            scale = _norm(np.abs(terms).sum(axis=1))
-            if residual <= EXACT_TOLERANCE * scale:
-                out[d] = column
+            # against the smallest term: a wrong coefficient of a small term is not hidden by large ones
+            smallest = min(_norm(terms[:, t]) for t in range(terms.shape[1]) if t == 0 or k[t - 1] != 0.0)
+            if residual <= EXACT_TOLERANCE * smallest:
+                out[d] = tuple(column[a][choice[a]] for a in range(len(column)))
                 break
+            movable = [a for a in range(len(column)) if choice[a] + 1 < len(column[a])]
+            if not movable:
+                break
+            a = max(movable, key=lambda a: (abs(k[a] - K[a, d]) / abs(K[a, d]), -a))
+            choice[a] += 1
     return out
 
 

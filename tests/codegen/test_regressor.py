@@ -295,9 +295,9 @@ def evaluate_expression(text: str, values: dict) -> tuple[Fraction, Fraction]:
     return total, size
 
 
-#: The bundled models whose every coefficient is recognised exactly (the PUMA 560's gear-ratio
-#: quotients over its elbow offsets are not all of the recognised form; some stay numeric).
-FULLY_EXACT = ("arm7", "planar_2r", "sdt")
+#: The bundled models whose every coefficient is recognised exactly (on arm7 and the PUMA 560 a few
+#: columns, whose relations mix terms of widely different sizes, stay numeric).
+FULLY_EXACT = ("planar_2r", "sdt")
 
 
 @pytest.mark.parametrize("name", MODELS + ["chain"])
@@ -397,3 +397,59 @@ def test_planar_2r_base_parameters_are_the_textbook_s():
     P = sp.Matrix([[sp.Rational(x.numerator, x.denominator) for x in row] for row in bp.exact])
     assert bp.count == len(textbook) == T.rank() == P.rank()
     assert P.col_join(T).rank() == len(textbook)
+
+
+def exact_motor_regressor(model, dyn, t, qd, qdd):
+    """``Y_m`` (n x 13 n, pi's order) exactly, from SymPy's derivation with symbolic link parameters
+    (:func:`sdt_sym.symbolic.dynamics.derive`, exact numbers), at the rational state
+    ``cos q_i = (1 - t_i^2) / (1 + t_i^2)``, ``sin q_i = 2 t_i / (1 + t_i^2)``, ``qd``, ``qdd``; the
+    drive columns of eq. (2) written out."""
+    import sympy as sp
+
+    n = model.n
+    at = {nm: i for i, nm in enumerate(parameter_names(model))}
+    sub = {}
+    for i in range(n):
+        ti = sp.Rational(t[i].numerator, t[i].denominator)
+        sub[sp.cos(dyn.q[i])], sub[sp.sin(dyn.q[i])] = (1 - ti ** 2) / (1 + ti ** 2), 2 * ti / (1 + ti ** 2)
+        sub[dyn.qd[i]] = sp.Rational(qd[i].numerator, qd[i].denominator)
+        sub[dyn.qdd[i]] = sp.Rational(qdd[i].numerator, qdd[i].denominator)
+    W = sp.zeros(n, 13 * n)
+    for k, j in enumerate(model.joints):
+        e = sp.expand(dyn.tau[k].xreplace(sub))
+        assert e.free_symbols <= set(dyn.parameters)
+        r = sp.Rational(repr(j.actuator.gear_ratio))
+        for p in dyn.parameters:
+            W[k, at[str(p)]] = e.coeff(p) / r
+        W[k, 10 * n + 3 * k] = r * sub[dyn.qdd[k]]
+        W[k, 10 * n + 3 * k + 1] = r * sub[dyn.qd[k]]
+        W[k, 10 * n + 3 * k + 2] = sp.sign(sub[dyn.qd[k]])
+    return W
+
+
+@pytest.mark.parametrize("name", ["planar_2r", "sdt", pytest.param("arm7", marks=pytest.mark.slow),
+                                  pytest.param("puma560", marks=pytest.mark.slow)])
+def test_exact_coefficients_are_exact(name):
+    """Every column the generator gives exact coefficients holds exactly, in rational arithmetic, at
+    two rational states of SymPy's derivation of the dynamics (exact numbers throughout): a check
+    independent of the regressor and of the round-off check that chose them."""
+    import sympy as sp
+
+    from sdt_sym.symbolic.dynamics import derive
+
+    model = load_model(name)
+    n = model.n
+    bp = base_parameters(model)
+    dyn = derive(model, symbolic_inertia=True, closed_form=False)
+    exact = [d for d in range(13 * n) if d not in bp.independent and all(row[d] is not None for row in bp.exact)]
+    assert exact
+    rng = np.random.default_rng(17)
+    for _ in range(2):
+        t = [Fraction(int(rng.integers(1, 30)), int(rng.integers(1, 30))) for _ in range(n)]
+        qd = [Fraction(int(rng.integers(1, 20)) * int(rng.choice([-1, 1])), 7) for _ in range(n)]
+        qdd = [Fraction(int(rng.integers(-20, 20)), 11) for _ in range(n)]
+        W = exact_motor_regressor(model, dyn, t, qd, qdd)
+        for d in exact:
+            k = [sp.Rational(row[d].numerator, row[d].denominator) for row in bp.exact]
+            combination = sum((W[:, c] * x for c, x in zip(bp.independent, k) if x != 0), sp.zeros(n, 1))
+            assert W[:, d] == combination, f"{name}: column {parameter_names(model)[d]}"
