@@ -44,12 +44,13 @@ dependent columns ``d``, the base parameters are ``pi_b = pi[c] + K pi[d]``.
 
 **Exact coefficients.** The model files give lengths and gear ratios as decimals and angles as
 exact multiples of pi, so most coefficients of ``K`` are rationals: decimals over products of
-the lengths (``2/3 = 2/a`` for ``a = 3``, ``3001/203 = 2 d/a``).  Each coefficient is recognised
-(:func:`_recognise`) as the decimal of fewest digits (at most :data:`EXACT_DIGITS`) over a
-monomial of degree at most 2 in the model's constants that lies within :data:`_RECOGNISE` of the
-least squares; a dependent column's coefficients are kept exact only if all are recognised and
-``Y_m[:, d] = Y_m[:, c] k`` then holds to round-off (:data:`EXACT_TOLERANCE` of its smallest
-term) on fresh random states.  The others keep their numeric values (generic angles give
+the lengths (``2/3 = 2/a`` for ``a = 3``, ``5000/2159 = 1/a`` for ``a = 0.4318``).  Each
+coefficient is recognised (:func:`_recognise`) as a decimal of few digits (at most
+:data:`EXACT_DIGITS`) over a monomial of degree at most 2 in the model's constants that lies
+within :data:`_RECOGNISE` of the least squares; a dependent column's coefficients are kept exact
+only if all are recognised and ``Y_m[:, d] = Y_m[:, c] k`` then holds to round-off
+(:data:`EXACT_TOLERANCE` of its smallest term) on fresh random states
+(:func:`_exact_relations`).  The others keep their numeric values (generic angles give
 irrational coefficients).  The check is numerical; the tests check the bundled models' exact
 coefficients exactly, at rational states of SymPy's derivation.
 """
