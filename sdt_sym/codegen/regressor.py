@@ -380,6 +380,8 @@ _EXACT_TEXT = 24
 #: Candidates kept per coefficient, and the most changes of candidate tried per column.
 _CANDIDATES = 4
 _SWAPS = 8
+#: Most (nonzero coefficient, denominator) pairs tried (about a second at most); beyond, all stay numeric.
+_BUDGET = 300_000
 
 
 def _model_constants(model: RobotModel) -> list[Fraction]:
@@ -426,6 +428,9 @@ def _recognise(x: float, denominators: list[Fraction], dvalues: np.ndarray,
         return (Fraction(0),)
     N = x * dvalues
     mag = np.floor(np.log10(np.abs(N)))
+    # the decimal exponent, exact whatever the last bit of the platform's log10
+    mag -= np.abs(N) < 10.0 ** mag
+    mag += np.abs(N) >= 10.0 ** (mag + 1)
     first = np.full(N.shape, EXACT_DIGITS + 1)
     for k in range(EXACT_DIGITS, 0, -1):
         scale = 10.0 ** (k - 1 - mag)
@@ -454,6 +459,9 @@ def _exact_relations(model: RobotModel, Ym_function: ca.Function, independent: l
     denominators = _denominators(model)
     dvalues = np.array([float(d) for d in denominators])
     dcost = np.array([_digits(d) if d != 1 else 0 for d in denominators])
+    entries = int(np.count_nonzero(K[:, dependent]))
+    if entries * len(denominators) > _BUDGET:
+        return {}
     options: dict[int, list[tuple[Fraction, ...]]] = {}
     for d in dependent:
         column = [_recognise(float(K[a, d]), denominators, dvalues, dcost) for a in range(len(independent))]
