@@ -49,7 +49,8 @@ coefficient is recognised (:func:`_recognise`) as a decimal of few digits (at mo
 :data:`EXACT_DIGITS`) over a monomial of degree at most 2 in the model's constants that lies
 within :data:`_RECOGNISE` of the least squares; a dependent column's coefficients are kept exact
 only if all are recognised and ``Y_m[:, d] = Y_m[:, c] k`` then holds to round-off
-(:data:`EXACT_TOLERANCE` of its smallest term) on fresh random states
+(:data:`EXACT_TOLERANCE` of its smallest term, or :data:`_SHORT_TOLERANCE` of all its terms
+where every coefficient is too short a decimal to be a coincidence) on fresh random states
 (:func:`_exact_relations`).  The others keep their numeric values (generic angles give
 irrational coefficients).  The check is numerical; the tests check the bundled models' exact
 coefficients exactly, at rational states of SymPy's derivation.
@@ -382,6 +383,12 @@ _CANDIDATES = 4
 _SWAPS = 8
 #: Most (nonzero coefficient, denominator) pairs tried (about a second at most); beyond, all stay numeric.
 _BUDGET = 300_000
+#: A column whose every coefficient is a decimal so short that a real number other than it lies
+#: within :data:`_RECOGNISE` of one of the candidates of its length with a chance below this
+#: (``denominators * _RECOGNISE * 10^digits``) need only hold to :data:`_SHORT_TOLERANCE` of the sum
+#: of its terms' magnitudes (round-off of a true relation with terms of any sizes).
+_COINCIDENCE = 1e-3
+_SHORT_TOLERANCE = 1e-15
 
 
 def _model_constants(model: RobotModel) -> list[Fraction]:
@@ -419,13 +426,13 @@ def _digits(x: Fraction) -> int:
 
 
 def _recognise(x: float, denominators: list[Fraction], dvalues: np.ndarray,
-               dcost: np.ndarray) -> tuple[Fraction, ...]:
+               dcost: np.ndarray) -> tuple[tuple[Fraction, int], ...]:
     """The candidates ``N / D`` within :data:`_RECOGNISE` of ``x``, simplest first (at most
-    :data:`_CANDIDATES`): ``N`` a decimal of the fewest significant digits (at most
-    :data:`EXACT_DIGITS`) for each ``D`` of ``denominators`` (``dcost`` their digits), ordered by the
-    digits of ``N`` and ``D`` together (the earlier ``D`` on a tie)."""
+    :data:`_CANDIDATES`), each with the digits of its ``N``: ``N`` a decimal of the fewest
+    significant digits (at most :data:`EXACT_DIGITS`) for each ``D`` of ``denominators`` (``dcost``
+    their digits), ordered by the digits of ``N`` and ``D`` together (the earlier ``D`` on a tie)."""
     if x == 0.0:
-        return (Fraction(0),)
+        return ((Fraction(0), 0),)
     N = x * dvalues
     mag = np.floor(np.log10(np.abs(N)))
     # the decimal exponent, exact whatever the last bit of the platform's log10
@@ -436,11 +443,11 @@ def _recognise(x: float, denominators: list[Fraction], dvalues: np.ndarray,
         scale = 10.0 ** (k - 1 - mag)
         first[np.abs(np.round(N * scale) / scale - N) <= _RECOGNISE * np.abs(N)] = k
     hits = np.nonzero(first <= EXACT_DIGITS)[0]
-    out: list[Fraction] = []
+    out: list[tuple[Fraction, int]] = []
     for i in sorted(hits.tolist(), key=lambda i: (int(first[i] + dcost[i]), i)):
         f = Fraction(f"{float(N[i]):.{int(first[i])}g}") / denominators[i]
-        if len(_exact_text(f)) <= _EXACT_TEXT and f not in out:
-            out.append(f)
+        if len(_exact_text(f)) <= _EXACT_TEXT and f not in [g for g, _ in out]:
+            out.append((f, int(first[i])))
         if len(out) == _CANDIDATES:
             break
     return tuple(out)
@@ -449,8 +456,9 @@ def _recognise(x: float, denominators: list[Fraction], dvalues: np.ndarray,
 def _exact_relations(model: RobotModel, Ym_function: ca.Function, independent: list[int], dependent: list[int],
                      K: np.ndarray, states: int) -> dict[int, tuple[Fraction, ...]]:
     """The dependent columns whose coefficients are recognised exactly (:func:`_recognise`) and whose
-    relation ``Y_m[:, d] = Y_m[:, c] k`` with them holds to round-off (:data:`EXACT_TOLERANCE`) on
-    fresh random states (:data:`CHECK_SEED`): ``{d: k}``.  Each column starts from every entry's
+    relation ``Y_m[:, d] = Y_m[:, c] k`` with them holds to round-off (:data:`EXACT_TOLERANCE` of its
+    smallest term, :data:`_SHORT_TOLERANCE` of all where :data:`_COINCIDENCE` allows) on fresh
+    random states (:data:`CHECK_SEED`): ``{d: k}``.  Each column starts from every entry's
     simplest candidate; while the relation fails, the entry whose candidate lies farthest (relative)
     from the least squares moves to its next candidate, at most :data:`_SWAPS` times per column.
     The others keep their numeric values."""
@@ -479,13 +487,17 @@ def _exact_relations(model: RobotModel, Ym_function: ca.Function, independent: l
     for d, column in options.items():
         choice = [0] * len(column)
         for _ in range(_SWAPS + 1):
-            k = np.array([float(column[a][choice[a]]) for a in range(len(column))])
+            picked = [column[a][choice[a]] for a in range(len(column))]
+            k = np.array([float(f) for f, _ in picked])
             terms = np.hstack([W[:, d:d + 1], -Wc * k[None, :]])
             residual = _norm(np.array([math.fsum(row) for row in terms]))
-            # against the smallest term: a wrong coefficient of a small term is not hidden by large ones
-            smallest = min(_norm(terms[:, t]) for t in range(terms.shape[1]) if t == 0 or k[t - 1] != 0.0)
-            if residual <= EXACT_TOLERANCE * smallest:
-                out[d] = tuple(column[a][choice[a]] for a in range(len(column)))
+            # against the smallest term: a wrong coefficient of a small term is not hidden by large ones;
+            # against all terms where no coefficient can be a coincidence (its decimal too short)
+            chance = len(denominators) * _RECOGNISE * 10.0 ** max(digits for _, digits in picked)
+            bound = (EXACT_TOLERANCE * min(_norm(terms[:, t]) for t in range(terms.shape[1]) if t == 0 or k[t - 1])
+                     if chance > _COINCIDENCE else _SHORT_TOLERANCE * _norm(np.abs(terms).sum(axis=1)))
+            if residual <= bound:
+                out[d] = tuple(f for f, _ in picked)
                 break
             movable = [a for a in range(len(column)) if choice[a] + 1 < len(column[a])]
             if not movable:

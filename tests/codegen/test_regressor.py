@@ -295,9 +295,9 @@ def evaluate_expression(text: str, values: dict) -> tuple[Fraction, Fraction]:
     return total, size
 
 
-#: The bundled models whose every coefficient is recognised exactly (on arm7 and the PUMA 560 a few
-#: columns, whose relations mix terms of widely different sizes, stay numeric).
-FULLY_EXACT = ("planar_2r", "sdt")
+#: The bundled models whose every coefficient is recognised exactly (on the PUMA 560 six columns, whose
+#: relations mix long decimals and terms of widely different sizes, stay numeric).
+FULLY_EXACT = ("arm7", "planar_2r", "sdt")
 
 
 @pytest.mark.parametrize("name", MODELS + ["chain"])
