@@ -603,3 +603,640 @@ int sdt_cs_parametric_motor_forward_dynamics_work_bytes(casadi_int *sz_arg, casa
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
+
+/* Lane kernels (sdt_sym.codegen.lanes): each function below evaluates the function of
+ * the same name without _lanes at up to 8 consecutive samples at once (the API's
+ * layout, a row per sample), one AVX-512 vector a work variable: the scalar code's IEEE
+ * operations lane by lane, but sin and cos by the vector code below, within an ulp of
+ * libm's. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__has_attribute) && !defined(SDT_SYM_SCALAR_BATCH)
+#if __has_attribute(target)
+#define SDT_SYM_LANES 8
+#endif
+#endif
+#ifdef SDT_SYM_LANES
+#include <immintrin.h>
+#define LANES SDT_SYM_LANES
+typedef double Lane __attribute__((vector_size(LANES * sizeof(double))));
+#define LANE_ALL(c) ((Lane){c, c, c, c, c, c, c, c})
+#define LANE_EACH(stmt) do { int l_; for (l_ = 0; l_ < LANES; ++l_) stmt; } while (0)
+/* AVX-512F only: the caller checks the processor (__builtin_cpu_supports) */
+#define LANE_TARGETS __attribute__((target("avx512f")))
+/* inlined into each kernel, so that it runs with the kernel's vectors */
+#define LANE_INLINE static inline __attribute__((always_inline, target("avx512f")))
+
+/* An 8 x 8 transpose: r[i][j] to r[j][i] (three rounds of two-input shuffles). */
+LANE_INLINE void Lane_transpose(Lane *r) {
+  const __m512i lo2 = _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13), hi2 = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
+  const __m512i lo4 = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11), hi4 = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
+  __m512d a[8], b[8];
+  int k;
+  for (k = 0; k < 8; k += 2) {
+    a[k] = _mm512_unpacklo_pd((__m512d)r[k], (__m512d)r[k + 1]);
+    a[k + 1] = _mm512_unpackhi_pd((__m512d)r[k], (__m512d)r[k + 1]);
+  }
+  for (k = 0; k < 8; k += 4) {
+    b[k] = _mm512_permutex2var_pd(a[k], lo2, a[k + 2]);
+    b[k + 2] = _mm512_permutex2var_pd(a[k], hi2, a[k + 2]);
+    b[k + 1] = _mm512_permutex2var_pd(a[k + 1], lo2, a[k + 3]);
+    b[k + 3] = _mm512_permutex2var_pd(a[k + 1], hi2, a[k + 3]);
+  }
+  for (k = 0; k < 4; ++k) {
+    r[k] = (Lane)_mm512_permutex2var_pd(b[k], lo4, b[k + 4]);
+    r[k + 4] = (Lane)_mm512_permutex2var_pd(b[k], hi4, b[k + 4]);
+  }
+}
+/* x[0 .. count-1] (count <= 8): elements e .. e+count-1 of the m samples whose rows
+ * (stride doubles apart) start at base + e, one Lane an element; a lane past m repeats
+ * sample m - 1. */
+LANE_INLINE void Lane_load_rows(Lane *x, const double *base, int stride, int m, int count) {
+  const __mmask8 keep = (__mmask8)((1u << count) - 1u);
+  Lane r[8];
+  int l;
+  for (l = 0; l < 8; ++l)
+    r[l] = (Lane)_mm512_maskz_loadu_pd(keep, base + (long)(l < m ? l : m - 1) * stride);
+  Lane_transpose(r);
+  for (l = 0; l < count; ++l) x[l] = r[l];
+}
+/* The inverse: y[0 .. count-1] into the rows of the m samples. */
+LANE_INLINE void Lane_store_rows(double *base, int stride, int m, const Lane *y, int count) {
+  const __mmask8 keep = (__mmask8)((1u << count) - 1u);
+  Lane r[8];
+  int l;
+  for (l = 0; l < 8; ++l) r[l] = l < count ? y[l] : LANE_ALL(0.);
+  Lane_transpose(r);
+  for (l = 0; l < m; ++l) _mm512_mask_storeu_pd(base + (long)l * stride, keep, (__m512d)r[l]);
+}
+/* sin and cos over the lanes, within an ulp of libm's (the 1e-15 bound of the batch
+ * tests): the argument reduced by pi/2 in three parts with its tail (fdlibm's
+ * __ieee754_rem_pio2, all three iterations), then fdlibm's __kernel_sin and
+ * __kernel_cos (Sun Microsystems, 1993: "Permission to use, copy, modify, and
+ * distribute this software is freely granted, provided that this notice is
+ * preserved.").  A lane whose argument is not finite or beyond LANE_TRIG_MAX is
+ * flagged in *far: the kernel returns those lanes, which the batch then evaluates
+ * with the scalar function (libm's sin and cos). */
+typedef long long LaneI __attribute__((vector_size(LANES * sizeof(long long))));
+#define LANE_TRIG_MAX 4.0e5
+LANE_INLINE void Lane_reduce(const Lane *x, Lane *y0, Lane *y1, LaneI *n) {
+  const Lane big = LANE_ALL(6755399441055744.0);  /* 1.5 * 2^52: adding it rounds to an integer */
+  const Lane fn = (*x * LANE_ALL(6.36619772367581382433e-01) + big) - big;
+  Lane t, r, w;
+  r = *x - fn * LANE_ALL(1.57079632673412561417e+00);     /* pio2_1, exact */
+  t = r;                                                  /* second and third iterations */
+  w = fn * LANE_ALL(6.07710050630396597660e-11);          /* pio2_2 */
+  r = t - w;
+  w = fn * LANE_ALL(2.02226624879595063154e-21) - ((t - r) - w);   /* pio2_2t */
+  t = r;
+  w = fn * LANE_ALL(2.02226624871116645580e-21);          /* pio2_3 */
+  r = t - w;
+  w = fn * LANE_ALL(8.47842766036889956997e-32) - ((t - r) - w);   /* pio2_3t */
+  *y0 = r - w;
+  *y1 = (r - *y0) - w;
+  *n = __builtin_convertvector(fn, LaneI);
+}
+LANE_INLINE void Lane_ksin(Lane *out, const Lane *px, const Lane *py) {
+  const Lane x = *px, y = *py, z = x * x, v = z * x;
+  const Lane r = LANE_ALL(8.33333333332248946124e-03) + z * (LANE_ALL(-1.98412698298579493134e-04) +
+                 z * (LANE_ALL(2.75573137070700676789e-06) + z * (LANE_ALL(-2.50507602534068634195e-08) +
+                 z * LANE_ALL(1.58969099521155010221e-10))));
+  *out = x - ((z * (LANE_ALL(0.5) * y - v * r) - y) - v * LANE_ALL(-1.66666666666666324348e-01));
+}
+LANE_INLINE void Lane_kcos(Lane *out, const Lane *px, const Lane *py) {
+  const Lane x = *px, y = *py, z = x * x, w2 = z * z;
+  const Lane r = z * (LANE_ALL(4.16666666666666019037e-02) + z * (LANE_ALL(-1.38888888888741095749e-03) +
+                 z * LANE_ALL(2.48015872894767294178e-05))) + w2 * w2 * (LANE_ALL(-2.75573143513906633035e-07) +
+                 z * (LANE_ALL(2.08757232129817482790e-09) + z * LANE_ALL(-1.13596475577881948265e-11)));
+  const Lane hz = LANE_ALL(0.5) * z, w = LANE_ALL(1.0) - hz;
+  *out = w + (((LANE_ALL(1.0) - w) - hz) + (z * r - x * y));
+}
+/* a where the mask m is all ones, else b */
+#define LANE_PICK(m, a, b) ((Lane)(((LaneI)(a) & (m)) | ((LaneI)(b) & ~(m))))
+/* sin x and cos x: quadrant n of the reduced y, sin x = (s, c, -s, -c)[n & 3] and
+ * cos x = (c, -s, -c, s)[n & 3], with s = sin y, c = cos y. */
+LANE_INLINE void Lane_sincos(Lane *so, Lane *co, const Lane *x, LaneI *far) {
+  Lane y0, y1, s, c, vs, vc;
+  LaneI n, odd;
+  Lane_reduce(x, &y0, &y1, &n);
+  Lane_ksin(&s, &y0, &y1);
+  Lane_kcos(&c, &y0, &y1);
+  odd = -(n & 1);
+  vs = LANE_PICK(odd, c, s);
+  vc = LANE_PICK(odd, s, c);
+  vs = LANE_PICK(-((n >> 1) & 1), -vs, vs);
+  vc = LANE_PICK(-(((n + 1) >> 1) & 1), -vc, vc);
+  *far |= ~((*x >= LANE_ALL(-LANE_TRIG_MAX)) & (*x <= LANE_ALL(LANE_TRIG_MAX)));
+  *so = vs;
+  *co = vc;
+}
+LANE_INLINE void Lane_sin(Lane *out, const Lane *x, LaneI *far) { Lane c; Lane_sincos(out, &c, x, far); }
+LANE_INLINE void Lane_cos(Lane *out, const Lane *x, LaneI *far) { Lane s; Lane_sincos(&s, out, x, far); }
+LANE_TARGETS int sdt_cs_parametric_motor_forward_dynamics_lanes(int m, const double *const *arg, double *const *res);
+
+LANE_TARGETS int sdt_cs_parametric_motor_forward_dynamics_lanes(int m, const double *const *arg, double *const *res) {
+  const __mmask8 live_ = (__mmask8)((1u << m) - 1u);
+  LaneI far_ = {0};
+  Lane w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  Lane w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
+  Lane w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
+  Lane w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
+  Lane w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
+  Lane w60, w61;
+  Lane x0_[4];
+  Lane x1_[4];
+  Lane x2_[4];
+  Lane x3_[40];
+  Lane y0_[4];
+  int k_;
+  (void)arg; (void)res; (void)live_;
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x0_ + k_, arg[0] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x0_[k_] - x0_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x1_ + k_, arg[1] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x1_[k_] - x1_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_load_rows(x2_ + k_, arg[2] + k_, 4, m, 4 - k_ < 8 ? 4 - k_ : 8);
+  for (k_ = 0; k_ < 4; ++k_) far_ |= ~(x2_[k_] - x2_[k_] == LANE_ALL(0.));
+  for (k_ = 0; k_ < 40; k_ += 8) Lane_load_rows(x3_ + k_, arg[3] + k_, 40, m, 40 - k_ < 8 ? 40 - k_ : 8);
+  for (k_ = 0; k_ < 40; ++k_) far_ |= ~(x3_[k_] - x3_[k_] == LANE_ALL(0.));
+  Lane h0_, h1_, h2_, h3_, h4_, h5_;
+  { int l_; for (l_ = 0; l_ < LANES; ++l_) {
+    h0_[l_] = sin(x0_[1][l_]);
+    h1_[l_] = cos(x0_[1][l_]);
+    h2_[l_] = cos(x0_[2][l_]);
+    h3_[l_] = cos(x0_[3][l_]);
+    h4_[l_] = sin(x0_[3][l_]);
+    h5_[l_] = sin(x0_[2][l_]);
+  } }
+  w0 = LANE_ALL(67.2);
+  w1 = x2_[0];
+  w0 = w0 * w1;
+  w1 = x3_[11];
+  w2 = x0_[1];
+  w3 = h0_;
+  w4 = x1_[0];
+  w5 = LANE_ALL(3.0);
+  w6 = w5 * w4;
+  w6 = w4 * w6;
+  w7 = w3 * w6;
+  w8 = w1 * w7;
+  w9 = x3_[12];
+  w2 = h1_;
+  w6 = w2 * w6;
+  w10 = w9 * w6;
+  w8 = w8 + w10;
+  w10 = x0_[2];
+  w11 = h2_;
+  w12 = x0_[3];
+  w13 = h3_;
+  w14 = x3_[34];
+  w15 = x1_[2];
+  w16 = w13 * w15;
+  w12 = h4_;
+  w17 = x1_[1];
+  w4 = w4 + w17;
+  w17 = w11 * w4;
+  w18 = w12 * w17;
+  w16 = w16 - w18;
+  w18 = x1_[3];
+  w19 = w16 * w18;
+  w10 = h5_;
+  w20 = w10 * w4;
+  w21 = w20 * w15;
+  w22 = w13 * w21;
+  w19 = w19 - w22;
+  w22 = w14 * w19;
+  w23 = x3_[37];
+  w24 = w12 * w21;
+  w25 = w13 * w17;
+  w26 = w12 * w15;
+  w25 = w25 + w26;
+  w26 = w25 * w18;
+  w24 = w24 - w26;
+  w26 = w23 * w24;
+  w22 = w22 + w26;
+  w26 = x3_[38];
+  w27 = w17 * w15;
+  w28 = w26 * w27;
+  w22 = w22 + w28;
+  w28 = w26 * w25;
+  w29 = x3_[39];
+  w30 = w29 * w16;
+  w28 = w28 + w30;
+  w30 = x3_[36];
+  w18 = w20 + w18;
+  w31 = w30 * w18;
+  w28 = w28 + w31;
+  w31 = w16 * w28;
+  w32 = w23 * w25;
+  w33 = x3_[35];
+  w34 = w33 * w16;
+  w32 = w32 + w34;
+  w34 = w29 * w18;
+  w32 = w32 + w34;
+  w34 = w18 * w32;
+  w31 = w31 - w34;
+  w22 = w22 + w31;
+  w31 = x3_[33];
+  w34 = w13 * w7;
+  w35 = w10 * w6;
+  w36 = LANE_ALL(9.81);
+  w37 = w36 * w11;
+  w35 = w35 + w37;
+  w37 = w12 * w35;
+  w34 = w34 + w37;
+  w37 = w31 * w34;
+  w38 = x3_[32];
+  w39 = w11 * w6;
+  w36 = w36 * w10;
+  w39 = w39 - w36;
+  w36 = w38 * w39;
+  w37 = w37 - w36;
+  w22 = w22 + w37;
+  w37 = w13 * w22;
+  w36 = w23 * w19;
+  w40 = w33 * w24;
+  w36 = w36 + w40;
+  w40 = w29 * w27;
+  w36 = w36 + w40;
+  w40 = w14 * w25;
+  w41 = w23 * w16;
+  w40 = w40 + w41;
+  w41 = w26 * w18;
+  w40 = w40 + w41;
+  w41 = w18 * w40;
+  w28 = w25 * w28;
+  w41 = w41 - w28;
+  w36 = w36 + w41;
+  w41 = w13 * w35;
+  w28 = w12 * w7;
+  w41 = w41 - w28;
+  w28 = w31 * w41;
+  w42 = x3_[31];
+  w43 = w42 * w39;
+  w28 = w28 + w43;
+  w36 = w36 + w28;
+  w28 = w12 * w36;
+  w37 = w37 - w28;
+  w28 = x3_[24];
+  w43 = w28 * w21;
+  w44 = x3_[27];
+  w45 = w44 * w27;
+  w43 = w43 + w45;
+  w45 = x3_[28];
+  w46 = w45 * w17;
+  w47 = x3_[29];
+  w48 = w47 * w20;
+  w46 = w46 - w48;
+  w48 = x3_[26];
+  w49 = w48 * w15;
+  w46 = w46 + w49;
+  w49 = w20 * w46;
+  w50 = w44 * w17;
+  w51 = x3_[25];
+  w52 = w51 * w20;
+  w50 = w50 - w52;
+  w52 = w47 * w15;
+  w50 = w50 + w52;
+  w52 = w15 * w50;
+  w49 = w49 + w52;
+  w43 = w43 + w49;
+  w49 = x3_[22];
+  w52 = w49 * w7;
+  w53 = x3_[23];
+  w54 = w53 * w39;
+  w52 = w52 + w54;
+  w43 = w43 + w52;
+  w37 = w37 - w43;
+  w37 = w11 * w37;
+  w43 = w28 * w17;
+  w52 = w44 * w20;
+  w43 = w43 - w52;
+  w52 = w45 * w15;
+  w43 = w43 + w52;
+  w52 = w15 * w43;
+  w46 = w17 * w46;
+  w52 = w52 - w46;
+  w46 = w44 * w21;
+  w54 = w51 * w27;
+  w46 = w46 + w54;
+  w52 = w52 - w46;
+  w46 = w53 * w35;
+  w54 = x3_[21];
+  w55 = w54 * w7;
+  w46 = w46 + w55;
+  w52 = w52 + w46;
+  w46 = w26 * w19;
+  w55 = w29 * w24;
+  w46 = w46 + w55;
+  w55 = w30 * w27;
+  w46 = w46 + w55;
+  w32 = w25 * w32;
+  w40 = w16 * w40;
+  w32 = w32 - w40;
+  w46 = w46 + w32;
+  w32 = w42 * w34;
+  w40 = w38 * w41;
+  w32 = w32 + w40;
+  w46 = w46 - w32;
+  w52 = w52 - w46;
+  w52 = w10 * w52;
+  w37 = w37 - w52;
+  w8 = w8 + w37;
+  w37 = x3_[10];
+  w52 = w37 * w7;
+  w32 = w4 * w9;
+  w32 = w4 * w32;
+  w52 = w52 - w32;
+  w32 = w27 * w54;
+  w40 = w21 * w49;
+  w32 = w32 - w40;
+  w40 = x3_[20];
+  w7 = w40 * w7;
+  w32 = w32 - w7;
+  w7 = w15 * w54;
+  w55 = w17 * w53;
+  w7 = w7 - w55;
+  w55 = w17 * w7;
+  w56 = w20 * w53;
+  w57 = w15 * w49;
+  w56 = w56 + w57;
+  w57 = w20 * w56;
+  w55 = w55 - w57;
+  w32 = w32 + w55;
+  w55 = x3_[30];
+  w41 = w55 * w41;
+  w57 = w24 * w31;
+  w58 = w27 * w38;
+  w57 = w57 - w58;
+  w41 = w41 + w57;
+  w57 = w25 * w38;
+  w58 = w16 * w42;
+  w57 = w57 - w58;
+  w58 = w16 * w57;
+  w59 = w18 * w42;
+  w60 = w25 * w31;
+  w59 = w59 - w60;
+  w60 = w18 * w59;
+  w58 = w58 - w60;
+  w41 = w41 + w58;
+  w58 = w12 * w41;
+  w60 = w27 * w42;
+  w61 = w19 * w31;
+  w60 = w60 - w61;
+  w34 = w55 * w34;
+  w60 = w60 - w34;
+  w34 = w16 * w31;
+  w61 = w18 * w38;
+  w34 = w34 - w61;
+  w18 = w18 * w34;
+  w57 = w25 * w57;
+  w18 = w18 - w57;
+  w60 = w60 + w18;
+  w18 = w13 * w60;
+  w58 = w58 + w18;
+  w32 = w32 + w58;
+  w52 = w52 - w32;
+  w52 = w2 * w52;
+  w6 = w37 * w6;
+  w32 = w4 * w1;
+  w4 = w4 * w32;
+  w6 = w6 + w4;
+  w4 = w40 * w35;
+  w32 = w27 * w53;
+  w4 = w4 - w32;
+  w32 = w17 * w49;
+  w58 = w20 * w54;
+  w32 = w32 + w58;
+  w58 = w20 * w32;
+  w7 = w15 * w7;
+  w58 = w58 + w7;
+  w4 = w4 - w58;
+  w41 = w13 * w41;
+  w60 = w12 * w60;
+  w41 = w41 - w60;
+  w4 = w4 + w41;
+  w4 = w10 * w4;
+  w41 = w40 * w39;
+  w60 = w21 * w53;
+  w41 = w41 + w60;
+  w15 = w15 * w56;
+  w32 = w17 * w32;
+  w15 = w15 + w32;
+  w41 = w41 - w15;
+  w19 = w19 * w38;
+  w24 = w24 * w42;
+  w19 = w19 - w24;
+  w24 = w55 * w39;
+  w19 = w19 - w24;
+  w25 = w25 * w59;
+  w16 = w16 * w34;
+  w25 = w25 - w16;
+  w19 = w19 + w25;
+  w41 = w41 - w19;
+  w41 = w11 * w41;
+  w4 = w4 + w41;
+  w6 = w6 + w4;
+  w6 = w3 * w6;
+  w52 = w52 - w6;
+  w52 = w5 * w52;
+  w52 = w8 + w52;
+  w0 = w0 - w52;
+  w52 = x3_[6];
+  w6 = x3_[16];
+  w4 = w13 * w14;
+  w41 = w12 * w23;
+  w4 = w4 - w41;
+  w19 = w4 * w13;
+  w23 = w13 * w23;
+  w25 = w12 * w33;
+  w25 = w23 - w25;
+  w16 = w25 * w12;
+  w19 = w19 - w16;
+  w28 = w28 + w19;
+  w28 = w11 * w28;
+  w19 = w29 * w12;
+  w16 = w26 * w13;
+  w19 = w19 - w16;
+  w19 = w44 + w19;
+  w19 = w10 * w19;
+  w28 = w28 - w19;
+  w28 = w28 * w11;
+  w19 = w13 * w26;
+  w16 = w12 * w29;
+  w19 = w19 - w16;
+  w44 = w44 - w19;
+  w44 = w11 * w44;
+  w51 = w51 + w30;
+  w51 = w10 * w51;
+  w44 = w44 - w51;
+  w44 = w44 * w10;
+  w28 = w28 - w44;
+  w6 = w6 + w28;
+  w28 = LANE_ALL(6.0);
+  w44 = w13 * w42;
+  w51 = w12 * w38;
+  w44 = w44 - w51;
+  w51 = w54 + w44;
+  w16 = w10 * w51;
+  w31 = w49 - w31;
+  w34 = w11 * w31;
+  w16 = w16 + w34;
+  w1 = w1 - w16;
+  w1 = w2 * w1;
+  w42 = w12 * w42;
+  w38 = w13 * w38;
+  w16 = w42 + w38;
+  w53 = w53 + w16;
+  w9 = w9 - w53;
+  w9 = w3 * w9;
+  w1 = w1 - w9;
+  w28 = w28 * w1;
+  w9 = LANE_ALL(9.0);
+  w40 = w40 + w55;
+  w37 = w37 + w40;
+  w9 = w9 * w37;
+  w28 = w28 + w9;
+  w28 = w6 + w28;
+  w52 = w52 + w28;
+  w28 = LANE_ALL(131.410944);
+  w52 = w52 + w28;
+  w28 = w0 / w52;
+  w1 = w5 * w1;
+  w1 = w6 + w1;
+  w1 = w1 / w52;
+  w9 = x2_[1];
+  w9 = w9 - w8;
+  w8 = w1 * w0;
+  w9 = w9 - w8;
+  w8 = LANE_ALL(1.73);
+  w6 = w6 + w8;
+  w8 = w1 * w1;
+  w8 = w8 * w52;
+  w6 = w6 - w8;
+  w8 = w9 / w6;
+  w4 = w4 * w12;
+  w25 = w25 * w13;
+  w4 = w4 + w25;
+  w4 = w45 + w4;
+  w4 = w11 * w4;
+  w25 = w26 * w12;
+  w37 = w29 * w13;
+  w25 = w25 + w37;
+  w25 = w47 - w25;
+  w25 = w10 * w25;
+  w4 = w4 - w25;
+  w31 = w10 * w31;
+  w51 = w11 * w51;
+  w31 = w31 - w51;
+  w31 = w3 * w31;
+  w31 = w5 * w31;
+  w31 = w4 + w31;
+  w31 = w31 / w52;
+  w51 = w31 * w1;
+  w51 = w51 * w52;
+  w4 = w4 - w51;
+  w4 = w4 / w6;
+  w51 = x2_[2];
+  w17 = w17 * w50;
+  w20 = w20 * w43;
+  w17 = w17 + w20;
+  w45 = w45 * w21;
+  w47 = w47 * w27;
+  w45 = w45 + w47;
+  w17 = w17 - w45;
+  w54 = w54 * w39;
+  w49 = w49 * w35;
+  w54 = w54 - w49;
+  w17 = w17 + w54;
+  w22 = w12 * w22;
+  w36 = w13 * w36;
+  w22 = w22 + w36;
+  w17 = w17 + w22;
+  w51 = w51 - w17;
+  w17 = w31 * w0;
+  w51 = w51 - w17;
+  w17 = w4 * w9;
+  w51 = w51 - w17;
+  w14 = w12 * w14;
+  w14 = w14 + w23;
+  w14 = w14 * w12;
+  w33 = w13 * w33;
+  w41 = w41 + w33;
+  w41 = w41 * w13;
+  w14 = w14 + w41;
+  w48 = w48 + w14;
+  w14 = LANE_ALL(0.531);
+  w48 = w48 + w14;
+  w41 = w31 * w31;
+  w41 = w41 * w52;
+  w48 = w48 - w41;
+  w41 = w4 * w4;
+  w41 = w41 * w6;
+  w48 = w48 - w41;
+  w41 = w51 / w48;
+  w12 = w12 * w26;
+  w13 = w13 * w29;
+  w12 = w12 + w13;
+  w11 = w11 * w19;
+  w19 = w10 * w30;
+  w11 = w11 + w19;
+  w38 = w38 + w42;
+  w10 = w10 * w38;
+  w3 = w3 * w10;
+  w2 = w2 * w44;
+  w3 = w3 - w2;
+  w5 = w5 * w3;
+  w5 = w11 + w5;
+  w5 = w5 / w52;
+  w3 = w5 * w31;
+  w3 = w3 * w52;
+  w12 = w12 - w3;
+  w3 = w5 * w1;
+  w3 = w3 * w52;
+  w11 = w11 - w3;
+  w11 = w11 / w6;
+  w3 = w11 * w4;
+  w3 = w3 * w6;
+  w12 = w12 - w3;
+  w12 = w12 / w48;
+  w3 = x2_[3];
+  w3 = w3 - w46;
+  w0 = w5 * w0;
+  w3 = w3 - w0;
+  w9 = w11 * w9;
+  w3 = w3 - w9;
+  w51 = w12 * w51;
+  w3 = w3 - w51;
+  w30 = w30 + w14;
+  w14 = w5 * w5;
+  w14 = w14 * w52;
+  w30 = w30 - w14;
+  w14 = w11 * w11;
+  w14 = w14 * w6;
+  w30 = w30 - w14;
+  w14 = w12 * w12;
+  w14 = w14 * w48;
+  w30 = w30 - w14;
+  w3 = w3 / w30;
+  w12 = w12 * w3;
+  w41 = w41 - w12;
+  w4 = w4 * w41;
+  w8 = w8 - w4;
+  w11 = w11 * w3;
+  w8 = w8 - w11;
+  w1 = w1 * w8;
+  w28 = w28 - w1;
+  w31 = w31 * w41;
+  w28 = w28 - w31;
+  w5 = w5 * w3;
+  w28 = w28 - w5;
+  y0_[0] = w28;
+  y0_[1] = w8;
+  y0_[2] = w41;
+  y0_[3] = w3;
+  far_ |= ~(w52 > LANE_ALL(0.));
+  far_ |= ~(w6 > LANE_ALL(0.));
+  far_ |= ~(w48 > LANE_ALL(0.));
+  far_ |= ~(w30 > LANE_ALL(0.));
+  for (k_ = 0; k_ < 4; k_ += 8) Lane_store_rows(res[0] + k_, 4, m, y0_ + k_, 4 - k_ < 8 ? 4 - k_ : 8);
+  return (int)(_mm512_cmpneq_epi64_mask((__m512i)far_, _mm512_setzero_si512()) & live_);
+}
+#endif

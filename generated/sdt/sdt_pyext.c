@@ -741,7 +741,24 @@ static int Config_from(PyObject *kp, PyObject *kd, int feedforward, int saturati
   return rc;
 }
 
-static PyObject *Method_simulate(PyObject *self, PyObject *args, PyObject *kw) {
+/* One simulate call's arguments parsed: the structs, the run's parameters and the arrays' views. */
+typedef struct {
+  sdt_config cfg;
+  sdt_sim_options opt;
+  double plant_p[PARAMETRIC_PARAMS];
+  Py_buffer v[8];
+  Py_ssize_t start, stop;
+  int nview;
+} Sim_call;
+
+static void Sim_call_release(Sim_call *c) {
+  int i;
+  for (i = 0; i < c->nview; ++i) PyBuffer_Release(&c->v[i]);
+  c->nview = 0;
+}
+
+/* simulate's arguments into c: 0, or -1 with an exception set and nothing held. */
+static int Sim_call_parse(PyObject *args, PyObject *kw, Sim_call *c) {
   /* keywords, format and addresses from one table, sdt_sym.codegen.emit.SIMULATE_ARGS */
   static char *names[] = {"t", "q_ref", "qd_ref", "qdd_ref", "state", "err",
                           "tau", "sat", "kp", "kd", "feedforward", "saturation",
@@ -749,15 +766,10 @@ static PyObject *Method_simulate(PyObject *self, PyObject *args, PyObject *kw) {
                           "omega_d", "counts_per_rev", "omega_s", "zeta_s", "phi", "plant_model",
                           "start", "stop", "plant_parameters", NULL};
   PyObject *o[8], *kp, *kd, *jeff = Py_None, *plant_model = Py_None, *plant_parameters = Py_None;
-  double plant_p[PARAMETRIC_PARAMS];
-  sdt_config cfg;
   sdt_sim_options opt;
-  Py_buffer v[8];
   Py_ssize_t K, start, stop;
-  int feedforward, saturation, i, nview = 0, rc = 0, k;
-  long where = 0;
-  PyObject *result = NULL;
-  (void)self;
+  int feedforward, saturation, i, k;
+  memset(c, 0, sizeof *c);
   memset(&opt, 0, sizeof opt);
   if (!PyArg_ParseTupleAndKeywords(args, kw,
                                    "OOOOOOOOOOipiiiiOddddddOnn|O:simulate",
@@ -767,15 +779,15 @@ static PyObject *Method_simulate(PyObject *self, PyObject *args, PyObject *kw) {
                                    &opt.plant, &opt.continuous, &opt.substeps, &opt.load, &jeff, &opt.amplitude,
                                    &opt.omega_d, &opt.counts_per_rev, &opt.omega_s, &opt.zeta_s, &opt.phi, &plant_model,
                                    &start, &stop, &plant_parameters))
-    return NULL;
-  if (Config_from(kp, kd, feedforward, saturation, &cfg) != 0) return NULL;
+    return -1;
+  if (Config_from(kp, kd, feedforward, saturation, &c->cfg) != 0) return -1;
   for (k = 0; k < 4; ++k) opt.jeff[k] = 1.0;
   if (jeff != Py_None) {
     In j;
     j.ok = 0, j.owned = NULL;
     if (Vec_get(jeff, "jeff", 4, &j) != 0) {
       In_release(&j);
-      return NULL;
+      return -1;
     }
     for (k = 0; k < 4; ++k) opt.jeff[k] = ((const double *)j.view.buf)[k];
     In_release(&j);
@@ -784,72 +796,170 @@ static PyObject *Method_simulate(PyObject *self, PyObject *args, PyObject *kw) {
     const sdt_parametric_plant_fn *fn =
         (const sdt_parametric_plant_fn *)PyCapsule_GetPointer(plant_model, PARAMETRIC_CAPSULE);
     In pp;
-    if (!fn) return NULL;
+    if (!fn) return -1;
     if (plant_parameters == Py_None) {
       PyErr_SetString(PyExc_TypeError, "sdt: a parametric plant_model needs plant_parameters");
-      return NULL;
+      return -1;
     }
     pp.ok = 0, pp.owned = NULL;
     if (Vec_get(plant_parameters, "plant_parameters", PARAMETRIC_PARAMS, &pp) != 0) {
       In_release(&pp);
-      return NULL;
+      return -1;
     }
-    memcpy(plant_p, pp.view.buf, sizeof plant_p);
+    memcpy(c->plant_p, pp.view.buf, sizeof c->plant_p);
     In_release(&pp);
     for (k = 0; k < PARAMETRIC_PARAMS; ++k)
-      if (!isfinite(plant_p[k])) {
+      if (!isfinite(c->plant_p[k])) {
         PyErr_SetString(PyExc_ValueError, "sdt: plant_parameters must be finite");
-        return NULL;
+        return -1;
       }
     opt.parametric_plant = *fn;
-    opt.plant_parameters = plant_p;
+    opt.plant_parameters = c->plant_p;   /* c's own copy, which the run reads */
   } else if (plant_model != Py_None) {
     const sdt_plant_fn *fn = (const sdt_plant_fn *)PyCapsule_GetPointer(plant_model, PLANT_CAPSULE);
     if (!fn) {
       PyErr_Clear();
       PyErr_SetString(PyExc_TypeError, "sdt: plant_model must be a capsule \"" PLANT_CAPSULE
                       "\" or \"" PARAMETRIC_CAPSULE "\" (a plant of 4 joints)");
-      return NULL;
+      return -1;
     }
     if (plant_parameters != Py_None) {
       PyErr_SetString(PyExc_TypeError, "sdt: plant_parameters are for a parametric plant_model only");
-      return NULL;
+      return -1;
     }
     opt.plant_model = *fn;
   } else if (plant_parameters != Py_None) {
     PyErr_SetString(PyExc_TypeError, "sdt: plant_parameters are for a parametric plant_model only");
-    return NULL;
+    return -1;
   }
-  if (PyObject_GetBuffer(o[0], &v[0], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) != 0) return NULL;
-  K = v[0].len / (Py_ssize_t)sizeof(double);
-  PyBuffer_Release(&v[0]);
+  if (PyObject_GetBuffer(o[0], &c->v[0], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) != 0) return -1;
+  K = c->v[0].len / (Py_ssize_t)sizeof(double);
+  PyBuffer_Release(&c->v[0]);
   if (K < 2 || !(0 <= start && start < stop && stop <= K - 1) || K > 2147483647L) {
     PyErr_Format(PyExc_ValueError, "sdt: simulate needs >= 2 reference samples and 0 <= start < stop <= %zd",
                  K - 1);
-    return NULL;
+    return -1;
   }
   {
     const Py_ssize_t counts[8] = {K, K * 4, K * 4, K * 4, 5 * 4, (K - 1) * 4,
                                   (K - 1) * 4, K - 1};
     for (i = 0; i < 8; ++i) {
-      if (Array_get(o[i], names[i], i == 7 ? "i" : "d", counts[i], i >= 4, &v[i]) != 0) goto done;
-      nview = i + 1;
+      if (Array_get(o[i], names[i], i == 7 ? "i" : "d", counts[i], i >= 4, &c->v[i]) != 0) {
+        Sim_call_release(c);
+        return -1;
+      }
+      c->nview = i + 1;
     }
   }
+  c->opt = opt;
+  c->start = start, c->stop = stop;
+  return 0;
+}
+
+static PyObject *Method_simulate(PyObject *self, PyObject *args, PyObject *kw) {
+  Sim_call c;
+  long where = 0;
+  int rc;
+  PyObject *result;
+  (void)self;
+  if (Sim_call_parse(args, kw, &c) != 0) return NULL;
   {
-    const double *t = (const double *)v[0].buf, *q = (const double *)v[1].buf, *qd = (const double *)v[2].buf,
-                 *qdd = (const double *)v[3].buf;
-    double *state = (double *)v[4].buf, *err = (double *)v[5].buf, *tau = (double *)v[6].buf;
-    int *sat = (int *)v[7].buf;
-    const long a = (long)start, b = (long)stop;
+    const double *t = (const double *)c.v[0].buf, *q = (const double *)c.v[1].buf, *qd = (const double *)c.v[2].buf,
+                 *qdd = (const double *)c.v[3].buf;
+    double *state = (double *)c.v[4].buf, *err = (double *)c.v[5].buf, *tau = (double *)c.v[6].buf;
+    int *sat = (int *)c.v[7].buf;
+    const long a = (long)c.start, b = (long)c.stop;
+    c.opt.plant_parameters = c.opt.parametric_plant ? c.plant_p : NULL;   /* c's own copy */
     Py_BEGIN_ALLOW_THREADS
-    rc = sdt_simulate(&cfg, &opt, b - a + 1, t + a, q + a * 4, qd + a * 4, qdd + a * 4, state,
-                             err + a * 4, tau + a * 4, sat + a, &where);
+    rc = sdt_simulate(&c.cfg, &c.opt, b - a + 1, t + a, q + a * 4, qd + a * 4, qdd + a * 4,
+                             state, err + a * 4, tau + a * 4, sat + a, &where);
     Py_END_ALLOW_THREADS
   }
-  result = Py_BuildValue("(il)", rc, (long)start + where);
+  result = Py_BuildValue("(il)", rc, (long)c.start + where);
+  Sim_call_release(&c);
+  return result;
+}
+
+static int Parametric(const double *q, const double *qd, const double *tau_m, const double *p, double *qdd);
+static void Parametric_batch(int m, const double *q, const double *qd, const double *tau_m, const double *p,
+                             double *qdd, int *code);
+
+/* simulate_lanes(calls): calls a sequence of (args, kwargs), each simulate's arguments, run in
+ * lockstep by sdt_simulate_lanes with the parametric plant batched (this model's own
+ * parametric plant only; another plant is each lane's own call); a list of simulate's
+ * (code, sample), one per call. */
+static PyObject *Method_simulate_lanes(PyObject *self, PyObject *calls) {
+  Sim_call *c = NULL;
+  PyObject *seq, *result = NULL;
+  Py_ssize_t W, w, parsed = 0;
+  const sdt_config *cfg[SDT_SIM_LANES_MAX];
+  const sdt_sim_options *opt[SDT_SIM_LANES_MAX];
+  const double *t[SDT_SIM_LANES_MAX], *q[SDT_SIM_LANES_MAX], *qd[SDT_SIM_LANES_MAX],
+      *qdd[SDT_SIM_LANES_MAX];
+  double *state[SDT_SIM_LANES_MAX], *err[SDT_SIM_LANES_MAX], *tau[SDT_SIM_LANES_MAX];
+  int *sat[SDT_SIM_LANES_MAX], codes[SDT_SIM_LANES_MAX], own = 1, rc;
+  long count[SDT_SIM_LANES_MAX], where[SDT_SIM_LANES_MAX];
+  (void)self;
+  if (!(seq = PySequence_Fast(calls, "sdt: simulate_lanes needs a sequence of (args, kwargs)"))) return NULL;
+  W = PySequence_Fast_GET_SIZE(seq);
+  if (W < 1 || W > SDT_SIM_LANES_MAX) {
+    PyErr_Format(PyExc_ValueError, "sdt: simulate_lanes takes 1 to %d runs, not %zd", SDT_SIM_LANES_MAX, W);
+    goto done;
+  }
+  if (!(c = (Sim_call *)PyMem_Calloc((size_t)W, sizeof *c))) {
+    PyErr_NoMemory();
+    goto done;
+  }
+  for (w = 0; w < W; ++w) {
+    PyObject *item = PySequence_Fast_GET_ITEM(seq, w);
+    if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) != 2 || !PyTuple_Check(PyTuple_GET_ITEM(item, 0)) ||
+        (PyTuple_GET_ITEM(item, 1) != Py_None && !PyDict_Check(PyTuple_GET_ITEM(item, 1)))) {
+      PyErr_Format(PyExc_TypeError, "sdt: simulate_lanes' run %zd must be a tuple (args, kwargs)", w);
+      goto done;
+    }
+    if (Sim_call_parse(PyTuple_GET_ITEM(item, 0), PyTuple_GET_ITEM(item, 1) == Py_None ? NULL : PyTuple_GET_ITEM(item, 1),
+                       &c[w]) != 0)
+      goto done;
+    parsed = w + 1;
+  }
+  for (w = 0; w < W; ++w) {
+    const long a = (long)c[w].start, b = (long)c[w].stop;
+    c[w].opt.plant_parameters = c[w].opt.parametric_plant ? c[w].plant_p : NULL;   /* c[w]'s own copy */
+    cfg[w] = &c[w].cfg, opt[w] = &c[w].opt, count[w] = b - a + 1;
+    t[w] = (const double *)c[w].v[0].buf + a;
+    q[w] = (const double *)c[w].v[1].buf + a * 4;
+    qd[w] = (const double *)c[w].v[2].buf + a * 4;
+    qdd[w] = (const double *)c[w].v[3].buf + a * 4;
+    state[w] = (double *)c[w].v[4].buf;
+    err[w] = (double *)c[w].v[5].buf + a * 4;
+    tau[w] = (double *)c[w].v[6].buf + a * 4;
+    sat[w] = (int *)c[w].v[7].buf + a;
+    if (c[w].opt.parametric_plant && c[w].opt.parametric_plant != Parametric) own = 0;
+  }
+  Py_BEGIN_ALLOW_THREADS
+  rc = sdt_simulate_lanes((int)W, cfg, opt, count, t, q, qd, qdd, state, err, tau, sat, where, codes,
+                                 own ? Parametric_batch : NULL);
+  Py_END_ALLOW_THREADS
+  if (rc != 0) {
+    if (rc == SDT_SIM_NO_MEMORY)
+      PyErr_NoMemory();
+    else
+      PyErr_Format(PyExc_ValueError, "sdt: simulate_lanes refused its input (code %d)", rc);
+    goto done;
+  }
+  if (!(result = PyList_New(W))) goto done;
+  for (w = 0; w < W; ++w) {
+    PyObject *pair = Py_BuildValue("(il)", codes[w], (long)c[w].start + where[w]);
+    if (!pair) {
+      Py_CLEAR(result);
+      goto done;
+    }
+    PyList_SET_ITEM(result, w, pair);
+  }
 done:
-  for (i = 0; i < nview; ++i) PyBuffer_Release(&v[i]);
+  for (w = 0; w < parsed; ++w) Sim_call_release(&c[w]);
+  PyMem_Free(c);
+  Py_DECREF(seq);
   return result;
 }
 
@@ -944,6 +1054,44 @@ static int Parametric(const double *q, const double *qd, const double *tau_m, co
 }
 
 static const sdt_parametric_plant_fn Own_parametric_plant = Parametric;
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__has_attribute) && !defined(SDT_SYM_SCALAR_BATCH)
+#if __has_attribute(target)
+#define PARAMETRIC_LANES 8
+#endif
+#endif
+#ifdef PARAMETRIC_LANES
+int sdt_cs_parametric_motor_forward_dynamics_lanes(int m, const double *const *arg, double *const *res);
+#endif
+
+/* The parametric plant at m states (rows of q, qd, tau_m, qdd and p), for the engine's lanes
+ * (sdt_parametric_batch_fn): 8 at a time by its lane kernel where the processor
+ * has AVX-512F, the states the kernel flags (an input not finite, a pivot not positive, a
+ * trigonometric argument past its range) and every state elsewhere by Parametric, whose code
+ * each gets. */
+static void Parametric_batch(int m, const double *q, const double *qd, const double *tau_m, const double *p,
+                             double *qdd, int *code) {
+  int g = 0, l;
+#ifdef PARAMETRIC_LANES
+  if (__builtin_cpu_supports("avx512f"))
+    for (; g < m; g += PARAMETRIC_LANES) {
+      const int k = m - g < PARAMETRIC_LANES ? m - g : PARAMETRIC_LANES;
+      double pivots[PARAMETRIC_LANES * 4];
+      const double *arg[4];
+      double *res[2];
+      int far;
+      arg[0] = q + g * 4, arg[1] = qd + g * 4, arg[2] = tau_m + g * 4, arg[3] = p + g * PARAMETRIC_PARAMS;
+      res[0] = qdd + g * 4, res[1] = pivots;
+      far = sdt_cs_parametric_motor_forward_dynamics_lanes(k, arg, res);
+      for (l = 0; l < k; ++l)
+        code[g + l] = far >> l & 1 ? Parametric(q + (g + l) * 4, qd + (g + l) * 4, tau_m + (g + l) * 4,
+                                                p + (g + l) * PARAMETRIC_PARAMS, qdd + (g + l) * 4)
+                                   : 0;
+    }
+#endif
+  for (l = g; l < m; ++l)
+    code[l] = Parametric(q + l * 4, qd + l * 4, tau_m + l * 4, p + l * PARAMETRIC_PARAMS,
+                         qdd + l * 4);
+}
 
 /* m finite float64 numbers from a C-contiguous buffer into out. */
 static int Parametric_numbers(PyObject *obj, Py_ssize_t m, double *out, const char *what) {
@@ -1013,6 +1161,9 @@ static PyMethodDef Methods[] = {
   {"simulate", (PyCFunction)(void (*)(void))Method_simulate, METH_VARARGS | METH_KEYWORDS,
    "simulate(t, q_ref, qd_ref, qdd_ref, state, err, tau, sat, *, options...) -> (code, sample): "
    "sdt_simulate over periods start .. stop-1 (see sdt_sim.h)"},
+  {"simulate_lanes", (PyCFunction)Method_simulate_lanes, METH_O,
+   "simulate_lanes(calls) -> [(code, sample), ...]: calls, each simulate's (args, kwargs), in lockstep by "
+   "sdt_simulate_lanes, the parametric plant batched (see sdt_sim.h)"},
   {"controller_step", (PyCFunction)(void (*)(void))Method_controller_step, METH_VARARGS | METH_KEYWORDS,
    "controller_step(q_ref, qd_ref, qdd_ref, q, qd, *, kp, kd, feedforward=0, rated_torque=None, gear_ratio=None) "
    "-> (code, tau_motor, clipped): sdt_controller_step"},

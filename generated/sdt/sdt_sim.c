@@ -2,6 +2,8 @@
 /* Closed-loop simulation engine; the contract is in sdt_sim.h. */
 #include <math.h>
 #include <stddef.h>
+#include <stdlib.h>
+#include <string.h>
 #include "sdt_sim.h"
 
 #define N SDT_DOF
@@ -16,6 +18,7 @@ typedef struct {
   double ff[N];                 /* the controller's feedforward at that sample, held */
   double u[N];                  /* discrete controller: the held motor torque */
   double u_first[N];            /* continuous controller: the torque at the period's start */
+  double dist_t, dist;           /* the load error's factor A sin(omega_d t) at t = dist_t */
   int first, sat;
 } Sim_ctx;
 
@@ -48,13 +51,29 @@ static void Continuous_law(Sim_ctx *c, double t, const double *q, const double *
       if (clipped[k]) c->sat |= Joint_bit(k);
 }
 
-/* x = [drive q, drive qd, load q, load qd]; the load half only with a structural mode. */
-static int Derivative(Sim_ctx *c, double t, const double *x, double *dx) {
+/* The plant's forward dynamics at (q, qd, ue): 0 or SDT_SIM_DYNAMICS. */
+static int Plant_eval(const sdt_sim_options *o, const double *q, const double *qd, const double *ue,
+                      double *qdd) {
+  const int rc = o->plant_model        ? o->plant_model(q, qd, ue, qdd)
+                 : o->parametric_plant ? o->parametric_plant(q, qd, ue, o->plant_parameters, qdd)
+                                       : sdt_motor_forward_dynamics(q, qd, ue, qdd);
+  return rc != 0 ? SDT_SIM_DYNAMICS : 0;
+}
+
+/* x = [drive q, drive qd, load q, load qd]; the load half only with a structural mode.
+ * Everything of the derivative but the nonlinear plant: returns 1 when dx + N is still the
+ * plant's at (x, x + N, ue), 0 when dx is complete, or a negative code. */
+static int Derivative_head(Sim_ctx *c, double t, const double *x, double *dx, double *ue) {
   const sdt_sim_options *o = c->opt;
   const double *q = x, *qd = x + N, *y = x + 2 * N, *yd = x + 3 * N;
-  const double dist = o->amplitude != 0.0 ? o->amplitude * sin(o->omega_d * t) : 0.0;
-  double u[N], ue[N];
+  double dist, u[N];
   int k;
+  if (o->amplitude == 0.0) {
+    dist = 0.0;
+  } else {                                     /* RK4's second and third stages share their time */
+    if (!(t == c->dist_t)) c->dist_t = t, c->dist = o->amplitude * sin(o->omega_d * t);
+    dist = c->dist;
+  }
   if (o->continuous) {
     Continuous_law(c, t, q, qd, u);
     if (c->first) {
@@ -66,14 +85,10 @@ static int Derivative(Sim_ctx *c, double t, const double *x, double *dx) {
   }
   for (k = 0; k < N; ++k) dx[k] = qd[k];
   if (o->plant == SDT_PLANT_NONLINEAR) {
-    int rc;
     if (!All_finite(x, 2 * N)) return SDT_SIM_DIVERGED;   /* an RK4 stage left the finite numbers */
     for (k = 0; k < N; ++k) ue[k] = u[k] - dist * c->tl[k];
     if (!All_finite(ue, N)) return SDT_SIM_DIVERGED;       /* the torques overflowed with the state */
-    rc = o->plant_model        ? o->plant_model(q, qd, ue, dx + N)
-         : o->parametric_plant ? o->parametric_plant(q, qd, ue, o->plant_parameters, dx + N)
-                               : sdt_motor_forward_dynamics(q, qd, ue, dx + N);
-    return rc != 0 ? SDT_SIM_DYNAMICS : 0;
+    return 1;
   }
   for (k = 0; k < N; ++k) {
     const double r = c->cfg->gear_ratio[k];
@@ -92,6 +107,12 @@ static int Derivative(Sim_ctx *c, double t, const double *x, double *dx) {
   return 0;
 }
 
+static int Derivative(Sim_ctx *c, double t, const double *x, double *dx) {
+  double ue[N];
+  const int rc = Derivative_head(c, t, x, dx, ue);
+  return rc == 1 ? Plant_eval(c->opt, x, x + N, ue, dx + N) : rc;
+}
+
 static int Rk4(Sim_ctx *c, double t, double h, double *x, int m) {
   double k1[4 * N], k2[4 * N], k3[4 * N], k4[4 * N], tmp[4 * N];
   int i, rc;
@@ -106,16 +127,26 @@ static int Rk4(Sim_ctx *c, double t, double h, double *x, int m) {
   return 0;
 }
 
-int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
-                        const double *t, const double *q_ref, const double *qd_ref, const double *qdd_ref,
-                        double *state, double *err, double *tau, int *sat, long *where) {
+/* One run's inputs, outputs and state between periods. */
+typedef struct {
   Sim_ctx c;
-  double x[4 * N], qm[N], qdm[N];
-  unsigned char clipped[N];
-  const int flexible = opt && opt->plant == SDT_PLANT_LTI && opt->omega_s > 0.0;
-  const int m = flexible ? 4 * N : 2 * N;
-  long i;
-  int k, s, rc;
+  const sdt_config *cfg;
+  const sdt_sim_options *opt;
+  long count;
+  const double *t, *q_ref, *qd_ref, *qdd_ref;
+  double *state, *err, *tau;
+  int *sat;
+  int m, flexible;
+  double x[4 * N];
+} Sim_run;
+
+/* Checks a run's input and takes its initial state: 0 or SDT_SIM_BAD_INPUT. */
+static int Run_init(Sim_run *r, const sdt_config *cfg, const sdt_sim_options *opt, long count,
+                    const double *t, const double *q_ref, const double *qd_ref, const double *qdd_ref,
+                    double *state, double *err, double *tau, int *sat, long *where) {
+  int k;
+  r->flexible = opt && opt->plant == SDT_PLANT_LTI && opt->omega_s > 0.0;
+  r->m = r->flexible ? 4 * N : 2 * N;
   if (where) *where = 0;
   if (!cfg || !opt || !t || !q_ref || !qd_ref || !qdd_ref || !state || !err || !tau || !sat || !where ||
       count < 1 || opt->substeps < 1 ||
@@ -125,77 +156,238 @@ int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
       (opt->plant_model && opt->parametric_plant) || (opt->parametric_plant && !opt->plant_parameters) ||
       !(opt->counts_per_rev >= 0.0) ||
       !isfinite(opt->amplitude) || !isfinite(opt->omega_d) ||
-      (flexible && !(opt->phi > 0.0 && opt->phi < 1.0 && opt->zeta_s >= 0.0)))
+      (r->flexible && !(opt->phi > 0.0 && opt->phi < 1.0 && opt->zeta_s >= 0.0)))
     return SDT_SIM_BAD_INPUT;
   for (k = 0; k < N; ++k)
     if ((opt->plant == SDT_PLANT_LTI && !(opt->jeff[k] > 0.0)) || !(cfg->gear_ratio[k] != 0.0) ||
         !isfinite(cfg->gear_ratio[k]))
       return SDT_SIM_BAD_INPUT;
   if (!All_finite(state, 4 * N)) return SDT_SIM_BAD_INPUT;
-  for (k = 0; k < m; ++k) x[k] = state[k];
-  c.cfg = cfg;
-  c.opt = opt;
-  for (i = 0; i + 1 < count; ++i) {
-    const double *r0 = q_ref + i * N, *rd0 = qd_ref + i * N, *rdd0 = qdd_ref + i * N;
-    const int need_tl = opt->plant == SDT_PLANT_LTI ? opt->load : opt->amplitude != 0.0;
-    double h;
-    *where = i;
-    if (!isfinite(t[i]) || !All_finite(r0, N) || !All_finite(rd0, N) || !All_finite(rdd0, N))
-      return SDT_SIM_BAD_INPUT;
-    *where = i + 1;                            /* the period's end sample */
-    if (!isfinite(t[i + 1]) || !(t[i + 1] > t[i]) || !All_finite(q_ref + (i + 1) * N, N) ||
-        !All_finite(qd_ref + (i + 1) * N, N))
-      return SDT_SIM_BAD_INPUT;
-    *where = i;
-    c.t0 = t[i];
-    c.period = t[i + 1] - t[i];
-    c.r0 = r0, c.rd0 = rd0, c.r1 = q_ref + (i + 1) * N, c.rd1 = qd_ref + (i + 1) * N;
-    c.sat = 0;
-    c.first = 1;
-    if (opt->continuous) {                     /* the feedforward of sdt_controller_step, held */
-      if (sdt_feedforward(cfg, r0, rd0, rdd0, c.ff, need_tl ? c.tl : 0) != 0) return SDT_SIM_DYNAMICS;
-      if (!need_tl)
-        for (k = 0; k < N; ++k) c.tl[k] = 0.0;
-    } else if (need_tl) {
-      if (sdt_load_torque(r0, rd0, rdd0, c.tl) != 0) return SDT_SIM_DYNAMICS;
-    } else {
-      for (k = 0; k < N; ++k) c.tl[k] = 0.0;
-    }
-    if (!opt->continuous) {
-      for (k = 0; k < N; ++k) {
-        qm[k] = x[k], qdm[k] = x[N + k];
-        if (opt->counts_per_rev > 0.0) {       /* a motor encoder: whole counts of r q */
-          const double lsb = TWO_PI / (opt->counts_per_rev * cfg->gear_ratio[k]);
-          qm[k] = floor(x[k] / lsb + 0.5) * lsb;
-          qdm[k] = isfinite(state[4 * N + k]) ? (qm[k] - state[4 * N + k]) / c.period : 0.0;
-          state[4 * N + k] = qm[k];
-        }
+  for (k = 0; k < r->m; ++k) r->x[k] = state[k];
+  r->cfg = cfg, r->opt = opt, r->count = count;
+  r->t = t, r->q_ref = q_ref, r->qd_ref = qd_ref, r->qdd_ref = qdd_ref;
+  r->state = state, r->err = err, r->tau = tau, r->sat = sat;
+  r->c.cfg = cfg;
+  r->c.opt = opt;
+  r->c.dist_t = NAN;
+  return 0;
+}
+
+/* Period i up to its RK4 steps: the reference's checks, the feedforward, the discrete
+ * controller. */
+static int Period_begin(Sim_run *r, long i, long *where) {
+  const sdt_config *cfg = r->cfg;
+  const sdt_sim_options *opt = r->opt;
+  Sim_ctx *c = &r->c;
+  const double *t = r->t, *r0 = r->q_ref + i * N, *rd0 = r->qd_ref + i * N, *rdd0 = r->qdd_ref + i * N;
+  const int need_tl = opt->plant == SDT_PLANT_LTI ? opt->load : opt->amplitude != 0.0;
+  double qm[N], qdm[N];
+  unsigned char clipped[N];
+  int k, rc;
+  *where = i;
+  if (!isfinite(t[i]) || !All_finite(r0, N) || !All_finite(rd0, N) || !All_finite(rdd0, N))
+    return SDT_SIM_BAD_INPUT;
+  *where = i + 1;                              /* the period's end sample */
+  if (!isfinite(t[i + 1]) || !(t[i + 1] > t[i]) || !All_finite(r->q_ref + (i + 1) * N, N) ||
+      !All_finite(r->qd_ref + (i + 1) * N, N))
+    return SDT_SIM_BAD_INPUT;
+  *where = i;
+  c->t0 = t[i];
+  c->period = t[i + 1] - t[i];
+  c->r0 = r0, c->rd0 = rd0, c->r1 = r->q_ref + (i + 1) * N, c->rd1 = r->qd_ref + (i + 1) * N;
+  c->sat = 0;
+  c->first = 1;
+  if (opt->continuous) {                       /* the feedforward of sdt_controller_step, held */
+    if (sdt_feedforward(cfg, r0, rd0, rdd0, c->ff, need_tl ? c->tl : 0) != 0) return SDT_SIM_DYNAMICS;
+    if (!need_tl)
+      for (k = 0; k < N; ++k) c->tl[k] = 0.0;
+  } else if (need_tl) {
+    if (sdt_load_torque(r0, rd0, rdd0, c->tl) != 0) return SDT_SIM_DYNAMICS;
+  } else {
+    for (k = 0; k < N; ++k) c->tl[k] = 0.0;
+  }
+  if (!opt->continuous) {
+    double *state = r->state;
+    const double *x = r->x;
+    for (k = 0; k < N; ++k) {
+      qm[k] = x[k], qdm[k] = x[N + k];
+      if (opt->counts_per_rev > 0.0) {         /* a motor encoder: whole counts of r q */
+        const double lsb = TWO_PI / (opt->counts_per_rev * cfg->gear_ratio[k]);
+        qm[k] = floor(x[k] / lsb + 0.5) * lsb;
+        qdm[k] = isfinite(state[4 * N + k]) ? (qm[k] - state[4 * N + k]) / c->period : 0.0;
+        state[4 * N + k] = qm[k];
       }
-      rc = sdt_controller_step(cfg, r0, rd0, rdd0, qm, qdm, c.u, clipped);
-      if (rc < 0) return rc == SDT_CONTROLLER_DYNAMICS ? SDT_SIM_DYNAMICS : SDT_SIM_BAD_INPUT;
-      for (k = 0; k < N; ++k)
-        if (clipped[k]) c.sat |= Joint_bit(k);
-      for (k = 0; k < N; ++k) tau[i * N + k] = c.u[k];
     }
-    h = c.period / opt->substeps;
+    rc = sdt_controller_step(cfg, r0, rd0, rdd0, qm, qdm, c->u, clipped);
+    if (rc < 0) return rc == SDT_CONTROLLER_DYNAMICS ? SDT_SIM_DYNAMICS : SDT_SIM_BAD_INPUT;
+    for (k = 0; k < N; ++k)
+      if (clipped[k]) c->sat |= Joint_bit(k);
+    for (k = 0; k < N; ++k) r->tau[i * N + k] = c->u[k];
+  }
+  return 0;
+}
+
+/* Period i after its RK4 steps, which returned rc: the divergence check and the outputs. */
+static int Period_end(Sim_run *r, long i, int rc, long *where) {
+  int k;
+  if (rc != 0 && rc != SDT_SIM_DIVERGED) return rc;
+  if (rc != 0 || !All_finite(r->x, r->m)) {
+    *where = i + 1;
+    return SDT_SIM_DIVERGED;
+  }
+  if (r->opt->continuous)
+    for (k = 0; k < N; ++k) r->tau[i * N + k] = r->c.u_first[k];
+  for (k = 0; k < N; ++k) r->err[i * N + k] = r->c.r1[k] - (r->flexible ? r->x[2 * N + k] : r->x[k]);
+  r->sat[i] = r->c.sat;
+  return 0;
+}
+
+/* The final state into state (the load half equal to the drive's on a rigid plant). */
+static void Run_finish(Sim_run *r, long *where) {
+  int k;
+  for (k = 0; k < N; ++k) {
+    r->state[k] = r->x[k], r->state[N + k] = r->x[N + k];
+    r->state[2 * N + k] = r->flexible ? r->x[2 * N + k] : r->x[k];
+    r->state[3 * N + k] = r->flexible ? r->x[3 * N + k] : r->x[N + k];
+  }
+  *where = r->count - 1;
+}
+
+int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
+                        const double *t, const double *q_ref, const double *qd_ref, const double *qdd_ref,
+                        double *state, double *err, double *tau, int *sat, long *where) {
+  Sim_run r;
+  long i;
+  int s, rc;
+  if ((rc = Run_init(&r, cfg, opt, count, t, q_ref, qd_ref, qdd_ref, state, err, tau, sat, where)) != 0) return rc;
+  for (i = 0; i + 1 < count; ++i) {
+    double h;
+    if ((rc = Period_begin(&r, i, where)) != 0) return rc;
+    h = r.c.period / opt->substeps;
     rc = 0;
     for (s = 0; s < opt->substeps && rc == 0; ++s)
-      rc = Rk4(&c, c.t0 + s * h, h, x, m);
-    if (rc != 0 && rc != SDT_SIM_DIVERGED) return rc;
-    if (rc != 0 || !All_finite(x, m)) {
-      *where = i + 1;
-      return SDT_SIM_DIVERGED;
+      rc = Rk4(&r.c, r.c.t0 + s * h, h, r.x, r.m);
+    if ((rc = Period_end(&r, i, rc, where)) != 0) return rc;
+  }
+  Run_finish(&r, where);
+  return 0;
+}
+
+/* One lane of sdt_simulate_lanes: its run, its RK4 stages, its code. */
+typedef struct {
+  Sim_run r;
+  double k[4][4 * N], tmp[4 * N], ue[N], h, ts;
+  long i;
+  int rc, done, stage_rc, batched;
+} Sim_lane;
+
+int sdt_simulate_lanes(int lanes, const sdt_config *const *cfg, const sdt_sim_options *const *opt,
+                              const long *count, const double *const *t, const double *const *q_ref,
+                              const double *const *qd_ref, const double *const *qdd_ref, double *const *state,
+                              double *const *err, double *const *tau, int *const *sat, long *where, int *codes,
+                              sdt_parametric_batch_fn batch) {
+  static const double stage_at[4] = {0.0, 0.5, 0.5, 1.0};   /* Rk4's stage times and points */
+  Sim_lane *L;
+  double *bq, *bqd, *bu, *bp, *bqdd;
+  int *bcode, *who;
+  long i;
+  int w, active, s, st, k, nb, substeps = 0;
+  if (lanes < 1 || lanes > SDT_SIM_LANES_MAX || !cfg || !opt || !count || !t || !q_ref || !qd_ref ||
+      !qdd_ref || !state || !err || !tau || !sat || !where || !codes)
+    return SDT_SIM_BAD_INPUT;
+  L = (Sim_lane *)malloc(sizeof(Sim_lane) * (size_t)lanes);
+  bq = (double *)malloc(sizeof(double) * (size_t)lanes * (4 * N + SDT_PARAMETRIC_PARAMS));
+  bcode = (int *)malloc(sizeof(int) * 2 * (size_t)lanes);
+  if (!L || !bq || !bcode) {
+    free(L), free(bq), free(bcode);
+    return SDT_SIM_NO_MEMORY;
+  }
+  bqd = bq + lanes * N, bu = bqd + lanes * N, bqdd = bu + lanes * N, bp = bqdd + lanes * N;
+  who = bcode + lanes;
+  for (w = 0; w < lanes; ++w) who[w] = -1;    /* no lane's parameters in bp yet */
+  active = 0;
+  for (w = 0; w < lanes; ++w) {
+    Sim_lane *l = L + w;
+    l->rc = Run_init(&l->r, cfg[w], opt[w], count[w], t[w], q_ref[w], qd_ref[w], qdd_ref[w], state[w], err[w], tau[w],
+                     sat[w], where + w);
+    l->done = l->rc != 0;
+    /* the batch for this model's parametric plant only (the caller's word), each lane's own otherwise */
+    l->batched = !l->done && batch && opt[w]->parametric_plant && opt[w]->plant == SDT_PLANT_NONLINEAR;
+    if (!l->done) {
+      active++;
+      if (opt[w]->substeps > substeps) substeps = opt[w]->substeps;
     }
-    if (opt->continuous)
-      for (k = 0; k < N; ++k) tau[i * N + k] = c.u_first[k];
-    for (k = 0; k < N; ++k) err[i * N + k] = c.r1[k] - (flexible ? x[2 * N + k] : x[k]);
-    sat[i] = c.sat;
   }
-  for (k = 0; k < N; ++k) {
-    state[k] = x[k], state[N + k] = x[N + k];
-    state[2 * N + k] = flexible ? x[2 * N + k] : x[k];
-    state[3 * N + k] = flexible ? x[3 * N + k] : x[N + k];
+  for (i = 0; active > 0; ++i) {
+    for (w = 0; w < lanes; ++w) {
+      Sim_lane *l = L + w;
+      if (l->done) continue;
+      if (i + 1 >= l->r.count) {               /* this lane's reference is through */
+        Run_finish(&l->r, where + w);
+        l->done = 1, --active;
+      } else if ((l->rc = Period_begin(&l->r, i, where + w)) != 0) {
+        l->done = 1, --active;
+      } else {
+        l->h = l->r.c.period / l->r.opt->substeps;
+        l->stage_rc = 0;
+      }
+    }
+    if (active == 0) break;
+    for (s = 0; s < substeps; ++s)
+      for (st = 0; st < 4; ++st) {
+        nb = 0;
+        for (w = 0; w < lanes; ++w) {            /* each lane's stage up to its plant */
+          Sim_lane *l = L + w;
+          const double *xs = l->r.x;
+          int rc;
+          if (l->done || l->stage_rc != 0 || s >= l->r.opt->substeps) continue;
+          if (st == 0) {
+            l->ts = l->r.c.t0 + s * l->h;
+          } else {
+            const double a = st == 3 ? l->h : 0.5 * l->h;
+            for (k = 0; k < l->r.m; ++k) l->tmp[k] = l->r.x[k] + a * l->k[st - 1][k];
+            xs = l->tmp;
+          }
+          rc = Derivative_head(&l->r.c, st == 0 ? l->ts : st == 3 ? l->ts + l->h : l->ts + stage_at[st] * l->h, xs,
+                               l->k[st], l->ue);
+          if (rc == 1 && l->batched) {
+            memcpy(bq + nb * N, xs, sizeof(double) * N);
+            memcpy(bqd + nb * N, xs + N, sizeof(double) * N);
+            memcpy(bu + nb * N, l->ue, sizeof(double) * N);
+            if (who[nb] != w) {                  /* a lane's parameters move only when the batch's lanes do */
+              memcpy(bp + nb * SDT_PARAMETRIC_PARAMS, l->r.opt->plant_parameters,
+                     sizeof(double) * SDT_PARAMETRIC_PARAMS);
+              who[nb] = w;
+            }
+            nb++;
+          } else {
+            l->stage_rc = rc == 1 ? Plant_eval(l->r.opt, xs, xs + N, l->ue, l->k[st] + N) : rc;
+          }
+        }
+        if (nb > 0) {                            /* one batch of the plant for the lanes that need it */
+          int j;
+          batch(nb, bq, bqd, bu, bp, bqdd, bcode);
+          for (j = 0; j < nb; ++j) {
+            Sim_lane *l = L + who[j];
+            memcpy(l->k[st] + N, bqdd + j * N, sizeof(double) * N);
+            l->stage_rc = bcode[j] != 0 ? SDT_SIM_DYNAMICS : 0;
+          }
+        }
+        if (st == 3)                             /* Rk4's update, lane by lane */
+          for (w = 0; w < lanes; ++w) {
+            Sim_lane *l = L + w;
+            if (l->done || l->stage_rc != 0 || s >= l->r.opt->substeps) continue;
+            for (k = 0; k < l->r.m; ++k)
+              l->r.x[k] += l->h / 6.0 * (l->k[0][k] + 2.0 * l->k[1][k] + 2.0 * l->k[2][k] + l->k[3][k]);
+          }
+      }
+    for (w = 0; w < lanes; ++w) {
+      Sim_lane *l = L + w;
+      if (l->done) continue;
+      if ((l->rc = Period_end(&l->r, i, l->stage_rc, where + w)) != 0) l->done = 1, --active;
+    }
   }
-  *where = count - 1;
+  for (w = 0; w < lanes; ++w) codes[w] = L[w].rc;
+  free(L), free(bq), free(bcode);
   return 0;
 }

@@ -80,11 +80,37 @@ typedef struct {
 #define SDT_SIM_BAD_INPUT (-1)   /* null pointer, bad option or non-finite reference */
 #define SDT_SIM_DYNAMICS  (-2)   /* a generated function failed */
 #define SDT_SIM_DIVERGED  (-3)   /* the state left the finite numbers */
+#define SDT_SIM_NO_MEMORY (-4)   /* sdt_simulate_lanes could not allocate its work */
 
 /* Simulate count - 1 periods over the reference samples t, q_ref, qd_ref, qdd_ref.
  * Returns 0, or a negative code with *where set to the sample index. */
 int sdt_simulate(const sdt_config *cfg, const sdt_sim_options *opt, long count,
                         const double *t, const double *q_ref, const double *qd_ref, const double *qdd_ref,
                         double *state, double *err, double *tau, int *sat, long *where);
+
+/* The links' inertial parameters of a parametric plant: 10 per link. */
+#define SDT_PARAMETRIC_PARAMS 40
+/* Lanes a sdt_simulate_lanes call takes at most. */
+#define SDT_SIM_LANES_MAX 64
+
+/* A parametric plant at m states at once: row j of q, qd, tau_m, qdd (SDT_DOF each) and p
+ * (SDT_PARAMETRIC_PARAMS) is state j; code[j] is the scalar plant's return for it. */
+typedef void (*sdt_parametric_batch_fn)(int m, const double *q, const double *qd, const double *tau_m,
+                                             const double *p, double *qdd, int *code);
+
+/* lanes runs of sdt_simulate in lockstep (lane w: the arguments' element w, its own options,
+ * gains, reference and length), period by period and RK4 stage by stage: at each stage every lane
+ * still running whose plant is the parametric one (options' parametric_plant) has it evaluated
+ * by one call of batch, which must compute that same plant (NULL: each lane calls its own plant);
+ * the rest of each lane's arithmetic is sdt_simulate's, in the same order.  A lane that
+ * finishes or fails drops out; codes[w] and where[w] are what sdt_simulate returns and sets
+ * for lane w alone, and its outputs are written as it writes them.  Returns 0, or
+ * SDT_SIM_BAD_INPUT (lanes outside 1 .. SDT_SIM_LANES_MAX, a null array) or
+ * SDT_SIM_NO_MEMORY before running any lane. */
+int sdt_simulate_lanes(int lanes, const sdt_config *const *cfg, const sdt_sim_options *const *opt,
+                              const long *count, const double *const *t, const double *const *q_ref,
+                              const double *const *qd_ref, const double *const *qdd_ref, double *const *state,
+                              double *const *err, double *const *tau, int *const *sat, long *where, int *codes,
+                              sdt_parametric_batch_fn batch);
 
 #endif /* SDT_SIM_H */

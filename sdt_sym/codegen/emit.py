@@ -382,7 +382,8 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
             lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in specs if s.key in COLD_FUNCTIONS])),
         # the parametric plant (the links' inertial parameters an input), for parameter studies
         f"{name}_casadi_parametric.c": tpl("casadi.c.j2", body=casadi_c_body(
-            model, pspecs, f"{name}_casadi_parametric.c").rstrip("\n"), lanes=""),
+            model, pspecs, f"{name}_casadi_parametric.c").rstrip("\n"),
+            lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in pspecs], libm_trig=True)),
         f"{name}_pyext.c": tpl("pyext.c.j2", simulate_args=simulate_args(), parametric=pfunc),
         f"{name}_controller.h": tpl("controller.h.j2"),
         f"{name}_controller.c": tpl("controller.c.j2", joints=[

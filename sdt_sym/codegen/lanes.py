@@ -114,7 +114,31 @@ def _trig_pairs(function: ca.Function) -> dict[int, int]:
     return pairs
 
 
-def lane_kernel(function: ca.Function, pivots: bool = False) -> str:
+def _input_trig(function: ca.Function) -> dict[int, tuple[int, str, int, int]]:
+    """The sin and cos instructions whose argument is an input element as read (a joint
+    angle), each mapped to ``(slot, "sin" or "cos", input, element)``, one slot per
+    distinct call: the kernel with libm's trigonometry makes these calls lane by lane in
+    one loop before the rest, so that no vector work variable lives across them."""
+    source: dict[int, tuple[int, int]] = {}
+    slot: dict[tuple[str, int, int], int] = {}
+    out: dict[int, tuple[int, str, int, int]] = {}
+    for k in range(function.n_instructions()):
+        op = _OP[int(function.instruction_id(k))]
+        ins = [int(i) for i in function.instruction_input(k)]
+        outs = [int(o) for o in function.instruction_output(k)]
+        if op in ("SIN", "COS") and ins[0] in source:
+            key = (op.lower(), *source[ins[0]])
+            out[k] = (slot.setdefault(key, len(slot)), *key)
+        if op == "OUTPUT":
+            continue
+        for o in outs:
+            source.pop(o, None)
+        if op == "INPUT":
+            source[outs[0]] = (ins[0], ins[1])
+    return out
+
+
+def lane_kernel(function: ca.Function, pivots: bool = False, libm_trig: bool = False) -> str:
     """C of one kernel, ``int <name>_lanes(int m, const double *const *arg, double *const *res)``
     (``m`` below 1 is not allowed; the batch never passes one).
 
@@ -130,11 +154,16 @@ def lane_kernel(function: ca.Function, pivots: bool = False) -> str:
     It returns a bit per sample (bit ``l`` for sample ``l``) whose results the caller
     must compute with the scalar function, which checks them: an input element that
     is not finite, a pivot that is not positive, a sin or cos argument beyond the
-    vector reduction's range.  Every other sample's outputs are written."""
+    vector reduction's range.  Every other sample's outputs are written.
+
+    With ``libm_trig`` sin and cos are libm's, lane by lane, like every other library
+    function: the kernel's results are then the scalar function's to the bit (each lane
+    the same IEEE operations and the same libm calls, in the same order), at the cost of
+    the scalar sin and cos.  The closed-loop engine's lanes use it (``<name>_simulate_lanes``)."""
     if not lanes_supported(function):
         raise ValueError(f"{function.name()}: no lane kernel (an instruction without a lane form, or too large)")
     nw = max(1, int(function.sz_w()))
-    pairs = _trig_pairs(function)
+    pairs = {} if libm_trig else _trig_pairs(function)
     n_in, n_out = function.n_in(), function.n_out()
     piv = n_out - 1 if pivots else None
     lines = [f"LANE_TARGETS int {lane_name(function)}(int m, const double *const *arg, double *const *res) {{",
@@ -156,12 +185,21 @@ def lane_kernel(function: ca.Function, pivots: bool = False) -> str:
         lines.append(f"  for (k_ = 0; k_ < {nz}; k_ += 8) Lane_load_rows(x{i}_ + k_, arg[{i}] + k_, {nz}, m, "
                      f"{nz} - k_ < 8 ? {nz} - k_ : 8);")
         lines.append(f"  for (k_ = 0; k_ < {nz}; ++k_) far_ |= ~(x{i}_[k_] - x{i}_[k_] == LANE_ALL(0.));")
+    hoisted = _input_trig(function) if libm_trig else {}
+    if hoisted:                 # libm's sin and cos of input elements, every lane in one loop up front
+        slots = sorted(set(hoisted.values()), key=lambda v: v[0])
+        lines.append("  Lane " + ", ".join(f"h{n}_" for n, *_ in slots) + ";")
+        lines.append("  { int l_; for (l_ = 0; l_ < LANES; ++l_) {")
+        lines += [f"    h{n}_[l_] = {fn}(x{i}_[{j}][l_]);" for n, fn, i, j in slots]
+        lines.append("  } }")
     done = set()
     for k in range(function.n_instructions()):
         op = _OP[int(function.instruction_id(k))]
         ins = [int(i) for i in function.instruction_input(k)]
         outs = [int(o) for o in function.instruction_output(k)]
-        if op == "INPUT":
+        if k in hoisted:
+            lines.append(f"  w{outs[0]} = h{hoisted[k][0]}_;")
+        elif op == "INPUT":
             lines.append(f"  w{outs[0]} = x{ins[0]}_[{ins[1]}];")
         elif op == "OUTPUT" and outs[0] == piv:
             lines.append(f"  far_ |= ~(w{ins[0]} > LANE_ALL(0.));")
@@ -185,7 +223,7 @@ def lane_kernel(function: ca.Function, pivots: bool = False) -> str:
                 lines.append(f"  Lane_sincos(&s{p}, &c{p}, &w{ins[0]}, &far_);")
                 done.add(p)
             lines.append(f"  w{outs[0]} = {'s' if op == 'SIN' else 'c'}{p};")
-        elif op in ("SIN", "COS"):
+        elif op in ("SIN", "COS") and not libm_trig:
             lines.append(f"  Lane_{op.lower()}(&w{outs[0]}, &w{ins[0]}, &far_);")
         elif op in _VECTOR:
             lines.append(f"  w{outs[0]} = w{ins[0]} {_VECTOR[op]} w{ins[1]};")
@@ -337,10 +375,10 @@ LANE_INLINE void Lane_cos(Lane *out, const Lane *x, LaneI *far) {{ Lane s; Lane_
 """
 
 
-def lane_kernels(functions: list[tuple[ca.Function, bool]]) -> str:
-    """The kernels of every ``(function, pivots)`` (:func:`lane_kernel`) that
+def lane_kernels(functions: list[tuple[ca.Function, bool]], libm_trig: bool = False) -> str:
+    """The kernels of every ``(function, pivots)`` (:func:`lane_kernel`, with ``libm_trig``) that
     :func:`lanes_supported` accepts, with :data:`PRELUDE`; empty when there is none."""
-    bodies = [lane_kernel(f, p) for f, p in functions if lanes_supported(f)]
+    bodies = [lane_kernel(f, p, libm_trig) for f, p in functions if lanes_supported(f)]
     if not bodies:
         return ""
     protos = [f"LANE_TARGETS int {lane_name(f)}(int m, const double *const *arg, double *const *res);"

@@ -187,6 +187,9 @@ _LOADED: dict[str, tuple] = {}
 #: one batch at a time per process: the runs are CPU-bound (start workers with --nthreads 1,
 #: one per core); each sample's parameters travel with its run (ParametricPlant.with_parameters)
 _PLANT_LOCK = threading.Lock()
+#: Samples of a batch the engine advances together (``Engine.run_lanes``): one AVX-512 vector
+#: of the parametric plant's lane kernel.
+LOCKSTEP = 8
 
 
 def _library_file(key: str, fn: str, data: bytes, digest: str) -> Path:
@@ -291,26 +294,30 @@ def _run_batch(ctx: Context, batch: Batch) -> dict[str, np.ndarray]:
     sat, div, secs = np.zeros(B, dtype=np.int64), np.zeros(B, dtype=bool), np.zeros(B)
     failure = [""] * B
     refs = {sc: _Ref(*arrs) for sc, arrs in ctx.references.items()}
+    runs = []
     for r in range(B):
         opt = SimOptions(plant=Plant.NONLINEAR, continuous=False, substeps=ctx.substeps, load=True,
                          amplitude=float(batch.amplitude[r]), omega_d=float(batch.omega_d[r]),
                          saturation=ctx.saturation, counts_per_rev=float(batch.counts[r]),
                          plant_model=plant.with_parameters(batch.body[r]))
+        runs.append((refs[batch.scenario[r]], batch.kp[r], batch.kd[r], Feedforward(int(batch.feedforward[r])), opt))
+    for g in range(0, B, LOCKSTEP):
+        # LOCKSTEP samples advanced together, their plant batched (Engine.run_lanes: each run's
+        # results to the bit those of Engine.run); engine_seconds: the group's time shared out
         t0 = time.perf_counter()
-        try:
-            run = eng.run(refs[batch.scenario[r]], batch.kp[r], batch.kd[r], Feedforward(int(batch.feedforward[r])),
-                          opt)
-        except SimulationError as exc:
-            div[r], failure[r] = True, str(exc)
-            maxe[r] = rms[r] = np.inf
-        else:
+        group = eng.run_lanes(runs[g:g + LOCKSTEP])
+        secs[g:g + len(group)] = (time.perf_counter() - t0) / len(group)
+        for r, run in enumerate(group, start=g):
+            if isinstance(run, SimulationError):
+                div[r], failure[r] = True, str(run)
+                maxe[r] = rms[r] = np.inf
+                continue
             # per joint along rows of the transposed copies: 6x faster than reducing (K, n) over axis 0
             e, u = np.ascontiguousarray(run.error.T), np.ascontiguousarray(run.tau_motor.T)
             maxe[r] = np.maximum(e.max(axis=1), -e.min(axis=1))
             rms[r] = np.sqrt(np.einsum("ij,ij->i", e, e) / e.shape[1])
             margin[r] = 1.0 - np.maximum(u.max(axis=1), -u.min(axis=1)) / ctx.rated_torque
             sat[r] = int(np.count_nonzero(run.saturation))
-        secs[r] = time.perf_counter() - t0
     return {"maxe": maxe, "rms": rms, "margin": margin, "sat": sat, "diverged": div, "failure": failure,
             "seconds": secs}
 

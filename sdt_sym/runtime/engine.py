@@ -22,7 +22,7 @@ from sdt_sym.model.options import Feedforward, Plant
 from sdt_sym.runtime.loader import extension_for, import_extension, real_array
 
 __all__ = ["Engine", "EngineRun", "Feedforward", "Plant", "SimOptions", "SimulationError", "SimulationResult",
-           "engine_for"]
+           "MAX_LANES", "engine_for"]
 
 
 class SimulationError(RuntimeError):
@@ -119,9 +119,13 @@ class EngineRun(SimulationResult):
         return self.q_ref - self.error
 
 
+#: Runs one :meth:`Engine.run_lanes` call takes at most (``<NAME>_SIM_LANES_MAX``).
+MAX_LANES = 64
+
 #: The engine's negative return codes (``<name>_sim.h``), in words.
 _FAILURES = {-1: "bad input (a non-finite or non-increasing reference sample, or a bad option)",
-             -2: "a generated dynamics function failed", -3: "the closed loop diverged"}
+             -2: "a generated dynamics function failed", -3: "the closed loop diverged",
+             -4: "out of memory"}
 
 
 class Engine:
@@ -142,16 +146,8 @@ class Engine:
         that has neither the generated sources nor a compiler)."""
         return cls(import_extension(Path(library), name), name, joint_names, library)
 
-    def run(self, traj, kp, kd, feedforward: Feedforward, options: SimOptions, state=None, chunk: int | None = None,
-            progress=None) -> EngineRun:
-        """Simulate the closed loop over a sampled reference (``t, q, qd, qdd``).
-
-        ``feedforward``: a :class:`Feedforward` (PD alone, + T^_L: the paper's computed
-        torque, + the whole inverse dynamics).
-
-        ``state``: the initial state (5, n); default: at rest on the reference's first
-        sample.  ``chunk``: periods per C call (for ``progress(fraction)``).
-        """
+    def _inputs(self, traj, kp, kd, feedforward, options, state):
+        """A run's checked inputs: the reference's arrays, the state, the outputs and simulate's keywords."""
         n = self.n
         if not isinstance(options, SimOptions):
             raise SimulationError(f"{self.name}: options must be SimOptions, not {type(options).__name__}")
@@ -188,18 +184,66 @@ class Engine:
                   plant_model=plant.plant_capsule if plant is not None else None)
         if plant is not None and getattr(plant, "plant_parameters", None) is not None:
             kw["plant_parameters"] = real_array(plant.plant_parameters, f"{plant.name}: the inertial parameters")
+        return (t, Q, QD, QDD, state, err, tau, sat), kw
+
+    def _failure(self, rc: int, i: int, t: np.ndarray) -> SimulationError:
+        what = _FAILURES.get(rc, f"code {rc}")
+        return SimulationError(f"{self.name}: {what} at t = {t[min(i, len(t) - 1)]:.4f} s (sample {i})")
+
+    def run(self, traj, kp, kd, feedforward: Feedforward, options: SimOptions, state=None, chunk: int | None = None,
+            progress=None) -> EngineRun:
+        """Simulate the closed loop over a sampled reference (``t, q, qd, qdd``).
+
+        ``feedforward``: a :class:`Feedforward` (PD alone, + T^_L: the paper's computed
+        torque, + the whole inverse dynamics).
+
+        ``state``: the initial state (5, n); default: at rest on the reference's first
+        sample.  ``chunk``: periods per C call (for ``progress(fraction)``).
+        """
+        arrays, kw = self._inputs(traj, kp, kd, feedforward, options, state)
+        t, Q, _, _, state, err, tau, sat = arrays
+        K = len(t)
         step = max(1, int(chunk or K))
         t0 = time.perf_counter()
         for a in range(0, K - 1, step):
             b = min(K - 1, a + step)                   # periods a .. b-1 use samples a .. b
-            rc, i = self._module.simulate(t, Q, QD, QDD, state, err, tau, sat, start=a, stop=b, **kw)
+            rc, i = self._module.simulate(*arrays, start=a, stop=b, **kw)
             if rc != 0:
-                what = _FAILURES.get(rc, f"code {rc}")
-                raise SimulationError(f"{self.name}: {what} at t = {t[min(i, K - 1)]:.4f} s (sample {i})")
+                raise self._failure(rc, i, t)
             if progress:
                 progress(b / (K - 1))
         seconds = time.perf_counter() - t0
         return EngineRun(t[1:], err, tau, sat.astype(int), q_ref=Q[1:], state=state, seconds=seconds)
+
+    def run_lanes(self, runs) -> list[EngineRun | SimulationError]:
+        """Several runs advanced together (``<name>_simulate_lanes``, at most :data:`MAX_LANES`):
+        ``runs`` a sequence of ``(traj, kp, kd, feedforward, options)`` or ``(..., options, state)``,
+        each what :meth:`run` takes.  Period by period, the parametric plant of every run still
+        going is evaluated in one batch (eight states an AVX-512 instruction where the processor
+        has AVX-512F); a run that finishes or fails drops out.  Each run's result is what
+        :meth:`run` would return, or the :class:`SimulationError` it would raise (returned, not
+        raised: the other runs' results stand).  The batch's plant is within 1e-15 of the scalar
+        one relative to each output's magnitude (``sdt_sym.codegen.lanes``), so the runs agree with
+        :meth:`run`'s to the bound of the lanes, not to the bit.  ``seconds``: the lockstep call's
+        wall time divided among its runs."""
+        runs = list(runs)
+        if not 1 <= len(runs) <= MAX_LANES:
+            raise SimulationError(f"{self.name}: run_lanes takes 1 to {MAX_LANES} runs, not {len(runs)}")
+        calls = []
+        for r in runs:
+            if not isinstance(r, (tuple, list)) or len(r) not in (5, 6):
+                raise SimulationError(f"{self.name}: each run is (traj, kp, kd, feedforward, options[, state])")
+            arrays, kw = self._inputs(*r[:5], r[5] if len(r) == 6 else None)
+            calls.append((arrays, dict(kw, start=0, stop=len(arrays[0]) - 1)))
+        t0 = time.perf_counter()
+        codes = self._module.simulate_lanes(calls)
+        seconds = (time.perf_counter() - t0) / len(runs)
+        out: list[EngineRun | SimulationError] = []
+        for (arrays, _), (rc, i) in zip(calls, codes):
+            t, Q, _, _, state, err, tau, sat = arrays
+            out.append(self._failure(rc, i, t) if rc != 0 else
+                       EngineRun(t[1:], err, tau, sat.astype(int), q_ref=Q[1:], state=state, seconds=seconds))
+        return out
 
 
 _ENGINES: dict[tuple, Engine] = {}
