@@ -9,7 +9,9 @@ batch's summary comes back to the client, which writes it as one part file
 ``parts/part-NNNNNN.parquet`` (written beside its name, then renamed).  A run
 started again on the same folder reads which parts are whole and computes only the
 others; when all are there, ``results.parquet`` (and ``results.csv`` on request)
-holds the whole table in sample order.
+holds the whole table in sample order.  A worker runs its batch's samples eight at a
+time in lockstep (``Engine.run_lanes``: the parametric plant of the eight evaluated
+together by its lane kernel), each sample's run equal to the bit to its run alone.
 
 Per sample: the study's parameters, ``max_error`` (rad, the largest over the
 joints), per joint ``max_error.<j>``, ``rms_error.<j>`` and ``torque_margin.<j>``

@@ -7,6 +7,8 @@ Python extension (the same library that holds the dynamics, built and checked as
 :mod:`sdt_sym.runtime.loader` describes), which parses :class:`SimOptions` into the
 C structs itself: Python mirrors no struct.  Another plant (another model's, or a
 parametric one) is handed over as a capsule holding its C function's address.
+:meth:`Engine.run_lanes` advances several runs together (``<name>_simulate_lanes``),
+the parametric plant of all of them batched at each RK4 stage.
 """
 from __future__ import annotations
 
