@@ -307,15 +307,6 @@ class Trace:
         def flat(x):
             return list(x[0]) + list(x[1])
 
-        def matvec(cols, m):           # a 6x6 given by its columns (forces), applied to a motion
-            x = flat(m)
-            out = [0.0] * 6
-            for c in range(6):
-                if isinstance(x[c], float) and x[c] == 0.0:
-                    continue
-                out = [o + cols[c][r] * x[c] for r, o in enumerate(out)]
-            return (out[:3], out[3:])
-
         # base-frame poses, axes, inertias, velocities and accelerations
         Rw = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
         pw = [0.0, 0.0, 0.0]
@@ -361,41 +352,42 @@ class Trace:
             f.append(fi)
             vp, ap = vi, ai
         # composites, from the tip
-        unit = [((1.0 if k == 0 else 0.0, 1.0 if k == 1 else 0.0, 1.0 if k == 2 else 0.0),
-                 (1.0 if k == 3 else 0.0, 1.0 if k == 4 else 0.0, 1.0 if k == 5 else 0.0)) for k in range(6)]
-        unit = [(list(u[0]), list(u[1])) for u in unit]
-        # B_k = X_k + X_k^T + Hb(h_k), X_k = v_k x* I_k (so X_k^T = -I_k v_k x), Hb(h) x = x x* h,
-        # h_k = I_k v_k: the composites need X^C = sum X_k as a matrix, Hb only h^C = sum h_k
-        IC, XC, hC, F = [None] * n, [None] * n, [None] * n, [None] * n
+        # B_k = Y_k + Hb(h_k), Y_k = X_k + X_k^T with X_k = v_k x* I_k, Hb(h) x = x x* h, h_k = I_k v_k.
+        # By blocks (motion (w, v) in, force (n, f) out; [a] the cross-product matrix, I_k = (m, h, Ib)),
+        # with [a][b] - [b][a] = [a x b] and [a]^T = -[a]:
+        #   Y_k = [[P_k, [u_k]], [-[u_k], 0]],  P_k = [w] Ib - Ib [w] - ([v][h] + [h][v]),  u_k = w x h + m v,
+        # so a composite Y^C needs the 6 entries of P^C and the 3 of u^C, not a 6x6 matrix
+        IC, PC, uC, hC, F = [None] * n, [None] * n, [None] * n, [None] * n, [None] * n
         for k in reversed(range(n)):
             Ik, vk = I[k], v[k]
             hv = inert(Ik, vk)
-            Xk = _cross_inertia(vk, Ik)
+            Pk, uk = _symmetric_variation(vk, Ik)
             if k + 1 < n:
                 m2, h2, I2 = IC[k + 1]
-                IC[k] = (Ik[0] + m2, _add(Ik[1], h2), [[Ik[2][r][c] + I2[r][c] for c in range(3)] for r in range(3)])
-                XC[k] = [[x + y for x, y in zip(c1, c2)] for c1, c2 in zip(Xk, XC[k + 1])]
-                hC[k] = madd(hv, hC[k + 1])
-                F[k] = madd(f[k], F[k + 1])
+                # the composite of the links beyond first: CasADi orders its instructions depth first
+                # along the first operand, so the running sum stays live rather than every body's terms
+                IC[k] = (m2 + Ik[0], _add(h2, Ik[1]), [[I2[r][c] + Ik[2][r][c] for c in range(3)] for r in range(3)])
+                PC[k] = [[y + x for x, y in zip(r1, r2)] for r1, r2 in zip(Pk, PC[k + 1])]
+                uC[k] = _add(uC[k + 1], uk)
+                hC[k] = madd(hC[k + 1], hv)
+                F[k] = madd(F[k + 1], f[k])
             else:
-                IC[k], XC[k], hC[k], F[k] = Ik, Xk, hv, f[k]
-        # symmetric part X^C + X^C^T, as columns
-        BC = []
-        for m in range(n):
-            B = [[None] * 6 for _ in range(6)]
-            for c in range(6):
-                for r in range(c, 6):
-                    B[c][r] = B[r][c] = XC[m][c][r] + XC[m][r][c]
-            BC.append(B)
+                IC[k], PC[k], uC[k], hC[k], F[k] = Ik, Pk, uk, hv, f[k]
+
+        def yc_apply(m, x):            # Y^C_m x = (P^C x_w + u^C x x_v, x_w x u^C)
+            return (_add(_mv(PC[m], x[0]), _cross(uC[m], x[1])), _cross(x[0], uC[m]))
 
         def bc_apply(m, x):            # B^C_m x
-            return madd(matvec(BC[m], x), fcross(x, hC[m]))
+            return madd(yc_apply(m, x), fcross(x, hC[m]))
 
         G = [inert(IC[i], S[i]) for i in range(n)]
         Sf = [flat(S[i]) for i in range(n)]
-        # H_i = B^C_i^T S_i: the symmetric part's columns dotted with S_i, and Hb(h)^T S = -(S x* h)
-        H = [[sum(BC[i][c][r] * Sf[i][r] for r in range(6)) for c in range(6)] for i in range(n)]
-        H = [[x - y for x, y in zip(H[i], flat(fcross(S[i], hC[i])))] for i in range(n)]
+        # H_i = B^C_i^T S_i = Y^C_i S_i - S_i x* h^C_i (Y symmetric, Hb(h)^T S = -(S x* h)); B^C_i S_i is
+        # the same two terms added
+        YS = [yc_apply(i, S[i]) for i in range(n)]
+        FS = [fcross(S[i], hC[i]) for i in range(n)]
+        H = [flat(msub(YS[i], FS[i])) for i in range(n)]
+        BS = [madd(YS[i], FS[i]) for i in range(n)]
         c_, psi = [], []
         for j in range(n):
             cj = mcross(S[j], vprev[j])
@@ -405,7 +397,7 @@ class Trace:
         dqd = [[None] * n for _ in range(n)]
         for j in range(n):
             Dj = msub(msub(fcross(S[j], F[j]), inert(IC[j], psi[j])), bc_apply(j, c_[j]))
-            Dpj = msub(bc_apply(j, S[j]), mscale(inert(IC[j], c_[j]), 2.0))
+            Dpj = msub(BS[j], mscale(inert(IC[j], c_[j]), 2.0))
             cjf, Sjf = flat(c_[j]), Sf[j]
             for i in range(n):
                 if j <= i:
@@ -439,30 +431,24 @@ class Trace:
         return out
 
 
-def _cross_inertia(v, I):
-    """The columns of ``v x* I`` (6x6, motion (w, v) in, force (n, f) out) for the spatial
-    inertia ``I = (m, h, Ib)`` about the origin: by blocks,
-    ``[[w x Ib - vl x [h]x, w x [h]x + m vl x], [-w x [h]x, m w x]]``."""
+def _symmetric_variation(v, I):
+    """``(P, u)`` of the symmetric part ``X + X^T = [[P, [u]], [-[u], 0]]`` of ``X = v x* I`` (6x6, motion
+    (w, vl) in, force (n, f) out) for the spatial inertia ``I = (m, h, Ib)`` about the origin:
+    ``P = [w] Ib - Ib [w] - ([vl][h] + [h][vl])`` (symmetric, nested rows) and ``u = w x h + m vl``.
+
+    (``X = [[[w] Ib - [vl][h], [w][h] + m [vl]], [-[w][h], m [w]]]`` by blocks; its symmetric part
+    follows from ``[a]^T = -[a]`` and ``[a][b] - [b][a] = [a x b]``; the lower right block cancels.)
+    """
     (w, vl), (m, h, Ib) = v, I
-
-    def skew(x):
-        return [[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]]
-
-    def outer_minus_dot(a, b):          # [b]x [a]x = a b^T - (a . b) E
-        d = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-        return [[a[r] * b[c] - (d if r == c else 0.0) for c in range(3)] for r in range(3)]
-
-    wx = skew(w)
-    wIb = [[sum(wx[r][k] * Ib[k][c] for k in range(3) if not (isinstance(wx[r][k], float) and wx[r][k] == 0.0))
-            for c in range(3)] for r in range(3)]
-    vh = outer_minus_dot(h, vl)          # [vl]x [h]x
-    wh = outer_minus_dot(h, w)           # [w]x [h]x
-    mv_ = skew([m * x for x in vl])
-    mw = skew([m * x for x in w])
-    top = [[wIb[r][c] - vh[r][c] for c in range(3)] + [wh[r][c] + mv_[r][c] for c in range(3)] for r in range(3)]
-    bottom = [[-wh[r][c] for c in range(3)] + [mw[r][c] for c in range(3)] for r in range(3)]
-    rows = top + bottom
-    return [[rows[r][c] for r in range(6)] for c in range(6)]
+    wIb = [_cross(w, [Ib[0][c], Ib[1][c], Ib[2][c]]) for c in range(3)]       # columns of [w] Ib
+    hv = h[0] * vl[0] + h[1] * vl[1] + h[2] * vl[2]
+    P = [[None] * 3 for _ in range(3)]
+    for r in range(3):
+        for c in range(r, 3):
+            # ([w] Ib + ([w] Ib)^T) - (h vl^T + vl h^T - 2 (h . vl) E)
+            x = wIb[c][r] + wIb[r][c] - (h[r] * vl[c] + vl[r] * h[c])
+            P[r][c] = P[c][r] = x + 2.0 * hv if r == c else x
+    return P, _add(_cross(w, h), [m * x for x in vl])
 
 
 def ldlt_factor(M):
