@@ -312,7 +312,7 @@ class Trace:
         pw = [0.0, 0.0, 0.0]
         S, I, v, a, f = [], [], [], [], []
         vp, ap = (zero, zero), (zero, [-g for g in self.gravity])
-        vprev, aprev = [], []
+        vprev, aprev, c_ = [], [], []
         for i in range(n):
             Ri, pi = T[i]
             pw = _add(pw, _mv(Rw, pi))
@@ -324,26 +324,41 @@ class Trace:
             Si = (w, lin)
             b = self.bodies[i]
             hw = _add(scale(pw, b.m), _mv(Rw, b.mc))                # m c in base axes about the base origin
-            RI = [[sum(Rw[r][k] * b.I[k][l] for k in range(3)) for l in range(3)] for r in range(3)]
-            # parallel axis from J's origin (at pw) to the base origin, symmetric (6 entries):
-            # I_O = R I_J R^T - (hw pw^T + pw hw^T - 2 (pw . hw) E) + m (pw pw^T - (pw . pw) E)
-            ph, pp, mp = dot3(pw, hw), dot3(pw, pw), scale(pw, b.m)
             Ib = [[None] * 3 for _ in range(3)]
-            for r in range(3):
-                for c in range(r, 3):
-                    x = sum(RI[r][l] * Rw[c][l] for l in range(3)) - hw[r] * pw[c] - pw[r] * hw[c] + mp[r] * pw[c]
-                    if r == c:
-                        x = x + 2.0 * ph - b.m * pp
-                    Ib[r][c] = Ib[c][r] = x
+            cent = _central(b)
+            if cent is not None:
+                # about the centre of mass (at cw = pw + Rw c), then the parallel axis to the base origin:
+                # I_O = Rw I_c Rw^T + m ((cw . cw) E - cw cw^T), with m cw = hw
+                c_J, Ic = cent
+                cw = _add(pw, _mv(Rw, c_J))
+                RI = [[sum(Rw[r][k] * Ic[k][l] for k in range(3)) for l in range(3)] for r in range(3)]
+                hc = dot3(hw, cw)
+                for r in range(3):
+                    for c in range(r, 3):
+                        x = sum(RI[r][l] * Rw[c][l] for l in range(3)) - hw[r] * cw[c]
+                        Ib[r][c] = Ib[c][r] = x + hc if r == c else x
+            else:
+                RI = [[sum(Rw[r][k] * b.I[k][l] for k in range(3)) for l in range(3)] for r in range(3)]
+                # parallel axis from J's origin (at pw) to the base origin, symmetric (6 entries):
+                # I_O = R I_J R^T - (hw pw^T + pw hw^T - 2 (pw . hw) E) + m (pw pw^T - (pw . pw) E)
+                ph, pp, mp = dot3(pw, hw), dot3(pw, pw), scale(pw, b.m)
+                for r in range(3):
+                    for c in range(r, 3):
+                        x = sum(RI[r][l] * Rw[c][l] for l in range(3)) - hw[r] * pw[c] - pw[r] * hw[c] + mp[r] * pw[c]
+                        if r == c:
+                            x = x + 2.0 * ph - b.m * pp
+                        Ib[r][c] = Ib[c][r] = x
             Ii = (b.m, hw, Ib)
             vprev.append(vp)
             aprev.append(ap)
             vi = madd(vp, mscale(Si, qd[i])) if qd is not None else vp
+            cj = mcross(Si, vp)                  # c_i = S_i x v_{i-1} = -(v_i x S_i), as S_i x S_i = 0
+            c_.append(cj)
             ai = ap
             if qdd is not None:
                 ai = madd(ai, mscale(Si, qdd[i]))
             if qd is not None:
-                ai = madd(ai, mscale(mcross(vi, Si), qd[i]))
+                ai = msub(ai, mscale(cj, qd[i]))
             fi = madd(inert(Ii, ai), fcross(vi, inert(Ii, vi)))
             S.append(Si)
             I.append(Ii)
@@ -388,10 +403,9 @@ class Trace:
         FS = [fcross(S[i], hC[i]) for i in range(n)]
         H = [flat(msub(YS[i], FS[i])) for i in range(n)]
         BS = [madd(YS[i], FS[i]) for i in range(n)]
-        c_, psi = [], []
+        psi = []
         for j in range(n):
-            cj = mcross(S[j], vprev[j])
-            c_.append(cj)
+            cj = c_[j]
             psi.append(msub(mcross(S[j], aprev[j]), mcross(cj, vprev[j])))
         dq = [[None] * n for _ in range(n)]
         dqd = [[None] * n for _ in range(n)]
@@ -429,6 +443,16 @@ class Trace:
             out.append(([[sum(R[r][k] * Rp[k][c] for k in range(3)) for c in range(3)] for r in range(3)],
                         _add(p, _mv(R, pp))))
         return out
+
+
+def _central(b: Body):
+    """``(c, I_c)``: a body's centre of mass and its inertia about it (J_i axes) when its
+    parameters are numbers with a positive mass, else None.  ``I_c = I - m ((c . c) E - c c^T)``."""
+    if not all(isinstance(x, (int, float)) for x in (b.m, *b.mc, *(x for r in b.I for x in r))) or b.m <= 0:
+        return None
+    c = [x / b.m for x in b.mc]
+    cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+    return c, [[b.I[r][k] - b.m * ((cc if r == k else 0.0) - c[r] * c[k]) for k in range(3)] for r in range(3)]
 
 
 def _symmetric_variation(v, I):
