@@ -323,14 +323,14 @@ class Trace:
             lin = _add(_cross(pw, z) if jt.rotates else zero, scale(z, jt.lead) if jt.lead != 0.0 else zero)
             Si = (w, lin)
             b = self.bodies[i]
-            hw = _add(scale(pw, b.m), _mv(Rw, b.mc))                # m c in base axes about the base origin
             Ib = [[None] * 3 for _ in range(3)]
             cent = _central(b)
             if cent is not None:
                 # about the centre of mass (at cw = pw + Rw c), then the parallel axis to the base origin:
-                # I_O = Rw I_c Rw^T + m ((cw . cw) E - cw cw^T), with m cw = hw
+                # I_O = Rw I_c Rw^T + m ((cw . cw) E - cw cw^T); hw = m cw, the first moment about the origin
                 c_J, Ic = cent
                 cw = _add(pw, _mv(Rw, c_J))
+                hw = scale(cw, b.m)
                 RI = [[sum(Rw[r][k] * Ic[k][l] for k in range(3)) for l in range(3)] for r in range(3)]
                 hc = dot3(hw, cw)
                 for r in range(3):
@@ -338,6 +338,7 @@ class Trace:
                         x = sum(RI[r][l] * Rw[c][l] for l in range(3)) - hw[r] * cw[c]
                         Ib[r][c] = Ib[c][r] = x + hc if r == c else x
             else:
+                hw = _add(scale(pw, b.m), _mv(Rw, b.mc))            # m c in base axes about the base origin
                 RI = [[sum(Rw[r][k] * b.I[k][l] for k in range(3)) for l in range(3)] for r in range(3)]
                 # parallel axis from J's origin (at pw) to the base origin, symmetric (6 entries):
                 # I_O = R I_J R^T - (hw pw^T + pw hw^T - 2 (pw . hw) E) + m (pw pw^T - (pw . pw) E)
