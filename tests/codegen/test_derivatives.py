@@ -152,13 +152,15 @@ def test_generic_chains_derivatives_against_pinocchio_and_differences_ref(n, pri
     check_derivatives(model, call, count=3, seed=n)
 
 
-@pytest.mark.parametrize("quarter", [False, True])
-def test_the_analytical_recursion_on_every_joint_kind_against_pinocchio_ref(quarter):
+@pytest.mark.parametrize("quarter, symbolic", [(False, False), (True, False), (False, True)])
+def test_the_analytical_recursion_on_every_joint_kind_against_pinocchio_ref(quarter, symbolic):
     # Trace.rnea_derivatives alone (whatever form the generator picks): revolute, prismatic and
-    # helical joints of both pitches, generic and quarter-turn geometry
+    # helical joints of both pitches, generic and quarter-turn geometry; with symbolic inertial
+    # parameters (Trace.parametric) the bodies' inertias take the path about the joint origin,
+    # with numbers the path about the centre of mass
     import casadi as ca
 
-    from sdt_sym.codegen.trace import Trace
+    from sdt_sym.codegen.trace import Trace, body_vector
     from sdt_sym.model.robot import parse_model
 
     d = chain_dict(5, 41, "modified", prismatic=(1,), quarter=quarter)
@@ -168,8 +170,17 @@ def test_the_analytical_recursion_on_every_joint_kind_against_pinocchio_ref(quar
     model = parse_model(d, source="kinds.toml", sha256=f"kinds{quarter}")
     n = model.n
     q, qd, qdd = (ca.SX.sym(s_, n) for s_ in ("q", "qd", "qdd"))
-    dq, dqd = Trace(model).rnea_derivatives(q, qd, qdd)
-    f = ca.Function("d", [q, qd, qdd], [ca.vertcat(*[ca.horzcat(*r) for r in m]) for m in (dq, dqd)])
+    if symbolic:
+        tr, p = Trace.parametric(model)
+        dq, dqd = tr.rnea_derivatives(q, qd, qdd)
+        values = [x for b in Trace(model).bodies for x in body_vector(b)]
+        g = ca.Function("d", [q, qd, qdd, p], [ca.vertcat(*[ca.horzcat(*r) for r in m]) for m in (dq, dqd)])
+
+        def f(*x):
+            return g(*x, values)
+    else:
+        dq, dqd = Trace(model).rnea_derivatives(q, qd, qdd)
+        f = ca.Function("d", [q, qd, qdd], [ca.vertcat(*[ca.horzcat(*r) for r in m]) for m in (dq, dqd)])
     pm = pinocchio_model(model)
     data = pm.createData()
     assert [pm.joints[k].shortname() for k in (2, 3, 5)] == ["JointModelPZ", "JointModelHZ", "JointModelHZ"]
