@@ -145,7 +145,7 @@ class CueOptions:
     mpc_tol: float = 1e-4
     runout: float = 30.0
     runout_step: float = 0.5
-    start: str = "rest"
+    start: str = "best"
     weights: CueWeights = field(default_factory=CueWeights)
     perception: PerceptionParameters = field(default_factory=PerceptionParameters)
 
@@ -156,8 +156,8 @@ class CueOptions:
                 raise ValueError(f"cueing option {name} must be a finite number > 0, not {v!r}")
         if isinstance(self.margin, bool) or not (0 <= self.margin < 0.5):
             raise ValueError(f"cueing option margin must be in [0, 0.5), not {self.margin!r}")
-        if self.start not in ("washout", "rest"):
-            raise ValueError(f"cueing option start must be 'washout' or 'rest', not {self.start!r}")
+        if self.start not in ("washout", "rest", "best"):
+            raise ValueError(f"cueing option start must be 'best', 'rest' or 'washout', not {self.start!r}")
         if isinstance(self.runout, bool) or not isinstance(self.runout, (int, float)) or not (
                 math.isfinite(self.runout) and self.runout >= 0):
             raise ValueError(f"cueing option runout must be a finite number >= 0, not {self.runout!r}")
@@ -534,6 +534,13 @@ MPC_IPOPT: dict = {}
 FEASIBLE = 1e-6
 #: IPOPT's return statuses that give a solution.
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: ``start = "best"``: the force weight's factor in the homotopy's first solve.
+HOMOTOPY_FORCE = 5.0
+
+
+def _usable(status: str, violation: float) -> bool:
+    """A solution, or a stop at the iteration cap at a feasible point."""
+    return status in SOLVED or (status == "Maximum_Iterations_Exceeded" and violation < FEASIBLE)
 
 
 @dataclass(frozen=True)
@@ -645,19 +652,49 @@ def optimal_cue(model, dynamics, flight, params: CueOptions | None = None) -> Op
             start = "washout"
         except CueingError:                  # no washout of this flight: start from rest
             pass
-    sol, st, seconds = prob.solve(prob.pack(X0, U0), _references(ref, t_nodes, T))
+    P = _references(ref, t_nodes, T)
+    sol, st, seconds = prob.solve(prob.pack(X0, U0), P)
     status = st.get("return_status", "unknown")
     violation = _max_violation(prob, sol, False)
     # a solve stopped at the iteration cap at a feasible point (constraint violation below FEASIBLE) is kept:
     # the cost creeps down in flat valleys long after the plan is good; anything else is an error
-    if status not in SOLVED and not (status == "Maximum_Iterations_Exceeded" and violation < FEASIBLE):
+    if not _usable(status, violation):
         raise CueingError(f"optimal cueing of {name}: IPOPT returned {status} after {st.get('iter_count', '?')} "
                           f"iterations (constraint violation {violation:.3g}): no trajectory within the limits found")
+    costs = {start: float(sol["f"])}
+    if opt.start == "best":
+        # the problem is not convex: a second start by homotopy (the force weighted HOMOTOPY_FORCE times, which
+        # leads the solver to the arm's G; then the given weights from that optimum); the lower cost is kept,
+        # and a homotopy that fails leaves the first solution
+        import dataclasses
+
+        strong = dataclasses.replace(opt, weights=dataclasses.replace(opt.weights,
+                                                                      force=opt.weights.force * HOMOTOPY_FORCE))
+        t_b = time.perf_counter()
+        prob_h = _Problem(fns, strong, np.diff(t_nodes), opt.max_iter, mpc=False, end_at_rest=opt.runout > 0)
+        build += time.perf_counter() - t_b
+        sol_h, st_h, sec_h = prob_h.solve(prob_h.pack(X0, U0), P)
+        seconds += sec_h
+        iters_h = int(st_h.get("iter_count", 0))
+        if _usable(st_h.get("return_status", "unknown"), _max_violation(prob_h, sol_h, False)):
+            sol2, st2, sec2 = prob.solve(sol_h["x"], P)
+            seconds += sec2
+            iters_h += int(st2.get("iter_count", 0))
+            status2, violation2 = st2.get("return_status", "unknown"), _max_violation(prob, sol2, False)
+            if _usable(status2, violation2):
+                costs["homotopy"] = float(sol2["f"])
+                if costs["homotopy"] < costs[start]:
+                    sol, status, violation, start = sol2, status2, violation2, "homotopy"
+                    st = dict(st2, iter_count=int(st.get("iter_count", 0)) + iters_h)
+        if start != "homotopy":
+            st = dict(st, iter_count=int(st.get("iter_count", 0)) + iters_h)
     X, U = prob.unpack(sol["x"])
     stats = {"solver": "ipopt", "status": status, "iterations": int(st.get("iter_count", 0)),
              "solve_seconds": seconds, "build_seconds": build, "nodes": prob.M, "variables": prob.nw,
-             "cost": float(sol["f"]), "start": start, "constraint_violation": violation}
-    notes = (f"optimal cueing (IPOPT, exact Hessian, started from {start}): {status} in {stats['iterations']} "
+             "cost": float(sol["f"]), "start": start, "constraint_violation": violation, "costs": costs}
+    tried = "" if len(costs) < 2 else " (the lower cost of " + " and ".join(
+        f"{k} {v:.4g}" for k, v in costs.items()) + ")"
+    notes = (f"optimal cueing (IPOPT, exact Hessian, started from {start}{tried}): {status} in {stats['iterations']} "
              f"iterations, {seconds:.3g} s solve + {build:.3g} s set-up; {prob.M} nodes (step {opt.step:g} s, run-out "
              f"{opt.runout:g} s at {opt.runout_step:g} s), cost {stats['cost']:.4g}",)
     return _finish("optimal", model, opt, t_nodes, X, U, stats, T, name, notes)
