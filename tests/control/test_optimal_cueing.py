@@ -163,6 +163,22 @@ def test_a_tiny_flight_solves_within_every_limit(sdt, fns):
     assert mine[0] < 0.5 * rest[0] and mine[1] < 0.5 * rest[1]
 
 
+def test_the_best_start_keeps_the_lower_cost_of_rest_and_the_homotopy(sdt):
+    """start="best" (the default): its cost from rest is that of an independent solve with start="rest", and
+    the plan kept is the lower of that and the homotopy's, within every limit."""
+    model, dyn = sdt
+    flight = bank_entry(2.0, ramp=1.5)
+    opt = CueOptions(step=0.25, runout=4.0, runout_step=1.0)
+    best = optimal_cue(model, dyn, flight, opt)
+    rest = optimal_cue(model, dyn, flight, dataclasses.replace(opt, start="rest"))
+    costs = best.stats["costs"]
+    assert set(costs) <= {"rest", "homotopy"} and "rest" in costs
+    assert costs["rest"] == pytest.approx(rest.stats["cost"], rel=1e-9)
+    assert best.stats["cost"] == min(costs.values()) and best.stats["start"] == min(costs, key=costs.get)
+    assert best.stats["cost"] <= rest.stats["cost"] * (1 + 1e-12)
+    assert_honours_limits(model, dyn, best, opt)
+
+
 def test_mpc_records_every_step_and_honours_every_limit(sdt):
     """Receding horizon on a 2 s bank entry at 20 Hz: one solve time per period, every limit honoured
     (as above), nearer the flight's perceived rate than rest."""
