@@ -91,7 +91,8 @@ def main(argv=None) -> int:
         f"{', '.join(f'{x:.2f}' for x in load1)} at the end: the machine (2 cores) was shared with other work, so "
         "the times are those of a loaded machine; the ratios come from one run.", "",
         "Written by `python -m benchmarks.cueing`. Every method with its defaults (`WashoutParameters()`, "
-        f"`CueOptions()`: step {opt.step:g} s, margin {opt.margin:g}, lock margin {math.degrees(opt.lock_margin):g} deg; "
+        f"`CueOptions()`: step {opt.step:g} s, margin {opt.margin:g}, lock margin {math.degrees(opt.lock_margin):g} deg, "
+        f"start {opt.start} (the offline set-up, solve and iterations below are the sums over its solves); "
         f"MPC at {1 / opt.period:g} Hz over {opt.horizon:g} s, steps of {opt.mpc_step:g} s after the first period, "
         f"at most {opt.mpc_max_iter} IPOPT iterations a step, tolerance {opt.mpc_tol:g}; run-out {opt.runout:g} s).", "",
         "## Perception error", "",
