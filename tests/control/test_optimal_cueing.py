@@ -163,6 +163,7 @@ def test_a_tiny_flight_solves_within_every_limit(sdt, fns):
     assert mine[0] < 0.5 * rest[0] and mine[1] < 0.5 * rest[1]
 
 
+@pytest.mark.slow
 def test_the_best_start_keeps_the_lower_cost_of_rest_and_the_homotopy(sdt):
     """start="best" (the default): its cost from rest is that of an independent solve with start="rest", and
     the plan kept is the lower of that and the homotopy's, within every limit."""
