@@ -744,13 +744,21 @@ def _consistent_fit(model, base, H, g, c, N, tau_fit, Yb_fit, weight, src):
     obj = (cost + weight * reg) / N
     th0 = np.concatenate([_log_cholesky(_prior_pseudo_inertia(j)) for j in model.joints])
     v = ca.vertcat(theta, x)
-    solver = ca.nlpsol("consistent", "ipopt", {"x": v, "f": obj},
-                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
-                        "ipopt.max_iter": 3000, "ipopt.bound_relax_factor": 0.0})
+    options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
+               "ipopt.max_iter": 3000, "ipopt.bound_relax_factor": 0.0}
+    solver = ca.nlpsol("consistent", "ipopt", {"x": v, "f": obj}, options)
     lbx = np.concatenate([np.full(10 * n, -np.inf), np.zeros(3 * n)])
     res = solver(x0=np.concatenate([th0, x0 / xs]), lbx=lbx, ubx=np.inf)
     stats = solver.stats()
     ok = bool(stats.get("success", False))
+    if not ok and stats.get("return_status") == "Maximum_Iterations_Exceeded":
+        # IPOPT's monotone barrier can stall on a flat valley of the log-Cholesky coordinates (a link the
+        # motion barely excites): continue from where it stopped with the adaptive barrier update
+        again = ca.nlpsol("consistent", "ipopt", {"x": v, "f": obj},
+                          dict(options, **{"ipopt.mu_strategy": "adaptive"}))
+        res = again(x0=res["x"], lbx=lbx, ubx=np.inf)
+        stats = again.stats()
+        ok = bool(stats.get("success", False))
     vs = np.array(res["x"]).ravel()
     vs[10 * n:] = np.maximum(vs[10 * n:], 0.0)
     pi = np.array(ca.Function("pi", [v], [pi_sx])(vs)).ravel()

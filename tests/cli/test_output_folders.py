@@ -346,7 +346,7 @@ def test_simulate_out_does_not_overwrite_a_users_file(tmp_path):
     assert (out / "nominal.csv").read_text() == "edited\n"
     proc = sdt_gen("simulate", "--scenario", "nominal", "--out", "mine", "-q", "--force", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
-    assert (out / "nominal.csv").read_text().startswith("t,q_ref_")
+    assert (out / "nominal.csv").read_text().startswith("t_s,q_ref_")
 
 
 @pytest.mark.slow
