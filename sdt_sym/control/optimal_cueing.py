@@ -128,11 +128,11 @@ class CueOptions:
     step, 1e-4: on a 15 s stretch of ``level_turn`` 3.7 iterations a step instead of 5.3 at 1e-6, the
     perception error the same to three digits).  Both, ``runout`` (30 s)
     after the flight at ``runout_step`` (0.5 s) brings the machine to rest (0: the plan ends with the
-    flight, moving).  ``start``: the offline solve's initial guess, ``"best"`` (the default: the lower
-    cost of the solve from rest and of the homotopy, the force weighted :data:`HOMOTOPY_FORCE` times
-    from rest, then the given weights from its optimum; the problem is not convex), ``"rest"`` (the
-    machine at rest throughout) or ``"washout"`` (the classical washout's trajectory of the same flight,
-    :func:`sdt_sym.control.cueing.washout`; from rest where it has none)."""
+    flight, moving).  ``start``: the offline solve's initial guess, ``"rest"`` (the default: the
+    machine at rest throughout), ``"best"`` (two solves, the lower cost kept: from rest, and the
+    homotopy, the force weighted :data:`HOMOTOPY_FORCE` times from rest, then the given weights from
+    its optimum; the problem is not convex) or ``"washout"`` (the classical washout's trajectory of the
+    same flight, :func:`sdt_sym.control.cueing.washout`; from rest where it has none)."""
 
     step: float = 0.1
     sample: float = 0.001
@@ -147,7 +147,7 @@ class CueOptions:
     mpc_tol: float = 1e-4
     runout: float = 30.0
     runout_step: float = 0.5
-    start: str = "best"
+    start: str = "rest"
     weights: CueWeights = field(default_factory=CueWeights)
     perception: PerceptionParameters = field(default_factory=PerceptionParameters)
 

@@ -165,11 +165,11 @@ def test_a_tiny_flight_solves_within_every_limit(sdt, fns):
 
 @pytest.mark.slow
 def test_the_best_start_keeps_the_lower_cost_of_rest_and_the_homotopy(sdt):
-    """start="best" (the default): its cost from rest is that of an independent solve with start="rest", and
+    """start="best": its cost from rest is that of an independent solve with start="rest", and
     the plan kept is the lower of that and the homotopy's, within every limit."""
     model, dyn = sdt
     flight = bank_entry(2.0, ramp=1.5)
-    opt = CueOptions(step=0.25, runout=4.0, runout_step=1.0)
+    opt = CueOptions(step=0.25, runout=4.0, runout_step=1.0, start="best")
     best = optimal_cue(model, dyn, flight, opt)
     rest = optimal_cue(model, dyn, flight, dataclasses.replace(opt, start="rest"))
     costs = best.stats["costs"]
