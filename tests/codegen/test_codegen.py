@@ -292,7 +292,7 @@ def test_simulate_binding_parses_each_argument_into_a_c_variable_of_its_format_l
 
     files = {k: v.decode() for k, v in render("planar_2r").items()}
     ext = files["planar_2r_pyext.c"]
-    body = ext[ext.index("static PyObject *Method_simulate("):]
+    body = ext[ext.index("static int Sim_call_parse("):]          # simulate's (and simulate_lanes') parser
     body = body[:body.index("\n}\n")]
     struct = files["planar_2r_sim.h"]
     end = struct.index("} planar_2r_sim_options;")
