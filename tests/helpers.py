@@ -28,6 +28,9 @@ from references import christoffel_symbols, link_transforms, pinocchio_mass_matr
 from sdt_sym.runtime.build import compiler
 
 MODELS = bundled_models()
+#: The bundled models as test parameters, the large ones (whose compiled library takes longest to
+#: build) in the slow set: the default tier compiles the SDT and the planar arm.
+MODELS_BY_COST = [pytest.param(m, marks=pytest.mark.slow) if m in ("arm7", "puma560") else m for m in MODELS]
 
 #: Bundled models whose closed forms SymPy expands in minutes rather than seconds (the
 #: 7-DoF arm): tests of their exact symbolic results run in the slow run; their generated

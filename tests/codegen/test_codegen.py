@@ -21,7 +21,7 @@ from sdt_sym.runtime import build
 from sdt_sym.runtime.build import C_FLAGS, compile_c, compiler, dynamics_sources
 from sdt_sym.codegen.emit import check_output, write_output
 from references import christoffel_symbols, dh_link_transforms, pinocchio_mass_matrix, pinocchio_model
-from helpers import MODELS, SLOW_SYMBOLIC, assert_batch_close, assert_rel, needs_cc, numeric, rendered, states
+from helpers import MODELS, MODELS_BY_COST, SLOW_SYMBOLIC, assert_batch_close, assert_rel, needs_cc, numeric, rendered, states
 
 REPO = Path(__file__).resolve().parents[2]
 pin = pytest.importorskip("pinocchio")
@@ -207,7 +207,7 @@ def compare_compiled(name, generated, symbolic: bool):
 
 
 @needs_cc
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", MODELS_BY_COST)
 def test_compiled_functions_against_symbolic_and_pinocchio_ref(name, generated):
     # the exact closed forms of the slow-to-expand models: in the slow test below
     compare_compiled(name, generated, symbolic=name not in SLOW_SYMBOLIC)

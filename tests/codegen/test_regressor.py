@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import MODELS, assert_batch_close, assert_rel, chain_model, needs_cc
+from helpers import MODELS, MODELS_BY_COST, assert_batch_close, assert_rel, chain_model, needs_cc
 from references import pinocchio_model
 from sdt_sym.codegen.casadi_export import regressor_functions
 from sdt_sym.codegen.regressor import DRIVE_PARAMETERS, LINK_PARAMETERS, base_parameters, parameter_names, \
@@ -122,7 +122,7 @@ def test_parameter_vector_order_and_values():
 
 
 @needs_cc
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", MODELS_BY_COST)
 def test_generated_regressors_against_pinocchio(generated, name):
     """The compiled C of each bundled model, one call and a batch."""
     from sdt_sym.runtime.loader import load_dynamics
