@@ -31,10 +31,24 @@ from references import numpy_rnea, pinocchio_model, rtb_robot
 
 
 # ----------------------------------------------------------------------------- tests
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(n=st.integers(1, 6), seed=st.integers(0, 2**31), convention=st.sampled_from(["standard", "modified"]),
-       kinds=st.lists(st.booleans(), min_size=6, max_size=6), quarter=st.booleans())
+_CHAINS = dict(n=st.integers(1, 6), seed=st.integers(0, 2**31), convention=st.sampled_from(["standard", "modified"]),
+               kinds=st.lists(st.booleans(), min_size=6, max_size=6), quarter=st.booleans())
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(**_CHAINS)
 def test_random_chains_against_pinocchio_ref(n, seed, convention, kinds, quarter):
+    random_chain_against_pinocchio(n, seed, convention, kinds, quarter)
+
+
+@pytest.mark.slow
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(**_CHAINS)
+def test_random_chains_against_pinocchio_many_ref(n, seed, convention, kinds, quarter):
+    random_chain_against_pinocchio(n, seed, convention, kinds, quarter)
+
+
+def random_chain_against_pinocchio(n, seed, convention, kinds, quarter):
     prismatic = tuple(i for i in range(n) if kinds[i])
     model = chain_model(n, seed, convention, prismatic, quarter=quarter)
     call, _ = casadi_call(model)
@@ -68,8 +82,9 @@ def test_closed_and_recursive_forms_agree_on_quarter_angle_chains(convention):
 
 @needs_cc
 @pytest.mark.parametrize("n, convention, prismatic", [
-    (3, "standard", (1,)), (5, "modified", (0, 3)),
-    # 7 joints: the longest compile; the bundled 7-DoF arm's generated code is checked in every run
+    (3, "standard", (1,)),
+    # the longer compiles (lane kernels, derivatives, regressors) in the slow set
+    pytest.param(5, "modified", (0, 3), marks=pytest.mark.slow),
     pytest.param(7, "standard", (), marks=pytest.mark.slow)])
 def test_compiled_generic_chains_against_pinocchio_ref(n, convention, prismatic, tmp_path, monkeypatch):
     monkeypatch.setenv("SDT_SYM_CACHE", str(tmp_path / "cache"))

@@ -150,6 +150,7 @@ def _compare_c_with_casadi(c, cs, count: int, seed: int):
     return checked
 
 
+@pytest.mark.slow
 @pytest.mark.cc
 @needs_cc
 def test_helical_and_non_square_outputs_through_the_generated_c_ref(tmp_path, monkeypatch):
