@@ -38,9 +38,8 @@ def test_cue_method_writes_the_folder(tmp_path, method):
     doc = json.loads((tmp_path / "out" / "score.json").read_text())
     assert doc["method"] == method and doc["closed_loop"]["status"] == "settled"
     assert any("IPOPT" in n for n in doc["notes"]) and f"sdt-gen: {method}: " in proc.stderr
-    if method == "optimal":   # the default: the lower cost of the starts from rest and by homotopy
-        assert any(re.search(r"started from (rest|homotopy) \(the lower cost of rest [0-9.e+-]+ and homotopy", n)
-                   for n in doc["notes"])
+    if method == "optimal":   # the default start: the machine at rest
+        assert any(re.search(r"optimal cueing \(IPOPT, exact Hessian, started from rest\): ", n) for n in doc["notes"])
     if method == "mpc":       # the note gives the step solve times against the period
         assert re.search(r"99th percentile [0-9.]+ ms, max [0-9.]+ ms against the 50 ms period", proc.stderr)
     lines = (tmp_path / "out" / "trajectory.csv").read_text().splitlines()
