@@ -34,55 +34,20 @@ from sdt_sym.files import atomic_write
 from sdt_sym.runtime.build import dynamics_sources
 
 from .chains import generic_chain_toml
-from .harness import build_c_timer, build_pinocchio_cpp, fmt_t, machine, run_interleaved
+from .harness import build_c_timer, build_pinocchio_cpp, fmt_t, machine, pinocchio_timer, run_interleaved
 
 HERE = Path(__file__).resolve().parent
 
 #: Goals, ours / Pinocchio: (generic 7 DoF, SDT).
 TARGETS = {"dID": (0.3, 0.15), "dFD": (0.3, 0.15)}
 
-CPP_DERIVATIVES = r"""
+CPP_DERIVATIVES = pinocchio_timer(r"""
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/rnea-derivatives.hpp>
 #include <pinocchio/algorithm/aba-derivatives.hpp>
-#include <chrono>
-#include <cstdio>
-#include <fstream>
-// The data file of benchmarks/harness.py build_pinocchio_cpp: n S calls repeats, gravity,
-// per joint: prismatic R(9) p(3) mass com(3) I(9), then Q, QD, QDD (S * n each).
-static double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
-int main(int argc, char** argv) {
-  using namespace pinocchio;
-  if (argc != 2) return 2;
-  std::ifstream in(argv[1]);
-  int n, S, repeats; long calls;
-  in >> n >> S >> calls >> repeats;
-  Model m;
-  in >> m.gravity.linear()[0] >> m.gravity.linear()[1] >> m.gravity.linear()[2];
-  JointIndex parent = 0;
-  for (int i = 0; i < n; ++i) {
-    int prismatic; Eigen::Matrix3d R, I; Eigen::Vector3d p, c; double mass;
-    in >> prismatic;
-    for (int k = 0; k < 9; ++k) in >> R(k / 3, k % 3);
-    for (int k = 0; k < 3; ++k) in >> p[k];
-    in >> mass;
-    for (int k = 0; k < 3; ++k) in >> c[k];
-    for (int k = 0; k < 9; ++k) in >> I(k / 3, k % 3);
-    std::string name = "j" + std::to_string(i);
-    JointIndex id = prismatic ? m.addJoint(parent, JointModelPZ(), SE3(R, p), name)
-                              : m.addJoint(parent, JointModelRZ(), SE3(R, p), name);
-    m.appendBodyToJoint(id, Inertia(mass, c, I), SE3::Identity());
-    parent = id;
-  }
-  std::vector<Eigen::VectorXd> q(S, Eigen::VectorXd(n)), v(S, Eigen::VectorXd(n)), a(S, Eigen::VectorXd(n));
-  for (auto* x : {&q, &v, &a})
-    for (int s = 0; s < S; ++s)
-      for (int k = 0; k < n; ++k) in >> (*x)[s][k];
-  if (!in) return 3;
-  Data d(m);
-  Eigen::MatrixXd dq = Eigen::MatrixXd::Zero(n, n), dv = dq, da = dq, fq = dq, fv = dq, ft = dq;
+""", r"""  Eigen::MatrixXd dq = Eigen::MatrixXd::Zero(n, n), dv = dq, da = dq, fq = dq, fv = dq, ft = dq;
   volatile double sink = 0;
   for (int rep = 0; rep < repeats; ++rep) {
     double t0 = now();
@@ -98,7 +63,7 @@ int main(int argc, char** argv) {
   }
   return sink == 12345.678;
 }
-"""
+""")
 
 C_COLUMNS = ("dID", "dFD", "ID", "FD")
 

@@ -128,12 +128,9 @@ int main(void) {{
 }}
 """
 
-CPP_HARNESS = r"""
-#include <pinocchio/multibody.hpp>
-#include <pinocchio/algorithm/rnea.hpp>
-#include <pinocchio/algorithm/crba.hpp>
-#include <pinocchio/algorithm/aba.hpp>
-#include <chrono>
+#: The common start of every Pinocchio C++ timer: it reads the chain and the states of the data file
+#: that :func:`build_pinocchio_cpp` writes and builds the model and its data ``d``.
+CPP_READER = r"""#include <chrono>
 #include <cstdio>
 #include <fstream>
 // The chain and the states come from the file named by argv[1] (written by harness.py):
@@ -169,7 +166,20 @@ int main(int argc, char** argv) {
       for (int k = 0; k < n; ++k) in >> (*x)[s][k];
   if (!in) return 3;
   Data d(m);
-  volatile double sink = 0;
+"""
+
+
+def pinocchio_timer(includes: str, body: str) -> str:
+    """A Pinocchio C++ timer: its ``#include`` lines, :data:`CPP_READER`, then its timing ``body``."""
+    return includes + CPP_READER + body
+
+
+CPP_HARNESS = pinocchio_timer(r"""
+#include <pinocchio/multibody.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/aba.hpp>
+""", r"""  volatile double sink = 0;
   for (int rep = 0; rep < repeats; ++rep) {
     double t0 = now();
     for (long i = 0; i < calls; ++i) { int s = i % S; rnea(m, d, q[s], v[s], a[s]); sink += d.tau[0]; }
@@ -184,7 +194,7 @@ int main(int argc, char** argv) {
   }
   return sink == 12345.678;
 }
-"""
+""")
 
 
 C_KEYS = ("inverse_dynamics", "mass_matrix", "forward_dynamics", "gravity_torques")

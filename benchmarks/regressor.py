@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .harness import (build_c_timer, eigen_include, fmt_t, machine, pinocchio_cpp_flags, pinocchio_prefix,
-                      run_interleaved, states, time_batch, time_python)
+                      pinocchio_timer, run_interleaved, states, time_batch, time_python)
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -32,44 +32,10 @@ REPO = HERE.parent
 #: Goals: ours / Pinocchio's time.
 GOAL_C, GOAL_PY = 0.3, 0.5
 
-CPP_REGRESSOR = r"""
+CPP_REGRESSOR = pinocchio_timer(r"""
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/regressor.hpp>
-#include <chrono>
-#include <cstdio>
-#include <fstream>
-// The chain and states in harness.build_pinocchio_cpp's data-file format.
-static double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
-int main(int argc, char** argv) {
-  using namespace pinocchio;
-  if (argc != 2) return 2;
-  std::ifstream in(argv[1]);
-  int n, S, repeats; long calls;
-  in >> n >> S >> calls >> repeats;
-  Model m;
-  in >> m.gravity.linear()[0] >> m.gravity.linear()[1] >> m.gravity.linear()[2];
-  JointIndex parent = 0;
-  for (int i = 0; i < n; ++i) {
-    int prismatic; Eigen::Matrix3d R, I; Eigen::Vector3d p, c; double mass;
-    in >> prismatic;
-    for (int k = 0; k < 9; ++k) in >> R(k / 3, k % 3);
-    for (int k = 0; k < 3; ++k) in >> p[k];
-    in >> mass;
-    for (int k = 0; k < 3; ++k) in >> c[k];
-    for (int k = 0; k < 9; ++k) in >> I(k / 3, k % 3);
-    std::string name = "j" + std::to_string(i);
-    JointIndex id = prismatic ? m.addJoint(parent, JointModelPZ(), SE3(R, p), name)
-                              : m.addJoint(parent, JointModelRZ(), SE3(R, p), name);
-    m.appendBodyToJoint(id, Inertia(mass, c, I), SE3::Identity());
-    parent = id;
-  }
-  std::vector<Eigen::VectorXd> q(S, Eigen::VectorXd(n)), v(S, Eigen::VectorXd(n)), a(S, Eigen::VectorXd(n));
-  for (auto* x : {&q, &v, &a})
-    for (int s = 0; s < S; ++s)
-      for (int k = 0; k < n; ++k) in >> (*x)[s][k];
-  if (!in) return 3;
-  Data d(m);
-  volatile double sink = 0;
+""", r"""  volatile double sink = 0;
   for (int rep = 0; rep < repeats; ++rep) {
     double t0 = now();
     for (long i = 0; i < calls; ++i) { int s = i % S; computeJointTorqueRegressor(m, d, q[s], v[s], a[s]); sink += d.jointTorqueRegressor(0, 0); }
@@ -78,7 +44,7 @@ int main(int argc, char** argv) {
   }
   return sink == 12345.678;
 }
-"""
+""")
 
 
 def build_pinocchio_regressor(workdir: Path) -> Path | None:
