@@ -430,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="classical washout (default), optimal or model-predictive cueing")
     p.add_argument("--washout", default=None, metavar="FILE",
                    help="washout parameters (TOML, the keys of sdt_sym.control.cueing.WashoutParameters)")
+    p.add_argument("--prerun", default=None, metavar="SECONDS",
+                   help="optimal and mpc: the pre-run before the flight, from the boarding pose at rest, in "
+                        "[0, 600] s (default: CueOptions' 240 s; 0: none, the flight starts at rest; docs/cueing.md)")
     p.add_argument("--out", type=output_folder, required=True,
                    help="write trajectory.csv, the perceived-against-flight plots (PNG) and score.json here: a new "
                         f"folder or one sdt-gen wrote results into (it records them in {RESULT_RECORD})")
@@ -1398,6 +1401,26 @@ def cue_document(model, flight, res, sc, loop) -> dict:
     }
 
 
+def _cue_prerun(method: str, text: str):
+    """``--prerun SECONDS`` as the optimal and MPC methods' CueOptions, or one line (exit 2)."""
+    import math
+
+    from sdt_sym.control.optimal_cueing import CueOptions
+
+    if method == "washout":
+        raise CommandError("--prerun sets the optimal and MPC cueing's pre-run; --method washout has none")
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise CommandError(f"--prerun: '{_shown(text)}' is not a number of seconds")
+    try:
+        return CueOptions(prerun=value)
+    except ValueError as exc:
+        raise CommandError(f"--prerun: {exc}") from None
+
+
 def cmd_cue(args) -> int:
     import json
 
@@ -1417,6 +1440,8 @@ def cmd_cue(args) -> int:
         raise CommandError(f"--washout sets the classical washout's parameters; --method {args.method} does not use "
                            "them")
     params = load_washout(args.washout) if args.washout is not None else None
+    if args.prerun is not None:
+        params = _cue_prerun(args.method, args.prerun)
     flight = load_flight(args.flight)
     require_compiler("cue")
     model = load(args)

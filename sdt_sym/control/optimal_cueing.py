@@ -5,10 +5,11 @@
     res = mpc_cue(model, dynamics, flight, CueOptions())         # receding horizon, one solve per period
     # flight: a sdt_sym.model.flight.Flight (t (N,) s, f_H (N, 3) specific force in the head frame H in g,
     #   (0, 0, -1) at rest, omega_H (N, 3) roll, pitch, yaw rates about x, y, z of H in rad/s)
-    # res: OptimalCueResult, a sdt_sym.control.cueing.CueResult: .traj (CabinTrajectory from t = 0 at
-    #   options.sample: q, qd, qdd, the attitude of H in the arm's level frame, G command and level; the
-    #   flight then a run-out to rest), .notes (one line each), .plan (the solver's grid: t, states,
-    #   jerks), .stats (status, iterations, seconds; MPC: step_seconds, the solve time of every period)
+    # res: OptimalCueResult, a sdt_sym.control.cueing.CueResult: .traj (CabinTrajectory from t = -prerun
+    #   at options.sample: q, qd, qdd, the attitude of H in the arm's level frame, G command and level; the
+    #   pre-run from the boarding pose at rest, the flight from t = 0, then a run-out to rest), .notes (one
+    #   line each), .plan (the solver's grid: t, states, jerks), .stats (status, iterations, seconds; MPC:
+    #   step_seconds, the solve time of every period)
 
 docs/cueing.md documents the problem, the options and the weights.
 
@@ -48,16 +49,26 @@ The optimal control problem, on a grid of nodes ``t_k`` (step ``options.step``):
   torque between nodes), and the gimbal-lock distance ``cos q3 >= sin(lock_margin)``, q3 the middle
   gimbal (:mod:`sdt_sym.control.cabin`), cos q3 = (w_yaw x w_roll) . w_pitch of the joint axes: signed,
   so that the gimbals stay on one branch and cannot cross lock between nodes;
-* start at rest (qd = qdd = 0) at angles the optimiser chooses (within the limits), the perception
-  states adapted to it (canals 0, v = -f), as ``perceive`` starts; after the flight a run-out
-  (``options.runout``, perception unweighted, a weight on the joints' speed) that ends at rest.
+* a pre-run before the flight (``options.prerun`` s at ``options.prerun_step``, t from -prerun to 0),
+  as centrifuge-based disorientation trainers run one: it starts at the boarding pose
+  (:func:`boarding_pose`, every joint at 0) at rest, the perception states adapted to it (canals 0,
+  v = -f, as ``perceive`` starts), and the perception model runs through it, so the flight's t = 0
+  state (the arm may already turn) and its perception state are whatever the pre-run leaves; its
+  cost is the flight's perception cost against the flight's first sample held, weighted
+  ``CueWeights.prerun``; every joint, motor, torque and lock constraint holds in it, and the
+  perceived angular velocity stays within :data:`PRERUN_SHARE` of the rotation threshold per head
+  axis at its nodes and at sub-steps of at most :data:`PRERUN_SUBSTEP` s within its intervals
+  (where its perception recursion runs too, :func:`_substeps`); with ``prerun = 0`` the flight
+  starts at rest at angles the optimiser chooses, the perception adapted to them; after the flight a
+  run-out (``options.runout``, perception unweighted, a weight on the joints' speed) that ends at rest.
 
 IPOPT solves it, with the exact Hessian of the expanded SX problem; the constraint Jacobians are
 CasADi's derivatives of the generated functions.  :func:`mpc_cue` solves the same problem over a
 receding horizon (``options.horizon``), the flight known over it (preview), once per control
 period (``options.period``): its first interval is one period, the rest ``options.mpc_step``
 long; each solve is warm-started from the previous one shifted by a period, with an iteration
-cap, and the first period of its plan is applied.  A solve that returns no usable plan keeps the
+cap, and the first period of its plan is applied (with a pre-run, the first from the state at t = 0
+of the offline optimum's pre-run, planned before the run).  A solve that returns no usable plan keeps the
 previous one's next period (counted as a fallback); a step with no plan left raises
 :class:`CueingError`.  After the flight one offline-style solve plans the run-out to rest.
 
@@ -84,6 +95,14 @@ _DEG = math.pi / 180.0
 MAX_NODES = 4000
 #: The longest flight :func:`mpc_cue` runs, in control periods.
 MAX_PERIODS = 100_000
+#: The longest pre-run, s (ten minutes: bounds the output's samples).
+MAX_PRERUN = 600.0
+#: The pre-run's perception sub-step, s: its recursion and rate bound every this long within its intervals.
+PRERUN_SUBSTEP = 0.25
+#: The pre-run's perceived angular velocity bound: this share of the rotation threshold per head axis.
+PRERUN_SHARE = 0.9
+#: The default weight of the pre-run's mean perception error against the flight's (CueWeights.prerun).
+PRERUN_WEIGHT = 0.1
 
 
 @dataclass(frozen=True)
@@ -97,7 +116,9 @@ class CueWeights:
     ``tilt_threshold`` (1.66 deg); ``force`` on the specific force (what the unity otoliths sense)
     over ``force_scale`` g; ``jerk`` on the joints' jerk over 1 rad/s^3 (a regulariser that keeps
     the plan smooth); ``rest`` on the joints' speed and acceleration (over their limits) after the
-    flight, in the run-out to rest."""
+    flight, in the run-out to rest; ``prerun`` on the pre-run's perception error (the same channels and
+    scales, against the flight's first sample held): the pre-run's mean counts ``prerun`` times as much as
+    the flight's (:data:`PRERUN_WEIGHT`)."""
 
     rate: float = 1.0
     tilt: float = 1.0
@@ -105,9 +126,10 @@ class CueWeights:
     force_scale: float = 0.1
     jerk: float = 1e-4
     rest: float = 1.0
+    prerun: float = PRERUN_WEIGHT
 
     def __post_init__(self):
-        for name in ("rate", "tilt", "force", "force_scale", "jerk", "rest"):
+        for name in ("rate", "tilt", "force", "force_scale", "jerk", "rest", "prerun"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (
                     name == "force_scale" and v == 0):
@@ -132,7 +154,10 @@ class CueOptions:
     machine at rest throughout), ``"best"`` (two solves, the lower cost kept: from rest, and the
     homotopy, the force weighted :data:`HOMOTOPY_FORCE` times from rest, then the given weights from
     its optimum; the problem is not convex) or ``"washout"`` (the classical washout's trajectory of the
-    same flight, :func:`sdt_sym.control.cueing.washout`; from rest where it has none)."""
+    same flight, :func:`sdt_sym.control.cueing.washout`; from rest where it has none).  ``prerun``
+    (120 s, in [0, :data:`MAX_PRERUN`]; 0: none) before the flight at ``prerun_step`` (2 s): the pre-run
+    from the boarding pose at rest (module docstring); the trajectory then starts at t = -prerun, the
+    flight at t = 0.  MPC starts from the offline optimum's pre-run (:func:`mpc_cue`)."""
 
     step: float = 0.1
     sample: float = 0.001
@@ -147,12 +172,15 @@ class CueOptions:
     mpc_tol: float = 1e-4
     runout: float = 30.0
     runout_step: float = 0.5
+    prerun: float = 120.0
+    prerun_step: float = 2.0
     start: str = "rest"
     weights: CueWeights = field(default_factory=CueWeights)
     perception: PerceptionParameters = field(default_factory=PerceptionParameters)
 
     def __post_init__(self):
-        for name in ("step", "sample", "lock_margin", "tol", "horizon", "period", "mpc_step", "mpc_tol", "runout_step"):
+        for name in ("step", "sample", "lock_margin", "tol", "horizon", "period", "mpc_step", "mpc_tol", "runout_step",
+                     "prerun_step"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"cueing option {name} must be a finite number > 0, not {v!r}")
@@ -163,6 +191,10 @@ class CueOptions:
         if isinstance(self.runout, bool) or not isinstance(self.runout, (int, float)) or not (
                 math.isfinite(self.runout) and self.runout >= 0):
             raise ValueError(f"cueing option runout must be a finite number >= 0, not {self.runout!r}")
+        if isinstance(self.prerun, bool) or not isinstance(self.prerun, (int, float)) or not (
+                math.isfinite(self.prerun) and 0 <= self.prerun <= MAX_PRERUN):
+            raise ValueError(f"cueing option prerun must be a number of seconds in [0, {MAX_PRERUN:g}], "
+                             f"not {self.prerun!r}")
         if not self.lock_margin < math.pi / 2:
             raise ValueError(f"cueing option lock_margin must be below 90 deg, not {self.lock_margin!r} rad")
         for name in ("max_iter", "mpc_max_iter"):
@@ -376,7 +408,11 @@ class _Problem:
     references)."""
 
     def __init__(self, fns: CueFunctions, options: CueOptions, h: np.ndarray, max_iter: int, mpc: bool,
-                 end_at_rest: bool = False):
+                 end_at_rest: bool = False, prerun: int = 0, board: np.ndarray | None = None):
+        """``prerun``: the pre-run's intervals at the grid's start (0: none); over its nodes (0 to ``prerun``,
+        the flight's t = 0 included) the perceived angular velocity stays within :data:`PRERUN_SHARE` of the
+        rotation threshold per head axis; ``board``: the joint angles node 0 is fixed at (None: free but the
+        arm's)."""
         import casadi as ca
 
         self.fns, self.options = fns, options
@@ -396,6 +432,14 @@ class _Problem:
         step, output = perception_step(options.perception)
         H = ca.DM(self.h).T
         S1 = step.map(M - 1)(S[:, :-1], w_H[:, :-1], w_H[:, 1:], f_H[:, :-1], f_H[:, 1:], H)
+        if prerun:
+            # the pre-run's longer intervals: the perception recursion in sub-steps of at most PRERUN_SUBSTEP
+            # along the joints' cubic (its cues at each sub-step), the perceived rate bounded at each one
+            subs = max(1, int(math.ceil(float(np.max(self.h[:prerun])) / PRERUN_SUBSTEP - 1e-9)))
+            sub = _substeps(fns, step, output, subs).map(prerun)
+            S1_pre, wp_sub = sub(X[:, :prerun], U[:, :prerun], H[:, :prerun])
+            S1 = ca.horzcat(S1_pre, S1[:, prerun:])
+            self.substeps = subs
         hh = ca.repmat(H, n, 1)
         j = U
         g_joint = ca.vertcat(q[:, 1:] - (q[:, :-1] + hh * qd[:, :-1] + hh ** 2 / 2 * a[:, :-1] + hh ** 3 / 6 * j),
@@ -426,9 +470,16 @@ class _Problem:
         J += opts_w.jerk * ca.sum2(ca.DM(self.h / self.h.sum()).T * ca.sum1(U ** 2))
         # the start: perception adapted to the joints' state at node 0 (qd = qdd = 0 there: canals 0, v = -f)
         g_start = S[6:9, 0] + f_H[:, 0]
-        g = ca.vertcat(ca.vec(g_joint), ca.vec(g_perc), ca.vec(g_tau), ca.vec(g_lock), g_start)
+        # the pre-run goes unnoticed: the perceived angular velocity within a share of its threshold per axis
+        if prerun:
+            thr = ca.DM(np.asarray(p.rotation_threshold))
+            g_pre = ca.vertcat(ca.vec(wp[:, :prerun + 1] / th[:, :prerun + 1]),
+                               ca.vec(wp_sub / ca.repmat(thr, 1, wp_sub.shape[1])))
+        else:
+            g_pre = ca.MX(0, 1)
+        g = ca.vertcat(ca.vec(g_joint), ca.vec(g_perc), ca.vec(g_tau), ca.vec(g_lock), ca.vec(g_pre), g_start)
         self.ng = {"joint": g_joint.numel(), "perc": g_perc.numel(), "tau": g_tau.numel(), "lock": g_lock.numel(),
-                   "start": 3}
+                   "prerun": g_pre.numel(), "start": 3}
         w = ca.vertcat(ca.vec(X), ca.vec(U))
         self.nw = w.numel()
         nlp = {"x": w, "f": J, "g": g, "p": ca.vec(P)}
@@ -455,6 +506,8 @@ class _Problem:
         lo[n:3 * n, 0] = hi[n:3 * n, 0] = 0.0                 # start at rest
         # the arm's angle about the vertical changes no cue: its start is fixed (a flat direction otherwise)
         lo[0, 0] = hi[0, 0] = float(np.clip(0.0, ql[0, 0], ql[0, 1]))
+        if board is not None:                                 # the pre-run starts at the boarding pose
+            lo[0:n, 0] = hi[0:n, 0] = board
         if end_at_rest:
             lo[n:3 * n, -1] = hi[n:3 * n, -1] = 0.0
         lo[3 * n:3 * n + 6, 0] = hi[3 * n:3 * n + 6, 0] = 0.0    # canals adapted to rest
@@ -464,10 +517,11 @@ class _Problem:
         self.ubx = np.concatenate([hi.ravel(order="F"), np.full(nU, np.inf)])
         ng_eq = self.ng["joint"] + self.ng["perc"]
         lock = math.sin(options.lock_margin)
+        npre = self.ng["prerun"]
         self.lbg = np.concatenate([np.zeros(ng_eq), np.full(self.ng["tau"], -(1 - m)), np.full(self.ng["lock"], lock),
-                                   np.zeros(3)])
+                                   np.full(npre, -PRERUN_SHARE), np.zeros(3)])
         self.ubg = np.concatenate([np.zeros(ng_eq), np.full(self.ng["tau"], 1 - m), np.full(self.ng["lock"], np.inf),
-                                   np.zeros(3)])
+                                   np.full(npre, PRERUN_SHARE), np.zeros(3)])
 
     def unpack(self, w):
         w = np.asarray(w, dtype=float).ravel()
@@ -500,6 +554,31 @@ class _Problem:
         st = dict(self.solver.stats())
         st["cpu_seconds"] = time.process_time() - c0
         return sol, st, seconds
+
+
+def _substeps(fns: CueFunctions, step, output, subs: int):
+    """One interval's perception recursion in ``subs`` equal sub-steps along the joints' cubic:
+    ``(x, j, h) -> (s1, w_p)``, the perception states at the interval's end and the perceived angular
+    velocity at its ``subs - 1`` inner sub-steps (3 x (subs - 1); its ends are nodes)."""
+    import casadi as ca
+
+    n = fns.n
+    x = ca.SX.sym("x", NX_JOINT * n + NS)
+    j = ca.SX.sym("j", n)
+    h = ca.SX.sym("h")
+    q, v, a, s = x[0:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+    f0, w0 = fns.cues(q, v, a)
+    inner = []
+    for i in range(1, subs + 1):
+        tau = h * i / subs
+        fi, wi = fns.cues(q + v * tau + a * tau ** 2 / 2 + j * tau ** 3 / 6, v + a * tau + j * tau ** 2 / 2,
+                          a + j * tau)
+        s = step(s, w0, wi, f0, fi, h / subs)
+        if i < subs:
+            inner.append(output(s, wi)[0])
+        f0, w0 = fi, wi
+    wp = ca.horzcat(*inner) if inner else ca.SX(3, 0)
+    return ca.Function("prerun_interval", [x, j, h], [s, wp], ["x", "j", "h"], ["s1", "w_p"])
 
 
 def _initial_guess(prob: _Problem, fns: CueFunctions):
@@ -567,8 +646,17 @@ def _sample_plan(t_nodes, X, U, n: int, t):
 
 
 def _output_times(t0: float, t1: float, dt: float) -> np.ndarray:
-    K = int(math.floor((t1 - t0) / dt * (1 + 1e-12))) + 1
-    t = t0 + dt * np.arange(K)
+    """Samples every dt from t0 to t1 (both ends included); with t0 < 0 (a pre-run) on the multiples of dt,
+    so that the flight's t = 0 is a sample, t0 the first."""
+    if t0 < 0:
+        k0 = int(math.floor(-t0 / dt * (1 + 1e-12)))
+        k1 = int(math.floor(t1 / dt * (1 + 1e-12)))
+        t = dt * np.arange(-k0, k1 + 1)
+        if t[0] - t0 > 1e-9 * dt:
+            t = np.insert(t, 0, t0)
+    else:
+        K = int(math.floor((t1 - t0) / dt * (1 + 1e-12))) + 1
+        t = t0 + dt * np.arange(K)
     if t1 - t[-1] > 1e-9 * dt:
         t = np.append(t, t1)
     return t
@@ -605,20 +693,34 @@ def _finish(method, model, options, t_nodes, X, U, stats, flight_end: float, nam
     g_lev = np.sqrt(g_cmd ** 2 + (qdd[:, 0] * R / g0) ** 2)
     traj = CabinTrajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=model.joint_names, period=options.sample,
                            motion=name, scenario=CABIN_SCENARIO,
-                           segments=[(0, "flight", 0.0, flight_end, "cue"),
-                                     (1, "run-out", flight_end, float(t[-1]), "cue")],
+                           segments=([(0, "pre-run", float(t[0]), 0.0, "cue")] if t[0] < 0 else [])
+                           + [(int(t[0] < 0), "flight", 0.0, flight_end, "cue"),
+                              (1 + int(t[0] < 0), "run-out", flight_end, float(t[-1]), "cue")],
                            attitude=att, g_command=g_cmd, g_level=g_lev, branch=1, radius=R)
     return OptimalCueResult(method, traj, tuple(notes), {"t": t_nodes, "x": X, "u": U}, stats)
 
 
-def _references(ref, t_nodes, flight_end: float) -> np.ndarray:
-    """The parameter rows at the nodes: the flight's perceived rate, vertical and specific force (held past
-    its end), perception weight 1 within the flight, rest weight 1 after it."""
+def _references(ref, t_nodes, flight_end: float, prerun_weight: float = 0.0) -> np.ndarray:
+    """The parameter rows at the nodes: the flight's perceived rate, vertical and specific force (its first
+    sample held before it, its last past its end), perception weight 1 within the flight, in the pre-run
+    (t < 0) ``prerun_weight`` times the flight's duration over the pre-run's (so that the pre-run's mean
+    counts ``prerun_weight`` times the flight's mean), rest weight 1 after the flight."""
     ref_t, ref_wp, ref_d, ref_f = ref
-    tt = np.minimum(t_nodes, ref_t[-1])
+    tt = np.clip(t_nodes, ref_t[0], ref_t[-1])
     inside = t_nodes <= flight_end + 1e-9
+    before = t_nodes < -1e-9
+    perc = inside.astype(float)
+    if before.any():
+        perc[before] = prerun_weight * flight_end / -float(t_nodes[0])
     return np.vstack([_interp(ref_t, y, tt).T for y in (ref_wp, ref_d, ref_f)]
-                     + [inside.astype(float)[None, :], (~inside).astype(float)[None, :]])
+                     + [perc[None, :], (~inside).astype(float)[None, :]])
+
+
+def boarding_pose(fns: CueFunctions) -> np.ndarray:
+    """The joint angles the pre-run starts from: the model's zero pose (every joint at 0, clipped to its
+    limits; on the SDT the arm at its reference angle and the gondola's gimbals at home, the pilot upright,
+    f_H = (0, 0, -1)), where the pilot boards."""
+    return np.clip(np.zeros(fns.n), fns.q_limits[:, 0], fns.q_limits[:, 1])
 
 
 def _flight_from_zero(flight):
@@ -635,14 +737,21 @@ def optimal_cue(model, dynamics, flight, params: CueOptions | None = None) -> Op
     ref = flight_reference(fl, opt.perception)
     T = float(fl.t[-1])
     t_nodes = _grid(0.0, T, opt.step)
+    n_pre = 0
+    if opt.prerun > 0:
+        pre = _grid(-float(opt.prerun), 0.0, opt.prerun_step)
+        n_pre = len(pre) - 1
+        t_nodes = np.concatenate([pre[:-1], t_nodes])
     if opt.runout > 0:
         t_nodes = np.concatenate([t_nodes, _grid(T, T + opt.runout, opt.runout_step)[1:]])
     if len(t_nodes) > MAX_NODES:
         raise CueingError(f"optimal cueing of {name}: {len(t_nodes)} nodes at step {opt.step:g} s, more than "
                           f"{MAX_NODES}: take a longer step")
     fns = CueFunctions(model, dynamics)
+    board = boarding_pose(fns) if n_pre else None
     t_build = time.perf_counter()
-    prob = _Problem(fns, opt, np.diff(t_nodes), opt.max_iter, mpc=False, end_at_rest=opt.runout > 0)
+    prob = _Problem(fns, opt, np.diff(t_nodes), opt.max_iter, mpc=False, end_at_rest=opt.runout > 0,
+                    prerun=n_pre, board=board)
     build = time.perf_counter() - t_build
     start = "rest"
     X0, U0 = _initial_guess(prob, fns)
@@ -654,7 +763,7 @@ def optimal_cue(model, dynamics, flight, params: CueOptions | None = None) -> Op
             start = "washout"
         except CueingError:                  # no washout of this flight: start from rest
             pass
-    P = _references(ref, t_nodes, T)
+    P = _references(ref, t_nodes, T, opt.weights.prerun)
     sol, st, seconds = prob.solve(prob.pack(X0, U0), P)
     status = st.get("return_status", "unknown")
     violation = _max_violation(prob, sol, False)
@@ -673,7 +782,8 @@ def optimal_cue(model, dynamics, flight, params: CueOptions | None = None) -> Op
         strong = dataclasses.replace(opt, weights=dataclasses.replace(opt.weights,
                                                                       force=opt.weights.force * HOMOTOPY_FORCE))
         t_b = time.perf_counter()
-        prob_h = _Problem(fns, strong, np.diff(t_nodes), opt.max_iter, mpc=False, end_at_rest=opt.runout > 0)
+        prob_h = _Problem(fns, strong, np.diff(t_nodes), opt.max_iter, mpc=False, end_at_rest=opt.runout > 0,
+                          prerun=n_pre, board=board)
         build += time.perf_counter() - t_b
         sol_h, st_h, sec_h = prob_h.solve(prob_h.pack(X0, U0), P)
         seconds += sec_h
@@ -693,12 +803,16 @@ def optimal_cue(model, dynamics, flight, params: CueOptions | None = None) -> Op
     X, U = prob.unpack(sol["x"])
     stats = {"solver": "ipopt", "status": status, "iterations": int(st.get("iter_count", 0)),
              "solve_seconds": seconds, "build_seconds": build, "nodes": prob.M, "variables": prob.nw,
-             "cost": float(sol["f"]), "start": start, "constraint_violation": violation, "costs": costs}
+             "cost": float(sol["f"]), "start": start, "constraint_violation": violation, "costs": costs,
+             "prerun_nodes": n_pre + 1 if n_pre else 0, "prerun_substeps": getattr(prob, "substeps", 0)}
     tried = "" if len(costs) < 2 else " (the lower cost of " + " and ".join(
         f"{k} {v:.4g}" for k, v in costs.items()) + ")"
     notes = (f"optimal cueing (IPOPT, exact Hessian, started from {start}{tried}): {status} in {stats['iterations']} "
              f"iterations, {seconds:.3g} s solve + {build:.3g} s set-up; {prob.M} nodes (step {opt.step:g} s, run-out "
-             f"{opt.runout:g} s at {opt.runout_step:g} s), cost {stats['cost']:.4g}",)
+             f"{opt.runout:g} s at {opt.runout_step:g} s"
+             + (f", pre-run {opt.prerun:g} s from the boarding pose at rest in {n_pre + 1} nodes at {opt.prerun_step:g} "
+                f"s, perception in {stats['prerun_substeps']} sub-steps each" if n_pre else "")
+             + f"), cost {stats['cost']:.4g}",)
     return _finish("optimal", model, opt, t_nodes, X, U, stats, T, name, notes)
 
 
@@ -766,6 +880,20 @@ def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=
     Xs, Us, t_nodes = [], [], [0.0]
     x = None
     plan = None
+    pre = {}
+    if opt.prerun > 0:
+        # the pre-run is planned before the run, as the offline optimum's (a receding horizon through minutes
+        # of pre-run would see a few seconds of the flight it prepares for): the first solve starts from the
+        # state it leaves at t = 0 and is warm-started from the offline plan of the flight
+        off = optimal_cue(model, dynamics, flight, opt)
+        tn, Xo, Uo = off.plan["t"], off.plan["x"], off.plan["u"]
+        k0 = int(np.argmin(np.abs(tn)))
+        Xs, Us, t_nodes = list(Xo[:k0 + 1]), list(Uo[:k0]), [float(v) for v in tn[:k0 + 1]]
+        t_nodes[-1] = 0.0
+        x = Xo[k0].copy()
+        plan = (tn[k0:], Xo[k0:], Uo[k0:])
+        pre = {"prerun_status": off.stats["status"], "prerun_seconds": off.stats["solve_seconds"]
+               + off.stats["build_seconds"], "prerun_nodes": k0 + 1}
     times, cpu, iters, statuses = [], [], [], {}
     fallbacks = 0
     while t_nodes[-1] < T - 1e-9:
@@ -835,13 +963,17 @@ def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=
              "median_seconds": float(np.median(times_a)), "p99_seconds": float(np.percentile(times_a, 99)),
              "max_seconds": float(times_a.max()), "step_cpu_seconds": np.asarray(cpu),
              "iterations": np.asarray(iters), "statuses": statuses,
-             "fallbacks": fallbacks, "build_seconds": build, **tail}
+             "fallbacks": fallbacks, "build_seconds": build, **pre, **tail}
     notes = (f"MPC cueing (IPOPT, exact Hessian, warm-started, at most {opt.mpc_max_iter} iterations a step): "
              f"{len(times)} steps at {1 / Tp:.4g} Hz over a {offsets[-1]:.3g} s horizon ({prob.M} nodes); step "
              f"solve time median {1e3 * stats['median_seconds']:.3g} ms, 99th percentile "
              f"{1e3 * stats['p99_seconds']:.3g} ms, max {1e3 * stats['max_seconds']:.3g} ms against the "
              f"{1e3 * Tp:.3g} ms period; {fallbacks} steps kept the previous plan; statuses "
              + ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())),)
+    if pre:
+        notes += (f"MPC pre-run: the offline optimum's ({opt.prerun:g} s, {pre['prerun_nodes']} nodes at "
+                  f"{opt.prerun_step:g} s, {pre['prerun_status']}, planned in {pre['prerun_seconds']:.3g} s before "
+                  "the run); the first step starts from its state at t = 0",)
     return _finish("mpc", model, opt, np.asarray(t_nodes), np.asarray(Xs), np.asarray(Us), stats, T, name, notes)
 
 

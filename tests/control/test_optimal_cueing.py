@@ -137,7 +137,7 @@ def test_a_tiny_flight_solves_within_every_limit(sdt, fns):
     are perceive() of the plan's own cues; its perceived motion is nearer the flight's than rest's."""
     model, dyn = sdt
     flight = bank_entry(4.0)
-    opt = CueOptions(step=0.25, runout=6.0, runout_step=1.0)
+    opt = CueOptions(step=0.25, runout=6.0, runout_step=1.0, prerun=0.0)
     res = optimal_cue(model, dyn, flight, opt)
     assert res.stats["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
     assert isinstance(res, OptimalCueResult) and res.traj.t[0] == 0.0
@@ -169,7 +169,7 @@ def test_the_best_start_keeps_the_lower_cost_of_rest_and_the_homotopy(sdt):
     the plan kept is the lower of that and the homotopy's, within every limit."""
     model, dyn = sdt
     flight = bank_entry(2.0, ramp=1.5)
-    opt = CueOptions(step=0.25, runout=4.0, runout_step=1.0, start="best")
+    opt = CueOptions(step=0.25, runout=4.0, runout_step=1.0, start="best", prerun=0.0)
     best = optimal_cue(model, dyn, flight, opt)
     rest = optimal_cue(model, dyn, flight, dataclasses.replace(opt, start="rest"))
     costs = best.stats["costs"]
@@ -185,7 +185,7 @@ def test_mpc_records_every_step_and_honours_every_limit(sdt):
     (as above), nearer the flight's perceived rate than rest."""
     model, dyn = sdt
     flight = bank_entry(2.0, ramp=1.5)
-    opt = CueOptions(horizon=1.5, runout=6.0, runout_step=1.0)
+    opt = CueOptions(horizon=1.5, runout=6.0, runout_step=1.0, prerun=0.0)
     res = mpc_cue(model, dyn, flight, opt)
     st = res.stats
     assert st["steps"] == 40 and len(st["step_seconds"]) == 40 and np.all(st["step_seconds"] > 0)
@@ -207,24 +207,30 @@ def test_an_infeasible_problem_is_one_line_with_ipopts_status(sdt):
     joints[2] = dataclasses.replace(joints[2], q_limits=(math.radians(85), math.radians(89)))
     bad = dataclasses.replace(model, joints=tuple(joints))
     with pytest.raises(CueingError) as err:
-        optimal_cue(bad, dyn, bank_entry(1.0), CueOptions(step=0.25, runout=0.0))
+        optimal_cue(bad, dyn, bank_entry(1.0), CueOptions(step=0.25, runout=0.0, prerun=0.0))
     msg = str(err.value)
     assert "\n" not in msg and "IPOPT returned Infeasible_Problem_Detected" in msg and "bank entry" in msg
     # stopped at the iteration cap: kept when feasible (the start at rest is), with its status; through
     # cueing.cue, the dispatch sdt-gen cue uses
-    res = cue(model, dyn, bank_entry(1.0), "optimal", params=CueOptions(step=0.25, runout=0.0, max_iter=2))
+    res = cue(model, dyn, bank_entry(1.0), "optimal", params=CueOptions(step=0.25, runout=0.0, max_iter=2,
+                                                                        prerun=0.0))
     assert isinstance(res, OptimalCueResult) and res.method == "optimal"
     assert res.stats["status"] == "Maximum_Iterations_Exceeded" and res.stats["constraint_violation"] < 1e-6
 
 
 @pytest.mark.parametrize("kwargs, field", [({"step": 0.0}, "step"), ({"margin": 0.6}, "margin"),
                                            ({"period": math.nan}, "period"), ({"max_iter": 0}, "max_iter"),
-                                           ({"lock_margin": 2.0}, "lock_margin"), ({"start": "guess"}, "start")])
+                                           ({"lock_margin": 2.0}, "lock_margin"), ({"start": "guess"}, "start"),
+                                           ({"prerun": -1.0}, "prerun"), ({"prerun": 601.0}, "prerun"),
+                                           ({"prerun": math.inf}, "prerun"), ({"prerun": True}, "prerun"),
+                                           ({"prerun_step": 0.0}, "prerun_step")])
 def test_bad_options_are_one_line(kwargs, field):
     with pytest.raises(ValueError, match=f"cueing option {field}"):
         CueOptions(**kwargs)
     with pytest.raises(ValueError, match="cueing weight tilt"):
         CueWeights(tilt=-1.0)
+    with pytest.raises(ValueError, match="cueing weight prerun"):
+        CueWeights(prerun=math.nan)
 
 
 def test_a_bad_flight_is_one_line(sdt):
@@ -232,3 +238,75 @@ def test_a_bad_flight_is_one_line(sdt):
     f = dataclasses.replace(bank_entry(1.0), t=bank_entry(1.0).t[::-1].copy())
     with pytest.raises(CueingError, match="must increase strictly"):
         optimal_cue(model, dyn, f)
+
+
+def pitched_climb(duration: float, pitch_deg: float = 8.0, dt: float = 0.05):
+    """A flight that starts pitched nose-up by ``pitch_deg`` (the G vector tilted back in H: f_x = sin, a
+    steady climb's) and rolls at 5 deg/s for its first second, the SDT's boarding pose being upright."""
+    t = np.arange(0.0, duration + 1e-9, dt)
+    p = math.radians(pitch_deg)
+    rate = np.where(t < 1.0, math.radians(5.0), 0.0)
+    f = np.column_stack([np.full_like(t, math.sin(p)), 0 * t, np.full_like(t, -math.cos(p))])
+    w = np.column_stack([rate, 0 * t, 0 * t])
+    return Flight(t=t, f_H=f, omega_H=w, name="pitched climb", source="pitched climb")
+
+
+@pytest.fixture(scope="module")
+def prerun_solve(sdt):
+    flight = pitched_climb(3.0)
+    opt = CueOptions(step=0.25, runout=6.0, runout_step=1.0, prerun=20.0, prerun_step=2.0)
+    return flight, opt, optimal_cue(*sdt, flight, opt)
+
+
+def test_the_prerun_starts_at_the_boarding_pose_at_rest_and_goes_unnoticed(sdt, prerun_solve):
+    """The trajectory starts at t = -prerun at the boarding pose (every joint at 0) at rest, t = 0 is a
+    sample; over the pre-run the perceived angular velocity (perceive() on the 1 ms trajectory's own
+    cues, pilot_cues, from the adapted rest state) stays within the rotation threshold per head axis
+    while the gondola tilts to the flight's 8 deg nose-up start (the perceived vertical at t = 0 within
+    the tilt threshold of the flight's); every limit, rating and the closed loop hold over all of it."""
+    model, dyn = sdt
+    flight, opt, res = prerun_solve
+    traj = res.traj
+    assert traj.t[0] == -opt.prerun and np.count_nonzero(traj.t == 0.0) == 1
+    assert [s[1] for s in traj.segments] == ["pre-run", "flight", "run-out"]
+    assert np.abs(traj.q[0]).max() < 1e-9 and np.abs(traj.qd[0]).max() < 1e-9 and np.abs(traj.qdd[0]).max() < 1e-9
+    assert res.stats["prerun_nodes"] == 11 and res.stats["prerun_substeps"] == 8
+    cues = pilot_cues(model, dyn, traj)
+    per = perceive(traj.t - traj.t[0], cues.angular_velocity, cues.specific_force)
+    p = PerceptionParameters()
+    pre = traj.t <= 0
+    assert np.all(np.abs(per.perceived_velocity[pre]) <= np.asarray(p.rotation_threshold))
+    k0 = int(np.nonzero(traj.t == 0.0)[0][0])
+    want = -flight.f_H[0] / np.linalg.norm(flight.f_H[0])
+    assert math.acos(min(1.0, float(per.perceived_down[k0] @ want))) < p.tilt_threshold
+    # it moved: from upright (the boarding pose's perceived vertical is 8 deg from the flight's)
+    assert math.acos(float(per.perceived_down[0] @ want)) > math.radians(7.9)
+    assert_honours_limits(model, dyn, res, opt)
+
+
+def test_the_flights_initial_perception_is_the_prerun_s_end(sdt, prerun_solve):
+    """The plan's perception states at the flight's t = 0 are perceive() run over the pre-run on the 1 ms
+    trajectory's own cues (not a state adapted to t = 0's motion), and the score over the flight only is
+    that perception at the flight's samples."""
+    model, dyn = sdt
+    flight, opt, res = prerun_solve
+    traj, X, tn = res.traj, res.plan["x"], res.plan["t"]
+    cues = pilot_cues(model, dyn, traj)
+    per = perceive(traj.t - traj.t[0], cues.angular_velocity, cues.specific_force)
+    k0 = int(np.nonzero(traj.t == 0.0)[0][0])
+    n0 = int(np.argmin(np.abs(tn)))
+    assert tn[n0] == pytest.approx(0.0, abs=1e-12)
+    p = PerceptionParameters()
+    ka = np.array([p.adaptation / (tau - p.adaptation) for tau in p.time_constant])
+    kb = np.array([tau / (tau - p.adaptation) for tau in p.time_constant])
+    wp = cues.angular_velocity[k0] + ka * X[n0, 12:15] - kb * X[n0, 15:18]
+    np.testing.assert_allclose(wp, per.perceived_velocity[k0], atol=2e-4)
+    np.testing.assert_allclose(X[n0, 18:21] / np.linalg.norm(X[n0, 18:21]), per.perceived_down[k0], atol=2e-4)
+    # not the adapted state of t = 0's motion (perceive started at t = 0): the pre-run's own history
+    at0 = perceive(traj.t[k0:] - traj.t[k0], cues.angular_velocity[k0:], cues.specific_force[k0:])
+    assert np.abs(at0.perceived_down[0] - per.perceived_down[k0]).max() > 1e-3
+    # the score is of the flight's time only, the SDT's perception from the pre-run's start
+    sc = score(flight_perception(flight), sdt_perception(model, dyn, traj))
+    assert sc.t[0] == 0.0 and sc.t[-1] == pytest.approx(flight.t[-1])
+    np.testing.assert_allclose(sc.sdt["perceived_roll_rate"],
+                               np.degrees(np.interp(sc.t, traj.t, per.perceived_velocity[:, 0])), atol=1e-9)
