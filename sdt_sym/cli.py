@@ -1386,8 +1386,12 @@ def cue_document(model, flight, res, sc, loop) -> dict:
         "method": res.method, "notes": list(res.notes),
         "frame": "head frame H: x forward, y right, z head to seat; rates [deg/s], tilt [deg], G vector [g] "
                  "(+1 Gz at rest); errors are SDT minus flight",
+        "score_over": "the flight only: its samples from t = 0 to its duration, not the pre-run (t < 0) nor the "
+                      "run-out; the SDT's perception runs from the trajectory's first sample (the pre-run's start)",
         "score": sc.as_dict(),
-        "trajectory": {"duration_s": float(res.traj.t[-1]), "period_s": float(res.traj.period),
+        "trajectory": {"duration_s": float(res.traj.t[-1] - res.traj.t[0]), "period_s": float(res.traj.period),
+                       "start_s": float(res.traj.t[0]), "end_s": float(res.traj.t[-1]),
+                       "prerun_s": float(max(0.0, -res.traj.t[0])),
                        "samples": int(len(res.traj.t)), "peak_g_level": float(np.max(res.traj.g_level))},
         "closed_loop": {"controller": "generated PD + inverse-dynamics feedforward, discrete, torque held, saturation "
                                       "at the rated torques; nonlinear plant with the load error of the cabin "
@@ -1450,8 +1454,11 @@ def cmd_cue(args) -> int:
     gimbal_chain(model)                      # the SDT's structure, or one line (exit 2)
     dyn = dynamics_for(model)
     res, sc, loop = _cue_run(model, dyn, flight, args.method, params, log)
+    pre = max(0.0, -float(res.traj.t[0]))
     print(f"{flight.name or flight.source}: {args.method}, {flight.duration:.3f} s of flight, trajectory "
-          f"{res.traj.t[-1]:.3f} s (run-out included); perceived in the SDT against the flight (head frame H)")
+          + (f"from t = {-pre:.3f} s (a {pre:.3f} s pre-run) " if pre else "")
+          + f"to {res.traj.t[-1]:.3f} s (run-out included); perceived in the SDT against the flight over the "
+          "flight (head frame H)")
     print(f"  {'channel':30s} {'RMS':>9s} {'peak':>9s} {'threshold':>10s} {'within [%]':>10s}")
     for c in sc.channels:
         print(f"  {c.label + ' [' + c.unit + ']':30s} {c.rms:9.4g} {c.peak:9.4g} {c.threshold:10.3g} "

@@ -117,3 +117,18 @@ def test_option_errors(tmp_path):
             "sdt-gen: cueing method 'optimal' is not available in this installation "
             "(sdt_sym.control.optimal_cueing:optimal_cue)"]
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("value, why", [("abc", "'abc' is not a number of seconds"),
+                                        ("nan", "'nan' is not a number of seconds"),
+                                        ("-1", "cueing option prerun must be a number of seconds in [0, 600], not -1.0"),
+                                        ("601", "cueing option prerun must be a number of seconds in [0, 600], not 601.0")])
+def test_a_bad_prerun_is_one_line_exit_2_nothing_written(tmp_path, value, why):
+    """--prerun (docs/cueing.md): outside [0, 600] s or not a number, one line and exit 2 before any solve."""
+    flight = short_flight(tmp_path / "f.csv")
+    proc = sdt_gen("cue", str(flight), "--method", "optimal", "--prerun", value, "--out", "out", cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.splitlines() == [f"sdt-gen: --prerun: {why}"], proc.stderr
+    proc = sdt_gen("cue", str(flight), "--prerun", "10", "--out", "out", cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.splitlines() == [
+        "sdt-gen: --prerun sets the optimal and MPC cueing's pre-run; --method washout has none"], proc.stderr
+    assert not (tmp_path / "out").exists()
