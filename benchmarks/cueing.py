@@ -16,6 +16,7 @@ machine (the load average is printed).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import sys
@@ -48,38 +49,43 @@ def main(argv=None) -> int:
     model = load_model("sdt")
     dyn = dynamics_for(model)
     opt = CueOptions()
+    no_prerun = dataclasses.replace(opt, prerun=0.0)
     rows, channel_rows, timing, checks = [], [], [], []
     load0 = os.getloadavg()
     for name in names:
         flight = load_flight(name)
         out = {}
-        for method in ("washout", "optimal", "mpc"):
+        for method in ("washout", "optimal", "mpc", "mpc_rest"):
             t0 = time.perf_counter()
             res = {"washout": lambda: washout(model, dyn, flight), "optimal": lambda: optimal_cue(model, dyn, flight, opt),
-                   "mpc": lambda: mpc_cue(model, dyn, flight, opt)}[method]()
+                   "mpc": lambda: mpc_cue(model, dyn, flight, opt),
+                   "mpc_rest": lambda: mpc_cue(model, dyn, flight, no_prerun)}[method]()
             wall = time.perf_counter() - t0
             err, sc, violations, loop = evaluate(model, dyn, flight, res)
             out[method] = (res, err, sc, wall)
-            checks.append(f"| {name} | {method} | {res.traj.t[-1]:.1f} | {len(violations)} | {loop.status} | "
+            checks.append(f"| {name} | {method} | {res.traj.t[0]:.1f} | {res.traj.t[-1]:.1f} | {len(violations)} | "
+                          f"{loop.status} | "
                           f"{'yes' if loop.saturated else 'no'} | "
                           + ", ".join("n/a" if m is None else f"{100 * m:.1f}" for m in loop.torque_margin) + " |")
             print(checks[-1], file=sys.stderr, flush=True)
             channel_rows.append(f"| {name} | {method} | " + " | ".join(f"{c.rms:.3g}" for c in sc.channels)
                                 + f" | {err:.3g} |")
         ew = out["washout"][1]
-        ro, rm = out["optimal"][1] / ew, out["mpc"][1] / ew
+        ro, rm, rr = out["optimal"][1] / ew, out["mpc"][1] / ew, out["mpc_rest"][1] / ew
         rows.append(f"| {name} | {flight.duration:.0f} | {ew:.3g} | {out['optimal'][1]:.3g} | {ro:.3f} "
                     f"{'yes' if ro <= GOAL_OPTIMAL else 'NO'} | {out['mpc'][1]:.3g} | {rm:.3f} "
-                    f"{'yes' if rm <= GOAL_MPC else 'NO'} |")
+                    f"{'yes' if rm <= GOAL_MPC else 'NO'} | {out['mpc_rest'][1]:.3g} | {rr:.3f} |")
         print(rows[-1], file=sys.stderr, flush=True)
         so, sm = out["optimal"][0].stats, out["mpc"][0].stats
         steps, cpu = sm["step_seconds"], sm["step_cpu_seconds"]
-        timing.append(f"| {name} | {flight.duration:.0f} | {so['build_seconds']:.2f} | {so['solve_seconds']:.2f} | "
+        timing.append(f"| {name} | {flight.duration:.0f} | {so['nodes']} ({so['prerun_nodes']}) | "
+                      f"{so['build_seconds']:.2f} | {so['solve_seconds']:.2f} | "
                       f"{so['iterations']} | {out['optimal'][3]:.1f} | {len(steps)} | {1e3 * np.median(steps):.1f} | "
                       f"{1e3 * np.percentile(steps, 99):.1f} | {1e3 * steps.max():.1f} | {1e3 * np.median(cpu):.1f} | "
                       f"{1e3 * np.percentile(cpu, 99):.1f} | {1e3 * sm['period']:.0f} | "
                       f"{'yes' if np.percentile(steps, 99) < sm['period'] else 'NO'} | {np.median(sm['iterations']):.0f} / "
-                      f"{sm['iterations'].max()} | {sm['fallbacks']} | {out['mpc'][3]:.1f} |")
+                      f"{sm['iterations'].max()} | {sm['fallbacks']} | {sm.get('prerun_seconds', 0.0):.1f} | "
+                      f"{out['mpc'][3]:.1f} |")
         print(timing[-1], file=sys.stderr, flush=True)
     load1 = os.getloadavg()
     channels = ["perceived roll rate [deg/s]", "perceived pitch rate [deg/s]", "perceived yaw rate [deg/s]",
@@ -94,7 +100,14 @@ def main(argv=None) -> int:
         f"`CueOptions()`: step {opt.step:g} s, margin {opt.margin:g}, lock margin {math.degrees(opt.lock_margin):g} deg, "
         f"start {opt.start} (the offline set-up, solve and iterations below are the sums over its solves); "
         f"MPC at {1 / opt.period:g} Hz over {opt.horizon:g} s, steps of {opt.mpc_step:g} s after the first period, "
-        f"at most {opt.mpc_max_iter} IPOPT iterations a step, tolerance {opt.mpc_tol:g}; run-out {opt.runout:g} s).", "",
+        f"at most {opt.mpc_max_iter} IPOPT iterations a step, tolerance {opt.mpc_tol:g}; run-out {opt.runout:g} s; "
+        f"pre-run {opt.prerun:g} s at {opt.prerun_step:g} s from the boarding pose at rest, weight "
+        f"{opt.weights.prerun:g}: the optimal plan and MPC, which starts from the offline optimum's pre-run; "
+        "'MPC, no pre-run' is MPC with `prerun = 0`, its first solve at rest at angles it picks; the classical "
+        "washout has none: it starts at rest at the flight's initial tilt with its filters as if that had held "
+        "for ever, the adapted state a pre-run would aim for).", "",
+        "The scores are over the flight only (its samples, t from 0), the SDT's perception running from the "
+        "trajectory's first sample (the pre-run's start).", "",
         "## Perception error", "",
         "`perception_error`: sqrt(sum over the perceived roll, pitch and yaw rates of (RMS / 2 deg/s)^2 + sum "
         "over the perceived roll and pitch of the vertical of (RMS / 1.66 deg)^2 + "
@@ -102,7 +115,7 @@ def main(argv=None) -> int:
         "(SDT minus flight over the flight's time, head frame H; the perception model of docs/perception.md "
         "on both). Goal: optimal at most 0.5 of the washout's, MPC at most 0.7.", "",
         "| flight | duration [s] | washout | optimal | optimal / washout (goal <= 0.5) | MPC | MPC / washout "
-        "(goal <= 0.7) |", "|---|---|---|---|---|---|---|", *rows, "",
+        "(goal <= 0.7) | MPC, no pre-run | its / washout |", "|---|---|---|---|---|---|---|---|---|", *rows, "",
         "Per channel, the RMS of SDT minus flight:", "",
         "| flight | method | " + " | ".join(channels) + " | perception error |",
         "|---|---|" + "---|" * (len(channels) + 1), *channel_rows, "",
@@ -113,18 +126,20 @@ def main(argv=None) -> int:
         "the step costs on a core of its own; the machine was shared), against the control period; iterations "
         "median / max; fallbacks: periods whose solve gave no usable plan (the previous plan's next period "
         "applied).", "",
-        "| flight | duration [s] | offline set-up [s] | offline solve [s] | iterations | offline wall [s] | MPC steps "
+        "| flight | duration [s] | offline nodes (pre-run's) | offline set-up [s] | offline solve [s] | iterations | "
+        "offline wall [s] | MPC steps "
         "| median [ms] | p99 [ms] | max [ms] | CPU median [ms] | CPU p99 [ms] | period [ms] | p99 < period | iterations "
-        "| fallbacks | MPC wall [s] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|", *timing, "",
+        "| fallbacks | MPC pre-run plan [s] | MPC wall [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|", *timing, "",
         "## Limits and the closed loop", "",
-        "Every trajectory (1 ms, the run-out to rest included) against every limit and rating "
+        "Every trajectory (1 ms, the pre-run and the run-out to rest included: start and end times) against every "
+        "limit and rating "
         "(`check_limits`: joint speed and acceleration, motor speed and torque of eq. (2)), and the nonlinear "
         "closed loop (generated PD with the inverse-dynamics feedforward, saturation at the rated torques, the "
         "cabin scenario's load error), its status after a hold and whether any period saturated; torque margin "
         "1 - peak / rating per joint (planetary, yaw, roll, pitch), %.", "",
-        "| flight | method | duration [s] | limits exceeded | closed loop | saturated | torque margin [%] |",
-        "|---|---|---|---|---|---|---|", *checks, ""]
+        "| flight | method | start [s] | end [s] | limits exceeded | closed loop | saturated | torque margin [%] |",
+        "|---|---|---|---|---|---|---|---|", *checks, ""]
     if list(names) == bundled_flights():
         (HERE / "cueing_results.md").write_text("\n".join(lines))
     else:

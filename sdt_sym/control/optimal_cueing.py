@@ -87,7 +87,8 @@ from sdt_sym.control.cueing import CueingError, CueResult
 from sdt_sym.control.perception import PerceptionParameters, perceive
 from sdt_sym.model.kinematics import chain_frames, link_transforms
 
-__all__ = ["CueFunctions", "CueOptions", "CueWeights", "CueingError", "OptimalCueResult", "boarding_pose", "flight_reference",
+__all__ = ["CueFunctions", "CueOptions", "CueWeights", "CueingError", "OptimalCueResult", "boarding_pose",
+           "flight_reference",
            "mpc_cue", "optimal_cue", "perception_casadi", "perception_error", "perception_start", "perception_step"]
 
 _DEG = math.pi / 180.0

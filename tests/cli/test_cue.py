@@ -119,10 +119,12 @@ def test_option_errors(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+BAD_PRERUN = "cueing option prerun must be a number of seconds in [0, 600], not "
+
+
 @pytest.mark.parametrize("value, why", [("abc", "'abc' is not a number of seconds"),
                                         ("nan", "'nan' is not a number of seconds"),
-                                        ("-1", "cueing option prerun must be a number of seconds in [0, 600], not -1.0"),
-                                        ("601", "cueing option prerun must be a number of seconds in [0, 600], not 601.0")])
+                                        ("-1", BAD_PRERUN + "-1.0"), ("601", BAD_PRERUN + "601.0")])
 def test_a_bad_prerun_is_one_line_exit_2_nothing_written(tmp_path, value, why):
     """--prerun (docs/cueing.md): outside [0, 600] s or not a number, one line and exit 2 before any solve."""
     flight = short_flight(tmp_path / "f.csv")

@@ -310,3 +310,27 @@ def test_the_flights_initial_perception_is_the_prerun_s_end(sdt, prerun_solve):
     assert sc.t[0] == 0.0 and sc.t[-1] == pytest.approx(flight.t[-1])
     np.testing.assert_allclose(sc.sdt["perceived_roll_rate"],
                                np.degrees(np.interp(sc.t, traj.t, per.perceived_velocity[:, 0])), atol=1e-9)
+
+
+@pytest.mark.slow
+def test_mpc_starts_from_the_offline_prerun(sdt):
+    """MPC with a pre-run: its trajectory's pre-run is the offline optimum's (the same nodes, solved the
+    same way), its first step starts from that plan's state at t = 0, one solve time per period of the
+    flight, every limit and the closed loop over all of it, the pre-run's perceived rate (perceive() on
+    the 1 ms trajectory's cues) within the rotation threshold."""
+    model, dyn = sdt
+    flight = pitched_climb(2.0)
+    opt = CueOptions(horizon=1.5, runout=6.0, runout_step=1.0, prerun=10.0, prerun_step=2.0, step=0.25)
+    res = mpc_cue(model, dyn, flight, opt)
+    off = optimal_cue(model, dyn, flight, opt)
+    k0 = int(np.argmin(np.abs(off.plan["t"])))
+    np.testing.assert_allclose(res.plan["t"][:k0 + 1], off.plan["t"][:k0 + 1], atol=1e-12)
+    np.testing.assert_allclose(res.plan["x"][:k0 + 1], off.plan["x"][:k0 + 1], atol=1e-9)
+    assert res.stats["steps"] == 40 and res.stats["prerun_nodes"] == k0 + 1 and res.stats["prerun_seconds"] > 0
+    np.testing.assert_allclose(np.diff(res.plan["t"][k0:k0 + 41]), opt.period)
+    assert res.traj.t[0] == -opt.prerun and any("MPC pre-run" in n for n in res.notes)
+    traj = res.traj
+    cues = pilot_cues(model, dyn, traj)
+    per = perceive(traj.t - traj.t[0], cues.angular_velocity, cues.specific_force)
+    assert np.all(np.abs(per.perceived_velocity[traj.t <= 0]) <= np.asarray(PerceptionParameters().rotation_threshold))
+    assert_honours_limits(model, dyn, res, opt)
