@@ -130,6 +130,11 @@ def test_a_bad_prerun_is_one_line_exit_2_nothing_written(tmp_path, value, why):
     flight = short_flight(tmp_path / "f.csv")
     proc = sdt_gen("cue", str(flight), "--method", "optimal", "--prerun", value, "--out", "out", cwd=tmp_path)
     assert proc.returncode == 2 and proc.stderr.splitlines() == [f"sdt-gen: --prerun: {why}"], proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_prerun_with_the_washout_is_one_line_exit_2(tmp_path):
+    flight = short_flight(tmp_path / "f.csv")
     proc = sdt_gen("cue", str(flight), "--prerun", "10", "--out", "out", cwd=tmp_path)
     assert proc.returncode == 2 and proc.stderr.splitlines() == [
         "sdt-gen: --prerun sets the optimal and MPC cueing's pre-run; --method washout has none"], proc.stderr
