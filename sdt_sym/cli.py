@@ -432,7 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="washout parameters (TOML, the keys of sdt_sym.control.cueing.WashoutParameters)")
     p.add_argument("--prerun", default=None, metavar="SECONDS",
                    help="optimal and mpc: the pre-run before the flight, from the boarding pose at rest, in "
-                        "[0, 600] s (default: CueOptions' 240 s; 0: none, the flight starts at rest; docs/cueing.md)")
+                        "[0, 600] s (default 120; 0: none, the flight starts at rest; docs/cueing.md)")
     p.add_argument("--out", type=output_folder, required=True,
                    help="write trajectory.csv, the perceived-against-flight plots (PNG) and score.json here: a new "
                         f"folder or one sdt-gen wrote results into (it records them in {RESULT_RECORD})")

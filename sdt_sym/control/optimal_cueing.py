@@ -853,8 +853,10 @@ def _max_violation(prob: _Problem, sol, fixed_start: bool) -> float:
 
 
 def mpc_cue(model, dynamics, flight, params: CueOptions | None = None, progress=None) -> OptimalCueResult:
-    """Receding-horizon cueing (module docstring): one warm-started IPOPT solve per control period over the
-    flight, then one solve of the run-out to rest (``options.runout`` s, perception unweighted, at rest at
+    """Receding-horizon cueing (module docstring): with ``options.prerun`` > 0 the offline optimum
+    (:func:`optimal_cue`) first, whose pre-run the trajectory keeps and whose state at t = 0 the first step
+    starts from (``stats['prerun_seconds']``, its set-up and solve); one warm-started IPOPT solve per control
+    period over the flight, then one solve of the run-out to rest (``options.runout`` s, perception unweighted, at rest at
     its end); ``stats['step_seconds']`` holds every period's solve time.  :class:`CueingError` (IPOPT's
     status in the line) when a period has no plan (its own solve failed and the previous plan's horizon
     is used up) or the run-out finds none."""
