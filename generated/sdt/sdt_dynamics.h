@@ -36,6 +36,13 @@
  * A sample's result does not depend on the batch's size or on where it sits in it.
  * Elsewhere, or with SDT_SYM_SCALAR_BATCH defined, they loop over the scalar functions.
  *
+ * The functions marked "VEX clone" below also carry their code compiled for AVX without
+ * FMA (VEX encoding; sdt_sym.codegen.emit.vex_clones), which they run, on x86-64 with GCC
+ * or Clang, on a processor with AVX: the same IEEE operations in the same order, so the
+ * same results to the bit, in fewer and shorter instructions (the largest functions' SSE2
+ * code outgrows the instruction cache; benchmarks/derivatives_results.md).  With
+ * SDT_SYM_PORTABLE_SCALAR defined only the portable code is compiled.
+ *
  * <function>_unchecked: the same computation with no check at all, for a caller that
  * guarantees non-NULL pointers and finite inputs; forward dynamics then does not report
  * a mass matrix that is not positive definite.  Returns SDT_OK, or

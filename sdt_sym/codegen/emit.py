@@ -35,7 +35,7 @@ from sdt_sym.codegen.casadi_export import FunctionSpec, build_functions, functio
 from sdt_sym.codegen.lanes import LANES, lane_kernels, lane_name, lanes_supported
 from sdt_sym.codegen.trace import PARAMS_PER_LINK
 
-__all__ = ["CheckResult", "generated_names", "render", "template_dir", "write_output", "check_output", "check_replaceable",
+__all__ = ["CheckResult", "VEX_INSTRUCTIONS", "generated_names", "render", "vex_clones", "template_dir", "write_output", "check_output", "check_replaceable",
            "read_manifest", "OutputError"]
 
 
@@ -118,6 +118,69 @@ _CASADI_RELEASE = re.compile(r"^(void \w+_release\(int mem\)\s*\{)$", re.M)
 COLD_FUNCTIONS = ("coriolis_coefficients", "regressor", "motor_regressor", "base_regressor")
 
 
+#: A function of ``<name>_casadi.c`` with at least this many CasADi instructions also gets a
+#: VEX-encoded clone (:func:`vex_clones`).  Measured with GCC 12 on a processor with a 64 KiB
+#: instruction cache (benchmarks/derivatives_results.md): straight-line CasADi code takes some 12
+#: bytes an instruction in SSE2 encoding and 9 in VEX, and a function whose code outgrows the
+#: instruction cache is fetched anew at every call; a generic 7-DoF chain's derivatives (6287
+#: instructions, 77 KB of SSE2 code, 58 KB of VEX) run 2.3 times faster from the clone, its
+#: forward dynamics (2815 instructions, 32 KB) 1.04 times, within the noise.  Each clone adds its
+#: function's compile time again.
+VEX_INSTRUCTIONS = 4000
+#: The one target of the clones: AVX without FMA, so that GCC cannot contract a multiply and an
+#: add into one rounding and every result is the portable code's to the bit.
+VEX_TARGET = '__attribute__((target("avx")))'
+#: The C that a file with clones starts with: SDT_SYM_VEX where GCC or Clang can compile them.
+VEX_PRELUDE = """/* VEX-encoded clones (sdt_sym.codegen.emit.vex_clones): the functions below whose name
+ * ends in _vex are copies of the function without it, compiled for AVX without FMA (the
+ * same IEEE operations in the same order, so the same results to the bit, in fewer and
+ * shorter instructions), and the function's entry point runs the clone on a processor with
+ * AVX (__builtin_cpu_supports, libgcc's CPU data read once at load).  Elsewhere (another
+ * architecture or compiler, or SDT_SYM_PORTABLE_SCALAR defined) only the portable code is
+ * compiled. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__has_attribute) && !defined(SDT_SYM_PORTABLE_SCALAR)
+#if __has_attribute(target)
+#define SDT_SYM_VEX 1
+#endif
+#endif
+"""
+_CASADI_WRAPPER = re.compile(r"^(int (\w+)\(const casadi_real\*\* arg, casadi_real\*\* res, casadi_int\* iw, "
+                             r"casadi_real\* w, int mem\)\s*\{\n  \(void\)arg; \(void\)res; \(void\)iw; \(void\)w; "
+                             r"\(void\)mem;\n)  (return (casadi_f\d+)\(arg, res, iw, w, mem\);\n)\}", re.M)
+
+
+def vex_clones(body: str, names) -> str:
+    """``body`` (:func:`casadi_c_body`) with a VEX clone of each CasADi function named in ``names``.
+
+    The function's definition ``static int casadi_fK(...)`` is copied as ``casadi_fK_vex``
+    with :data:`VEX_TARGET`, inside ``#ifdef SDT_SYM_VEX`` (:data:`VEX_PRELUDE`), and its
+    entry point ``<name>_cs_<key>`` calls the clone when ``__builtin_cpu_supports("avx")``.
+    Raises :class:`OutputError` if CasADi's C is not of the form this reads."""
+    names = set(names)
+    out, done = body, set()
+    for m in list(_CASADI_WRAPPER.finditer(body)):
+        if m.group(2) not in names:
+            continue
+        inner = m.group(4)
+        start = out.find(f"static int {inner}(const casadi_real** arg, casadi_real** res, casadi_int* iw, "
+                         "casadi_real* w, int mem) {\n")
+        end = out.find("\n}\n", start)
+        if start < 0 or end < 0:
+            raise OutputError(f"{m.group(2)}: CasADi's definition of {inner} not found; cannot clone it")
+        end += 3
+        clone = out[start:end].replace(f"static int {inner}(", f"{VEX_TARGET} static int {inner}_vex(", 1)
+        out = out[:end] + "\n#ifdef SDT_SYM_VEX\n" + clone + "#endif\n" + out[end:]
+        wrapper = m.group(0)
+        at = out.find(wrapper)
+        out = (out[:at] + m.group(1) + "#ifdef SDT_SYM_VEX\n"
+               f"  if (__builtin_cpu_supports(\"avx\")) return {inner}_vex(arg, res, iw, w, mem);\n"
+               "#endif\n  " + m.group(3) + "}" + out[at + len(wrapper):])
+        done.add(m.group(2))
+    if done != names:
+        raise OutputError(f"no CasADi entry point of the expected form for {', '.join(sorted(names - done))}")
+    return out
+
+
 def casadi_c_body(model: RobotModel, specs: list[FunctionSpec], file_name: str) -> str:
     """C from CasADi's code generator, with casts for its unused parameters."""
     cg = ca.CodeGenerator(file_name, {
@@ -153,6 +216,7 @@ class CFunction:
     doc: str
     n_pivots: int                 # L D L^T pivots after the outputs, checked in C (0: none)
     lanes: str = ""               # its lane kernel's C name (sdt_sym.codegen.lanes), "" when it has none
+    vex: bool = False             # whether it has a VEX-encoded clone (vex_clones)
     thread_min: int = 0           # fewest samples a thread of the extension's batch takes (thread_samples)
 
 
@@ -185,7 +249,10 @@ def check_identifiers(model: RobotModel) -> None:
         raise ModelError(sorted(set(problems)))
 
 
-def c_functions(model: RobotModel, specs: list[FunctionSpec]) -> list[CFunction]:
+def c_functions(model: RobotModel, specs: list[FunctionSpec], vex_instructions: int | None = None
+                ) -> list[CFunction]:
+    """The C API's view of ``specs``; with ``vex_instructions``, a function of ``<name>_casadi.c``
+    with at least that many instructions is marked for a VEX clone (:func:`vex_clones`)."""
     out = []
     for s in specs:
         f, c = s.function, s.emitted
@@ -199,7 +266,9 @@ def c_functions(model: RobotModel, specs: list[FunctionSpec]) -> list[CFunction]
             out_sizes=out_sizes, out_shapes=tuple(shape for _, shape in s.outputs),
             sz_arg=max(1, int(c.sz_arg())), sz_res=max(1, int(c.sz_res())),
             sz_iw=max(1, int(c.sz_iw())), sz_w=max(1, int(c.sz_w())), doc=s.doc, n_pivots=s.n_pivots,
-            lanes=lane_name(c) if lanes_supported(c) else "", thread_min=thread_samples(c.n_instructions())))
+            lanes=lane_name(c) if lanes_supported(c) else "", thread_min=thread_samples(c.n_instructions()),
+            vex=vex_instructions is not None and s.key not in COLD_FUNCTIONS
+            and c.n_instructions() >= vex_instructions))
     return out
 
 
@@ -327,7 +396,8 @@ def simulate_args() -> list[dict]:
             for name, letter, field in SIMULATE_ARGS]
 
 
-def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = "auto") -> dict[str, bytes]:
+def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = "auto",
+           vex_instructions: int = VEX_INSTRUCTIONS) -> dict[str, bytes]:
     """Every file of ``generated/<name>/`` as bytes, keyed by file name.
 
     ``closed_form``: ``"auto"`` expands the exact closed forms of D, h, g while
@@ -335,6 +405,8 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     them however long it takes, ``"never"`` skips them; each generated function
     then takes the cheaper of its closed and recursive forms (recorded in the
     manifest).  ``log``, if given, is called with one progress line per stage.
+    ``vex_instructions``: the functions of ``<name>_casadi.c`` with at least that many
+    instructions get a VEX clone (:data:`VEX_INSTRUCTIONS`, :func:`vex_clones`).
     """
     import time
 
@@ -351,7 +423,8 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     t1 = time.perf_counter()
     specs, forms = build_functions(model, closed)
     say(f"built {len(specs)} CasADi functions in {time.perf_counter() - t1:.2f} s")
-    cfuncs = c_functions(model, specs)
+    cfuncs = c_functions(model, specs, vex_instructions)
+    vex = [f.cs_name for f in cfuncs if f.vex]
     t2 = time.perf_counter()
     pspecs = parametric_functions(model)
     (pfunc,) = c_functions(model, pspecs)
@@ -374,16 +447,17 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
         f"{name}_dynamics.h": tpl("dynamics.h.j2"),
         f"{name}_dynamics.c": tpl("dynamics.c.j2"),
         # each function's lane kernel (the _batch functions') beside CasADi's scalar C, with its flags
-        f"{name}_casadi.c": tpl("casadi.c.j2", body=casadi_c_body(
-            model, [s for s in specs if s.key not in COLD_FUNCTIONS], f"{name}_casadi.c").rstrip("\n"),
+        f"{name}_casadi.c": tpl("casadi.c.j2", body=vex_clones(casadi_c_body(
+            model, [s for s in specs if s.key not in COLD_FUNCTIONS], f"{name}_casadi.c"), vex).rstrip("\n"),
+            vex=VEX_PRELUDE if vex else "",
             lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in specs if s.key not in COLD_FUNCTIONS])),
         f"{name}_casadi_cold.c": tpl("casadi.c.j2", body=casadi_c_body(
             model, [s for s in specs if s.key in COLD_FUNCTIONS], f"{name}_casadi_cold.c").rstrip("\n"),
-            lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in specs if s.key in COLD_FUNCTIONS])),
+            lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in specs if s.key in COLD_FUNCTIONS]), vex=""),
         # the parametric plant (the links' inertial parameters an input), for parameter studies
         f"{name}_casadi_parametric.c": tpl("casadi.c.j2", body=casadi_c_body(
             model, pspecs, f"{name}_casadi_parametric.c").rstrip("\n"),
-            lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in pspecs], libm_trig=True)),
+            lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in pspecs], libm_trig=True), vex=""),
         f"{name}_pyext.c": tpl("pyext.c.j2", simulate_args=simulate_args(), parametric=pfunc),
         f"{name}_controller.h": tpl("controller.h.j2"),
         f"{name}_controller.c": tpl("controller.c.j2", joints=[

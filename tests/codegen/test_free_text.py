@@ -17,7 +17,7 @@ import pytest
 
 from helpers import run_cli
 from sdt_sym import ModelError, load_model
-from sdt_sym.codegen.emit import c_comment, html_comment, markdown_text, render
+from sdt_sym.codegen.emit import VEX_TARGET, c_comment, html_comment, markdown_text, render
 from sdt_sym.codegen.lanes import C_ATTRIBUTES
 from sdt_sym.model.robot import MAX_NAME, MAX_TITLE
 
@@ -63,7 +63,7 @@ def test_hostile_title_stays_inside_comments(tmp_path):
     assert c_files
     for fn in c_files:
         code = code_without_comments(out / fn)
-        for attribute in C_ATTRIBUTES:      # the lane kernels' own, word for word
+        for attribute in (*C_ATTRIBUTES, VEX_TARGET):      # the lane kernels' and the clones' own, word for word
             code = code.replace(attribute, "")
         assert "evil_ctor" not in code and "__attribute__" not in code, fn
     # The header with the title compiles cleanly under the contract flags.
