@@ -8,12 +8,19 @@ On the SDT (committed ``generated/sdt``) and a generic 7-DoF chain
 the generated C's ``inverse_dynamics_derivatives`` (dID: dtau/dq, dtau/dqd) and
 ``forward_dynamics_derivatives`` (dFD: dqdd/dq, dqdd/dqd, D^-1), with
 ``inverse_dynamics`` and ``forward_dynamics`` beside them, called from C
-(``harness.build_c_timer``, the binding's flags), and Pinocchio's C++
+(``harness.build_c_timer``, the binding's flags) twice: as built (the functions with a VEX
+clone run it on a processor with AVX, ``sdt_sym.codegen.emit.vex_clones``) and with
+``SDT_SYM_PORTABLE_SCALAR`` (the portable SSE2 code only, the instruction set of
+Pinocchio's wheel), and Pinocchio's C++
 ``computeRNEADerivatives``, ``computeABADerivatives``, ``rnea`` and ``aba`` on a
 model built from the same numbers, over the same 256 seeded states (the forward
 dynamics' input torques are the same random vector on both sides), run interleaved
-(``harness.run_interleaved``) so machine noise hits both alike.  Every ratio is ours
-/ Pinocchio from this run.  Before timing, the accuracy of every derivative is
+(``harness.run_interleaved``) so machine noise hits all three alike.  Every ratio is ours
+/ Pinocchio from this run; the goal column judges the build as it is (what the library
+runs on this machine), as Pinocchio's figures are its wheel's as installed, an SSE2 build
+that cannot be rebuilt here; the portable ratio stands beside it.  The machine code's size
+of each derivative function (``nm -S`` of ``<name>_casadi.c`` compiled at ``-O3``), portable
+and clone, is listed against the processor's instruction cache.  Before timing, the accuracy of every derivative is
 measured against Pinocchio from Python on 20 states (largest error relative to the
 largest entry of Pinocchio's matrix; the tests assert 1e-9).
 """
@@ -21,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -31,7 +39,7 @@ import numpy as np
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.codegen.emit import render, write_output
 from sdt_sym.files import atomic_write
-from sdt_sym.runtime.build import dynamics_sources
+from sdt_sym.runtime.build import C_FLAGS, dynamics_sources
 
 from .chains import generic_chain_toml
 from .harness import build_c_timer, build_pinocchio_cpp, fmt_t, machine, pinocchio_timer, run_interleaved
@@ -100,13 +108,53 @@ def accuracy(gen: Path, model, count: int = 20) -> dict:
     return worst
 
 
-def timer(gen: Path, name: str, n: int, tmp: Path, calls: int, repeats: int) -> Path:
+#: Defined for the portable build: the scalar functions without their VEX clones.
+PORTABLE = "-DSDT_SYM_PORTABLE_SCALAR"
+
+
+def timer(gen: Path, name: str, n: int, tmp: Path, calls: int, repeats: int, portable: bool = False) -> Path:
     a3 = "Q + s * N, QD + s * N, QDD + s * N"
     statements = [f"{name}_inverse_dynamics_derivatives({a3}, out, out + N * N);",
                   f"{name}_forward_dynamics_derivatives({a3}, out, out + N * N, out + 2 * N * N);",
                   f"{name}_inverse_dynamics({a3}, out);", f"{name}_forward_dynamics({a3}, out);"]
-    return build_c_timer(tmp, f"{name}_derivatives", n, statements, dynamics_sources(gen, name), [gen],
+    sources = dynamics_sources(gen, name)
+    if portable:
+        sources = [(p, [PORTABLE]) if not isinstance(p, tuple) else (p[0], [*p[1], PORTABLE]) for p in sources]
+    return build_c_timer(tmp, f"{name}_derivatives{'_portable' if portable else ''}", n, statements, sources, [gen],
                          [f"{name}_dynamics.h"], calls=calls, repeats=repeats)
+
+
+def code_sizes(gen: Path, name: str, tmp: Path) -> dict[str, tuple[int, int | None]]:
+    """Bytes of machine code of the two derivative functions in ``<name>_casadi.c`` compiled
+    with the contract flags (``-O3``): ``{key: (portable, VEX clone or None)}``, from ``nm -S``
+    of CasADi's function behind each entry point (``casadi_fK``, ``casadi_fK_vex``)."""
+    text = (gen / f"{name}_casadi.c").read_text()
+    obj = tmp / f"{name}_casadi_size.o"
+    subprocess.run(["cc", *C_FLAGS, "-DSDT_SYM_SCALAR_BATCH", "-c", str(gen / f"{name}_casadi.c"), "-o", str(obj)],
+                   check=True)
+    sizes: dict[str, int] = {}
+    for line in subprocess.run(["nm", "-S", str(obj)], capture_output=True, text=True, check=True).stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 4:
+            sizes[parts[3].split(".")[0]] = int(parts[1], 16)
+    out = {}
+    for key in ("inverse_dynamics_derivatives", "forward_dynamics_derivatives"):
+        m = re.search(rf"^int {name}_cs_{key}\(const casadi_real.*?return (casadi_f\d+)\(", text, re.M | re.S)
+        inner = m.group(1)
+        # CasADi's static function (named through CASADI_PREFIX), or the entry point it was inlined into
+        own = sizes.get(f"{name}_casadi_{inner[len('casadi_'):]}") or sizes[f"{name}_cs_{key}"]
+        out[key] = (own, sizes.get(f"{inner}_vex"))
+    return out
+
+
+def icache() -> str:
+    """The L1 instruction cache per core, as the kernel reports it."""
+    try:
+        return (Path("/sys/devices/system/cpu/cpu0/cache/index1/size").read_text().strip().replace("K", " KiB")
+                if Path("/sys/devices/system/cpu/cpu0/cache/index1/type").read_text().strip() == "Instruction"
+                else "unknown")
+    except OSError:
+        return "unknown"
 
 
 def main(argv=None) -> int:
@@ -129,15 +177,17 @@ def main(argv=None) -> int:
             print(f"derivatives: {label}", file=sys.stderr)
             acc = accuracy(gen, model)
             c_exe = timer(gen, model.name, model.n, tmp, calls, 3)
+            c_portable = timer(gen, model.name, model.n, tmp, calls, 3, portable=True)
             cpp = build_pinocchio_cpp(model, tmp, calls, 3, source=CPP_DERIVATIVES)
             if cpp is None:
                 raise SystemExit("benchmarks.derivatives: Pinocchio's C++ headers or Eigen's are missing")
-            ours, pins = run_interleaved([c_exe, cpp], rounds)
+            ours, portable, pins = run_interleaved([c_exe, c_portable, cpp], rounds)
             form = load_dynamics(gen).manifest["functions"]
             rows.append((label, model, t, acc, dict(zip(C_COLUMNS, ours)), dict(zip(C_COLUMNS, pins)),
                          {k: form[k]["form"] for k in ("inverse_dynamics_derivatives", "forward_dynamics_derivatives")},
                          {k: form[k]["instructions"] for k in ("inverse_dynamics", "inverse_dynamics_derivatives",
-                                                               "forward_dynamics", "forward_dynamics_derivatives")}))
+                                                               "forward_dynamics", "forward_dynamics_derivatives")},
+                         dict(zip(C_COLUMNS, portable)), code_sizes(gen, model.name, tmp)))
     load1 = os.getloadavg()[0]
     cmd = "python -m benchmarks.derivatives" + (" --quick" if args.quick else "")
     lines = ["# Derivatives of the dynamics: generated C against Pinocchio's C++", "",
@@ -149,25 +199,42 @@ def main(argv=None) -> int:
              "returns D^-1, as ours does). ID and FD are the dynamics themselves (`rnea`, `aba`), for scale. "
              f"Load average (1 min) at the start and end: {load0:.1f} and {load1:.1f} on {os.cpu_count()} cores "
              "(the machine was shared: absolute times are inflated; the ratios compare runs seconds apart).", "",
+             "Ours twice: as built (**ours**: the functions that have a VEX clone, marked in the header, run it "
+             "on this processor, which has AVX) and with `-DSDT_SYM_PORTABLE_SCALAR` (**portable**: SSE2 code "
+             "only, the instruction set of Pinocchio's wheel). The goal column judges **ours**, the library as it "
+             "runs here, against Pinocchio's wheel as installed: that is an SSE2 build (its algorithms are "
+             "instantiated in the precompiled library, and a harness compiled with `-mavx` breaks its ABI), so an "
+             "AVX build of Pinocchio could not be measured; the portable ratio shows the same instruction set on "
+             "both sides.", "",
              "## Speed", "",
-             "| chain | function | ours | Pinocchio | ours / Pinocchio | goal | ours / our dynamics |",
-             "|---|---|---|---|---|---|---|"]
-    for label, model, t, acc, ours, pins, forms, instr in rows:
+             "| chain | function | ours | portable | Pinocchio | ours / Pinocchio | portable / Pinocchio | goal "
+             "(ours / Pinocchio) | ours / our dynamics |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for label, model, t, acc, ours, pins, forms, instr, port, _ in rows:
         for k, base in (("dID", "ID"), ("dFD", "FD"), ("ID", None), ("FD", None)):
             goal = f"<= {TARGETS[k][t]}" if k in TARGETS else ""
             met = "" if not goal else (" (met)" if ours[k] / pins[k] <= TARGETS[k][t] else " (not met)")
-            lines.append(f"| {label} | {k} | {fmt_t(ours[k])} | {fmt_t(pins[k])} | {ours[k] / pins[k]:.3f} | "
-                         f"{goal}{met} | {ours[k] / ours[base]:.2f} |" if base else
-                         f"| {label} | {k} | {fmt_t(ours[k])} | {fmt_t(pins[k])} | {ours[k] / pins[k]:.3f} | | |")
+            lines.append(f"| {label} | {k} | {fmt_t(ours[k])} | {fmt_t(port[k])} | {fmt_t(pins[k])} | "
+                         f"{ours[k] / pins[k]:.3f} | {port[k] / pins[k]:.3f} | {goal}{met} | "
+                         + (f"{ours[k] / ours[base]:.2f} |" if base else " |"))
     lines += ["", "Pinocchio's own cost of its derivatives against its dynamics in the same run: " +
               "; ".join(f"{label}: computeRNEADerivatives / rnea {pins['dID'] / pins['ID']:.2f}, "
                         f"computeABADerivatives / aba {pins['dFD'] / pins['FD']:.2f}"
-                        for label, _, _, _, _, pins, _, _ in rows) + ".", "",
+                        for label, _, _, _, _, pins, _, _, _, _ in rows) + ".", "",
               "Forms (manifest `functions.<key>.form`) and CasADi instruction counts: " +
               "; ".join(f"{label}: dID {forms['inverse_dynamics_derivatives']} ({instr['inverse_dynamics_derivatives']} "
                         f"against {instr['inverse_dynamics']} for ID), dFD {forms['forward_dynamics_derivatives']} "
                         f"({instr['forward_dynamics_derivatives']} against {instr['forward_dynamics']} for FD)"
-                        for label, _, _, _, _, _, forms, instr in rows) + ".", "",
+                        for label, _, _, _, _, _, forms, instr, _, _ in rows) + ".", "",
+              f"Machine code of the derivative functions (`nm -S`, `-O3`, GCC) against this processor's L1 "
+              f"instruction cache of {icache()} per core; a function whose code is larger is fetched again from "
+              "the second-level cache at every call: " +
+              "; ".join(f"{label}: " + ", ".join(
+                  f"{k} {sz[0] / 1024:.1f} KiB portable" + (f", {sz[1] / 1024:.1f} KiB VEX clone" if sz[1] else
+                                                             ", no clone")
+                  for k, sz in (("dID", sizes["inverse_dynamics_derivatives"]),
+                                ("dFD", sizes["forward_dynamics_derivatives"])))
+                        for label, *_, sizes in rows) + ".", "",
               "## Accuracy against Pinocchio", "",
               "Largest |ours - Pinocchio| / max |Pinocchio| over 20 seeded states, from Python "
               "(q uniform in [-pi, pi], qd in [-2, 2], qdd and tau in [-5, 5]).", "",
