@@ -35,7 +35,7 @@ from sdt_sym.codegen.casadi_export import FunctionSpec, build_functions, functio
 from sdt_sym.codegen.lanes import LANES, lane_kernels, lane_name, lanes_supported
 from sdt_sym.codegen.trace import PARAMS_PER_LINK
 
-__all__ = ["CheckResult", "VEX_INSTRUCTIONS", "generated_names", "render", "vex_clones", "template_dir", "write_output", "check_output", "check_replaceable",
+__all__ = ["CheckResult", "VEX_INSTRUCTIONS", "VEX_INSTRUCTION_LIMIT", "generated_names", "render", "vex_clones", "template_dir", "write_output", "check_output", "check_replaceable",
            "read_manifest", "OutputError"]
 
 
@@ -125,8 +125,15 @@ COLD_FUNCTIONS = ("coriolis_coefficients", "regressor", "motor_regressor", "base
 #: instruction cache is fetched anew at every call; a generic 7-DoF chain's derivatives (6287
 #: instructions, 77 KB of SSE2 code, 58 KB of VEX) run 2.3 times faster from the clone, its
 #: forward dynamics (2815 instructions, 32 KB) 1.04 times, within the noise.  Each clone adds its
-#: function's compile time again.
+#: function's compile time again (GCC 12, -O3, a loaded 2-core machine): the 7-DoF chain's hot file
+#: took 23 s without its four clones and 38 s with them, a 12-DoF chain's 62 s without and 95 s with
+#: its five (107 s with its two largest functions cloned too, :data:`VEX_INSTRUCTION_LIMIT`).
 VEX_INSTRUCTIONS = 4000
+#: Nor does a function of more instructions than this get one (as :data:`sdt_sym.codegen.lanes.LANE_INSTRUCTION_LIMIT`
+#: for the lane kernels): the largest functions of long chains (a 12-DoF chain's forward dynamics
+#: derivatives, 25 000 instructions) take the most compile time, and their code streams from the
+#: second-level cache in either encoding.
+VEX_INSTRUCTION_LIMIT = 20_000
 #: The one target of the clones: AVX without FMA, so that GCC cannot contract a multiply and an
 #: add into one rounding and every result is the portable code's to the bit.
 VEX_TARGET = '__attribute__((target("avx")))'
@@ -252,7 +259,8 @@ def check_identifiers(model: RobotModel) -> None:
 def c_functions(model: RobotModel, specs: list[FunctionSpec], vex_instructions: int | None = None
                 ) -> list[CFunction]:
     """The C API's view of ``specs``; with ``vex_instructions``, a function of ``<name>_casadi.c``
-    with at least that many instructions is marked for a VEX clone (:func:`vex_clones`)."""
+    with at least that many instructions (and at most :data:`VEX_INSTRUCTION_LIMIT`) is marked
+    for a VEX clone (:func:`vex_clones`)."""
     out = []
     for s in specs:
         f, c = s.function, s.emitted
@@ -268,7 +276,7 @@ def c_functions(model: RobotModel, specs: list[FunctionSpec], vex_instructions: 
             sz_iw=max(1, int(c.sz_iw())), sz_w=max(1, int(c.sz_w())), doc=s.doc, n_pivots=s.n_pivots,
             lanes=lane_name(c) if lanes_supported(c) else "", thread_min=thread_samples(c.n_instructions()),
             vex=vex_instructions is not None and s.key not in COLD_FUNCTIONS
-            and c.n_instructions() >= vex_instructions))
+            and vex_instructions <= c.n_instructions() <= VEX_INSTRUCTION_LIMIT))
     return out
 
 
@@ -406,7 +414,8 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     then takes the cheaper of its closed and recursive forms (recorded in the
     manifest).  ``log``, if given, is called with one progress line per stage.
     ``vex_instructions``: the functions of ``<name>_casadi.c`` with at least that many
-    instructions get a VEX clone (:data:`VEX_INSTRUCTIONS`, :func:`vex_clones`).
+    instructions, and at most :data:`VEX_INSTRUCTION_LIMIT`, get a VEX clone
+    (:data:`VEX_INSTRUCTIONS`, :func:`vex_clones`).
     """
     import time
 

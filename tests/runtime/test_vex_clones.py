@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdt_sym.codegen.emit import COLD_FUNCTIONS, VEX_INSTRUCTIONS, VEX_TARGET, render, write_output
+from sdt_sym.codegen.emit import COLD_FUNCTIONS, VEX_INSTRUCTION_LIMIT, VEX_INSTRUCTIONS, VEX_TARGET, render, write_output
 from sdt_sym.runtime.build import C_FLAGS, compile_c, dynamics_sources
 from helpers import chain_model, needs_cc
 
@@ -141,7 +141,7 @@ def test_generic_chain_derivatives_are_cloned_and_equal(tmp_path):
     cloned = set(re.findall(rf"\(VEX clone\) \*/\nint {model.name}_(\w+)\(", header))
     manifest = json.loads((gen / "manifest.json").read_text())
     big = {k for k, f in manifest["functions"].items()
-           if k not in COLD_FUNCTIONS and f["instructions"] >= VEX_INSTRUCTIONS}
+           if k not in COLD_FUNCTIONS and VEX_INSTRUCTIONS <= f["instructions"] <= VEX_INSTRUCTION_LIMIT}
     assert {"inverse_dynamics_derivatives", "forward_dynamics_derivatives"} <= big
     assert cloned == big
     if avx():
