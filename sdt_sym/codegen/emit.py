@@ -125,9 +125,10 @@ COLD_FUNCTIONS = ("coriolis_coefficients", "regressor", "motor_regressor", "base
 #: instruction cache is fetched anew at every call; a generic 7-DoF chain's derivatives (6287
 #: instructions, 77 KB of SSE2 code, 58 KB of VEX) run 2.3 times faster from the clone, its
 #: forward dynamics (2815 instructions, 32 KB) 1.04 times, within the noise.  Each clone adds its
-#: function's compile time again (GCC 12, -O3, a loaded 2-core machine): the 7-DoF chain's hot file
-#: took 23 s without its four clones and 38 s with them, a 12-DoF chain's 62 s without and 95 s with
-#: its five (107 s with its two largest functions cloned too, :data:`VEX_INSTRUCTION_LIMIT`).
+#: function's compile time again (GCC 12, -O3, load average 1.4 on 2 cores): the 7-DoF chain's hot
+#: file took 20 s without its four clones and 25 s with them (its whole library 22 s and 26 s), a
+#: 12-DoF chain's 46 s without and 64 s with its five (on a loaded machine 62 s, 95 s, and 107 s
+#: with its two largest functions cloned too, :data:`VEX_INSTRUCTION_LIMIT`).
 VEX_INSTRUCTIONS = 4000
 #: Nor does a function of more instructions than this get one (as :data:`sdt_sym.codegen.lanes.LANE_INSTRUCTION_LIMIT`
 #: for the lane kernels): the largest functions of long chains (a 12-DoF chain's forward dynamics
