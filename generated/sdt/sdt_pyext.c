@@ -9,9 +9,12 @@
 #include <Python.h>
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
+#include <limits.h>
 #include <math.h>
 #include <pthread.h>
 #include <sched.h>
+#include <signal.h>
+#include <stdatomic.h>
 #include <string.h>
 #include <unistd.h>
 #include "sdt_sim.h"
@@ -317,14 +320,33 @@ static const Desc DESC[] = {
 };
 
 /* ---------------------------------------------------------------- threads
- * A batch is split over up to Threads POSIX threads (set_batch_threads; default: the
- * processors this process may run on), each thread taking at least the function's
- * thread_min samples (BATCH_THREAD_SAMPLES: sdt_sym.codegen.emit.thread_samples, at least
- * BATCH_THREAD_MIN), in contiguous slices that are multiples of the lane width, with the
- * GIL released.  Every sample is computed by the same code whatever the split, so the
- * results are the same to the bit. */
+ * A batch of at least twice the function's thread_min samples (BATCH_THREAD_SAMPLES:
+ * sdt_sym.codegen.emit.thread_samples, at least BATCH_THREAD_MIN) is split over up to
+ * Threads threads (set_batch_threads; default: the processors this process may run on):
+ * the calling thread and the pool's workers, with the GIL released.
+ *
+ * Scheduling is dynamic: the batch is cut into chunks, multiples of the lane width
+ * (8), some CHUNKS_PER_THREAD a thread, and each thread takes the next chunk
+ * from an atomic counter until none is left, so a worker that starts late (a thread's
+ * start or an idle processor's wake-up takes from a few to hundreds of microseconds)
+ * takes fewer chunks instead of holding the caller up: the caller waits at most for the
+ * chunks the workers are running when it runs out.  Every sample is computed by the same
+ * code whatever the split, so the results are the same to the bit for any thread count;
+ * a failing chunk records its index, and the lowest is reported (the first failing
+ * sample in order is then found from its start).
+ *
+ * The workers (Threads - 1 of them) are created at the first split batch and kept: after
+ * a batch a worker spins for SPIN_NS, so that back-to-back calls (an MPC horizon, a
+ * sweep) find it awake, then sleeps on a condition variable.  They are stopped and joined
+ * when set_batch_threads changes the count and at interpreter exit; in a child process
+ * after fork, which has none of them, the pool starts empty and is rebuilt on demand.  One
+ * batch runs on the pool at a time: a batch called while another thread's holds it runs
+ * on its own calling thread. */
 #define BATCH_THREAD_MIN 1024
 #define MAX_THREADS 256
+#define CHUNKS_PER_THREAD 32
+#define CHUNK_MIN (16 * 8)
+#define SPIN_NS 200000L
 static int Threads = 0;   /* 0 until the first call: then the default */
 
 static int Default_threads(void) {
@@ -338,74 +360,217 @@ static int Default_threads(void) {
   }
 }
 
-typedef struct {
-  const Desc *d;
-  long start;
-  int count, rc;
-  const double **in;
-  double **out;
-} Job;
-
-static void *Run_job(void *p) {
-  Job *j = (Job *)p;
-  j->rc = j->d->batch(j->start, j->count, j->in, j->out);
-  return NULL;
+static long Now_ns(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return (long)t.tv_sec * 1000000000L + t.tv_nsec;
 }
 
-/* The batch over `threads` threads; returns the first failing slice's code (slices in
- * order) and that slice's start in *first.  Called without the GIL. */
-static int Run_batch(const Desc *d, int count, int threads, const double **in, double **out, long *first) {
-  Job job[MAX_THREADS];
+static void Relax(void) {
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_ia32_pause();
+#elif defined(__aarch64__)
+  __asm__ __volatile__("yield");
+#endif
+}
+
+static pthread_mutex_t Pool_busy = PTHREAD_MUTEX_INITIALIZER;   /* held by the batch that runs on the pool */
+static pthread_mutex_t Pool_mu = PTHREAD_MUTEX_INITIALIZER;     /* guards Pool up to `next` */
+static pthread_cond_t Pool_wake = PTHREAD_COND_INITIALIZER;     /* the workers wait here for a batch */
+static pthread_cond_t Pool_done = PTHREAD_COND_INITIALIZER;     /* the caller waits here for the workers' last chunks */
+static struct {
   pthread_t tid[MAX_THREADS];
-  int started[MAX_THREADS];
-  long slice, at = 0;
-  int t, n = threads;
-  if (n > count / d->thread_min) n = count / d->thread_min;
-  if (n < 2) {
-    *first = 0;
-    return d->batch(0, count, in, out);
-  }
-  slice = ((long)count + n - 1) / n;
-  slice = (slice + 8 - 1) / 8 * 8;
-  for (t = 0; t < n; ++t) {
-    job[t].d = d, job[t].in = in, job[t].out = out, job[t].rc = 0;
-    job[t].start = at < count ? at : count;
-    job[t].count = (int)(count - job[t].start < slice ? count - job[t].start : slice);
-    at += slice;
-  }
-  for (t = 1; t < n; ++t) started[t] = pthread_create(&tid[t], NULL, Run_job, &job[t]) == 0;
-  Run_job(&job[0]);
-  for (t = 1; t < n; ++t) {
-    if (started[t])
-      pthread_join(tid[t], NULL);
-    else
-      Run_job(&job[t]);                 /* no thread to be had: this one does it */
-  }
-  for (t = 0; t < n; ++t)
-    if (job[t].rc != 0) {
-      *first = job[t].start;
-      return job[t].rc;
+  int workers;                 /* started and not stopped */
+  int stop;                    /* set to stop the workers */
+  int sleepers;                /* workers waiting on `wake` */
+  int caller_sleeps;           /* the caller waits on `done` */
+  int open;                    /* the batch takes workers */
+  int seats;                   /* workers the batch still takes */
+  atomic_uint generation;      /* counts the batches (and stops): a worker spins on it */
+  unsigned born;               /* the generation a new worker starts from */
+  atomic_int users;            /* workers in the batch */
+  /* the batch: written under mu before `generation` moves, read by workers after entering */
+  const Desc *d;
+  const double **in;
+  double **out;
+  long count, chunk, chunks;
+  atomic_long next;            /* the next chunk to take */
+  atomic_llong fail;           /* (lowest failing chunk << 32) | its code; LLONG_MAX: none */
+} Pool;
+
+/* Takes chunks until none is left. */
+static void Pool_work(void) {
+  const Desc *d = Pool.d;
+  long k;
+  while ((k = atomic_fetch_add(&Pool.next, 1)) < Pool.chunks) {
+    const long start = k * Pool.chunk;
+    const long count = Pool.count - start < Pool.chunk ? Pool.count - start : Pool.chunk;
+    const int rc = d->batch(start, (int)count, Pool.in, Pool.out);
+    if (rc != 0) {
+      const long long mine = ((long long)k << 32) | (unsigned)rc;
+      long long seen = atomic_load(&Pool.fail);
+      while (mine < seen && !atomic_compare_exchange_weak(&Pool.fail, &seen, mine)) {
+      }
     }
+  }
+}
+
+static void *Pool_worker(void *unused) {
+  unsigned seen = Pool.born;                   /* so that it joins the batch it was made for */
+  (void)unused;
+  for (;;) {
+    const long until = Now_ns() + SPIN_NS;
+    int spins = 0;
+    while (atomic_load_explicit(&Pool.generation, memory_order_relaxed) == seen &&
+           ((++spins & 63) != 0 || Now_ns() < until))
+      Relax();
+    pthread_mutex_lock(&Pool_mu);
+    while (!Pool.stop && atomic_load(&Pool.generation) == seen) {
+      ++Pool.sleepers;
+      pthread_cond_wait(&Pool_wake, &Pool_mu);
+      --Pool.sleepers;
+    }
+    if (Pool.stop) {
+      pthread_mutex_unlock(&Pool_mu);
+      return NULL;
+    }
+    seen = atomic_load(&Pool.generation);
+    if (!Pool.open || Pool.seats == 0) {       /* too late for this batch, or not wanted */
+      pthread_mutex_unlock(&Pool_mu);
+      continue;
+    }
+    --Pool.seats;
+    atomic_fetch_add(&Pool.users, 1);
+    pthread_mutex_unlock(&Pool_mu);
+    Pool_work();
+    pthread_mutex_lock(&Pool_mu);
+    if (atomic_fetch_sub(&Pool.users, 1) == 1 && Pool.caller_sleeps) pthread_cond_signal(&Pool_done);
+    pthread_mutex_unlock(&Pool_mu);
+  }
+}
+
+/* Stops and joins the workers (called holding busy, or at exit). */
+static void Pool_stop(void) {
+  int t, n;
+  pthread_mutex_lock(&Pool_mu);
+  n = Pool.workers;
+  Pool.stop = 1;
+  atomic_fetch_add(&Pool.generation, 1);       /* the spinning ones look up */
+  pthread_cond_broadcast(&Pool_wake);
+  pthread_mutex_unlock(&Pool_mu);
+  for (t = 0; t < n; ++t) pthread_join(Pool.tid[t], NULL);
+  pthread_mutex_lock(&Pool_mu);
+  Pool.workers = 0;
+  Pool.stop = 0;
+  pthread_mutex_unlock(&Pool_mu);
+}
+
+static void Pool_at_exit(void) {
+  if (pthread_mutex_trylock(&Pool_busy) == 0) {   /* else a batch of a daemon thread runs: leave it */
+    Pool_stop();
+    pthread_mutex_unlock(&Pool_busy);
+  }
+}
+
+/* fork: the child has only the forking thread, so none of the workers; mu is held across
+ * the fork so the pool's state is whole in the child, which starts an empty pool. */
+static void Pool_prepare(void) { pthread_mutex_lock(&Pool_mu); }
+static void Pool_parent(void) { pthread_mutex_unlock(&Pool_mu); }
+static void Pool_child(void) {
+  pthread_mutex_init(&Pool_busy, NULL);
+  pthread_mutex_init(&Pool_mu, NULL);
+  pthread_cond_init(&Pool_wake, NULL);
+  pthread_cond_init(&Pool_done, NULL);
+  Pool.workers = Pool.stop = Pool.sleepers = Pool.caller_sleeps = Pool.open = Pool.seats = 0;
+  atomic_store(&Pool.users, 0);
+}
+
+/* The batch over up to `threads` threads; returns the first failing chunk's code (chunks
+ * in order) and that chunk's start in *first.  Called without the GIL. */
+static int Run_batch(const Desc *d, int count, int threads, const double **in, double **out, long *first) {
+  int n = threads, rc = 0;
+  long long fail;
   *first = 0;
-  return 0;
+  if (n > count / d->thread_min) n = count / d->thread_min;
+  if (n < 2 || pthread_mutex_trylock(&Pool_busy) != 0) return d->batch(0, count, in, out);
+  if (Pool.workers < n - 1) {                   /* the pool grows to the threads asked for */
+    sigset_t all, old;
+    sigfillset(&all);                            /* signals are the interpreter's main thread's */
+    pthread_sigmask(SIG_SETMASK, &all, &old);
+    Pool.born = atomic_load(&Pool.generation);
+    while (Pool.workers < n - 1 && pthread_create(&Pool.tid[Pool.workers], NULL, Pool_worker, NULL) == 0)
+      ++Pool.workers;
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+  }
+  if (n > Pool.workers + 1) n = Pool.workers + 1;
+  if (Pool.workers == 0) {
+    pthread_mutex_unlock(&Pool_busy);
+    return d->batch(0, count, in, out);          /* no thread to be had: this one does it */
+  }
+  pthread_mutex_lock(&Pool_mu);
+  Pool.d = d, Pool.in = in, Pool.out = out, Pool.count = count;
+  Pool.chunk = ((long)count / ((long)n * CHUNKS_PER_THREAD) + 8 - 1) / 8 * 8;
+  if (Pool.chunk < CHUNK_MIN) Pool.chunk = CHUNK_MIN;
+  Pool.chunks = (count + Pool.chunk - 1) / Pool.chunk;
+  atomic_store(&Pool.next, 0);
+  atomic_store(&Pool.fail, LLONG_MAX);
+  Pool.seats = n - 1;
+  Pool.open = 1;
+  atomic_fetch_add(&Pool.generation, 1);
+  if (Pool.sleepers) pthread_cond_broadcast(&Pool_wake);
+  pthread_mutex_unlock(&Pool_mu);
+  Pool_work();
+  pthread_mutex_lock(&Pool_mu);
+  Pool.open = 0;                                 /* from here no worker enters */
+  pthread_mutex_unlock(&Pool_mu);
+  {
+    const long until = Now_ns() + SPIN_NS / 4;
+    int spins = 0;
+    while (atomic_load(&Pool.users) != 0 && ((++spins & 63) != 0 || Now_ns() < until)) Relax();
+  }
+  pthread_mutex_lock(&Pool_mu);
+  while (atomic_load(&Pool.users) != 0) {
+    Pool.caller_sleeps = 1;
+    pthread_cond_wait(&Pool_done, &Pool_mu);
+  }
+  Pool.caller_sleeps = 0;
+  pthread_mutex_unlock(&Pool_mu);
+  fail = atomic_load(&Pool.fail);
+  if (fail != LLONG_MAX) {
+    *first = (long)(fail >> 32) * Pool.chunk;
+    rc = (int)(unsigned)(fail & 0xffffffffLL);
+  }
+  pthread_mutex_unlock(&Pool_busy);
+  return rc;
 }
 
 static PyObject *Method_set_batch_threads(PyObject *self, PyObject *arg) {
   long n;
+  int want;
   const int old = Threads ? Threads : Default_threads();
   (void)self;
   if (arg == Py_None) {
-    Threads = Default_threads();
-    return PyLong_FromLong(old);
+    want = Default_threads();
+  } else {
+    n = PyLong_AsLong(arg);
+    if (n == -1 && PyErr_Occurred()) return NULL;
+    if (PyBool_Check(arg) || n < 1 || n > MAX_THREADS) {
+      PyErr_Format(PyExc_ValueError, "sdt.set_batch_threads: the count must be an integer from 1 to %d (or None, the default), not %R",
+                   MAX_THREADS, arg);
+      return NULL;
+    }
+    want = (int)n;
   }
-  n = PyLong_AsLong(arg);
-  if (n == -1 && PyErr_Occurred()) return NULL;
-  if (PyBool_Check(arg) || n < 1 || n > MAX_THREADS) {
-    PyErr_Format(PyExc_ValueError, "sdt.set_batch_threads: the count must be an integer from 1 to %d (or None, the default), not %R",
-                 MAX_THREADS, arg);
-    return NULL;
+  if (want != old) {            /* the workers of the old count go (a batch in another thread ends first) */
+    Py_BEGIN_ALLOW_THREADS
+    pthread_mutex_lock(&Pool_busy);
+    Pool_stop();
+    Threads = want;
+    pthread_mutex_unlock(&Pool_busy);
+    Py_END_ALLOW_THREADS
+  } else {
+    Threads = want;
   }
-  Threads = (int)n;
   return PyLong_FromLong(old);
 }
 
@@ -480,20 +645,25 @@ static void Error(const Desc *d, int rc, int batched, int where, const double **
   Py_ssize_t k;
   int i;
   if (rc == SDT_ERR_NOT_FINITE) {       /* name the first element that is not finite */
-    for (i = 0; i < d->n_in; ++i)
-      for (k = 0; k < count * d->in_size[i]; ++k) {
-        const double x = pin[i][k];
-        if (!isfinite(x)) {
-          const char *what = isnan(x) ? "nan" : (x > 0 ? "inf" : "-inf");
-          if (batched)
-            PyErr_Format(PyExc_ValueError, "sdt.%s: %s[%zd, %zd] is not finite (%s)", d->name,
-                         d->in_names[i], k / d->in_size[i], k % d->in_size[i], what);
-          else
-            PyErr_Format(PyExc_ValueError, "sdt.%s: %s[%zd] is not finite (%s)", d->name,
-                         d->in_names[i], k, what);
-          return;
+    /* of the first failing sample in order (`where`), else the first in the batch */
+    Py_ssize_t lo = 0, hi = count;
+    int pass;
+    if (batched && where >= 0 && where < count) lo = where, hi = (Py_ssize_t)where + 1;
+    for (pass = 0; pass < 2; ++pass, lo = 0, hi = count)
+      for (i = 0; i < d->n_in; ++i)
+        for (k = lo * d->in_size[i]; k < hi * d->in_size[i]; ++k) {
+          const double x = pin[i][k];
+          if (!isfinite(x)) {
+            const char *what = isnan(x) ? "nan" : (x > 0 ? "inf" : "-inf");
+            if (batched)
+              PyErr_Format(PyExc_ValueError, "sdt.%s: %s[%zd, %zd] is not finite (%s)", d->name,
+                           d->in_names[i], k / d->in_size[i], k % d->in_size[i], what);
+            else
+              PyErr_Format(PyExc_ValueError, "sdt.%s: %s[%zd] is not finite (%s)", d->name,
+                           d->in_names[i], k, what);
+            return;
+          }
         }
-      }
   }
   if (rc == SDT_ERR_NOT_POSITIVE_DEFINITE) {
     if (batched)
@@ -1195,6 +1365,18 @@ PyMODINIT_FUNC PyInit__sdt_ext(void) {
   import_array();
   m = PyModule_Create(&Moddef);
   if (!m) return NULL;
+  {
+    static int hooked = 0;                /* the batch threads' pool: gone in a fork's child, stopped at exit */
+    if (!hooked) {
+      if (pthread_atfork(Pool_prepare, Pool_parent, Pool_child) != 0) {
+        Py_DECREF(m);
+        PyErr_SetString(PyExc_RuntimeError, "sdt: pthread_atfork failed");
+        return NULL;
+      }
+      (void)Py_AtExit(Pool_at_exit);      /* past 32 hooks the workers end with the process */
+      hooked = 1;
+    }
+  }
   {
     /* the C enums' values, which the loader checks against sdt_sym.model.options */
     PyObject *ff = Py_BuildValue("{sisisi}", "NONE", SDT_FF_NONE, "LOAD_TORQUE", SDT_FF_LOAD_TORQUE, "INVERSE_DYNAMICS", SDT_FF_INVERSE_DYNAMICS);
