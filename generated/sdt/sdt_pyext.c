@@ -338,7 +338,7 @@ static const Desc DESC[] = {
  * The workers (Threads - 1 of them) are created at the first split batch and kept: after
  * a batch a worker spins for SPIN_NS, so that back-to-back calls (an MPC horizon, a
  * sweep) find it awake, then sleeps on a condition variable.  They are stopped and joined
- * when set_batch_threads changes the count and at interpreter exit; in a child process
+ * when set_batch_threads lowers the count below theirs and at interpreter exit; in a child process
  * after fork, which has none of them, the pool starts empty and is rebuilt on demand.  One
  * batch runs on the pool at a time: a batch called while another thread's holds it runs
  * on its own calling thread. */
@@ -561,16 +561,14 @@ static PyObject *Method_set_batch_threads(PyObject *self, PyObject *arg) {
     }
     want = (int)n;
   }
-  if (want != old) {            /* the workers of the old count go (a batch in another thread ends first) */
-    Py_BEGIN_ALLOW_THREADS
-    pthread_mutex_lock(&Pool_busy);
-    Pool_stop();
-    Threads = want;
-    pthread_mutex_unlock(&Pool_busy);
-    Py_END_ALLOW_THREADS
-  } else {
-    Threads = want;
-  }
+  /* fewer threads than the pool has: its workers go (after a batch that another thread runs
+   * on it); more: the pool grows at the next split batch */
+  Py_BEGIN_ALLOW_THREADS
+  pthread_mutex_lock(&Pool_busy);
+  if (want < Pool.workers + 1) Pool_stop();
+  Threads = want;
+  pthread_mutex_unlock(&Pool_busy);
+  Py_END_ALLOW_THREADS
   return PyLong_FromLong(old);
 }
 
