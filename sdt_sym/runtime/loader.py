@@ -287,15 +287,27 @@ class GeneratedDynamics:
     def set_batch_threads(self, n: int | None) -> int:
         """Set how many threads a batch call is split over, and return the previous count.
 
-        A batch is split only when each thread gets at least the function's
-        ``extension.BATCH_THREAD_SAMPLES[name]`` samples (``sdt_sym.codegen.emit.thread_samples``:
-        some 200 us of work, at least 1024 samples).
-
         ``n`` from 1 to 256, or None for the default: the processors this process may run
         on.  The setting belongs to the model's compiled extension, so it holds for every
-        :class:`GeneratedDynamics` of that library in the process.  Each thread runs a
-        contiguous slice of the batch with the GIL released; the results are the same to
-        the bit for any count.  The CasADi fallback has no threads and ignores it (returns 1).
+        :class:`GeneratedDynamics` of that library in the process.
+
+        A batch is split only from twice the function's ``extension.BATCH_THREAD_SAMPLES[name]``
+        samples (``sdt_sym.codegen.emit.thread_samples``: some BATCH_THREAD_US of one-thread
+        work), over at most one thread per such share.  The threads are the calling one and
+        ``n - 1`` workers of a pool that the extension creates at the first split batch and
+        keeps: the batch is cut into chunks (multiples of the lane width, some 32 a thread) that
+        each thread takes from a shared counter until none is left, with the GIL released, so a
+        worker that starts late takes fewer chunks instead of holding the call up.  After a
+        batch a worker spins for 0.2 ms, so that back-to-back calls (an MPC horizon, a sweep)
+        find it awake, then sleeps until the next.  The results are the same to the bit for
+        any count, and an error names the first failing sample in order, whichever thread met
+        it.
+
+        Lowering the count below the pool's stops its extra workers (after a batch another
+        thread runs on the pool); the workers stop at interpreter exit too, and a child
+        process after ``fork`` starts with an empty pool of its own.  One batch at a time
+        runs on the pool: a batch called from another Python thread meanwhile runs on its own
+        thread.  The CasADi fallback has no threads and ignores it (returns 1).
         """
         if self.extension is None:
             if n is not None and (isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 256):

@@ -95,22 +95,39 @@ def test_an_error_names_the_first_failing_sample_in_order(sdt, threads):
     np.testing.assert_array_equal(sdt.forward_dynamics(q, qd, tau), sdt.forward_dynamics(q, qd, tau))
 
 
+def _threads() -> int:
+    return len(os.listdir("/proc/self/task"))
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="counts the process's threads in /proc")
 def test_set_batch_threads_after_a_call_stops_and_restarts_the_workers(sdt):
     """Threaded calls between changes of the count (up, down, to one, back to the
-    default): each returns the previous count and the results stay the same bits."""
+    default): each returns the previous count, the results stay the same bits, and the
+    process has the pool's workers it should (counted in /proc/self/task): none before the
+    first split batch and after a change to one thread, threads - 1 once a batch that
+    many threads split ran, the extra ones gone when the count drops."""
     key = "inverse_dynamics"
     count = _split_size(sdt, key, 4, 77)
     rng = np.random.default_rng(4)
     q, qd, qdd = (rng.uniform(-1, 1, (count, 4)) for _ in range(3))
     sdt.set_batch_threads(1)
+    base = _threads()                      # the pool is empty at one thread
     ref = sdt.inverse_dynamics(q, qd, qdd)
+    assert _threads() == base
     previous = 1
+    default = len(os.sched_getaffinity(0))
+    workers = 0
     for threads in (2, 4, 3, 1, None, 2, 2):
         assert sdt.set_batch_threads(threads) == previous
         previous = sdt.batch_threads()
-        assert previous == (threads if threads is not None else len(os.sched_getaffinity(0)))
+        assert previous == (threads if threads is not None else default)
+        if previous < workers + 1:
+            workers = 0                    # stopped; rebuilt at the next split batch
+        assert _threads() == base + workers, (threads, workers)
         for _ in range(3):
             np.testing.assert_array_equal(sdt.inverse_dynamics(q, qd, qdd), ref)
+        workers = max(workers, min(previous, 4) - 1)
+        assert _threads() == base + workers, (threads, workers)
 
 
 def test_concurrent_callers_share_the_pool_and_get_their_own_results(sdt):
