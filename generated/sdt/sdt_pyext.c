@@ -398,6 +398,27 @@ static struct {
   atomic_llong fail;           /* (lowest failing chunk << 32) | its code; LLONG_MAX: none */
 } Pool;
 
+/* Keeps the workers off the calling thread's processor (Linux).  Without it a worker woken
+ * from its sleep is put on the waker's processor when the others idle (a KVM guest counts
+ * a halted virtual processor as preempted, not as idle), where it takes turns with the
+ * caller instead of running beside it: 200 of 200 wake-ups after 2 ms of sleep on the 2
+ * virtual processors this was measured on, a split call 0.6 to 0.9 times as fast as one
+ * thread.  Set again only when the caller is on another processor than at the last batch. */
+static int Pool_excluded = -1;   /* the processor the workers are kept off; -1: none yet */
+static void Pool_place(void) {
+#if defined(__linux__) && defined(CPU_COUNT)
+  cpu_set_t set;
+  int t;
+  const int cpu = sched_getcpu();
+  if (cpu < 0 || cpu == Pool_excluded || cpu >= CPU_SETSIZE) return;
+  if (pthread_getaffinity_np(pthread_self(), sizeof set, &set) != 0) return;
+  CPU_CLR(cpu, &set);
+  if (CPU_COUNT(&set) == 0) return;        /* the caller may run on one processor only: leave them */
+  for (t = 0; t < Pool.workers; ++t) (void)pthread_setaffinity_np(Pool.tid[t], sizeof set, &set);
+  Pool_excluded = cpu;
+#endif
+}
+
 /* Takes chunks until none is left. */
 static void Pool_work(void) {
   const Desc *d = Pool.d;
@@ -463,6 +484,7 @@ static void Pool_stop(void) {
   Pool.workers = 0;
   Pool.stop = 0;
   pthread_mutex_unlock(&Pool_mu);
+  Pool_excluded = -1;
 }
 
 static void Pool_at_exit(void) {
@@ -482,6 +504,7 @@ static void Pool_child(void) {
   pthread_cond_init(&Pool_wake, NULL);
   pthread_cond_init(&Pool_done, NULL);
   Pool.workers = Pool.stop = Pool.sleepers = Pool.caller_sleeps = Pool.open = Pool.seats = 0;
+  Pool_excluded = -1;
   atomic_store(&Pool.users, 0);
 }
 
@@ -501,12 +524,14 @@ static int Run_batch(const Desc *d, int count, int threads, const double **in, d
     while (Pool.workers < n - 1 && pthread_create(&Pool.tid[Pool.workers], NULL, Pool_worker, NULL) == 0)
       ++Pool.workers;
     pthread_sigmask(SIG_SETMASK, &old, NULL);
+    Pool_excluded = -1;                          /* the new ones run where the caller may */
   }
   if (n > Pool.workers + 1) n = Pool.workers + 1;
   if (Pool.workers == 0) {
     pthread_mutex_unlock(&Pool_busy);
     return d->batch(0, count, in, out);          /* no thread to be had: this one does it */
   }
+  Pool_place();
   pthread_mutex_lock(&Pool_mu);
   Pool.d = d, Pool.in = in, Pool.out = out, Pool.count = count;
   Pool.chunk = ((long)count / ((long)n * CHUNKS_PER_THREAD) + 8 - 1) / 8 * 8;
