@@ -346,13 +346,14 @@ static const Desc DESC[] = {
 #define MAX_THREADS 256
 #define CHUNKS_PER_THREAD 32
 #define CHUNK_MIN (16 * 8)
-#define SPIN_NS 200000L
+#define SPIN_NS 200000LL
 static int Threads = 0;   /* 0 until the first call: then the default */
 
 static int Default_threads(void) {
 #ifdef CPU_COUNT
   cpu_set_t set;
-  if (sched_getaffinity(0, sizeof set, &set) == 0 && CPU_COUNT(&set) > 0) return CPU_COUNT(&set);
+  if (sched_getaffinity(0, sizeof set, &set) == 0 && CPU_COUNT(&set) > 0)
+    return CPU_COUNT(&set) > MAX_THREADS ? MAX_THREADS : CPU_COUNT(&set);
 #endif
   {
     const long n = sysconf(_SC_NPROCESSORS_ONLN);
@@ -360,10 +361,10 @@ static int Default_threads(void) {
   }
 }
 
-static long Now_ns(void) {
+static long long Now_ns(void) {
   struct timespec t;
   clock_gettime(CLOCK_MONOTONIC, &t);
-  return (long)t.tv_sec * 1000000000L + t.tv_nsec;
+  return (long long)t.tv_sec * 1000000000LL + t.tv_nsec;
 }
 
 static void Relax(void) {
@@ -440,11 +441,13 @@ static void *Pool_worker(void *unused) {
   unsigned seen = Pool.born;                   /* so that it joins the batch it was made for */
   (void)unused;
   for (;;) {
-    const long until = Now_ns() + SPIN_NS;
+    const long long until = Now_ns() + SPIN_NS;
     int spins = 0;
     while (atomic_load_explicit(&Pool.generation, memory_order_relaxed) == seen &&
-           ((++spins & 63) != 0 || Now_ns() < until))
+           ((++spins & 63) != 0 || Now_ns() < until)) {
       Relax();
+      if ((spins & 255) == 0) sched_yield();  /* other work on this processor goes first */
+    }
     pthread_mutex_lock(&Pool_mu);
     while (!Pool.stop && atomic_load(&Pool.generation) == seen) {
       ++Pool.sleepers;
@@ -549,7 +552,7 @@ static int Run_batch(const Desc *d, int count, int threads, const double **in, d
   Pool.open = 0;                                 /* from here no worker enters */
   pthread_mutex_unlock(&Pool_mu);
   {
-    const long until = Now_ns() + SPIN_NS / 4;
+    const long long until = Now_ns() + SPIN_NS / 4;
     int spins = 0;
     while (atomic_load(&Pool.users) != 0 && ((++spins & 63) != 0 || Now_ns() < until)) Relax();
   }
