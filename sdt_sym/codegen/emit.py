@@ -11,6 +11,7 @@ import difflib
 import hashlib
 import importlib.util
 import json
+import math
 import os
 import re
 import shutil
@@ -153,7 +154,7 @@ class CFunction:
     doc: str
     n_pivots: int                 # L D L^T pivots after the outputs, checked in C (0: none)
     lanes: str = ""               # its lane kernel's C name (sdt_sym.codegen.lanes), "" when it has none
-    thread_min: int = 0           # fewest samples a thread of the extension's batch takes (thread_samples)
+    thread_min: int = 0           # a thread's share of the extension's batch (thread_samples): split from twice it
 
 
 #: Suffixes CasADi's code generator appends to a function's name for its helpers.
@@ -199,7 +200,8 @@ def c_functions(model: RobotModel, specs: list[FunctionSpec]) -> list[CFunction]
             out_sizes=out_sizes, out_shapes=tuple(shape for _, shape in s.outputs),
             sz_arg=max(1, int(c.sz_arg())), sz_res=max(1, int(c.sz_res())),
             sz_iw=max(1, int(c.sz_iw())), sz_w=max(1, int(c.sz_w())), doc=s.doc, n_pivots=s.n_pivots,
-            lanes=lane_name(c) if lanes_supported(c) else "", thread_min=thread_samples(c.n_instructions())))
+            lanes=lane_name(c) if lanes_supported(c) else "",
+            thread_min=thread_samples(c.n_instructions(), int(c.numel_in()) + int(c.numel_out()))))
     return out
 
 
@@ -288,21 +290,36 @@ def generated_names(model_name: str) -> frozenset[str]:
     return frozenset([f"{model_name}_{sfx}" for sfx in GENERATED_SUFFIXES] + ["equations.md", "manifest.json"])
 
 
-#: Fewest samples a thread of the extension's batch calls takes, whatever the function
-#: (``BATCH_THREAD_MIN`` of the extension).
+#: Fewest samples a thread's share of the extension's batch calls holds, whatever the
+#: function (``BATCH_THREAD_MIN`` of the extension): a batch of fewer than twice that runs
+#: on the calling thread alone.
 BATCH_THREAD_MIN = 1024
-#: Work a thread takes at least, in samples times the function's instructions: about
-#: 200 us in lanes (0.04 to 0.08 ns an instruction a sample, benchmarks/batch_results.md),
-#: against some 30 us to start and join a thread on an idle machine, and a scheduler's
-#: time slice to wait for one on a loaded machine, where a split of short work loses.
-BATCH_THREAD_WORK = 2_500_000
+#: One-thread work, in nanoseconds, from which a batch is split over two threads (the
+#: extension's pool, ``pyext.c.j2`` section "threads").  Measured on a 2-vCPU KVM guest with
+#: the SDT's inverse dynamics, mass matrix and forward dynamics (``benchmarks/batch.py``'s
+#: ``thread_speedup``, split forced from 512 samples, the share 256): back to back, two threads beat one
+#: from 1024 samples (12 to 18 us, 1.2 to 1.7 times); with 2 ms of sleep before each call
+#: (the worker asleep, woken 20 to 60 us late) they lose up to 4096 samples (0.6 to 0.9
+#: times one thread's speed) and break even at 8192 (70 to 140 us, 0.95 to 1.15), so the
+#: split starts past that.
+BATCH_SPLIT_NS = 140_000
+#: The estimated one-thread cost of a batch sample in the lane kernels: nanoseconds per
+#: instruction of the function and per float64 read or written (least squares over the
+#: six functions of ``benchmarks/batch_results.md``, inverse dynamics, mass matrix and
+#: forward dynamics of the SDT and a generic 7-DoF chain: within 0.69 to 1.05 of the
+#: measured time, the 0.69 the SDT's forward dynamics, which is then split later).
+BATCH_NS_PER_INSTRUCTION = 0.031
+BATCH_NS_PER_DOUBLE = 0.39
 
 
-def thread_samples(instructions: int) -> int:
-    """Fewest samples a thread of a function of ``instructions`` instructions takes:
-    :data:`BATCH_THREAD_WORK` / instructions, at least :data:`BATCH_THREAD_MIN`; a batch of
-    fewer than twice that runs on the calling thread alone."""
-    return max(BATCH_THREAD_MIN, -(-BATCH_THREAD_WORK // max(1, int(instructions))))
+def thread_samples(instructions: int, doubles: int = 0) -> int:
+    """A thread's share of a batch of a function of ``instructions`` instructions that reads
+    and writes ``doubles`` float64 a sample: half of :data:`BATCH_SPLIT_NS` of estimated work
+    (:data:`BATCH_NS_PER_INSTRUCTION`, :data:`BATCH_NS_PER_DOUBLE`), at least
+    :data:`BATCH_THREAD_MIN`.  A batch is split from twice that, over at most one thread per
+    share."""
+    ns = BATCH_NS_PER_INSTRUCTION * max(1, int(instructions)) + BATCH_NS_PER_DOUBLE * max(0, int(doubles))
+    return max(BATCH_THREAD_MIN, math.ceil(BATCH_SPLIT_NS / 2 / ns))
 
 
 #: The arguments of the extension's ``simulate``, in order: (keyword, PyArg_ParseTupleAndKeywords format
