@@ -337,7 +337,8 @@ static const Desc DESC[] = {
  *
  * The workers (Threads - 1 of them) are created at the first split batch and kept: after
  * a batch a worker spins for SPIN_NS, so that back-to-back calls (an MPC horizon, a
- * sweep) find it awake, then sleeps on a condition variable.  They are stopped and joined
+ * sweep) find it awake, then sleeps on a condition variable; the workers are kept off the
+ * caller's processor (Pool_place).  They are stopped and joined
  * when set_batch_threads lowers the count below theirs and at interpreter exit; in a child process
  * after fork, which has none of them, the pool starts empty and is rebuilt on demand.  One
  * batch runs on the pool at a time: a batch called while another thread's holds it runs

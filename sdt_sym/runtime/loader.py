@@ -292,8 +292,8 @@ class GeneratedDynamics:
         :class:`GeneratedDynamics` of that library in the process.
 
         A batch is split only from twice the function's ``extension.BATCH_THREAD_SAMPLES[name]``
-        samples (``sdt_sym.codegen.emit.thread_samples``: some BATCH_THREAD_US of one-thread
-        work), over at most one thread per such share.  The threads are the calling one and
+        samples (``sdt_sym.codegen.emit.thread_samples``: some 140 us of estimated one-thread
+        work, at least 2048 samples), over at most one thread per such share.  The threads are the calling one and
         ``n - 1`` workers of a pool that the extension creates at the first split batch and
         keeps: the batch is cut into chunks (multiples of the lane width, some 32 a thread) that
         each thread takes from a shared counter until none is left, with the GIL released, so a
