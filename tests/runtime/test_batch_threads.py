@@ -230,3 +230,35 @@ print("ok", r.shape[0])
         assert out.returncode == 0, (mode, out.stderr[-2000:])
         assert out.stdout.split()[0] == "ok", mode
         assert time.monotonic() - t0 < 30, mode
+
+
+def _allowed(tid: str) -> set[int]:
+    """The processors a thread of this process may run on, from /proc (Cpus_allowed_list)."""
+    for line in Path(f"/proc/self/task/{tid}/status").read_text().splitlines():
+        if line.startswith("Cpus_allowed_list:"):
+            cpus = set()
+            for part in line.split(":", 1)[1].strip().split(","):
+                lo, _, hi = part.partition("-")
+                cpus.update(range(int(lo), int(hi or lo) + 1))
+            return cpus
+    raise AssertionError("no Cpus_allowed_list")
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task") or len(os.sched_getaffinity(0)) < 2,
+                    reason="reads thread affinities in /proc, needs two processors")
+def test_the_worker_is_kept_off_the_callers_processor(sdt):
+    """After a split batch the pool's worker may run on every processor the caller may
+    except one of them (the caller's at that batch), so a worker woken from sleep does not
+    take turns with the caller on its processor."""
+    key = "inverse_dynamics"
+    count = _split_size(sdt, key, 2, 3)
+    q = np.random.default_rng(12).uniform(-1, 1, (count, 4))
+    sdt.set_batch_threads(1)
+    before = set(os.listdir("/proc/self/task"))
+    sdt.set_batch_threads(2)
+    sdt.inverse_dynamics(q, q, q)
+    new = set(os.listdir("/proc/self/task")) - before
+    assert len(new) == 1
+    caller = os.sched_getaffinity(0)
+    worker = _allowed(new.pop())
+    assert worker < caller and len(caller - worker) == 1, (worker, caller)
