@@ -185,10 +185,16 @@ class CasadiFunctions:
                     raise ValueError(f"{model}.{key}: {nm} must have shape ({m},) or (N, {m}), got {a.shape}")
                 if (a.ndim == 2) != batched or (batched and a.shape[0] != arrs[0].shape[0]):
                     raise ValueError(f"{model}.{key}: {nm} does not match {in_names[0]} in shape")
-                bad = np.argwhere(~np.isfinite(a))
-                if bad.size:
-                    idx = ", ".join(str(int(i)) for i in bad[0])
-                    raise ValueError(f"{model}.{key}: {nm}[{idx}] is not finite ({a[tuple(bad[0])]})")
+            # the first element not finite of the first sample that has one (the extension's rule)
+            rows = [np.flatnonzero(~np.isfinite(a).reshape(-1, a.shape[-1]).all(axis=1)) for a in arrs]
+            if any(r.size for r in rows):
+                first = min(int(r[0]) for r in rows if r.size)
+                for nm, a in zip(in_names, arrs):
+                    row = a.reshape(-1, a.shape[-1])[first]
+                    bad = np.flatnonzero(~np.isfinite(row))
+                    if bad.size:
+                        idx = f"{first}, {int(bad[0])}" if batched else f"{int(bad[0])}"
+                        raise ValueError(f"{model}.{key}: {nm}[{idx}] is not finite ({row[bad[0]]})")
             if batched:
                 N = arrs[0].shape[0]
                 res = f.map(N)(*[a.T for a in arrs])

@@ -262,3 +262,18 @@ def test_the_worker_is_kept_off_the_callers_processor(sdt):
     caller = os.sched_getaffinity(0)
     worker = _allowed(new.pop())
     assert worker < caller and len(caller - worker) == 1, (worker, caller)
+
+
+def test_the_casadi_fallback_names_the_same_first_failing_sample(sdt):
+    """The fallback (no compiled extension) names the same element as the extension: the
+    first element not finite of the first sample that has one, not the first in the
+    argument order."""
+    cs = load_dynamics("sdt", backend="casadi")
+    rng = np.random.default_rng(13)
+    q, qd, tau = (rng.uniform(-1, 1, (30, 4)) for _ in range(3))
+    q[20, 0], qd[7, 3], qd[7, 1], tau[25, 2] = np.inf, -np.inf, np.nan, np.nan
+    for d in (sdt, cs):
+        with pytest.raises(ValueError, match=r"^sdt\.forward_dynamics: qd\[7, 1\] is not finite \(nan\)$"):
+            d.forward_dynamics(q, qd, tau)
+        with pytest.raises(ValueError, match=r"^sdt\.forward_dynamics: q\[0\] is not finite \(inf\)$"):
+            d.forward_dynamics(q[20], qd[7], tau[25])
