@@ -352,6 +352,8 @@ def main(argv=None) -> int:
             py = measure_python(dyn, data, repeats)
             th = measure_threads(dyn, data, repeats)
             share = {f: dyn.extension.BATCH_THREAD_SAMPLES[f] for f in FUNCTIONS}
+            th["output"] = {f: BIG * 8 * sum(int(np.prod(s)) for s in dyn.manifest["functions"][f]["outputs"].values())
+                            for f in FUNCTIONS}
             rows.append((label, c, py, th, share))
     load1 = os.getloadavg()[0]
     cmd = "python -m benchmarks.batch" + (" --quick" if args.quick else "")
@@ -387,16 +389,18 @@ def main(argv=None) -> int:
               "extension splits over two threads (twice `BATCH_THREAD_SAMPLES[function]`), below which both "
               f"settings run the same code; `CPU time, {BIG}`: from the C executable, a {BIG}-state batch's CPU "
               "time on one thread over the larger of the two threads' CPU times (`CLOCK_THREAD_CPUTIME_ID`) when "
-              "it is split in two halves: how well the work itself splits, what two free cores would give.", "",
+              "it is split in two halves: how well the work itself splits, what two free cores would give; "
+              f"`output, {BIG}`: the bytes of the call's new output array (past 32 MiB glibc maps each one afresh, and "
+              "the threads' first writes fault in and zero its pages, work of the kernel that splits less well).", "",
               f"| chain | function | split from | 1 thread, {BIG} | speed-up, {MEDIUM} | speed-up, {BIG} | "
-              f"speed-up, {MEDIUM}, {GAP * 1e3:g} ms apart | CPU time, {BIG} |",
-              "|---|---|---|---|---|---|---|---|"]
+              f"speed-up, {MEDIUM}, {GAP * 1e3:g} ms apart | CPU time, {BIG} | output, {BIG} |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for label, c, _, th, share in rows:
         for f in FUNCTIONS:
             r = th[f]
             lines.append(f"| {label} | {f} | {2 * share[f]} | {r['big']['one'] / BIG * 1e9:.1f} ns | "
                          f"{r['medium']['speedup']:.2f} | {r['big']['speedup']:.2f} | {r['gap']['speedup']:.2f} | "
-                         f"{c[f]['cpu_speedup']:.2f} |")
+                         f"{c[f]['cpu_speedup']:.2f} | {th['output'][f] / 2**20:.1f} MiB |")
     lines += ["", "## Thread start latency", "",
               f"From a C program: {int(len(lat) / 9)} samples of each, after each kind of pause of the calling "
               "thread (busy, or asleep in `nanosleep`), in microseconds (`CLOCK_MONOTONIC`): the start of a "
