@@ -327,7 +327,8 @@ static const Desc DESC[] = {
  *
  * Scheduling is dynamic: the batch is cut into chunks, multiples of the lane width
  * (8), some CHUNKS_PER_THREAD a thread, and each thread takes the next chunk
- * from an atomic counter until none is left, so a worker that starts late (a thread's
+ * from an atomic pair of counters until none is left (the caller from the front, the
+ * workers from the back: Pool_take), so a worker that starts late (a thread's
  * start or an idle processor's wake-up takes from a few to hundreds of microseconds)
  * takes fewer chunks instead of holding the caller up: the caller waits at most for the
  * chunks the workers are running when it runs out.  Every sample is computed by the same
@@ -377,7 +378,7 @@ static void Relax(void) {
 }
 
 static pthread_mutex_t Pool_busy = PTHREAD_MUTEX_INITIALIZER;   /* held by the batch that runs on the pool */
-static pthread_mutex_t Pool_mu = PTHREAD_MUTEX_INITIALIZER;     /* guards Pool up to `next` */
+static pthread_mutex_t Pool_mu = PTHREAD_MUTEX_INITIALIZER;     /* guards Pool up to `ends` */
 static pthread_cond_t Pool_wake = PTHREAD_COND_INITIALIZER;     /* the workers wait here for a batch */
 static pthread_cond_t Pool_done = PTHREAD_COND_INITIALIZER;     /* the caller waits here for the workers' last chunks */
 static struct {
@@ -396,7 +397,7 @@ static struct {
   const double **in;
   double **out;
   long count, chunk, chunks;
-  atomic_long next;            /* the next chunk to take */
+  atomic_ullong ends;          /* (front << 32) | back: chunks [front, back) are left */
   atomic_llong fail;           /* (lowest failing chunk << 32) | its code; LLONG_MAX: none */
 } Pool;
 
@@ -421,11 +422,27 @@ static void Pool_place(void) {
 #endif
 }
 
+/* The next chunk, from the front (the caller) or the back (the workers); -1: none left.
+ * The caller and the workers fill the output from its two ends, so that they do not
+ * write, and fault in, the same pages of a fresh output (its transparent huge pages, 2
+ * MiB, hold several chunks): with one counter, so that the threads' chunks alternate, two
+ * threads ran the 7-DoF mass matrix's 131072-state batch (a 49 MiB output) 1.46 to 1.57
+ * times as fast as one, from the two ends 1.73 to 1.93 times. */
+static long Pool_take(int front) {
+  unsigned long long e = atomic_load(&Pool.ends);
+  for (;;) {
+    const unsigned long long lo = e >> 32, hi = e & 0xffffffffULL;
+    if (lo >= hi) return -1;
+    if (atomic_compare_exchange_weak(&Pool.ends, &e, front ? e + (1ULL << 32) : e - 1))
+      return (long)(front ? lo : hi - 1);
+  }
+}
+
 /* Takes chunks until none is left. */
-static void Pool_work(void) {
+static void Pool_work(int front) {
   const Desc *d = Pool.d;
   long k;
-  while ((k = atomic_fetch_add(&Pool.next, 1)) < Pool.chunks) {
+  while ((k = Pool_take(front)) >= 0) {
     const long start = k * Pool.chunk;
     const long count = Pool.count - start < Pool.chunk ? Pool.count - start : Pool.chunk;
     const int rc = d->batch(start, (int)count, Pool.in, Pool.out);
@@ -467,7 +484,7 @@ static void *Pool_worker(void *unused) {
     --Pool.seats;
     atomic_fetch_add(&Pool.users, 1);
     pthread_mutex_unlock(&Pool_mu);
-    Pool_work();
+    Pool_work(0);
     pthread_mutex_lock(&Pool_mu);
     if (atomic_fetch_sub(&Pool.users, 1) == 1 && Pool.caller_sleeps) pthread_cond_signal(&Pool_done);
     pthread_mutex_unlock(&Pool_mu);
@@ -541,14 +558,14 @@ static int Run_batch(const Desc *d, int count, int threads, const double **in, d
   Pool.chunk = ((long)count / ((long)n * CHUNKS_PER_THREAD) + 8 - 1) / 8 * 8;
   if (Pool.chunk < CHUNK_MIN) Pool.chunk = CHUNK_MIN;
   Pool.chunks = (count + Pool.chunk - 1) / Pool.chunk;
-  atomic_store(&Pool.next, 0);
+  atomic_store(&Pool.ends, (unsigned long long)Pool.chunks);
   atomic_store(&Pool.fail, LLONG_MAX);
   Pool.seats = n - 1;
   Pool.open = 1;
   atomic_fetch_add(&Pool.generation, 1);
   if (Pool.sleepers) pthread_cond_broadcast(&Pool_wake);
   pthread_mutex_unlock(&Pool_mu);
-  Pool_work();
+  Pool_work(1);
   pthread_mutex_lock(&Pool_mu);
   Pool.open = 0;                                 /* from here no worker enters */
   pthread_mutex_unlock(&Pool_mu);
