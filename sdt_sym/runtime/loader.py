@@ -299,15 +299,16 @@ class GeneratedDynamics:
 
         A batch is split only from twice the function's ``extension.BATCH_THREAD_SAMPLES[name]``
         samples (``sdt_sym.codegen.emit.thread_samples``: some 140 us of estimated one-thread
-        work, at least 2048 samples), over at most one thread per such share.  The threads are the calling one and
-        ``n - 1`` workers of a pool that the extension creates at the first split batch and
-        keeps: the batch is cut into chunks (multiples of the lane width, some 32 a thread) that
-        each thread takes from a shared counter until none is left, with the GIL released, so a
-        worker that starts late takes fewer chunks instead of holding the call up.  After a
-        batch a worker spins for 0.2 ms, so that back-to-back calls (an MPC horizon, a sweep)
-        find it awake, then sleeps until the next.  The results are the same to the bit for
-        any count, and an error names the first failing sample in order, whichever thread met
-        it.
+        work, at least 2048 samples), over at most one thread per such share.  The threads are
+        the calling one and ``n - 1`` workers of a pool that the extension creates at the first
+        split batch and keeps: the batch is cut into chunks (multiples of the lane width, some
+        32 a thread) that the threads take until none is left (the caller from the front, the
+        workers from the back), with the GIL released, so a worker that starts late takes
+        fewer chunks instead of holding the call up.  After a batch a worker spins for 0.2 ms,
+        so that back-to-back calls (an MPC horizon, a sweep) find it awake, then sleeps until
+        the next; the workers are kept off the caller's processor.  The results are the same
+        to the bit for any count, and an error names the first failing sample in order,
+        whichever thread met it.
 
         Lowering the count below the pool's stops its extra workers (after a batch another
         thread runs on the pool); the workers stop at interpreter exit too, and a child
