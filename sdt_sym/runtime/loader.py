@@ -185,10 +185,16 @@ class CasadiFunctions:
                     raise ValueError(f"{model}.{key}: {nm} must have shape ({m},) or (N, {m}), got {a.shape}")
                 if (a.ndim == 2) != batched or (batched and a.shape[0] != arrs[0].shape[0]):
                     raise ValueError(f"{model}.{key}: {nm} does not match {in_names[0]} in shape")
-                bad = np.argwhere(~np.isfinite(a))
-                if bad.size:
-                    idx = ", ".join(str(int(i)) for i in bad[0])
-                    raise ValueError(f"{model}.{key}: {nm}[{idx}] is not finite ({a[tuple(bad[0])]})")
+            # the first element not finite of the first sample that has one (the extension's rule)
+            rows = [np.flatnonzero(~np.isfinite(a).reshape(-1, a.shape[-1]).all(axis=1)) for a in arrs]
+            if any(r.size for r in rows):
+                first = min(int(r[0]) for r in rows if r.size)
+                for nm, a in zip(in_names, arrs):
+                    row = a.reshape(-1, a.shape[-1])[first]
+                    bad = np.flatnonzero(~np.isfinite(row))
+                    if bad.size:
+                        idx = f"{first}, {int(bad[0])}" if batched else f"{int(bad[0])}"
+                        raise ValueError(f"{model}.{key}: {nm}[{idx}] is not finite ({row[bad[0]]})")
             if batched:
                 N = arrs[0].shape[0]
                 res = f.map(N)(*[a.T for a in arrs])
@@ -287,15 +293,28 @@ class GeneratedDynamics:
     def set_batch_threads(self, n: int | None) -> int:
         """Set how many threads a batch call is split over, and return the previous count.
 
-        A batch is split only when each thread gets at least the function's
-        ``extension.BATCH_THREAD_SAMPLES[name]`` samples (``sdt_sym.codegen.emit.thread_samples``:
-        some 200 us of work, at least 1024 samples).
-
         ``n`` from 1 to 256, or None for the default: the processors this process may run
         on.  The setting belongs to the model's compiled extension, so it holds for every
-        :class:`GeneratedDynamics` of that library in the process.  Each thread runs a
-        contiguous slice of the batch with the GIL released; the results are the same to
-        the bit for any count.  The CasADi fallback has no threads and ignores it (returns 1).
+        :class:`GeneratedDynamics` of that library in the process.
+
+        A batch is split only from twice the function's ``extension.BATCH_THREAD_SAMPLES[name]``
+        samples (``sdt_sym.codegen.emit.thread_samples``: some 140 us of estimated one-thread
+        work, at least 2048 samples), over at most one thread per such share.  The threads are
+        the calling one and ``n - 1`` workers of a pool that the extension creates at the first
+        split batch and keeps: the batch is cut into chunks (multiples of the lane width, some
+        32 a thread) that the threads take until none is left (the caller from the front, the
+        workers from the back), with the GIL released, so a worker that starts late takes
+        fewer chunks instead of holding the call up.  After a batch a worker spins for 0.2 ms,
+        so that back-to-back calls (an MPC horizon, a sweep) find it awake, then sleeps until
+        the next; the workers are kept off the caller's processor.  The results are the same
+        to the bit for any count, and an error names the first failing sample in order,
+        whichever thread met it.
+
+        Lowering the count below the pool's stops its extra workers (after a batch another
+        thread runs on the pool); the workers stop at interpreter exit too, and a child
+        process after ``fork`` starts with an empty pool of its own.  One batch at a time
+        runs on the pool: a batch called from another Python thread meanwhile runs on its own
+        thread.  The CasADi fallback has no threads and ignores it (returns 1).
         """
         if self.extension is None:
             if n is not None and (isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 256):
