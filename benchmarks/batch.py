@@ -165,9 +165,7 @@ def measure_c(exe: Path, files, repeats: int) -> dict:
 
 
 def measure_python(dyn, data, repeats: int) -> dict:
-    q, qd, qdd, tau = (x[:STATES] for x in data)
-    calls = {"inverse_dynamics": lambda: dyn.inverse_dynamics(q, qd, qdd),
-             "mass_matrix": lambda: dyn.mass_matrix(q), "forward_dynamics": lambda: dyn.forward_dynamics(q, qd, tau)}
+    calls = _calls(dyn, data, STATES)
     before = dyn.set_batch_threads(1)
     try:
         res = {}
