@@ -433,6 +433,7 @@ class _Problem:
         step, output = perception_step(options.perception)
         H = ca.DM(self.h).T
         S1 = step.map(M - 1)(S[:, :-1], w_H[:, :-1], w_H[:, 1:], f_H[:, :-1], f_H[:, 1:], H)
+        self.substeps = 0
         if prerun:
             # the pre-run's longer intervals: the perception recursion in sub-steps of at most PRERUN_SUBSTEP
             # along the joints' cubic (its cues at each sub-step), the perceived rate bounded at each one
@@ -805,7 +806,7 @@ def optimal_cue(model, dynamics, flight, params: CueOptions | None = None) -> Op
     stats = {"solver": "ipopt", "status": status, "iterations": int(st.get("iter_count", 0)),
              "solve_seconds": seconds, "build_seconds": build, "nodes": prob.M, "variables": prob.nw,
              "cost": float(sol["f"]), "start": start, "constraint_violation": violation, "costs": costs,
-             "prerun_nodes": n_pre + 1 if n_pre else 0, "prerun_substeps": getattr(prob, "substeps", 0)}
+             "prerun_nodes": n_pre + 1 if n_pre else 0, "prerun_substeps": prob.substeps}
     tried = "" if len(costs) < 2 else " (the lower cost of " + " and ".join(
         f"{k} {v:.4g}" for k, v in costs.items()) + ")"
     notes = (f"optimal cueing (IPOPT, exact Hessian, started from {start}{tried}): {status} in {stats['iterations']} "
