@@ -91,8 +91,10 @@ def test_an_error_names_the_first_failing_sample_in_order(sdt, threads):
         for _ in range(5):           # the workers' timing differs from call to call
             with pytest.raises(ValueError, match=rf"^sdt\.forward_dynamics: qd\[{first}, 1\] is not finite \(nan\)$"):
                 sdt.forward_dynamics(qq, qqd, tau)
+    # after the failed calls the pool still splits a good batch, with the one-thread call's bits
+    got = sdt.forward_dynamics(q, qd, tau)
     sdt.set_batch_threads(1)
-    np.testing.assert_array_equal(sdt.forward_dynamics(q, qd, tau), sdt.forward_dynamics(q, qd, tau))
+    np.testing.assert_array_equal(got, sdt.forward_dynamics(q, qd, tau))
 
 
 def _threads() -> int:
