@@ -21,8 +21,8 @@ from sdt_sym.control.cues import pilot_cues
 from sdt_sym.control.feasibility import check_limits, motor_series
 from sdt_sym.control.generated import dynamics_for
 from sdt_sym.control.cueing import closed_loop, cue, flight_perception, score, sdt_perception
-from sdt_sym.control.optimal_cueing import (CueFunctions, CueingError, CueOptions, CueWeights, OptimalCueResult,
-                                            mpc_cue, optimal_cue, perception_casadi)
+from sdt_sym.control.optimal_cueing import (PRERUN_SUBSTEP, CueFunctions, CueingError, CueOptions, CueWeights,
+                                            OptimalCueResult, mpc_cue, optimal_cue, perception_casadi)
 from sdt_sym.control.perception import PerceptionParameters, perceive
 from sdt_sym.model.flight import Flight
 from sdt_sym.model.kinematics import chain_frames
@@ -270,7 +270,9 @@ def test_the_prerun_starts_at_the_boarding_pose_at_rest_and_goes_unnoticed(sdt, 
     assert traj.t[0] == -opt.prerun and np.count_nonzero(traj.t == 0.0) == 1
     assert [s[1] for s in traj.segments] == ["pre-run", "flight", "run-out"]
     assert np.abs(traj.q[0]).max() < 1e-9 and np.abs(traj.qd[0]).max() < 1e-9 and np.abs(traj.qdd[0]).max() < 1e-9
-    assert res.stats["prerun_nodes"] == 11 and res.stats["prerun_substeps"] == 8
+    # a node every prerun_step, both ends; sub-steps of at most PRERUN_SUBSTEP within each interval
+    assert res.stats["prerun_nodes"] == round(opt.prerun / opt.prerun_step) + 1
+    assert res.stats["prerun_substeps"] == math.ceil(opt.prerun_step / PRERUN_SUBSTEP)
     cues = pilot_cues(model, dyn, traj)
     per = perceive(traj.t - traj.t[0], cues.angular_velocity, cues.specific_force)
     p = PerceptionParameters()
