@@ -39,7 +39,7 @@ import numpy as np
 from sdt_sym import load_dynamics, load_model
 from sdt_sym.codegen.emit import render, write_output
 from sdt_sym.files import atomic_write
-from sdt_sym.runtime.build import C_FLAGS, dynamics_sources
+from sdt_sym.runtime.build import C_FLAGS, compiler, dynamics_sources
 
 from .chains import generic_chain_toml
 from .harness import build_c_timer, build_pinocchio_cpp, fmt_t, machine, pinocchio_timer, run_interleaved
@@ -130,7 +130,7 @@ def code_sizes(gen: Path, name: str, tmp: Path) -> dict[str, tuple[int, int | No
     of CasADi's function behind each entry point (``casadi_fK``, ``casadi_fK_vex``)."""
     text = (gen / f"{name}_casadi.c").read_text()
     obj = tmp / f"{name}_casadi_size.o"
-    subprocess.run(["cc", *C_FLAGS, "-DSDT_SYM_SCALAR_BATCH", "-c", str(gen / f"{name}_casadi.c"), "-o", str(obj)],
+    subprocess.run([compiler() or "cc", *C_FLAGS, "-DSDT_SYM_SCALAR_BATCH", "-c", str(gen / f"{name}_casadi.c"), "-o", str(obj)],
                    check=True)
     sizes: dict[str, int] = {}
     for line in subprocess.run(["nm", "-S", str(obj)], capture_output=True, text=True, check=True).stdout.splitlines():
