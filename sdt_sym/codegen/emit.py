@@ -31,7 +31,7 @@ from sdt_sym.symbolic.dynamics import TERM_BUDGET, closed_forms, joint_symbols
 from sdt_sym.symbolic.kinematics import exact
 from sdt_sym.model.options import Feedforward, Plant, parametric_plant_capsule_name, plant_capsule_name
 from sdt_sym.model.robot import ModelError, RobotModel, load_model
-from sdt_sym.codegen.regressor import base_parameters, parameter_names, standard_parameters
+from sdt_sym.codegen.regressor import base_parameters, exact_decimal, parameter_names, standard_parameters
 from sdt_sym.codegen.casadi_export import FunctionSpec, build_functions, function_keys, parametric_functions
 from sdt_sym.codegen.lanes import LANES, lane_kernels, lane_name, lanes_supported
 from sdt_sym.codegen.trace import PARAMS_PER_LINK
@@ -288,22 +288,8 @@ class _Printer(LatexPrinter):
     """LaTeX with exact decimals for terminating rationals (1851.73, not 185173/100)."""
 
     def _print_Rational(self, expr):
-        p, q = int(expr.p), int(expr.q)
-        k = q
-        twos = fives = 0
-        while k % 2 == 0:
-            k //= 2
-            twos += 1
-        while k % 5 == 0:
-            k //= 5
-            fives += 1
-        if k != 1:
-            return super()._print_Rational(expr)
-        digits = max(twos, fives)
-        scaled = abs(p) * (10 ** digits // q)
-        text = str(scaled).rjust(digits + 1, "0")
-        text = text[:-digits] + "." + text[-digits:] if digits else text
-        return ("-" if p < 0 else "") + text
+        text = exact_decimal(int(expr.p), int(expr.q))
+        return super()._print_Rational(expr) if text is None else text
 
 
 def _latex(expr: sp.Expr, q) -> str:

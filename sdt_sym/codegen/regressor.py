@@ -67,7 +67,7 @@ import numpy as np
 from sdt_sym.model.kinematics import inertia_about, shift_body
 from sdt_sym.model.robot import RobotModel
 
-__all__ = ["BaseParameters", "DRIVE_PARAMETERS", "LINK_PARAMETERS", "RANK_TOLERANCE", "base_parameters",
+__all__ = ["BaseParameters", "DRIVE_PARAMETERS", "LINK_PARAMETERS", "RANK_TOLERANCE", "base_parameters", "exact_decimal",
            "least_squares", "parameter_names", "plant_parameters", "regressors", "standard_parameters"]
 
 #: A link's standard parameters, in Pinocchio's order (link frame L_i, inertia about its origin).
@@ -507,22 +507,29 @@ def _exact_relations(model: RobotModel, Ym_function: ca.Function, independent: l
     return out
 
 
+def exact_decimal(p: int, q: int) -> str | None:
+    """The rational ``p / q`` (``q`` > 0, in lowest terms) as its exact decimal text where it terminates
+    (``q`` a product of 2s and 5s: ``501.76``, ``-0.25``, ``3``), else None."""
+    k = q
+    twos = fives = 0
+    while k % 2 == 0:
+        k //= 2
+        twos += 1
+    while k % 5 == 0:
+        k //= 5
+        fives += 1
+    if k != 1:
+        return None
+    digits = max(twos, fives)
+    text = str(abs(p) * (10 ** digits // q)).rjust(digits + 1, "0")
+    text = text[:-digits] + "." + text[-digits:] if digits else text
+    return ("-" if p < 0 else "") + text
+
+
 def _exact_text(x: Fraction) -> str:
     """An exact coefficient as text: a decimal where it terminates in at most 15 significant digits
-    (``501.76``), else the reduced fraction (``2/3``)."""
-    q = x.denominator
-    twos = fives = 0
-    while q % 2 == 0:
-        q //= 2
-        twos += 1
-    while q % 5 == 0:
-        q //= 5
-        fives += 1
-    if q == 1:
-        e = max(twos, fives)
-        digits = str(abs(x.numerator) * 10 ** e // x.denominator)
-        if len(digits.strip("0")) <= 15:
-            whole, frac = digits[:-e] if e else digits, digits[-e:].rjust(e, "0") if e else ""
-            text = (whole or "0") + ("." + frac.rstrip("0") if frac.rstrip("0") else "")
-            return ("-" if x < 0 else "") + text
+    (``501.76``, :func:`exact_decimal`), else the reduced fraction (``2/3``)."""
+    text = exact_decimal(x.numerator, x.denominator)
+    if text is not None and len(text.replace("-", "").replace(".", "").strip("0")) <= 15:
+        return text
     return str(x)
