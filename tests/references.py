@@ -49,6 +49,31 @@ def pinocchio_model(model: RobotModel):
     return pm
 
 
+def pinocchio_parameter_map(model: RobotModel) -> np.ndarray:
+    """``A`` (10n x 10n, block diagonal): Pinocchio's dynamic parameters of each joint's body from
+    our link-frame ``pi_L``, by ``SE3.act`` on ``pin.Inertia`` of the placement of the link frame
+    in the joint frame that :func:`pinocchio_model` uses.  The map is linear, so its
+    columns are ``f(pi0 + e_k) - f(pi0)`` about the model's own parameters with 1 kg added
+    (``pi0``: a link of no mass has no centre of mass for ``pin.Inertia``)."""
+    import pinocchio as pin
+
+    from sdt_sym.codegen.regressor import standard_parameters
+
+    n = model.n
+    pi0 = np.array(standard_parameters(model))[:10 * n]
+    A = np.zeros((10 * n, 10 * n))
+    for i, (_, post) in enumerate(link_transforms(model)):
+        M = pin.SE3(post[:3, :3], post[:3, 3])
+        base = pi0[10 * i:10 * i + 10].copy()
+        base[0] += 1.0
+        f0 = M.act(pin.Inertia.FromDynamicParameters(base)).toDynamicParameters()
+        for k in range(10):
+            e = base.copy()
+            e[k] += 1.0
+            A[10 * i:10 * i + 10, 10 * i + k] = M.act(pin.Inertia.FromDynamicParameters(e)).toDynamicParameters() - f0
+    return A
+
+
 def rtb_robot(model: RobotModel, tool=None):
     """A Corke Robotics Toolbox ``DHRobot`` of a DH model (standard or modified), no motors.
 

@@ -17,11 +17,10 @@ import numpy as np
 import pytest
 
 from helpers import MODELS, MODELS_BY_COST, assert_batch_close, assert_rel, chain_model, needs_cc
-from references import pinocchio_model
+from references import pinocchio_model, pinocchio_parameter_map
 from sdt_sym.codegen.casadi_export import regressor_functions
 from sdt_sym.codegen.regressor import DRIVE_PARAMETERS, LINK_PARAMETERS, base_parameters, parameter_names, \
     standard_parameters
-from sdt_sym.model.kinematics import link_transforms
 from sdt_sym.model.robot import load_model
 
 pin = pytest.importorskip("pinocchio")
@@ -29,27 +28,6 @@ ca = pytest.importorskip("casadi")
 
 #: Generic 7-DoF chains: both DH conventions, prismatic joints among them.
 CHAINS = [(7, 11, "standard", ()), (7, 12, "modified", (1, 4)), (7, 13, "standard", (0, 3, 6))]
-
-
-def to_pinocchio(model) -> np.ndarray:
-    """``A`` (10n x 10n, block diagonal): Pinocchio's dynamic parameters of each joint's body from
-    our link-frame ``pi_L``, by ``SE3.act`` on ``pin.Inertia`` of the placement of the link frame
-    in the joint frame that ``references.pinocchio_model`` uses.  The map is linear, so its
-    columns are ``f(pi0 + e_k) - f(pi0)`` about the model's own parameters with 1 kg added
-    (``pi0``: a link of no mass has no centre of mass for ``pin.Inertia``)."""
-    n = model.n
-    pi0 = np.array(standard_parameters(model))[:10 * n]
-    A = np.zeros((10 * n, 10 * n))
-    for i, (_, post) in enumerate(link_transforms(model)):
-        M = pin.SE3(post[:3, :3], post[:3, 3])
-        base = pi0[10 * i:10 * i + 10].copy()
-        base[0] += 1.0
-        f0 = M.act(pin.Inertia.FromDynamicParameters(base)).toDynamicParameters()
-        for k in range(10):
-            e = base.copy()
-            e[k] += 1.0
-            A[10 * i:10 * i + 10, 10 * i + k] = M.act(pin.Inertia.FromDynamicParameters(e)).toDynamicParameters() - f0
-    return A
 
 
 def drive_columns(model, qd, qdd) -> np.ndarray:
@@ -71,7 +49,7 @@ def check_against_pinocchio(model, call, count: int, seed: int):
     n = model.n
     pm = pinocchio_model(model)
     data = pm.createData()
-    A = to_pinocchio(model)
+    A = pinocchio_parameter_map(model)
     pi = np.array(standard_parameters(model))
     r = np.array([j.actuator.gear_ratio for j in model.joints])
     rng = np.random.default_rng(seed)
@@ -336,7 +314,7 @@ def test_exact_relations_hold_in_pinocchio_s_regressor(name):
     bp = base_parameters(model)
     pm = pinocchio_model(model)
     data = pm.createData()
-    A = to_pinocchio(model)
+    A = pinocchio_parameter_map(model)
     r = np.array([j.actuator.gear_ratio for j in model.joints])
     rng = np.random.default_rng(31)
     rows = []

@@ -70,24 +70,12 @@ def test_a_joint_with_segments_and_a_series_is_refused():
 def _pinocchio_base_stack(model, traj, independent):
     """The stacked base regressor from Pinocchio's joint-torque regressor (module docstring)."""
     import pinocchio as pin
-    from references import pinocchio_model
-    from sdt_sym.model.kinematics import link_transforms
-    from sdt_sym.codegen.regressor import standard_parameters
+    from references import pinocchio_model, pinocchio_parameter_map
 
     n = model.n
     pm = pinocchio_model(model)
     data = pm.createData()
-    pi0 = np.array(standard_parameters(model))[:10 * n]
-    A = np.zeros((10 * n, 10 * n))
-    for i, (_, post) in enumerate(link_transforms(model)):
-        M = pin.SE3(post[:3, :3], post[:3, 3])
-        base = pi0[10 * i:10 * i + 10].copy()
-        base[0] += 1.0
-        f0 = M.act(pin.Inertia.FromDynamicParameters(base)).toDynamicParameters()
-        for k in range(10):
-            e = base.copy()
-            e[k] += 1.0
-            A[10 * i:10 * i + 10, 10 * i + k] = M.act(pin.Inertia.FromDynamicParameters(e)).toDynamicParameters() - f0
+    A = pinocchio_parameter_map(model)
     r = np.array([j.actuator.gear_ratio for j in model.joints])
     rows = []
     for q, qd, qdd in zip(traj.q[::10], traj.qd[::10], traj.qdd[::10]):
