@@ -137,13 +137,21 @@ def code_sizes(gen: Path, name: str, tmp: Path) -> dict[str, tuple[int, int | No
         parts = line.split()
         if len(parts) == 4:
             sizes[parts[3].split(".")[0]] = int(parts[1], 16)
-    out = {}
-    for key in ("inverse_dynamics_derivatives", "forward_dynamics_derivatives"):
-        m = re.search(rf"^int {name}_cs_{key}\(const casadi_real.*?return (casadi_f\d+)\(", text, re.M | re.S)
+    def casadi_code(wrapper: str) -> tuple[int, int | None]:
+        m = re.search(rf"^int {wrapper}\(const casadi_real[^{{]*\{{[^}}]*?return (casadi_f\d+)\(", text, re.M)
         inner = m.group(1)
         # CasADi's static function (named through CASADI_PREFIX), or the entry point it was inlined into
-        own = sizes.get(f"{name}_casadi_{inner[len('casadi_'):]}") or sizes[f"{name}_cs_{key}"]
-        out[key] = (own, sizes.get(f"{inner}_vex"))
+        return sizes.get(f"{name}_casadi_{inner[len('casadi_'):]}") or sizes[wrapper], sizes.get(f"{inner}_vex")
+
+    out = {}
+    for key in ("inverse_dynamics_derivatives", "forward_dynamics_derivatives"):
+        if f"int {name}_cs_{key}(" in text and re.search(rf"^/\* {key}: arg q, qd", text, re.M):
+            # the joint-lane kernel (sdt_sym.codegen.joint_lanes): CasADi's bodies, the kernel, its entry point
+            bodies, _ = casadi_code(f"{name}_cs_joint_bodies")
+            entry = sizes[f"{name}_cs_{key}"]
+            out[key] = (bodies + entry + sizes.get("Joint_lanes", 0), bodies + entry + sizes.get("Joint_lanes_vex", 0))
+        else:
+            out[key] = casadi_code(f"{name}_cs_{key}")
     return out
 
 
@@ -230,7 +238,7 @@ def main(argv=None) -> int:
               f"instruction cache of {icache()} per core; a function whose code is larger is fetched again from "
               "the second-level cache at every call: " +
               "; ".join(f"{label}: " + ", ".join(
-                  f"{k} {sz[0] / 1024:.1f} KiB portable" + (f", {sz[1] / 1024:.1f} KiB VEX clone" if sz[1] else
+                  f"{k} {sz[0] / 1024:.1f} KiB portable" + (f", {sz[1] / 1024:.1f} KiB VEX" if sz[1] else
                                                              ", no clone")
                   for k, sz in (("dID", sizes["inverse_dynamics_derivatives"]),
                                 ("dFD", sizes["forward_dynamics_derivatives"])))

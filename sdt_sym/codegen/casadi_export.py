@@ -7,7 +7,7 @@ merges what is left.  Rationals become the correctly rounded double.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import sympy as sp
@@ -109,6 +109,9 @@ class FunctionSpec:
     #: else the mass matrix is not positive definite) and does not return.  The
     #: serialized functions (the CasADi fallback) stay ``function``.
     c_function: ca.Function | None = None
+    #: The C is the joint-lane kernel (:mod:`sdt_sym.codegen.joint_lanes`) instead of CasADi's
+    #: code of ``c_function``, which stays what the kernel computes (with its pivots).
+    kernel: object | None = None
 
     @property
     def c_name(self) -> str:
@@ -403,6 +406,7 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
     (wq, wqd, wt), piv_w = solved(Dw, qdd_w, [0.0] * n, [1.0] * n)
     cand_fd["identity, analytical D"] = ca.vertcat(ca.vec(wq), ca.vec(wqd), ca.vec(wt))
     fd_form, e = _smallest([q, qd, tau], cand_fd)
+    fd_count = _instructions([q, qd, tau], e)
     if fd_form == "identity, analytical D":
         piv_fd = piv_w
     fq, fqd, ft = (ca.reshape(e[k * n * n:(k + 1) * n * n], n, n) for k in range(3))
@@ -417,6 +421,7 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
     m_form, e = _smallest([q, qd, taum], {"identity": ca.vertcat(ca.vec(mq), ca.vec(mqd), ca.vec(mt)),
                                           "identity, analytical D": ca.vertcat(ca.vec(mwq), ca.vec(mwqd),
                                                                                ca.vec(mwt))})
+    m_count = _instructions([q, qd, taum], e)
     mq, mqd, mt = (ca.reshape(e[k * n * n:(k + 1) * n * n], n, n) for k in range(3))
     if m_form == "identity, analytical D":
         piv_m = piv_mw
@@ -454,6 +459,21 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
              "motor_inverse_dynamics_derivatives": f"{tau_form} tau, {id_form}"
                                                    + (", analytical D" if mid_form != "D" else ""),
              "motor_forward_dynamics_derivatives": f"{m_form} ({jform})"}
+    # the C of a long chain's forward-dynamics derivatives: the joint-lane kernel (its straight-line
+    # form, serialized for the CasADi fallback, outgrows the instruction cache)
+    from sdt_sym.codegen.joint_lanes import KERNEL_INSTRUCTIONS, JointLanes, bodies_function
+
+    bodies = None
+    for at, key, count, motor in ((1, "forward_dynamics_derivatives", fd_count, False),
+                                  (3, "motor_forward_dynamics_derivatives", m_count, True)):
+        if count < KERNEL_INSTRUCTIONS:
+            continue
+        bodies = bodies or bodies_function(model, tr, q, T)
+        kernel = JointLanes(key, bodies, motor, *(
+            (tuple(jm[k] * r[k] ** 2 for k in range(n)), tuple(bm[k] * r[k] ** 2 for k in range(n)), tuple(r))
+            if motor else ()))
+        specs[at] = replace(specs[at], kernel=kernel)
+        forms[key] = f"joint lanes in C; CasADi: {forms[key]}"
     return specs, forms
 
 

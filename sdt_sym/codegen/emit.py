@@ -33,6 +33,7 @@ from sdt_sym.model.options import Feedforward, Plant, parametric_plant_capsule_n
 from sdt_sym.model.robot import ModelError, RobotModel, load_model
 from sdt_sym.codegen.regressor import base_parameters, exact_decimal, parameter_names, standard_parameters
 from sdt_sym.codegen.casadi_export import FunctionSpec, build_functions, function_keys, parametric_functions
+from sdt_sym.codegen.joint_lanes import lane_count
 from sdt_sym.codegen.lanes import LANES, lane_kernels, lane_name, lanes_supported
 from sdt_sym.codegen.trace import PARAMS_PER_LINK
 
@@ -195,8 +196,13 @@ def casadi_c_body(model: RobotModel, specs: list[FunctionSpec], file_name: str) 
     cg = ca.CodeGenerator(file_name, {
         "with_header": False, "with_mem": False, "with_export": False, "casadi_real": "double",
         "casadi_int": "int", "include_math": True, "indent": 2, "verbose": False})
+    added = set()
     for s in specs:
-        cg.add(s.emitted)
+        # a function emitted as the joint-lane kernel needs CasADi's code of its bodies only (once)
+        f = s.kernel.bodies if s.kernel is not None else s.emitted
+        if f.name() not in added:
+            cg.add(f)
+            added.add(f.name())
     body = cg.dump()
     body = _CASADI_SIG.sub(r"\1\n  (void)arg; (void)res; (void)iw; (void)w; (void)mem;", body)
     body = _CASADI_RELEASE.sub(r"\1\n  (void)mem;", body)
@@ -227,12 +233,28 @@ class CFunction:
     lanes: str = ""               # its lane kernel's C name (sdt_sym.codegen.lanes), "" when it has none
     vex: bool = False             # whether it has a VEX-encoded clone (vex_clones)
     thread_min: int = 0           # a thread's share of the extension's batch (thread_samples): split from twice it
+    joint_lanes: bool = False     # its C is the joint-lane kernel (sdt_sym.codegen.joint_lanes)
 
 
 #: Suffixes CasADi's code generator appends to a function's name for its helpers.
 CASADI_SUFFIXES = ("", "_incref", "_decref", "_checkout", "_release", "_default_in", "_n_in", "_n_out",
                    "_name_in", "_name_out", "_sparsity_in", "_sparsity_out", "_work", "_work_bytes",
                    "_alloc_mem", "_init_mem", "_free_mem")
+
+
+def joint_lanes_c(env: jinja2.Environment, model: RobotModel, specs: list[FunctionSpec]) -> str:
+    """The C of the functions emitted as the joint-lane kernel (``templates/joint_lanes.c.j2``,
+    :mod:`sdt_sym.codegen.joint_lanes`), "" when there are none."""
+    kernels = [s for s in specs if s.kernel is not None]
+    if not kernels:
+        return ""
+    bodies = kernels[0].kernel.bodies
+    minus_g = [repr(-float(g)) for g in model.gravity]
+    return env.get_template("joint_lanes.c.j2").render(
+        n=model.n, np=lane_count(model.n), bodies=bodies.name(), minus_gravity=minus_g, vex_target=VEX_TARGET,
+        sz_arg=max(1, int(bodies.sz_arg())), sz_res=max(1, int(bodies.sz_res())),
+        sz_iw=max(1, int(bodies.sz_iw())), sz_w=max(1, int(bodies.sz_w())),
+        kernels=[s.kernel.context(s.c_name) for s in kernels]).rstrip("\n")
 
 
 def check_identifiers(model: RobotModel) -> None:
@@ -270,6 +292,17 @@ def c_functions(model: RobotModel, specs: list[FunctionSpec], vex_instructions: 
         outs = tuple(nm for nm, _ in s.outputs)
         params = ", ".join([f"const double *{a}" for a in ins] + [f"double *{r}" for r in outs])
         out_sizes = tuple(int(f.size_out(i)[0] * f.size_out(i)[1]) for i in range(f.n_out()))
+        if s.kernel is not None:
+            # the joint-lane kernel's entry point reads arg[0..2] and writes res[0..3] (with the
+            # pivots) and needs no work arrays of its caller
+            out.append(CFunction(
+                key=s.key, c_api=f"{model.name}_{s.key}", cs_name=s.c_name, c_params=params, inputs=ins,
+                outputs=outs, in_sizes=tuple(int(f.size_in(i)[0]) for i in range(f.n_in())),
+                out_sizes=out_sizes, out_shapes=tuple(shape for _, shape in s.outputs),
+                sz_arg=len(ins), sz_res=len(outs) + 1, sz_iw=1, sz_w=1, doc=s.doc, n_pivots=s.n_pivots,
+                thread_min=thread_samples(f.n_instructions(), int(f.numel_in()) + int(f.numel_out())),
+                joint_lanes=True))
+            continue
         out.append(CFunction(
             key=s.key, c_api=f"{model.name}_{s.key}", cs_name=s.c_name, c_params=params, inputs=ins,
             outputs=outs, in_sizes=tuple(int(f.size_in(i)[0]) for i in range(f.n_in())),
@@ -461,9 +494,11 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
         f"{name}_dynamics.c": tpl("dynamics.c.j2"),
         # each function's lane kernel (the _batch functions') beside CasADi's scalar C, with its flags
         f"{name}_casadi.c": tpl("casadi.c.j2", body=vex_clones(casadi_c_body(
-            model, [s for s in specs if s.key not in COLD_FUNCTIONS], f"{name}_casadi.c"), vex).rstrip("\n"),
-            vex=VEX_PRELUDE if vex else "",
-            lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in specs if s.key not in COLD_FUNCTIONS])),
+            model, [s for s in specs if s.key not in COLD_FUNCTIONS], f"{name}_casadi.c"), vex).rstrip("\n")
+            + joint_lanes_c(env, model, specs),
+            vex=VEX_PRELUDE if vex or any(s.kernel for s in specs) else "",
+            lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in specs
+                                if s.key not in COLD_FUNCTIONS and s.kernel is None])),
         f"{name}_casadi_cold.c": tpl("casadi.c.j2", body=casadi_c_body(
             model, [s for s in specs if s.key in COLD_FUNCTIONS], f"{name}_casadi_cold.c").rstrip("\n"),
             lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in specs if s.key in COLD_FUNCTIONS]), vex=""),

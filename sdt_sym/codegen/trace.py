@@ -244,6 +244,67 @@ class Trace:
                     f = Rf
         return M
 
+    # ----------------------------------------------------------------- base-frame bodies
+    def base_bodies(self, q, T=None):
+        """Per joint ``(S_i, I_i)`` in base-frame spatial vectors (Featherstone 2008, ch. 2, at the
+        base origin): the joint's axis ``S_i = (w, v)`` (motion) and its link's spatial inertia
+        ``I_i = (m, h, Ib)`` (mass, first moment m c and the 3x3 rotational inertia, all about
+        the base origin in base axes), functions of ``q`` alone.  They are what
+        :meth:`rnea_derivatives` starts from, and the inputs of the joint-lane kernel
+        (:mod:`sdt_sym.codegen.joint_lanes`).
+        """
+        n = self.n
+        T = T or self.joint_transforms(q)
+        zero = [0.0, 0.0, 0.0]
+
+        def scale(a, k):
+            return [x * k for x in a]
+
+        def dot3(a, b):
+            return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+        Rw = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+        pw = [0.0, 0.0, 0.0]
+        out = []
+        for i in range(n):
+            Ri, pi = T[i]
+            pw = _add(pw, _mv(Rw, pi))
+            Rw = [[sum(Rw[r][k] * Ri.R[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+            z = [Rw[0][2], Rw[1][2], Rw[2][2]]
+            jt = self.types[i]
+            w = z if jt.rotates else zero
+            lin = _add(_cross(pw, z) if jt.rotates else zero, scale(z, jt.lead) if jt.lead != 0.0 else zero)
+            Si = (w, lin)
+            b = self.bodies[i]
+            Ib = [[None] * 3 for _ in range(3)]
+            cent = _central(b)
+            if cent is not None:
+                # about the centre of mass (at cw = pw + Rw c), then the parallel axis to the base origin:
+                # I_O = Rw I_c Rw^T + m ((cw . cw) E - cw cw^T); hw = m cw, the first moment about the origin
+                c_J, Ic = cent
+                cw = _add(pw, _mv(Rw, c_J))
+                hw = scale(cw, b.m)
+                RI = [[sum(Rw[r][k] * Ic[k][l] for k in range(3)) for l in range(3)] for r in range(3)]
+                hc = dot3(hw, cw)
+                for r in range(3):
+                    for c in range(r, 3):
+                        x = sum(RI[r][l] * Rw[c][l] for l in range(3)) - hw[r] * cw[c]
+                        Ib[r][c] = Ib[c][r] = x + hc if r == c else x
+            else:
+                hw = _add(scale(pw, b.m), _mv(Rw, b.mc))            # m c in base axes about the base origin
+                RI = [[sum(Rw[r][k] * b.I[k][l] for k in range(3)) for l in range(3)] for r in range(3)]
+                # parallel axis from J's origin (at pw) to the base origin, symmetric (6 entries):
+                # I_O = R I_J R^T - (hw pw^T + pw hw^T - 2 (pw . hw) E) + m (pw pw^T - (pw . pw) E)
+                ph, pp, mp = dot3(pw, hw), dot3(pw, pw), scale(pw, b.m)
+                for r in range(3):
+                    for c in range(r, 3):
+                        x = sum(RI[r][l] * Rw[c][l] for l in range(3)) - hw[r] * pw[c] - pw[r] * hw[c] + mp[r] * pw[c]
+                        if r == c:
+                            x = x + 2.0 * ph - b.m * pp
+                        Ib[r][c] = Ib[c][r] = x
+            out.append((Si, (b.m, hw, Ib)))
+        return out
+
     # ----------------------------------------------------------------- derivatives
     def rnea_derivatives(self, q, qd, qdd, T=None, dynamics: bool = False):
         """``(dtau/dq, dtau/dqd)`` (n x n nested lists, entry (i, j) = d tau_i / d x_j) by the
@@ -307,49 +368,11 @@ class Trace:
         def flat(x):
             return list(x[0]) + list(x[1])
 
-        # base-frame poses, axes, inertias, velocities and accelerations
-        Rw = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-        pw = [0.0, 0.0, 0.0]
+        # base-frame axes and inertias (base_bodies), velocities and accelerations
         S, I, v, a, f = [], [], [], [], []
         vp, ap = (zero, zero), (zero, [-g for g in self.gravity])
         vprev, aprev, c_ = [], [], []
-        for i in range(n):
-            Ri, pi = T[i]
-            pw = _add(pw, _mv(Rw, pi))
-            Rw = [[sum(Rw[r][k] * Ri.R[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
-            z = [Rw[0][2], Rw[1][2], Rw[2][2]]
-            jt = self.types[i]
-            w = z if jt.rotates else zero
-            lin = _add(_cross(pw, z) if jt.rotates else zero, scale(z, jt.lead) if jt.lead != 0.0 else zero)
-            Si = (w, lin)
-            b = self.bodies[i]
-            Ib = [[None] * 3 for _ in range(3)]
-            cent = _central(b)
-            if cent is not None:
-                # about the centre of mass (at cw = pw + Rw c), then the parallel axis to the base origin:
-                # I_O = Rw I_c Rw^T + m ((cw . cw) E - cw cw^T); hw = m cw, the first moment about the origin
-                c_J, Ic = cent
-                cw = _add(pw, _mv(Rw, c_J))
-                hw = scale(cw, b.m)
-                RI = [[sum(Rw[r][k] * Ic[k][l] for k in range(3)) for l in range(3)] for r in range(3)]
-                hc = dot3(hw, cw)
-                for r in range(3):
-                    for c in range(r, 3):
-                        x = sum(RI[r][l] * Rw[c][l] for l in range(3)) - hw[r] * cw[c]
-                        Ib[r][c] = Ib[c][r] = x + hc if r == c else x
-            else:
-                hw = _add(scale(pw, b.m), _mv(Rw, b.mc))            # m c in base axes about the base origin
-                RI = [[sum(Rw[r][k] * b.I[k][l] for k in range(3)) for l in range(3)] for r in range(3)]
-                # parallel axis from J's origin (at pw) to the base origin, symmetric (6 entries):
-                # I_O = R I_J R^T - (hw pw^T + pw hw^T - 2 (pw . hw) E) + m (pw pw^T - (pw . pw) E)
-                ph, pp, mp = dot3(pw, hw), dot3(pw, pw), scale(pw, b.m)
-                for r in range(3):
-                    for c in range(r, 3):
-                        x = sum(RI[r][l] * Rw[c][l] for l in range(3)) - hw[r] * pw[c] - pw[r] * hw[c] + mp[r] * pw[c]
-                        if r == c:
-                            x = x + 2.0 * ph - b.m * pp
-                        Ib[r][c] = Ib[c][r] = x
-            Ii = (b.m, hw, Ib)
+        for i, (Si, Ii) in enumerate(self.base_bodies(q, T)):
             vprev.append(vp)
             aprev.append(ap)
             vi = madd(vp, mscale(Si, qd[i])) if qd is not None else vp

@@ -133,19 +133,25 @@ def test_clones_have_no_fused_multiply_add(sdt_cloned, tmp_path):
 
 
 @pytest.mark.slow
-def test_generic_chain_derivatives_are_cloned_and_equal(tmp_path):
+def test_generic_chain_derivatives_are_cloned_or_kernels_and_equal(tmp_path):
     model = chain_model(7, 1, "standard")
     gen = tmp_path / model.name
     write_output(render(model), gen)
     header = (gen / f"{model.name}_dynamics.h").read_text()
     cloned = set(re.findall(rf"\(VEX clone\) \*/\nint {model.name}_(\w+)\(", header))
+    kernels = set(re.findall(rf"\(joint-lane kernel\) \*/\nint {model.name}_(\w+)\(", header))
     manifest = json.loads((gen / "manifest.json").read_text())
+    # the forward dynamics' derivatives are the joint-lane kernel (sdt_sym.codegen.joint_lanes), with VEX code
+    # of its own, and the other large functions are cloned
+    assert kernels == {k for k, f in manifest["functions"].items() if f["form"].startswith("joint lanes")}
+    assert kernels == {"forward_dynamics_derivatives", "motor_forward_dynamics_derivatives"}
     big = {k for k, f in manifest["functions"].items()
-           if k not in COLD_FUNCTIONS and VEX_INSTRUCTIONS <= f["instructions"] <= VEX_INSTRUCTION_LIMIT}
-    assert {"inverse_dynamics_derivatives", "forward_dynamics_derivatives"} <= big
+           if k not in set(COLD_FUNCTIONS) | kernels and VEX_INSTRUCTIONS <= f["instructions"] <= VEX_INSTRUCTION_LIMIT}
+    assert "inverse_dynamics_derivatives" in big
     assert cloned == big
     if avx():
         dispatched, clones = build(gen, model.name, tmp_path, "dispatched", [], 100)
-        portable, _ = build(gen, model.name, tmp_path, "portable", ["-DSDT_SYM_PORTABLE_SCALAR"], 100)
-        assert len(clones) == len(big)
+        portable, none = build(gen, model.name, tmp_path, "portable", ["-DSDT_SYM_PORTABLE_SCALAR"], 100)
+        # one clone per cloned function, and the kernel's VEX code; the portable build has neither
+        assert len(clones) == len(big) + 1 and "Joint_lanes_vex" in clones and none == set()
         assert outputs(dispatched) == outputs(portable)
