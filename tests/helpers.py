@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -116,6 +117,10 @@ def assert_rel(got, ref, rel=1e-9, what="", floor=1e-300):
 #: ``BATCH_REL`` times the largest magnitude of that output over the batch of the one-sample
 #: call's (the lane kernels' sin and cos are within an ulp of libm's, not libm's).
 BATCH_REL = 1e-15
+
+
+#: An x86 fused multiply-add (or -subtract) instruction in assembly, scalar or packed.
+FMA = re.compile(r"\bv?fn?m(add|sub)\d{3}[sp]d\b")
 
 
 def assert_batch_close(single, batch_row, batch, what=""):

@@ -193,7 +193,8 @@ def _vec(xs) -> ca.SX:
     return ca.vertcat(*[ca.SX(x) if not isinstance(x, ca.SX) else x for x in xs])
 
 
-def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec], dict[str, str]]:
+def build_functions(model: RobotModel, closed=None, kernel_instructions: int | None = None
+                    ) -> tuple[list[FunctionSpec], dict[str, str]]:
     """The CasADi functions of the product API for one model, and the form each took.
 
     Every function has a traced-recursion form (:mod:`sdt_sym.codegen.trace`:
@@ -211,6 +212,10 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
 
     Keys of the candidate forms: ``M`` (D), ``h`` (h_ijk), ``tau_v`` (velocity
     terms), ``g``, ``bias`` (tau_v + g) and ``tau``.
+
+    ``kernel_instructions``: a forward-dynamics derivative whose straight-line form has at least
+    that many instructions is emitted as the joint-lane kernel in C (default
+    :data:`sdt_sym.codegen.joint_lanes.KERNEL_INSTRUCTIONS`).
     """
     from sdt_sym.codegen.trace import Trace, christoffel, ldlt_solve
 
@@ -303,7 +308,7 @@ def build_functions(model: RobotModel, closed=None) -> tuple[list[FunctionSpec],
         "load_torque": f"{form['tau']} tau, {form['M']} D", "effective_inertia": f"{form['M']} D",
     }
     dspecs, dforms = _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, rec["tau"], form["tau"], Mrows,
-                                           qdd_fd, qdd_motor, r, jm, bm, unit)
+                                           qdd_fd, qdd_motor, r, jm, bm, unit, kernel_instructions)
     specs += dspecs
     forms_out.update(dforms)
     specs += regressor_functions(model, q, qd, qdd)
@@ -336,7 +341,7 @@ def _rows(rows) -> ca.SX:
 
 
 def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, tau_form, Mrows, qdd_fd, qdd_m, r, jm,
-                          bm, unit):
+                          bm, unit, kernel_instructions=None):
     """The derivatives of the dynamics, each in the form of fewest instructions.
 
     dtau/dq and dtau/dqd are CasADi's derivatives of the inverse dynamics, both blocks
@@ -464,9 +469,10 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
     from sdt_sym.codegen.joint_lanes import KERNEL_INSTRUCTIONS, JointLanes, bodies_function
 
     bodies = None
+    threshold = KERNEL_INSTRUCTIONS if kernel_instructions is None else kernel_instructions
     for at, key, count, motor in ((1, "forward_dynamics_derivatives", fd_count, False),
                                   (3, "motor_forward_dynamics_derivatives", m_count, True)):
-        if count < KERNEL_INSTRUCTIONS:
+        if count < threshold:
             continue
         bodies = bodies or bodies_function(model, tr, q, T)
         kernel = JointLanes(key, bodies, motor, *(

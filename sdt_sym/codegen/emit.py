@@ -442,7 +442,7 @@ def simulate_args() -> list[dict]:
 
 
 def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = "auto",
-           vex_instructions: int = VEX_INSTRUCTIONS) -> dict[str, bytes]:
+           vex_instructions: int = VEX_INSTRUCTIONS, kernel_instructions: int | None = None) -> dict[str, bytes]:
     """Every file of ``generated/<name>/`` as bytes, keyed by file name.
 
     ``closed_form``: ``"auto"`` expands the exact closed forms of D, h, g while
@@ -452,7 +452,9 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     manifest).  ``log``, if given, is called with one progress line per stage.
     ``vex_instructions``: the functions of ``<name>_casadi.c`` with at least that many
     instructions, and at most :data:`VEX_INSTRUCTION_LIMIT`, get a VEX clone
-    (:data:`VEX_INSTRUCTIONS`, :func:`vex_clones`).
+    (:data:`VEX_INSTRUCTIONS`, :func:`vex_clones`).  ``kernel_instructions``: the forward-dynamics
+    derivatives whose straight-line form has at least that many instructions are emitted as the
+    joint-lane kernel (default :data:`sdt_sym.codegen.joint_lanes.KERNEL_INSTRUCTIONS`).
     """
     import time
 
@@ -467,7 +469,7 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     say(f"derived {model.name} ({model.n} DoF) in {time.perf_counter() - t0:.2f} s: closed forms "
         f"{'expanded' if closed is not None else 'not expanded'}")
     t1 = time.perf_counter()
-    specs, forms = build_functions(model, closed)
+    specs, forms = build_functions(model, closed, kernel_instructions)
     say(f"built {len(specs)} CasADi functions in {time.perf_counter() - t1:.2f} s")
     cfuncs = c_functions(model, specs, vex_instructions)
     vex = [f.cs_name for f in cfuncs if f.vex]

@@ -33,10 +33,11 @@ import casadi as ca
 __all__ = ["KERNEL_INSTRUCTIONS", "JointLanes", "bodies_function", "bodies_name", "lane_count", "BODY_ROWS"]
 
 #: A forward-dynamics derivative function whose straight-line form has at least this many CasADi
-#: instructions is emitted as the joint-lane kernel in C.  Measured (``python -m benchmarks.derivatives``
-#: and the crossover table of ``benchmarks/derivatives_results.md``): the kernel's cost grows with
-#: n^2 from a floor its fixed steps set, the straight-line code's with its instruction count.
-KERNEL_INSTRUCTIONS = 3000
+#: instructions is emitted as the joint-lane kernel in C.  Read off ``python -m benchmarks.joint_lanes``
+#: (``benchmarks/joint_lanes_results.md``; generic chains of 3 to 8 joints, both forms as built, interleaved):
+#: the kernel took 1.05-1.27 times the straight-line code's time at 5 joints (4870 instructions),
+#: 0.84-0.91 at 6 (6716), 0.64 at 7 (8852) and 0.55 at 8 (11311); the SDT's (652) takes 2.4 times.
+KERNEL_INSTRUCTIONS = 6000
 
 #: Rows of the bodies array: S (6: w, v), m (1), h = m c (3), Ib (6: xx, xy, xz, yy, yz, zz).
 BODY_ROWS = 16

@@ -1,7 +1,7 @@
 """The joint-lane kernel (``sdt_sym.codegen.joint_lanes``) of the forward dynamics' derivatives, compiled alone.
 
-A generic 6-DoF chain with two prismatic joints takes the kernel (its straight-line form has more than
-``KERNEL_INSTRUCTIONS`` instructions).  The C that ``render`` puts into ``<name>_casadi.c`` for it
+The SDT's functions stay straight-line code at the default threshold (``KERNEL_INSTRUCTIONS``).  For a generic 6-DoF chain with two prismatic joints, built with the kernel
+(``kernel_instructions=0``), the C that ``render`` puts into ``<name>_casadi.c`` for it
 (CasADi's function of the bodies and ``templates/joint_lanes.c.j2``, :func:`emit.joint_lanes_c`) is
 compiled as a shared library twice, as built and with ``SDT_SYM_PORTABLE_SCALAR``, and its two entry
 points are called through ctypes:
@@ -12,7 +12,8 @@ points are called through ctypes:
 * the pivots it returns are the L D L^T pivots of D (joint side) and D + diag(J_m r^2) (motor side),
   from numpy;
 * the portable build (two lanes an instruction) and the VEX build (four) give the same bits, and the VEX
-  code, compiled in GNU C mode with contraction allowed, holds no fused multiply-add.
+  code, compiled in GNU C mode with contraction allowed, holds no fused multiply-add (the same pattern
+  finds the ones of a clone that allows FMA: tests/runtime/test_vex_clones.py).
 """
 from __future__ import annotations
 
@@ -27,18 +28,17 @@ from sdt_sym.codegen.casadi_export import build_functions
 from sdt_sym.codegen.emit import VEX_PRELUDE, _env, casadi_c_body, joint_lanes_c
 from sdt_sym.codegen.joint_lanes import KERNEL_INSTRUCTIONS
 from sdt_sym.runtime.build import C_FLAGS
-from helpers import casadi_call, chain_model, needs_cc
+from helpers import FMA, casadi_call, chain_model, needs_cc
 
 pytestmark = [needs_cc, pytest.mark.cc]
 
 KEYS = ("forward_dynamics_derivatives", "motor_forward_dynamics_derivatives")
-FMA = re.compile(r"\bv?fn?m(add|sub)\d{3}[sp]d\b")
 
 
 @pytest.fixture(scope="module")
 def chain():
     model = chain_model(6, 306, "standard", (1, 4))
-    specs, forms = build_functions(model)
+    specs, forms = build_functions(model, kernel_instructions=0)
     return model, {s.key: s for s in specs}, forms
 
 
@@ -82,15 +82,17 @@ def _caller(lib, model, key):
     return call
 
 
-def test_the_chain_takes_the_kernel(chain):
-    model, specs, forms = chain
-    for key in KEYS:
-        assert specs[key].kernel is not None and forms[key].startswith("joint lanes in C")
-        assert specs[key].function.n_instructions() >= KERNEL_INSTRUCTIONS
-    # the SDT's are short and stay CasADi's straight-line code
+def test_which_functions_take_the_kernel(chain):
     from sdt_sym import load_model
-    sdt_specs, sdt_forms = build_functions(load_model("sdt"))
-    assert all(s.kernel is None for s in sdt_specs) and not any(f.startswith("joint lanes") for f in sdt_forms.values())
+
+    model, specs, forms = chain
+    assert {k for k, s in specs.items() if s.kernel is not None} == set(KEYS)
+    assert all(forms[key].startswith("joint lanes in C") for key in KEYS)
+    # at the default threshold the SDT's are CasADi's straight-line code (a generic 7-DoF chain's are
+    # kernels: tests/runtime/test_vex_clones.py, slow)
+    specs, forms = build_functions(load_model("sdt"))
+    assert all(s.kernel is None for s in specs) and not any(f.startswith("joint lanes") for f in forms.values())
+    assert all(s.function.n_instructions() < KERNEL_INSTRUCTIONS for s in specs if s.key in KEYS)
 
 
 def test_kernel_against_pinocchio_differences_and_the_straight_line_form_ref(chain, libraries):
@@ -149,6 +151,3 @@ def test_the_vex_kernel_has_no_fused_multiply_add(source, tmp_path):
     text = vex_asm(source)
     assert re.search(r"\bvmulpd\b", text) and re.search(r"\bvaddpd\b", text)      # four lanes an instruction
     assert FMA.search(text) is None, FMA.search(text).group(0)
-    fma = tmp_path / "kernel_fma.c"
-    fma.write_text(source.read_text().replace('__attribute__((target("avx")))', '__attribute__((target("avx,fma")))'))
-    assert FMA.search(vex_asm(fma)) is not None

@@ -8,8 +8,9 @@
 * the same file compiled to assembly in GNU C mode with contraction allowed
   (``-ffp-contract=fast``) holds VEX arithmetic and no fused multiply-add, while a clone
   whose target allows FMA does hold one (so the check can fail);
-* (slow) a generic 7-DoF chain at the default threshold: its four derivative functions
-  are cloned, and again the outputs are the portable code's to the bit.
+* (slow) a generic 7-DoF chain at the default thresholds: its inverse-dynamics derivatives
+  are cloned, its forward-dynamics derivatives are the joint-lane kernel with VEX code of its
+  own (``sdt_sym.codegen.joint_lanes``), and again the outputs are the portable code's to the bit.
 """
 from __future__ import annotations
 
@@ -23,13 +24,12 @@ import pytest
 
 from sdt_sym.codegen.emit import COLD_FUNCTIONS, VEX_INSTRUCTION_LIMIT, VEX_INSTRUCTIONS, VEX_TARGET, render, write_output
 from sdt_sym.runtime.build import C_FLAGS, compile_c, dynamics_sources
-from helpers import chain_model, needs_cc
+from helpers import FMA, chain_model, needs_cc
 
 pytestmark = [needs_cc, pytest.mark.cc]
 
 #: The inputs the harness fills, by name: seeded uniform ranges (rad, rad/s, rad/s^2, N m).
 RANGES = {"q": 3.2, "qd": 2.0, "qdd": 5.0, "tau": 5.0, "tau_m": 0.5}
-FMA = re.compile(r"\bv?fn?m(add|sub)\d{3}[sp]d\b")
 
 
 def avx() -> bool:
