@@ -45,7 +45,7 @@ BODY_ROWS = 16
 
 def lane_count(n: int) -> int:
     """Lanes of a row: the joints rounded up to a multiple of four (the VEX code's vector)."""
-    return 4 * ((n + 3) // 4)
+    return 8 * ((n + 7) // 8)
 
 
 def bodies_name(model_name: str) -> str:

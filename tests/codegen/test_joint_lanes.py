@@ -11,9 +11,11 @@ points are called through ctypes:
   CasADi function it replaces in C (1e-12 of the largest entry);
 * the pivots it returns are the L D L^T pivots of D (joint side) and D + diag(J_m r^2) (motor side),
   from numpy;
-* the portable build (two lanes an instruction) and the VEX build (four) give the same bits, and the VEX
-  code, compiled in GNU C mode with contraction allowed, holds no fused multiply-add (the same pattern
-  finds the ones of a clone that allows FMA: tests/runtime/test_vex_clones.py).
+* the portable build (two lanes an instruction), the VEX kernel (four; a build in GNU C mode) and the
+  AVX-512F kernel (eight; the build as it is, on a processor with AVX-512F) give the same bits; the VEX
+  code, compiled in GNU C mode with contraction allowed, and the AVX-512F code in ISO C mode hold no
+  fused multiply-add (the same pattern finds the ones of a clone that allows FMA:
+  tests/runtime/test_vex_clones.py).
 """
 from __future__ import annotations
 
@@ -53,14 +55,20 @@ def source(chain, tmp_path_factory):
 
 
 def _library(src, tag: str, flags: list[str]):
+    """The shared library of ``src`` built with the binding's flags and ``flags``; its assembly is kept
+    beside it (``kernel_<tag>.so-kernel.s``)."""
     lib = src.parent / f"kernel_{tag}.so"
-    subprocess.run(["cc", *C_FLAGS, "-fPIC", "-shared", *flags, str(src), "-o", str(lib), "-lm"], check=True)
+    subprocess.run(["cc", *C_FLAGS, "-fPIC", "-shared", "-save-temps=obj", *flags, str(src), "-o", str(lib), "-lm"],
+                   check=True)
     return ctypes.CDLL(str(lib))
 
 
 @pytest.fixture(scope="module")
 def libraries(source):
+    """As built (ISO C: the AVX-512F kernel on a processor with it, else the VEX one), in GNU C mode
+    (the VEX kernel: GCC would contract the AVX-512F one there, so it is left out) and portable."""
     return {"dispatched": _library(source, "dispatched", []),
+            "gnu": _library(source, "gnu", ["-std=gnu99"]),
             "portable": _library(source, "portable", ["-DSDT_SYM_PORTABLE_SCALAR"])}
 
 
@@ -128,7 +136,7 @@ def test_kernel_against_pinocchio_differences_and_the_straight_line_form_ref(cha
             np.testing.assert_allclose(piv, [dets[k + 1] / dets[k] for k in range(n)], rtol=1e-10)
 
 
-def test_portable_and_vex_kernels_give_the_same_bits(chain, libraries):
+def test_portable_vex_and_avx512_kernels_give_the_same_bits(chain, libraries):
     model, _, _ = chain
     n = model.n
     rng = np.random.default_rng(8)
@@ -136,18 +144,23 @@ def test_portable_and_vex_kernels_give_the_same_bits(chain, libraries):
     for _ in range(50):
         q, qd, u = rng.uniform(-3, 3, n), rng.uniform(-2, 2, n), rng.uniform(-5, 5, n)
         for key in KEYS:
-            a, b = calls["dispatched"][key](q, qd, u), calls["portable"][key](q, qd, u)
-            assert all(np.array_equal(x, y) for x, y in zip(a, b)), key
+            ref = calls["portable"][key](q, qd, u)
+            for tag in ("dispatched", "gnu"):
+                assert all(np.array_equal(x, y) for x, y in zip(calls[tag][key](q, qd, u), ref)), (key, tag)
 
 
-def test_the_vex_kernel_has_no_fused_multiply_add(source, tmp_path):
-    def vex_asm(path):
-        s = tmp_path / (path.stem + ".s")
-        subprocess.run(["cc", "-std=gnu99", "-O3", "-ffp-contract=fast", "-S", str(path), "-o", str(s)], check=True)
-        body = re.search(r"^(Joint_lanes_vex[.\w]*):\n(.*?)^\t\.size\t\1,", s.read_text(), re.M | re.S)
-        assert body is not None
+def test_the_vector_kernels_have_no_fused_multiply_add(source, libraries):
+    def kernel_asm(name, tag):
+        text = (source.parent / f"kernel_{tag}.so-kernel.s").read_text()
+        body = re.search(rf"^({name}[.\w]*):\n(.*?)^\t\.size\t\1,", text, re.M | re.S)
+        assert body is not None, name
         return body.group(2)
 
-    text = vex_asm(source)
+    # GNU C mode (-std=gnu99 contracts, -ffp-contract=fast): the VEX kernel's target has no FMA
+    text = kernel_asm("Joint_lanes_vex", "gnu")
     assert re.search(r"\bvmulpd\b", text) and re.search(r"\bvaddpd\b", text)      # four lanes an instruction
     assert FMA.search(text) is None, FMA.search(text).group(0)
+    assert "Joint_lanes_wide" not in (source.parent / "kernel_gnu.so-kernel.s").read_text()
+    # the binding's ISO C mode: the AVX-512F kernel, eight lanes, no contraction
+    text = kernel_asm("Joint_lanes_wide", "dispatched")
+    assert re.search(r"\bvmulpd\b[^\n]*zmm", text) and FMA.search(text) is None
