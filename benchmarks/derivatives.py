@@ -9,7 +9,8 @@ the generated C's ``inverse_dynamics_derivatives`` (dID: dtau/dq, dtau/dqd) and
 ``forward_dynamics_derivatives`` (dFD: dqdd/dq, dqdd/dqd, D^-1), with
 ``inverse_dynamics`` and ``forward_dynamics`` beside them, called from C
 (``harness.build_c_timer``, the binding's flags) twice: as built (the functions with a VEX
-clone run it on a processor with AVX, ``sdt_sym.codegen.emit.vex_clones``) and with
+clone run it on a processor with AVX, ``sdt_sym.codegen.emit.vex_clones``, and the 7-DoF chain's
+dFD, a joint-lane kernel, runs its AVX-512F or VEX code, ``sdt_sym.codegen.joint_lanes``) and with
 ``SDT_SYM_PORTABLE_SCALAR`` (the portable SSE2 code only, the instruction set of
 Pinocchio's wheel), and Pinocchio's C++
 ``computeRNEADerivatives``, ``computeABADerivatives``, ``rnea`` and ``aba`` on a
@@ -20,7 +21,8 @@ dynamics' input torques are the same random vector on both sides), run interleav
 runs on this machine), as Pinocchio's figures are its wheel's as installed, an SSE2 build
 that cannot be rebuilt here; the portable ratio stands beside it.  The machine code's size
 of each derivative function (``nm -S`` of ``<name>_casadi.c`` compiled at ``-O3``), portable
-and clone, is listed against the processor's instruction cache.  Before timing, the accuracy of every derivative is
+and clone (for a joint-lane kernel: CasADi's bodies with each of its three kernels), is listed
+against the processor's instruction cache.  Before timing, the accuracy of every derivative is
 measured against Pinocchio from Python on 20 states (largest error relative to the
 largest entry of Pinocchio's matrix; the tests assert 1e-9).
 """
@@ -145,14 +147,21 @@ def code_sizes(gen: Path, name: str, tmp: Path) -> dict[str, tuple[int, int | No
 
     out = {}
     for key in ("inverse_dynamics_derivatives", "forward_dynamics_derivatives"):
-        if f"int {name}_cs_{key}(" in text and re.search(rf"^/\* {key}: arg q, qd", text, re.M):
-            # the joint-lane kernel (sdt_sym.codegen.joint_lanes): CasADi's bodies, the kernel, its entry point
-            bodies, _ = casadi_code(f"{name}_cs_joint_bodies")
-            entry = sizes[f"{name}_cs_{key}"]
-            out[key] = (bodies + entry + sizes.get("Joint_lanes", 0), bodies + entry + sizes.get("Joint_lanes_vex", 0))
+        if re.search(rf"^/\* {key}: arg q, qd", text, re.M):
+            # the joint-lane kernel (sdt_sym.codegen.joint_lanes): CasADi's bodies and the entry point, with
+            # the portable kernel, the VEX one and the AVX-512F one (only one of which runs)
+            common = casadi_code(f"{name}_cs_joint_bodies")[0] + sizes[f"{name}_cs_{key}"]
+            out[key] = tuple(common + sizes.get(k, 0) for k in ("Joint_lanes", "Joint_lanes_vex", "Joint_lanes_wide"))
         else:
             out[key] = casadi_code(f"{name}_cs_{key}")
     return out
+
+
+def _size_text(key: str, sz: tuple) -> str:
+    if len(sz) == 3:
+        return (f"{key} (joint-lane kernel, with CasADi's bodies) {sz[0] / 1024:.1f} KiB portable, {sz[1] / 1024:.1f} "
+                f"KiB VEX, {sz[2] / 1024:.1f} KiB AVX-512F")
+    return f"{key} {sz[0] / 1024:.1f} KiB portable" + (f", {sz[1] / 1024:.1f} KiB VEX clone" if sz[1] else ", no clone")
 
 
 def icache() -> str:
@@ -208,7 +217,8 @@ def main(argv=None) -> int:
              f"Load average (1 min) at the start and end: {load0:.1f} and {load1:.1f} on {os.cpu_count()} cores "
              "(the machine was shared: absolute times are inflated; the ratios compare runs seconds apart).", "",
              "Ours twice: as built (**ours**: the functions that have a VEX clone, marked in the header, run it "
-             "on this processor, which has AVX) and with `-DSDT_SYM_PORTABLE_SCALAR` (**portable**: SSE2 code "
+             "on this processor, which has AVX, and a joint-lane kernel runs its AVX-512F or VEX code, "
+             "`sdt_sym.codegen.joint_lanes`) and with `-DSDT_SYM_PORTABLE_SCALAR` (**portable**: SSE2 code "
              "only, the instruction set of Pinocchio's wheel). The goal column judges **ours**, the library as it "
              "runs here, against Pinocchio's wheel as installed: that is an SSE2 build (its algorithms are "
              "instantiated in the precompiled library, and a harness compiled with `-mavx` breaks its ABI), so an "
@@ -238,10 +248,8 @@ def main(argv=None) -> int:
               f"instruction cache of {icache()} per core; a function whose code is larger is fetched again from "
               "the second-level cache at every call: " +
               "; ".join(f"{label}: " + ", ".join(
-                  f"{k} {sz[0] / 1024:.1f} KiB portable" + (f", {sz[1] / 1024:.1f} KiB VEX" if sz[1] else
-                                                             ", no clone")
-                  for k, sz in (("dID", sizes["inverse_dynamics_derivatives"]),
-                                ("dFD", sizes["forward_dynamics_derivatives"])))
+                  _size_text(k, sz) for k, sz in (("dID", sizes["inverse_dynamics_derivatives"]),
+                                                  ("dFD", sizes["forward_dynamics_derivatives"])))
                         for label, *_, sizes in rows) + ".", "",
               "## Accuracy against Pinocchio", "",
               "Largest |ours - Pinocchio| / max |Pinocchio| over 20 seeded states, from Python "

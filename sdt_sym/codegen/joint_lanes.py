@@ -13,14 +13,18 @@ Their C then takes another form, the *joint-lane kernel* (``templates/joint_lane
   instructions at seven joints), written as rows of :func:`lane_count` lanes, joint k in lane k;
 * one C kernel, the same for every model but for its constants, runs the analytical recursion
   of Carpentier and Mansard that :meth:`~sdt_sym.codegen.trace.Trace.rnea_derivatives` traces,
-  with every per-joint step a few vector operations over all the joints at once, the prefix
-  and suffix sums over the chain in scalar code, the ``L D L^T`` factorisation of D, and the
-  substitutions applied to every column of ``[D^-1 | -dtau/dq | -dtau/dqd]`` together.
+  with every per-joint step a few vector operations over all the joints at once; the prefix
+  sums over the chain (velocities, accelerations) are masked vector sums that add the terms in
+  the running sum's order, the composites' suffix sums scalar; then the ``L D L^T``
+  factorisation of D, and the substitutions applied to every column of
+  ``[D^-1 | -dtau/dq | -dtau/dqd]`` together.
 
-The code is some 20 KiB and stays in the instruction cache.  Its operations are IEEE
-operations lane by lane in a fixed order and no contraction, so the portable build (two lanes
-per instruction; one without GNU C) and the VEX build (four; :data:`sdt_sym.codegen.emit.VEX_TARGET`)
-give the same bits.  The serialized CasADi function (the CasADi fallback, and the manifest's
+Its operations are IEEE operations lane by lane in a fixed order and no contraction, so the
+portable build (two lanes per instruction; one without GNU C), the VEX code (four, on a
+processor with AVX; :data:`sdt_sym.codegen.emit.VEX_TARGET`) and the AVX-512F code (eight, on a
+processor with it, compiled only where GCC is in ISO C mode, as the binding builds it: there
+GCC does not contract, and AVX-512F has fused multiply-adds) give the same bits.  Each is some
+20-50 KiB of machine code and only one runs, so it stays in the instruction cache.  The serialized CasADi function (the CasADi fallback, and the manifest's
 instruction count) stays the straight-line form; the two agree to rounding (the tests compare
 them).  A batch of these functions runs the scalar kernel sample by sample (no lane kernel).
 """
@@ -35,8 +39,9 @@ __all__ = ["KERNEL_INSTRUCTIONS", "JointLanes", "bodies_function", "bodies_name"
 #: A forward-dynamics derivative function whose straight-line form has at least this many CasADi
 #: instructions is emitted as the joint-lane kernel in C.  Read off ``python -m benchmarks.joint_lanes``
 #: (``benchmarks/joint_lanes_results.md``; generic chains of 3 to 8 joints, both forms as built, interleaved):
-#: the kernel took 1.05-1.27 times the straight-line code's time at 5 joints (4870 instructions),
-#: 0.84-0.91 at 6 (6716), 0.64 at 7 (8852) and 0.55 at 8 (11311); the SDT's (652) takes 2.4 times.
+#: the kernel took 1.04 times the straight-line code's time at 4 joints (3595 instructions), 0.93-0.99
+#: at 5 (4870, within the machine's noise), 0.85 at 6 (6716), 0.63 at 7 (8852) and 0.55 at 8 (11311);
+#: the SDT's (652 instructions) 3.8 times.
 KERNEL_INSTRUCTIONS = 6000
 
 #: Rows of the bodies array: S (6: w, v), m (1), h = m c (3), Ib (6: xx, xy, xz, yy, yz, zz).
@@ -44,7 +49,7 @@ BODY_ROWS = 16
 
 
 def lane_count(n: int) -> int:
-    """Lanes of a row: the joints rounded up to a multiple of four (the VEX code's vector)."""
+    """Lanes of a row: the joints rounded up to a multiple of eight (the AVX-512F code's vector)."""
     return 8 * ((n + 7) // 8)
 
 
