@@ -119,8 +119,8 @@ def assert_rel(got, ref, rel=1e-9, what="", floor=1e-300):
 BATCH_REL = 1e-15
 
 
-#: An x86 fused multiply-add (or -subtract) instruction in assembly, scalar or packed.
-FMA = re.compile(r"\bv?fn?m(add|sub)\d{3}[sp]d\b")
+#: An x86 fused multiply-add (-subtract, negated, alternating) instruction in assembly, scalar or packed.
+FMA = re.compile(r"\bv?f(n?m(add|sub)|maddsub|msubadd)\d{3}[sp]d\b")
 
 
 def assert_batch_close(single, batch_row, batch, what=""):

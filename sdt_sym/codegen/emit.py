@@ -33,7 +33,7 @@ from sdt_sym.model.options import Feedforward, Plant, parametric_plant_capsule_n
 from sdt_sym.model.robot import ModelError, RobotModel, load_model
 from sdt_sym.codegen.regressor import base_parameters, exact_decimal, parameter_names, standard_parameters
 from sdt_sym.codegen.casadi_export import FunctionSpec, build_functions, function_keys, parametric_functions
-from sdt_sym.codegen.joint_lanes import lane_count
+from sdt_sym.codegen.joint_lanes import bodies_name, lane_count
 from sdt_sym.codegen.lanes import LANES, lane_kernels, lane_name, lanes_supported
 from sdt_sym.codegen.trace import PARAMS_PER_LINK
 
@@ -268,6 +268,8 @@ def check_identifiers(model: RobotModel) -> None:
     """
     seen: dict[str, str] = {}
     problems = []
+    # CasADi's function of the joint-lane kernel's bodies (sdt_sym.codegen.joint_lanes.bodies_name)
+    seen.update({f"{bodies_name(model.name)}{suffix}": "the joint-lane kernel's bodies" for suffix in CASADI_SUFFIXES})
     for key in function_keys(model):
         names = [f"{model.name}_{key}", f"{model.name}_{key}_batch", f"{model.name}_{key}_unchecked"]
         names += [f"{model.name}_cs_{key}{suffix}" for suffix in CASADI_SUFFIXES]
@@ -293,26 +295,30 @@ def c_functions(model: RobotModel, specs: list[FunctionSpec], vex_instructions: 
         params = ", ".join([f"const double *{a}" for a in ins] + [f"double *{r}" for r in outs])
         out_sizes = tuple(int(f.size_out(i)[0] * f.size_out(i)[1]) for i in range(f.n_out()))
         if s.kernel is not None:
-            # the joint-lane kernel's entry point reads arg[0..2] and writes res[0..3] (with the
-            # pivots) and needs no work arrays of its caller
-            out.append(CFunction(
-                key=s.key, c_api=f"{model.name}_{s.key}", cs_name=s.c_name, c_params=params, inputs=ins,
-                outputs=outs, in_sizes=tuple(int(f.size_in(i)[0]) for i in range(f.n_in())),
-                out_sizes=out_sizes, out_shapes=tuple(shape for _, shape in s.outputs),
-                sz_arg=len(ins), sz_res=len(outs) + 1, sz_iw=1, sz_w=1, doc=s.doc, n_pivots=s.n_pivots,
-                thread_min=thread_samples(f.n_instructions(), int(f.numel_in()) + int(f.numel_out())),
-                joint_lanes=True))
-            continue
+            # the joint-lane kernel's entry point reads arg[0..2] and writes res[0..3], the last the
+            # pivots, and needs no work arrays of its caller; no clone (its own VEX code), no lane kernel
+            # (its batch is the scalar function sample by sample: sdt_sym.codegen.joint_lanes)
+            if s.n_pivots != model.n or len(ins) != 3 or len(outs) != 3:
+                raise OutputError(f"{s.key}: the joint-lane kernel computes three inputs' three derivatives "
+                                  "and the pivots")
+            sizes = {"sz_arg": len(ins), "sz_res": len(outs) + 1, "sz_iw": 1, "sz_w": 1, "vex": False,
+                     "lanes": "", "joint_lanes": True}
+            cost = f
+        else:
+            sizes = {"sz_arg": max(1, int(c.sz_arg())), "sz_res": max(1, int(c.sz_res())),
+                     "sz_iw": max(1, int(c.sz_iw())), "sz_w": max(1, int(c.sz_w())),
+                     "lanes": lane_name(c) if lanes_supported(c) else "",
+                     "vex": vex_instructions is not None and s.key not in COLD_FUNCTIONS
+                     and vex_instructions <= c.n_instructions() <= VEX_INSTRUCTION_LIMIT}
+            cost = c
         out.append(CFunction(
             key=s.key, c_api=f"{model.name}_{s.key}", cs_name=s.c_name, c_params=params, inputs=ins,
             outputs=outs, in_sizes=tuple(int(f.size_in(i)[0]) for i in range(f.n_in())),
-            out_sizes=out_sizes, out_shapes=tuple(shape for _, shape in s.outputs),
-            sz_arg=max(1, int(c.sz_arg())), sz_res=max(1, int(c.sz_res())),
-            sz_iw=max(1, int(c.sz_iw())), sz_w=max(1, int(c.sz_w())), doc=s.doc, n_pivots=s.n_pivots,
-            lanes=lane_name(c) if lanes_supported(c) else "",
-            thread_min=thread_samples(c.n_instructions(), int(c.numel_in()) + int(c.numel_out())),
-            vex=vex_instructions is not None and s.key not in COLD_FUNCTIONS
-            and vex_instructions <= c.n_instructions() <= VEX_INSTRUCTION_LIMIT))
+            out_sizes=out_sizes, out_shapes=tuple(shape for _, shape in s.outputs), doc=s.doc,
+            n_pivots=s.n_pivots,
+            # a kernel's share of a batch: from its straight-line form's count, about twice its cost
+            thread_min=thread_samples(cost.n_instructions(), int(cost.numel_in()) + int(cost.numel_out())),
+            **sizes))
     return out
 
 

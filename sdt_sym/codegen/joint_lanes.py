@@ -22,11 +22,18 @@ Their C then takes another form, the *joint-lane kernel* (``templates/joint_lane
 Its operations are IEEE operations lane by lane in a fixed order and no contraction, so the
 portable build (two lanes per instruction; one without GNU C), the VEX code (four, on a
 processor with AVX; :data:`sdt_sym.codegen.emit.VEX_TARGET`) and the AVX-512F code (eight, on a
-processor with it, compiled only where GCC is in ISO C mode, as the binding builds it: there
-GCC does not contract, and AVX-512F has fused multiply-adds) give the same bits.  Each is some
-20-50 KiB of machine code and only one runs, so it stays in the instruction cache.  The serialized CasADi function (the CasADi fallback, and the manifest's
-instruction count) stays the straight-line form; the two agree to rounding (the tests compare
-them).  A batch of these functions runs the scalar kernel sample by sample (no lane kernel).
+processor with it) give the same bits: each kernel forbids contraction into fused multiply-adds
+whatever the flags (GCC's ``optimize("fp-contract=off")``, Clang's pragma), and under
+``-ffast-math`` only the portable one is built.  With CasADi's bodies the code that runs is
+36-68 KiB, and only one kernel runs, so it stays in the instruction cache.  The serialized
+CasADi function (the CasADi fallback, and the manifest's instruction count) stays the
+straight-line form; the two agree to rounding (the tests compare them).
+
+A batch of these functions runs the scalar kernel sample by sample (no lane kernel over the
+samples; the batch still splits over threads).  A kernel with eight samples in the lanes of
+every value (each joint a value, the same operations, so the same bits) was tried: its values
+take some 110 KiB at seven joints, past the first-level data cache, and it ran at 1.18 us a
+sample against the scalar kernel's 0.98 us.
 """
 from __future__ import annotations
 

@@ -1,21 +1,21 @@
 """The joint-lane kernel (``sdt_sym.codegen.joint_lanes``) of the forward dynamics' derivatives, compiled alone.
 
-The SDT's functions stay straight-line code at the default threshold (``KERNEL_INSTRUCTIONS``).  For a generic 6-DoF chain with two prismatic joints, built with the kernel
-(``kernel_instructions=0``), the C that ``render`` puts into ``<name>_casadi.c`` for it
+The SDT's functions stay straight-line code at the default threshold (``KERNEL_INSTRUCTIONS``).  For
+a generic 5-DoF chain with two prismatic joints (and, slow, a 9-DoF one: two rows of eight lanes),
+built with the kernel (``kernel_instructions=0``), the C that ``render`` puts into ``<name>_casadi.c``
 (CasADi's function of the bodies and ``templates/joint_lanes.c.j2``, :func:`emit.joint_lanes_c`) is
-compiled as a shared library twice, as built and with ``SDT_SYM_PORTABLE_SCALAR``, and its two entry
-points are called through ctypes:
+compiled as a shared library four ways (as built, without the AVX-512F kernel, portable, and in GNU C
+mode with ``-ffp-contract=fast -march=native``) and its two entry points are called through ctypes:
 
 * against Pinocchio's ``computeABADerivatives`` and fourth-order differences of the generated forward
   dynamics, joint and motor side (``check_derivatives``, 1e-9), and against the serialized straight-line
   CasADi function it replaces in C (1e-12 of the largest entry);
 * the pivots it returns are the L D L^T pivots of D (joint side) and D + diag(J_m r^2) (motor side),
   from numpy;
-* the portable build (two lanes an instruction), the VEX kernel (four; a build in GNU C mode) and the
-  AVX-512F kernel (eight; the build as it is, on a processor with AVX-512F) give the same bits; the VEX
-  code, compiled in GNU C mode with contraction allowed, and the AVX-512F code in ISO C mode hold no
-  fused multiply-add (the same pattern finds the ones of a clone that allows FMA:
-  tests/runtime/test_vex_clones.py).
+* the portable kernel (two lanes an instruction), the VEX one (four) and the AVX-512F one (eight, on
+  this processor if it has AVX-512F) give the same bits; with contraction allowed and FMA in every
+  target none of the three holds a fused multiply-add (the pattern finds those of a clone that allows
+  FMA: tests/runtime/test_vex_clones.py).
 """
 from __future__ import annotations
 
@@ -30,6 +30,7 @@ from sdt_sym.codegen.casadi_export import build_functions
 from sdt_sym.codegen.emit import VEX_PRELUDE, _env, casadi_c_body, joint_lanes_c
 from sdt_sym.codegen.joint_lanes import KERNEL_INSTRUCTIONS
 from sdt_sym.runtime.build import C_FLAGS
+from derivative_checks import check_derivatives
 from helpers import FMA, casadi_call, chain_model, needs_cc
 
 pytestmark = [needs_cc, pytest.mark.cc]
@@ -37,9 +38,12 @@ pytestmark = [needs_cc, pytest.mark.cc]
 KEYS = ("forward_dynamics_derivatives", "motor_forward_dynamics_derivatives")
 
 
-@pytest.fixture(scope="module")
-def chain():
-    model = chain_model(6, 306, "standard", (1, 4))
+@pytest.fixture(scope="module", params=[
+    pytest.param((5, 305, (1, 3)), id="5 joints"),
+    pytest.param((9, 309, (2, 6)), id="9 joints, two rows of lanes", marks=pytest.mark.slow)])
+def chain(request):
+    n, seed, prismatic = request.param
+    model = chain_model(n, seed, "standard", prismatic)
     specs, forms = build_functions(model, kernel_instructions=0)
     return model, {s.key: s for s in specs}, forms
 
@@ -63,12 +67,22 @@ def _library(src, tag: str, flags: list[str]):
     return ctypes.CDLL(str(lib))
 
 
+def _cpu(flag: str) -> bool:
+    try:
+        return any(line.startswith("flags") and f" {flag} " in f"{line} " for line in open("/proc/cpuinfo"))
+    except OSError:
+        return False
+
+
 @pytest.fixture(scope="module")
 def libraries(source):
-    """As built (ISO C: the AVX-512F kernel on a processor with it, else the VEX one), in GNU C mode
-    (the VEX kernel: GCC would contract the AVX-512F one there, so it is left out) and portable."""
+    """As built (the AVX-512F kernel on a processor with it, else the VEX one); without the AVX-512F
+    kernel (the VEX one on a processor with AVX); portable (SSE2: two lanes); and, for its assembly
+    only, in GNU C mode with contraction allowed and every instruction set of this processor
+    (-march=native: FMA)."""
     return {"dispatched": _library(source, "dispatched", []),
-            "gnu": _library(source, "gnu", ["-std=gnu99"]),
+            "native": _library(source, "native", ["-std=gnu99", "-ffp-contract=fast", "-march=native"]),
+            "vex": _library(source, "vex", ["-DSDT_SYM_NO_AVX512"]),
             "portable": _library(source, "portable", ["-DSDT_SYM_PORTABLE_SCALAR"])}
 
 
@@ -104,8 +118,6 @@ def test_which_functions_take_the_kernel(chain):
 
 
 def test_kernel_against_pinocchio_differences_and_the_straight_line_form_ref(chain, libraries):
-    from test_derivatives import check_derivatives
-
     model, specs, _ = chain
     n = model.n
     base, _ = casadi_call(model)
@@ -137,30 +149,35 @@ def test_kernel_against_pinocchio_differences_and_the_straight_line_form_ref(cha
 
 
 def test_portable_vex_and_avx512_kernels_give_the_same_bits(chain, libraries):
+    if not _cpu("avx"):
+        pytest.skip("the processor has no AVX: every build would run the portable kernel")
     model, _, _ = chain
     n = model.n
     rng = np.random.default_rng(8)
+    # on this processor: AVX-512F code in "dispatched" if it has AVX-512F, VEX code in "vex" (the "native"
+    # build's CasADi code of the bodies has fused multiply-adds of its own, so its inputs differ)
     calls = {tag: {key: _caller(lib, model, key) for key in KEYS} for tag, lib in libraries.items()}
     for _ in range(50):
         q, qd, u = rng.uniform(-3, 3, n), rng.uniform(-2, 2, n), rng.uniform(-5, 5, n)
         for key in KEYS:
             ref = calls["portable"][key](q, qd, u)
-            for tag in ("dispatched", "gnu"):
+            for tag in ("dispatched", "vex"):
                 assert all(np.array_equal(x, y) for x, y in zip(calls[tag][key](q, qd, u), ref)), (key, tag)
 
 
 def test_the_vector_kernels_have_no_fused_multiply_add(source, libraries):
     def kernel_asm(name, tag):
         text = (source.parent / f"kernel_{tag}.so-kernel.s").read_text()
-        body = re.search(rf"^({name}[.\w]*):\n(.*?)^\t\.size\t\1,", text, re.M | re.S)
+        body = re.search(rf"^({name}(?:\.[.\w]*)?):\n(.*?)^\t\.size\t\1,", text, re.M | re.S)
         assert body is not None, name
         return body.group(2)
 
-    # GNU C mode (-std=gnu99 contracts, -ffp-contract=fast): the VEX kernel's target has no FMA
-    text = kernel_asm("Joint_lanes_vex", "gnu")
-    assert re.search(r"\bvmulpd\b", text) and re.search(r"\bvaddpd\b", text)      # four lanes an instruction
-    assert FMA.search(text) is None, FMA.search(text).group(0)
-    assert "Joint_lanes_wide" not in (source.parent / "kernel_gnu.so-kernel.s").read_text()
-    # the binding's ISO C mode: the AVX-512F kernel, eight lanes, no contraction
-    text = kernel_asm("Joint_lanes_wide", "dispatched")
-    assert re.search(r"\bvmulpd\b[^\n]*zmm", text) and FMA.search(text) is None
+    # contraction allowed and FMA in every target (GNU C, -ffp-contract=fast, -march=native): none of the
+    # three kernels has a fused multiply-add
+    for name in ("Joint_lanes", "Joint_lanes_vex", "Joint_lanes_wide"):
+        text = kernel_asm(name, "native")
+        assert re.search(r"\bv?mulpd\b", text) and re.search(r"\bv?addpd\b", text), name
+        assert FMA.search(text) is None, (name, FMA.search(text).group(0))
+    assert re.search(r"\bvmulpd\b[^\n]*ymm", kernel_asm("Joint_lanes_vex", "dispatched"))      # four lanes
+    assert re.search(r"\bvmulpd\b[^\n]*zmm", kernel_asm("Joint_lanes_wide", "dispatched"))     # eight
+    assert "Joint_lanes_wide" not in (source.parent / "kernel_vex.so-kernel.s").read_text()
