@@ -466,19 +466,25 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
              "motor_forward_dynamics_derivatives": f"{m_form} ({jform})"}
     # the C of a long chain's forward-dynamics derivatives: the joint-lane kernel (its straight-line
     # form, serialized for the CasADi fallback, outgrows the instruction cache)
-    from sdt_sym.codegen.joint_lanes import KERNEL_INSTRUCTIONS, JointLanes, bodies_function
+    from sdt_sym.codegen.joint_lanes import KERNEL_INSTRUCTIONS, JointLanes, bodies_function, kernel_trace
 
     bodies = None
     threshold = KERNEL_INSTRUCTIONS if kernel_instructions is None else kernel_instructions
-    for at, key, count, motor in ((1, "forward_dynamics_derivatives", fd_count, False),
-                                  (3, "motor_forward_dynamics_derivatives", m_count, True)):
+    for at, key, count, u in ((1, "forward_dynamics_derivatives", fd_count, tau),
+                              (3, "motor_forward_dynamics_derivatives", m_count, taum)):
         if count < threshold:
             continue
         bodies = bodies or bodies_function(model, tr, q, T)
-        kernel = JointLanes(key, bodies, motor, *(
-            (tuple(jm[k] * r[k] ** 2 for k in range(n)), tuple(bm[k] * r[k] ** 2 for k in range(n)), tuple(r))
-            if motor else ()))
-        specs[at] = replace(specs[at], kernel=kernel)
+        drive = ((tuple(jm[k] * r[k] ** 2 for k in range(n)), tuple(bm[k] * r[k] ** 2 for k in range(n)), tuple(r))
+                 if u is taum else ())
+        b = ca.SX.sym("bodies", bodies.numel_out(0))
+        fq_, fqd_, fu_, piv_ = kernel_trace(n, b, qd, u, model.gravity, *drive)
+        spec = specs[at]
+        both = ca.cse(ca.vertcat(*[_vec(x for row in blk for x in row) for blk in (fq_, fqd_, fu_)], _vec(piv_)))
+        parts = [ca.densify(both[k * n * n:(k + 1) * n * n]) for k in range(3)] + [ca.densify(both[3 * n * n:])]
+        traced = ca.Function(f"{spec.c_name}_traced", [b, qd, u], parts, ["bodies", "qd", spec.inputs[2][0]],
+                             [nm for nm, _ in spec.outputs] + ["pivots"])
+        specs[at] = replace(spec, kernel=JointLanes(key, bodies, u is taum, *drive, traced=traced))
         forms[key] = f"joint lanes in C; CasADi: {forms[key]}"
     return specs, forms
 

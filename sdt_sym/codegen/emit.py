@@ -254,7 +254,9 @@ def joint_lanes_c(env: jinja2.Environment, model: RobotModel, specs: list[Functi
         n=model.n, np=lane_count(model.n), bodies=bodies.name(), minus_gravity=minus_g, vex_target=VEX_TARGET,
         sz_arg=max(1, int(bodies.sz_arg())), sz_res=max(1, int(bodies.sz_res())),
         sz_iw=max(1, int(bodies.sz_iw())), sz_w=max(1, int(bodies.sz_w())),
-        kernels=[s.kernel.context(s.c_name) for s in kernels]).rstrip("\n")
+        kernels=[{**s.kernel.context(s.c_name),
+                  "traced_lanes": lane_name(s.kernel.traced) if lanes_supported(s.kernel.traced) else ""}
+                 for s in kernels]).rstrip("\n")
 
 
 def check_identifiers(model: RobotModel) -> None:
@@ -296,13 +298,15 @@ def c_functions(model: RobotModel, specs: list[FunctionSpec], vex_instructions: 
         out_sizes = tuple(int(f.size_out(i)[0] * f.size_out(i)[1]) for i in range(f.n_out()))
         if s.kernel is not None:
             # the joint-lane kernel's entry point reads arg[0..2] and writes res[0..3], the last the
-            # pivots, and needs no work arrays of its caller; no clone (its own VEX code), no lane kernel
-            # (its batch is the scalar function sample by sample: sdt_sym.codegen.joint_lanes)
+            # pivots, and needs no work arrays of its caller; no clone (its own VEX code); its batch's lane
+            # kernel is made from the kernel's operations traced in CasADi (joint_lanes.kernel_trace)
             if s.n_pivots != model.n or len(ins) != 3 or len(outs) != 3:
                 raise OutputError(f"{s.key}: the joint-lane kernel computes three inputs' three derivatives "
                                   "and the pivots")
+            traced = s.kernel.traced
             sizes = {"sz_arg": len(ins), "sz_res": len(outs) + 1, "sz_iw": 1, "sz_w": 1, "vex": False,
-                     "lanes": "", "joint_lanes": True}
+                     "lanes": f"{s.c_name}_lanes" if traced is not None and lanes_supported(traced) else "",
+                     "joint_lanes": True}
             cost = f
         else:
             sizes = {"sz_arg": max(1, int(c.sz_arg())), "sz_res": max(1, int(c.sz_res())),
@@ -505,8 +509,8 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
             model, [s for s in specs if s.key not in COLD_FUNCTIONS], f"{name}_casadi.c"), vex).rstrip("\n")
             + joint_lanes_c(env, model, specs),
             vex=VEX_PRELUDE if vex or any(s.kernel for s in specs) else "",
-            lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in specs
-                                if s.key not in COLD_FUNCTIONS and s.kernel is None])),
+            lanes=lane_kernels([(s.emitted, s.n_pivots > 0) if s.kernel is None else (s.kernel.traced, True)
+                                for s in specs if s.key not in COLD_FUNCTIONS])),
         f"{name}_casadi_cold.c": tpl("casadi.c.j2", body=casadi_c_body(
             model, [s for s in specs if s.key in COLD_FUNCTIONS], f"{name}_casadi_cold.c").rstrip("\n"),
             lanes=lane_kernels([(s.emitted, s.n_pivots > 0) for s in specs if s.key in COLD_FUNCTIONS]), vex=""),

@@ -375,12 +375,13 @@ LANE_INLINE void Lane_cos(Lane *out, const Lane *x, LaneI *far) {{ Lane s; Lane_
 """
 
 
-def lane_kernels(functions: list[tuple[ca.Function, bool]], libm_trig: bool = False) -> str:
-    """The kernels of every ``(function, pivots)`` (:func:`lane_kernel`, with ``libm_trig``) that
-    :func:`lanes_supported` accepts, with :data:`PRELUDE`; empty when there is none."""
-    bodies = [lane_kernel(f, p, libm_trig) for f, p in functions if lanes_supported(f)]
+def lane_kernels(functions: list[tuple], libm_trig: bool = False) -> str:
+    """The kernels of every ``(function, pivots)`` or ``(function, pivots, libm_trig)`` (:func:`lane_kernel`,
+    with ``libm_trig`` unless the tuple gives its own) that :func:`lanes_supported` accepts, with
+    :data:`PRELUDE`; empty when there is none."""
+    bodies = [lane_kernel(f, p, rest[0] if rest else libm_trig) for f, p, *rest in functions if lanes_supported(f)]
     if not bodies:
         return ""
     protos = [f"LANE_TARGETS int {lane_name(f)}(int m, const double *const *arg, double *const *res);"
-              for f, _ in functions if lanes_supported(f)]
+              for f, *_ in functions if lanes_supported(f)]
     return PRELUDE + "\n".join(protos) + "\n\n" + "\n\n".join(bodies) + "\n#endif\n"

@@ -13,7 +13,8 @@ mode with ``-ffp-contract=fast -march=native``) and its two entry points are cal
 * the pivots it returns are the L D L^T pivots of D (joint side) and D + diag(J_m r^2) (motor side),
   from numpy;
 * the portable kernel (two lanes an instruction), the VEX one (four) and the AVX-512F one (eight, on
-  this processor if it has AVX-512F) give the same bits; with contraction allowed and FMA in every
+  this processor if it has AVX-512F) give the same bits, and so does the batch's lane kernel (eight
+  samples at once, made from the kernel's operations traced in CasADi) sample by sample; with contraction allowed and FMA in every
   target none of the three holds a fused multiply-add (the pattern finds those of a clone that allows
   FMA: tests/runtime/test_vex_clones.py).
 """
@@ -29,6 +30,7 @@ import pytest
 from sdt_sym.codegen.casadi_export import build_functions
 from sdt_sym.codegen.emit import VEX_PRELUDE, _env, casadi_c_body, joint_lanes_c
 from sdt_sym.codegen.joint_lanes import KERNEL_INSTRUCTIONS
+from sdt_sym.codegen.lanes import LANES, lane_kernels
 from sdt_sym.runtime.build import C_FLAGS
 from derivative_checks import check_derivatives
 from helpers import FMA, casadi_call, chain_model, needs_cc
@@ -58,12 +60,13 @@ def source(chain, tmp_path_factory):
     return path
 
 
-def _library(src, tag: str, flags: list[str]):
-    """The shared library of ``src`` built with the binding's flags and ``flags``; its assembly is kept
-    beside it (``kernel_<tag>.so-kernel.s``)."""
+def _library(src, tag: str, flags: list[str], batch: bool = False):
+    """The shared library of ``src`` built with the binding's flags and ``flags`` (without the batch's
+    entry points unless ``batch``: their lane kernels are not in ``src``); its assembly is kept beside
+    it (``kernel_<tag>.so-<src>.s``)."""
     lib = src.parent / f"kernel_{tag}.so"
-    subprocess.run(["cc", *C_FLAGS, "-fPIC", "-shared", "-save-temps=obj", *flags, str(src), "-o", str(lib), "-lm"],
-                   check=True)
+    subprocess.run(["cc", *C_FLAGS, "-fPIC", "-shared", "-save-temps=obj", *([] if batch else ["-DSDT_SYM_SCALAR_BATCH"]),
+                    *flags, str(src), "-o", str(lib), "-lm"], check=True)
     return ctypes.CDLL(str(lib))
 
 
@@ -163,6 +166,36 @@ def test_portable_vex_and_avx512_kernels_give_the_same_bits(chain, libraries):
             ref = calls["portable"][key](q, qd, u)
             for tag in ("dispatched", "vex"):
                 assert all(np.array_equal(x, y) for x, y in zip(calls[tag][key](q, qd, u), ref)), (key, tag)
+
+
+@pytest.mark.slow
+def test_the_batch_lane_kernel_is_the_scalar_kernel_to_the_bit(chain, source, libraries):
+    """The batch's lane kernel (the bodies by CasADi's scalar code, then the lane kernel of CasADi's
+    instruction list of joint_lanes.kernel_trace), compiled beside the kernel, against the scalar C kernel, at full and short blocks: a sample
+    with an input not finite is flagged for the scalar function (which the batch then calls), every
+    other sample is the scalar kernel's to the bit."""
+    if not _cpu("avx512f"):
+        pytest.skip("the processor has no AVX-512F: the batch runs the scalar function")
+    model, specs, _ = chain
+    n = model.n
+    src = source.parent / "kernel_lanes.c"
+    src.write_text(source.read_text() + lane_kernels([(specs[k].kernel.traced, True) for k in KEYS]) + "\n")
+    lib = _library(src, "lanes", [], batch=True)
+    P = ctypes.POINTER(ctypes.c_double)
+    rng = np.random.default_rng(12)
+    for key in KEYS:
+        one = _caller(lib, model, key)
+        fn = getattr(lib, f"{model.name}_cs_{key}_lanes")
+        fn.restype = ctypes.c_int
+        for m in (LANES, 3):
+            ins = [np.ascontiguousarray(rng.uniform(-3, 3, (m, n))) for _ in range(3)]
+            ins[0][1, 2] = np.nan
+            outs = [np.full((m, n * n), -7.0) for _ in range(3)]
+            far = fn(m, (P * 3)(*[x.ctypes.data_as(P) for x in ins]), (P * 3)(*[x.ctypes.data_as(P) for x in outs]))
+            assert far == 0b10, (key, m, bin(far))
+            for s in (0, *range(2, m)):
+                ref = one(ins[0][s], ins[1][s], ins[2][s])[:3]
+                assert all(np.array_equal(o[s], r) for o, r in zip(outs, ref)), (key, m, s)
 
 
 def test_the_vector_kernels_have_no_fused_multiply_add(source, libraries):
