@@ -479,7 +479,7 @@ def render(model_or_name: RobotModel | str | Path, log=None, closed_form: str = 
     say(f"derived {model.name} ({model.n} DoF) in {time.perf_counter() - t0:.2f} s: closed forms "
         f"{'expanded' if closed is not None else 'not expanded'}")
     t1 = time.perf_counter()
-    specs, forms = build_functions(model, closed, kernel_instructions)
+    specs, forms = build_functions(model, closed, kernel_instructions=kernel_instructions)
     say(f"built {len(specs)} CasADi functions in {time.perf_counter() - t1:.2f} s")
     cfuncs = c_functions(model, specs, vex_instructions)
     vex = [f.cs_name for f in cfuncs if f.vex]

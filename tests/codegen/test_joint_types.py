@@ -116,8 +116,8 @@ def _with_probe(build):
     """``build_functions`` plus a test-only function ``probe(q, w)``: the tool point's 3 x n
     Jacobian ``J`` (base frame) and ``J^T u`` for a u of length 3 (not ``w``: the
     generated C's work array is called so)."""
-    def wrapped(model, closed=None):
-        specs, forms = build(model, closed)
+    def wrapped(model, closed=None, **options):
+        specs, forms = build(model, closed, **options)
         n = model.n
         q, u = ca.SX.sym("q", n), ca.SX.sym("u", 3)
         pt = model.points[0]
