@@ -4,8 +4,9 @@ The SDT's functions stay straight-line code at the default threshold (``KERNEL_I
 a generic 5-DoF chain with two prismatic joints (and, slow, a 9-DoF one: two rows of eight lanes),
 built with the kernel (``kernel_instructions=0``), the C that ``render`` puts into ``<name>_casadi.c``
 (CasADi's function of the bodies and ``templates/joint_lanes.c.j2``, :func:`emit.joint_lanes_c`) is
-compiled as a shared library four ways (as built, without the AVX-512F kernel, portable, and in GNU C
-mode with ``-ffp-contract=fast -march=native``) and its two entry points are called through ctypes:
+compiled as a shared library three ways (as built, without the AVX-512F kernel, portable; and, slow,
+in GNU C mode with ``-ffp-contract=fast -march=native``) and its two entry points are called through
+ctypes:
 
 * against Pinocchio's ``computeABADerivatives`` and fourth-order differences of the generated forward
   dynamics, joint and motor side (``check_derivatives``, 1e-9), and against the serialized straight-line
@@ -80,11 +81,8 @@ def _cpu(flag: str) -> bool:
 @pytest.fixture(scope="module")
 def libraries(source):
     """As built (the AVX-512F kernel on a processor with it, else the VEX one); without the AVX-512F
-    kernel (the VEX one on a processor with AVX); portable (SSE2: two lanes); and, for its assembly
-    only, in GNU C mode with contraction allowed and every instruction set of this processor
-    (-march=native: FMA)."""
+    kernel (the VEX one on a processor with AVX); portable (SSE2: two lanes)."""
     return {"dispatched": _library(source, "dispatched", []),
-            "native": _library(source, "native", ["-std=gnu99", "-ffp-contract=fast", "-march=native"]),
             "vex": _library(source, "vex", ["-DSDT_SYM_NO_AVX512"]),
             "portable": _library(source, "portable", ["-DSDT_SYM_PORTABLE_SCALAR"])}
 
@@ -157,8 +155,7 @@ def test_portable_vex_and_avx512_kernels_give_the_same_bits(chain, libraries):
     model, _, _ = chain
     n = model.n
     rng = np.random.default_rng(8)
-    # on this processor: AVX-512F code in "dispatched" if it has AVX-512F, VEX code in "vex" (the "native"
-    # build's CasADi code of the bodies has fused multiply-adds of its own, so its inputs differ)
+    # on this processor: AVX-512F code in "dispatched" if it has AVX-512F, VEX code in "vex"
     calls = {tag: {key: _caller(lib, model, key) for key in KEYS} for tag, lib in libraries.items()}
     for _ in range(50):
         q, qd, u = rng.uniform(-3, 3, n), rng.uniform(-2, 2, n), rng.uniform(-5, 5, n)
@@ -198,7 +195,13 @@ def test_the_batch_lane_kernel_is_the_scalar_kernel_to_the_bit(chain, source, li
                 assert all(np.array_equal(o[s], r) for o, r in zip(outs, ref)), (key, m, s)
 
 
+@pytest.mark.slow
 def test_the_vector_kernels_have_no_fused_multiply_add(source, libraries):
+    """Built in GNU C mode with contraction allowed and every instruction set of this processor
+    (-march=native: FMA; for its assembly only, as CasADi's code of the bodies then has fused
+    multiply-adds of its own)."""
+    _library(source, "native", ["-std=gnu99", "-ffp-contract=fast", "-march=native"])
+
     def kernel_asm(name, tag):
         text = (source.parent / f"kernel_{tag}.so-kernel.s").read_text()
         body = re.search(rf"^({name}(?:\.[.\w]*)?):\n(.*?)^\t\.size\t\1,", text, re.M | re.S)
