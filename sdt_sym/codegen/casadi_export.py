@@ -411,7 +411,6 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
     (wq, wqd, wt), piv_w = solved(Dw, qdd_w, [0.0] * n, [1.0] * n)
     cand_fd["identity, analytical D"] = ca.vertcat(ca.vec(wq), ca.vec(wqd), ca.vec(wt))
     fd_form, e = _smallest([q, qd, tau], cand_fd)
-    fd_count = _instructions([q, qd, tau], e)
     if fd_form == "identity, analytical D":
         piv_fd = piv_w
     fq, fqd, ft = (ca.reshape(e[k * n * n:(k + 1) * n * n], n, n) for k in range(3))
@@ -426,7 +425,6 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
     m_form, e = _smallest([q, qd, taum], {"identity": ca.vertcat(ca.vec(mq), ca.vec(mqd), ca.vec(mt)),
                                           "identity, analytical D": ca.vertcat(ca.vec(mwq), ca.vec(mwqd),
                                                                                ca.vec(mwt))})
-    m_count = _instructions([q, qd, taum], e)
     mq, mqd, mt = (ca.reshape(e[k * n * n:(k + 1) * n * n], n, n) for k in range(3))
     if m_form == "identity, analytical D":
         piv_m = piv_mw
@@ -470,9 +468,9 @@ def _derivative_functions(model, tr, T, q, qd, qdd, tau, taum, tau_id, tau_rec, 
 
     bodies = None
     threshold = KERNEL_INSTRUCTIONS if kernel_instructions is None else kernel_instructions
-    for at, key, count, u in ((1, "forward_dynamics_derivatives", fd_count, tau),
-                              (3, "motor_forward_dynamics_derivatives", m_count, taum)):
-        if count < threshold:
+    for at, key, u in ((1, "forward_dynamics_derivatives", tau), (3, "motor_forward_dynamics_derivatives", taum)):
+        # the straight-line form's instruction count, as the manifest gives it
+        if specs[at].function.n_instructions() < threshold:
             continue
         bodies = bodies or bodies_function(model, tr, q, T)
         drive = ((tuple(jm[k] * r[k] ** 2 for k in range(n)), tuple(bm[k] * r[k] ** 2 for k in range(n)), tuple(r))
